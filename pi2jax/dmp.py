@@ -1,0 +1,367 @@
+"""Dynamic Movement Primitives (paper Eq. 1-4, 12-13, coupling term Eq. 25).
+
+Formulation (one shared phase ``s`` for all ``D`` dimensions; each dimension has
+its own start ``x0``, goal ``g`` and shape parameters ``theta``)::
+
+    a_t   = (alpha * (beta * (g_t - x_t) - tau * v_t) + f(s_t)) / tau**2 + c_t   (Eq. 1 / 13 / 25)
+    f(s)  = G_t^T theta,   [G_t]_j = w_j(s) s / sum_k w_k(s) * (g - x0)            (Eq. 2)
+    w_j(s) = exp(-0.5 h_j (s - c_j)**2)                                          (Eq. 3)
+    tau ds/dt = -alpha_s s                                                       (Eq. 4)
+    tau dg_t/dt = alpha_g (g - g_t)        (Eq. 12; default alpha_g=None: g_t = g at once)
+
+Here ``tau`` is the movement duration in seconds, so the paper's time-normalised
+Eq. 1 (written with ``1/tau``) is the special case ``tau = 1``: velocities and
+accelerations above are in real time units, and the spring-damper gains ``alpha``,
+``beta`` keep their usual meaning. ``c_t`` is an acceleration coupling term
+(Eq. 25), e.g. obstacle avoidance computed from a simulation in closed loop.
+
+Integration is semi-implicit Euler at a fixed step ``dt``; the phase is integrated
+exactly, ``s_{i+1} = s_i exp(-alpha_s dt / tau)``. Sample ``i`` of a trajectory is
+the state at time ``t_i = i * dt``, ``i = 0 .. T-1``, with its acceleration.
+
+Defaults: ``alpha = 25``, ``beta = alpha / 4`` (critically damped), ``alpha_s = 4``
+(phase decays to ``e^-4 = 0.018`` at ``t = tau``), ``B = 20`` kernels with centres
+spaced evenly in time over ``[0, tau]`` (``c_j = exp(-alpha_s j / (B-1))``) and widths
+``h_j = 1 / (overlap * (c_{j+1} - c_j))**2`` with ``overlap = 0.5`` (neighbouring
+kernels cross at ``exp(-1 / (8 overlap**2)) = exp(-0.5)``), the last width repeating
+the previous one.
+
+Axis letters: ``T`` time steps, ``D`` DMP dimensions, ``B`` basis functions.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+__all__ = [
+    "DmpConfig",
+    "DmpState",
+    "StepOutput",
+    "Trajectory",
+    "centers_and_widths",
+    "phase",
+    "kernels",
+    "basis_vector",
+    "init_state",
+    "step",
+    "integrate",
+    "fit",
+    "minimum_jerk",
+    "integrate_sequence",
+]
+
+
+@dataclasses.dataclass(frozen=True)
+class DmpConfig:
+    """Static settings of a DMP (hashable: pass as a static argument).
+
+    Attributes:
+        n_dims: D, number of transformation systems sharing one phase.
+        n_basis: B, number of Gaussian kernels per dimension.
+        duration: tau, movement duration in seconds.
+        dt: integration time step in seconds; ``n_steps = round(duration / dt)``.
+        alpha: spring-damper gain alpha of Eq. 1.
+        beta: spring gain beta of Eq. 1; ``None`` gives ``alpha / 4`` (critical damping).
+        alpha_s: decay of the canonical system, Eq. 4.
+        alpha_g: gain of the goal system, Eq. 12; ``None`` means the goal state is the
+            (explored) goal at once, the paper's assumption.
+        overlap: kernel width as a fraction of the spacing between centres.
+        scale_by_amplitude: multiply the forcing term by ``(g - x0)`` as in Eq. 2.
+    """
+
+    n_dims: int
+    n_basis: int = 20
+    duration: float = 1.0
+    dt: float = 0.01
+    alpha: float = 25.0
+    beta: float | None = None
+    alpha_s: float = 4.0
+    alpha_g: float | None = None
+    overlap: float = 0.5
+    scale_by_amplitude: bool = True
+
+    def __post_init__(self):
+        for name in ("n_dims", "n_basis"):
+            v = getattr(self, name)
+            if not isinstance(v, int) or v < 1:
+                raise ValueError(f"DmpConfig.{name} must be a positive int, got {v!r}")
+        for name in ("duration", "dt", "alpha", "alpha_s", "overlap"):
+            v = getattr(self, name)
+            if not v > 0:
+                raise ValueError(f"DmpConfig.{name} must be > 0, got {v!r}")
+        if self.beta is not None and not self.beta > 0:
+            raise ValueError(f"DmpConfig.beta must be > 0 or None, got {self.beta!r}")
+        if self.alpha_g is not None and not self.alpha_g > 0:
+            raise ValueError(f"DmpConfig.alpha_g must be > 0 or None, got {self.alpha_g!r}")
+        if self.dt > self.duration:
+            raise ValueError(f"DmpConfig.dt={self.dt} is longer than duration={self.duration}")
+
+    @property
+    def n_steps(self) -> int:
+        """T, the number of samples of one movement."""
+        return int(round(self.duration / self.dt))
+
+    @property
+    def beta_(self) -> float:
+        return self.alpha / 4.0 if self.beta is None else self.beta
+
+
+class DmpState(NamedTuple):
+    """Integrator state of one multi-dimensional DMP.
+
+    Attributes:
+        x: [D] position.
+        v: [D] velocity.
+        s: [] phase.
+        g: [D] goal-system state g_t (Eq. 12).
+    """
+
+    x: jax.Array
+    v: jax.Array
+    s: jax.Array
+    g: jax.Array
+
+
+class StepOutput(NamedTuple):
+    """What one step emits, for the sample at the *start* of the step.
+
+    Attributes:
+        x: [D] position. v: [D] velocity. a: [D] acceleration (coupling included).
+        s: [] phase. w: [B] kernel activations (Eq. 3). forcing: [D] f(s).
+    """
+
+    x: jax.Array
+    v: jax.Array
+    a: jax.Array
+    s: jax.Array
+    w: jax.Array
+    forcing: jax.Array
+
+
+class Trajectory(NamedTuple):
+    """A whole movement.
+
+    Attributes:
+        x: [T, D] positions. xd: [T, D] velocities. xdd: [T, D] accelerations.
+        s: [T] phase. w: [T, B] kernel activations. forcing: [T, D].
+    """
+
+    x: jax.Array
+    xd: jax.Array
+    xdd: jax.Array
+    s: jax.Array
+    w: jax.Array
+    forcing: jax.Array
+
+
+def centers_and_widths(cfg: DmpConfig) -> tuple[jax.Array, jax.Array]:
+    """Kernel centres c [B] and widths h [B] in phase space (Eq. 3)."""
+    t = jnp.linspace(0.0, 1.0, cfg.n_basis)
+    c = jnp.exp(-cfg.alpha_s * t)
+    if cfg.n_basis == 1:
+        return c, jnp.ones(1)
+    d = jnp.abs(jnp.diff(c))
+    d = jnp.concatenate([d, d[-1:]])
+    h = 1.0 / (cfg.overlap * d) ** 2
+    return c, h
+
+
+def phase(cfg: DmpConfig) -> jax.Array:
+    """Phase s [T] of the canonical system (Eq. 4) at the sample times."""
+    t = jnp.arange(cfg.n_steps) * cfg.dt
+    return jnp.exp(-cfg.alpha_s * t / cfg.duration)
+
+
+def kernels(cfg: DmpConfig, s: jax.Array) -> jax.Array:
+    """Gaussian kernel activations w_j(s) (Eq. 3).
+
+    Args:
+        cfg: DMP settings.
+        s: [...] phase values.
+
+    Returns:
+        [..., B] activations.
+    """
+    c, h = centers_and_widths(cfg)
+    s = jnp.asarray(s)[..., None]
+    return jnp.exp(-0.5 * h * (s - c) ** 2)
+
+
+def _normalized_basis(cfg: DmpConfig, s: jax.Array) -> tuple[jax.Array, jax.Array]:
+    w = kernels(cfg, s)
+    return w, w * s[..., None] / jnp.sum(w, axis=-1, keepdims=True)
+
+
+def basis_vector(cfg: DmpConfig, s: jax.Array, x0: jax.Array, goal: jax.Array) -> jax.Array:
+    """Basis vector g_t of Eq. 2 for every dimension.
+
+    Args:
+        cfg: DMP settings.
+        s: [] or [T] phase.
+        x0: [D] start. goal: [D] goal.
+
+    Returns:
+        [D, B] (or [T, D, B]) with ``[g_t]_{d,j} = w_j s / sum_k w_k * (g_d - x0_d)``.
+    """
+    _, phi = _normalized_basis(cfg, jnp.asarray(s))
+    amp = (goal - x0) if cfg.scale_by_amplitude else jnp.ones_like(goal)
+    return phi[..., None, :] * amp[:, None]
+
+
+def init_state(cfg: DmpConfig, x0: jax.Array, goal: jax.Array) -> DmpState:
+    """State at t = 0: at rest at ``x0``, phase 1; goal system at ``goal`` (or ``x0``
+    when a finite ``alpha_g`` is set, so it converges to ``goal`` as in Eq. 12)."""
+    x0 = jnp.asarray(x0)
+    g0 = jnp.asarray(goal) if cfg.alpha_g is None else x0
+    return DmpState(x=x0, v=jnp.zeros_like(x0), s=jnp.ones((), x0.dtype), g=jnp.broadcast_to(g0, x0.shape))
+
+
+def step(
+    cfg: DmpConfig,
+    x0: jax.Array,
+    goal: jax.Array,
+    theta: jax.Array,
+    state: DmpState,
+    coupling: jax.Array | None = None,
+) -> tuple[DmpState, StepOutput]:
+    """Advance one DMP by one time step (Eq. 1-4, 12-13, 25), for closed-loop use.
+
+    Args:
+        cfg: DMP settings.
+        x0: [D] start (it scales the forcing term, Eq. 2).
+        goal: [D] goal, exploration already added (``g + eps_g``).
+        theta: [D, B] shape parameters, exploration already added (``theta + eps``).
+        state: current integrator state.
+        coupling: [D] acceleration added to the transformation system (Eq. 25), or None.
+
+    Returns:
+        (next state, output for the sample at the current time).
+    """
+    tau = cfg.duration
+    w, phi = _normalized_basis(cfg, state.s)
+    amp = (goal - x0) if cfg.scale_by_amplitude else jnp.ones_like(goal)
+    forcing = amp * (theta @ phi)
+    a = (cfg.alpha * (cfg.beta_ * (state.g - state.x) - tau * state.v) + forcing) / tau**2
+    if coupling is not None:
+        a = a + coupling
+    v = state.v + cfg.dt * a
+    x = state.x + cfg.dt * v
+    s = state.s * jnp.exp(-cfg.alpha_s * cfg.dt / tau)
+    if cfg.alpha_g is None:
+        g = jnp.broadcast_to(goal, state.g.shape)
+    else:
+        g = state.g + cfg.dt * cfg.alpha_g * (goal - state.g) / tau
+    out = StepOutput(x=state.x, v=state.v, a=a, s=state.s, w=w, forcing=forcing)
+    return DmpState(x=x, v=v, s=s, g=g), out
+
+
+def integrate(
+    cfg: DmpConfig,
+    x0: jax.Array,
+    goal: jax.Array,
+    theta: jax.Array,
+    coupling: jax.Array | None = None,
+    n_steps: int | None = None,
+) -> Trajectory:
+    """Open-loop integration of one DMP, a ``lax.scan`` of :func:`step`.
+
+    Args:
+        cfg: DMP settings.
+        x0: [D] start. goal: [D] goal. theta: [D, B] shape parameters.
+        coupling: [T, D] coupling accelerations (Eq. 25), or None.
+        n_steps: number of samples (default ``cfg.n_steps``); longer runs keep
+            integrating past ``duration`` (the phase keeps decaying).
+
+    Returns:
+        The trajectory, every field with a leading T axis.
+    """
+    n = cfg.n_steps if n_steps is None else n_steps
+    theta = jnp.asarray(theta)
+    xs = None if coupling is None else jnp.asarray(coupling)
+
+    def body(state, c):
+        state, out = step(cfg, x0, goal, theta, state, c)
+        return state, out
+
+    _, out = jax.lax.scan(body, init_state(cfg, x0, goal), xs, length=n)
+    return Trajectory(x=out.x, xd=out.v, xdd=out.a, s=out.s, w=out.w, forcing=out.forcing)
+
+
+def fit(
+    cfg: DmpConfig,
+    x_demo: jax.Array,
+    xd_demo: jax.Array | None = None,
+    xdd_demo: jax.Array | None = None,
+    ridge: float = 1e-8,
+) -> jax.Array:
+    """Supervised learning of theta from a demonstration (paper ref. [10]).
+
+    The target forcing term ``f* = tau^2 xdd - alpha (beta (g - x) - tau xd)`` is
+    regressed on the basis of Eq. 2 by ridge-regularised least squares, per dimension.
+    Start and goal are the first and last demonstrated positions. Dimensions whose
+    amplitude ``|g - x0|`` is below 1e-9 cannot be shaped (Eq. 2) and get theta = 0.
+
+    Args:
+        cfg: DMP settings; the demonstration must have ``cfg.n_steps`` samples at ``cfg.dt``.
+        x_demo: [T, D] demonstrated positions.
+        xd_demo: [T, D] velocities (default: central differences of x_demo).
+        xdd_demo: [T, D] accelerations (default: central differences of xd_demo).
+        ridge: Tikhonov regularisation, relative to the mean diagonal of the normal equations.
+
+    Returns:
+        theta: [D, B].
+    """
+    x_demo = jnp.asarray(x_demo)
+    if x_demo.shape != (cfg.n_steps, cfg.n_dims):
+        raise ValueError(f"x_demo has shape {x_demo.shape}, expected (T, D) = {(cfg.n_steps, cfg.n_dims)}")
+    if xd_demo is None:
+        xd_demo = jnp.gradient(x_demo, cfg.dt, axis=0)
+    if xdd_demo is None:
+        xdd_demo = jnp.gradient(xd_demo, cfg.dt, axis=0)
+    tau = cfg.duration
+    x0, g = x_demo[0], x_demo[-1]
+    f_target = tau**2 * xdd_demo - cfg.alpha * (cfg.beta_ * (g - x_demo) - tau * xd_demo)  # [T, D]
+    _, phi = _normalized_basis(cfg, phase(cfg))  # [T, B]
+    amp = (g - x0) if cfg.scale_by_amplitude else jnp.ones_like(g)
+    ok = jnp.abs(amp) > 1e-9
+    safe_amp = jnp.where(ok, amp, 1.0)
+    y = f_target / safe_amp  # [T, D]
+    A = phi.T @ phi
+    A = A + ridge * jnp.trace(A) / cfg.n_basis * jnp.eye(cfg.n_basis)
+    theta = jnp.linalg.solve(A, phi.T @ y).T  # [D, B]
+    return jnp.where(ok[:, None], theta, 0.0)
+
+
+def minimum_jerk(x_start: jax.Array, x_end: jax.Array, n_steps: int) -> jax.Array:
+    """Minimum-jerk trajectory ``x_start + (x_end - x_start)(10 u^3 - 15 u^4 + 6 u^5)``.
+
+    Args:
+        x_start: [D] start. x_end: [D] end.
+        n_steps: number of samples, the first at ``x_start`` and the last at ``x_end``.
+
+    Returns:
+        [n_steps, D] positions.
+    """
+    u = jnp.linspace(0.0, 1.0, n_steps)[:, None]
+    x_start, x_end = jnp.asarray(x_start), jnp.asarray(x_end)
+    return x_start + (x_end - x_start) * (10 * u**3 - 15 * u**4 + 6 * u**5)
+
+
+def integrate_sequence(cfg: DmpConfig, x0: jax.Array, goals: jax.Array, thetas: jax.Array) -> Trajectory:
+    """Open-loop integration of a sequence of P primitives; the goal of primitive d is
+    the start of primitive d+1 (Section III-D), each starting at rest.
+
+    Args:
+        cfg: DMP settings shared by the primitives.
+        x0: [D] start of the first primitive.
+        goals: [P, D] (sub)goals. thetas: [P, D, B] shape parameters.
+
+    Returns:
+        Trajectory with every field [P, T, ...].
+    """
+    starts = jnp.concatenate([jnp.asarray(x0)[None], goals[:-1]], axis=0)
+    return jax.vmap(lambda s, g, th: integrate(cfg, s, g, th))(starts, goals, thetas)

@@ -1,0 +1,210 @@
+"""PI² update rules for one primitive and for sequences of primitives (PI²SEQ).
+
+Every function here is one equation (or a small group) of the paper, written for one
+learning session and batched by the caller with ``vmap``. Axis letters: ``K`` trials,
+``P`` primitives, ``T`` time steps, ``D`` DMP dimensions, ``B`` basis functions.
+
+Trials whose costs are not finite (NaN/Inf, e.g. a physics blow-up) are invalid: they
+get probability 0 at every time step, so an update never becomes NaN, and if every
+trial is invalid the update is zero (parameters unchanged).
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import jax
+import jax.numpy as jnp
+
+__all__ = [
+    "STRATEGIES",
+    "Strategy",
+    "valid_trials",
+    "projection_vectors",
+    "projected_noise",
+    "control_cost",
+    "cost_to_go",
+    "probabilities",
+    "shape_update",
+    "goal_update",
+    "sequence_cost_to_go",
+]
+
+Strategy = Literal["shape", "goal", "greedy", "sequence"]
+STRATEGIES: tuple[str, ...] = ("shape", "goal", "greedy", "sequence")
+"""Learning strategies of Section V-C2:
+
+* ``shape``: only shape parameters, each primitive w.r.t. its own cost-to-go (Eq. 7-11).
+* ``goal``: only (sub)goals, w.r.t. the cost of the rest of the sequence (Eq. 17-22).
+* ``greedy``: shape and goal of each primitive w.r.t. that primitive's own cost (Eq. 14-16).
+* ``sequence``: PI²SEQ, shape w.r.t. each primitive's cost, subgoals w.r.t. the rest of
+  the sequence (Eq. 17-22).
+For a single primitive, ``greedy`` and ``sequence`` coincide (goal and shape learning).
+"""
+
+
+def valid_trials(immediate: jax.Array, terminal: jax.Array) -> jax.Array:
+    """Which trials have only finite costs.
+
+    Args:
+        immediate: [K, ...] immediate costs. terminal: [K, ...] terminal costs.
+
+    Returns:
+        [K] bool.
+    """
+    k = immediate.shape[0]
+    return jnp.all(jnp.isfinite(immediate.reshape(k, -1)), axis=1) & jnp.all(
+        jnp.isfinite(terminal.reshape(k, -1)), axis=1
+    )
+
+
+def projection_vectors(basis: jax.Array, R: jax.Array) -> jax.Array:
+    """Rank-one factor of the projection ``M_t = R^-1 g_t g_t^T / (g_t^T R^-1 g_t)`` (Eq. 7).
+
+    ``M_t eps = u_t (g_t^T eps)`` with ``u_t = R^-1 g_t / (g_t^T R^-1 g_t)``. ``M_t`` is
+    invariant to a scalar rescaling of ``g_t``, so the per-dimension amplitude
+    ``(g - x0)`` and the phase ``s_t`` of Eq. 2 cancel and the kernel activations
+    ``w_t`` can be passed as ``basis``.
+
+    Args:
+        basis: [T, B] basis vectors g_t (or kernel activations w_t).
+        R: [B, B] control-cost matrix (positive definite).
+
+    Returns:
+        [T, B] vectors u_t.
+    """
+    r_inv_g = jnp.linalg.solve(R, basis.T).T  # [T, B]
+    denom = jnp.sum(basis * r_inv_g, axis=-1, keepdims=True)
+    return r_inv_g / jnp.where(denom > 0, denom, 1.0)
+
+
+def projected_noise(basis: jax.Array, R: jax.Array, eps: jax.Array) -> jax.Array:
+    """``M_t eps`` for every trial, time step and dimension (Eq. 7).
+
+    Args:
+        basis: [T, B] g_t (or w_t). R: [B, B]. eps: [K, D, B] shape noise (constant in time).
+
+    Returns:
+        [K, T, D, B].
+    """
+    u = projection_vectors(basis, R)  # [T, B]
+    coeff = jnp.einsum("tb,kdb->ktd", basis, eps)  # g_t^T eps
+    return coeff[..., None] * u[None, :, None, :]
+
+
+def control_cost(theta: jax.Array, m_eps: jax.Array, R: jax.Array) -> jax.Array:
+    """Immediate control cost ``1/2 Theta_t^T R Theta_t``, ``Theta_t = theta + M_t eps`` (Eq. 7),
+    summed over dimensions.
+
+    Args:
+        theta: [D, B] current shape parameters. m_eps: [K, T, D, B] from :func:`projected_noise`.
+        R: [B, B].
+
+    Returns:
+        [K, T].
+    """
+    big_theta = theta[None, None] + m_eps
+    return 0.5 * jnp.einsum("ktdb,bc,ktdc->kt", big_theta, R, big_theta)
+
+
+def cost_to_go(immediate: jax.Array, terminal: jax.Array, control: jax.Array | None = None) -> jax.Array:
+    """Cost-to-go ``S(tau_i) = phi_tN + sum_{j>=i} (r_tj + 1/2 Theta_tj^T R Theta_tj)`` (Eq. 7).
+
+    Args:
+        immediate: [K, T] immediate costs r_t. terminal: [K] terminal costs phi_tN.
+        control: [K, T] control costs from :func:`control_cost`, or None.
+
+    Returns:
+        [K, T] S, with ``S[:, 0]`` the total cost of each trial.
+    """
+    r = immediate if control is None else immediate + control
+    return terminal[:, None] + jnp.flip(jnp.cumsum(jnp.flip(r, -1), -1), -1)
+
+
+def probabilities(
+    S: jax.Array,
+    valid: jax.Array | None = None,
+    eliteness: float = 10.0,
+    temperature: float | None = None,
+) -> jax.Array:
+    """Trial probabilities ``P = exp(-S/lambda) / sum_l exp(-S_l/lambda)`` (Eq. 8, 14, 20).
+
+    Computed independently for every column (time step, or primitive). By default the
+    exponent is normalised per column as in the reference PI² implementations,
+    ``exp(-h (S - min_k S) / (max_k S - min_k S))`` with eliteness ``h``; with an
+    explicit ``temperature`` lambda it is ``exp(-(S - min_k S) / lambda)`` (the shift
+    cancels in the normalisation). Equal costs give uniform probabilities. Invalid
+    trials get probability 0; a column with no valid trial is all zeros.
+
+    Args:
+        S: [K, ...] costs-to-go.
+        valid: [K] bool, or None (valid where every entry of the trial is finite).
+        eliteness: h > 0, used when ``temperature`` is None.
+        temperature: lambda > 0, or None.
+
+    Returns:
+        [K, ...] probabilities summing to 1 over K (or 0 where nothing is valid).
+    """
+    if valid is None:
+        valid = jnp.all(jnp.isfinite(S.reshape(S.shape[0], -1)), axis=1)
+    mask = jnp.reshape(valid, (-1,) + (1,) * (S.ndim - 1)) & jnp.isfinite(S)
+    big = jnp.finfo(S.dtype).max
+    s_min = jnp.min(jnp.where(mask, S, big), axis=0)
+    s_max = jnp.max(jnp.where(mask, S, -big), axis=0)
+    shifted = jnp.where(mask, S - s_min, 0.0)
+    if temperature is None:
+        span = s_max - s_min
+        ok = jnp.isfinite(span) & (span > 0)
+        expo = -eliteness * shifted / jnp.where(ok, span, 1.0)
+        expo = jnp.where(ok, expo, 0.0)
+    else:
+        expo = -shifted / temperature
+    e = jnp.where(mask, jnp.exp(expo), 0.0)
+    total = jnp.sum(e, axis=0)
+    return e / jnp.where(total > 0, total, 1.0)
+
+
+def shape_update(P: jax.Array, m_eps: jax.Array, kernel_w: jax.Array) -> jax.Array:
+    """Shape update ``delta theta`` (Eq. 9-10); Eq. 11 is ``theta + delta theta``.
+
+    Eq. 9: ``delta theta_ti = sum_k P_k,ti M_ti eps_k``. Eq. 10: average over time with
+    weights ``(N - i) w_{j,ti}``, separately for every basis function j.
+
+    Args:
+        P: [K, T] trial probabilities per time step (Eq. 8).
+        m_eps: [K, T, D, B] projected noise ``M_t eps``.
+        kernel_w: [T, B] kernel activations w_{j,t} (Eq. 3).
+
+    Returns:
+        [D, B] delta theta.
+    """
+    n = P.shape[1]
+    d_theta_t = jnp.einsum("kt,ktdb->tdb", P, m_eps)  # Eq. 9
+    time_w = (n - jnp.arange(n))[:, None] * kernel_w  # [T, B]
+    return jnp.einsum("tb,tdb->db", time_w, d_theta_t) / jnp.sum(time_w, axis=0)  # Eq. 10
+
+
+def goal_update(P0: jax.Array, eps_g: jax.Array) -> jax.Array:
+    """Goal update ``delta g = sum_k P(tau_0)_k eps^g_k`` (Eq. 15, 21); Eq. 16/22 add it to g.
+
+    Args:
+        P0: [K] probabilities from the cost-to-go at t = 0 (Eq. 14) or from the
+            sequence cost-to-go (Eq. 20).
+        eps_g: [K, D] goal exploration.
+
+    Returns:
+        [D] delta g.
+    """
+    return jnp.einsum("k,kd->d", P0, eps_g)
+
+
+def sequence_cost_to_go(total_costs: jax.Array) -> jax.Array:
+    """Cost-to-go over a sequence, ``S(Pi_d) = sum_{j>=d} S(tau^j_t0)`` (Eq. 17, 19).
+
+    Args:
+        total_costs: [K, P] total cost of each primitive of each trial (``S[:, 0]``).
+
+    Returns:
+        [K, P].
+    """
+    return jnp.flip(jnp.cumsum(jnp.flip(total_costs, -1), -1), -1)

@@ -1,0 +1,142 @@
+"""Physics-free toy tasks with 2-D point DMPs, for tests, tutorials and the trainer.
+
+One configurable task, :class:`PointTask`, covers three registered set-ups:
+
+* ``viapoint`` - one primitive from (0, 0) to (1, 1) must pass through a via-point at a
+  given time; immediate cost ``acc_weight |xdd|^2`` plus ``via_weight |x - via|^2`` at the
+  via time. Initial shape: a minimum-jerk straight line (it misses the via-point).
+* ``goal_target`` - one primitive whose end point should be ``target``: terminal cost
+  ``target_weight |x_T - target|^2``; the optimal goal is ``target`` (the DMP converges to
+  its goal), so goal learning must recover it.
+* ``two_primitives`` - a sequence of two primitives (0,0) -> g1 -> g2 with acceleration
+  costs on both and a terminal cost pulling the end of the second to ``target``. The first
+  primitive's own cost pulls g1 towards the start; the second's cost pulls it towards the
+  target, so ``greedy`` subgoal learning ends with a higher total cost than ``sequence``
+  (PI²SEQ), as in the paper's Fig. 15.
+
+Axis letters: ``P`` primitives, ``T`` time steps, ``D`` = 2 dimensions, ``B`` kernels.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, Mapping
+
+import jax
+import jax.numpy as jnp
+
+from pi2jax import dmp, strict
+from pi2jax.learner import Policy
+from pi2jax.tasks.base import Rollout, register
+
+__all__ = ["PointConfig", "PointTask", "PRESETS"]
+
+
+@dataclasses.dataclass(frozen=True)
+class PointConfig:
+    """Settings of a 2-D point task.
+
+    Attributes:
+        duration: seconds per primitive.
+        dt: DMP time step (T = duration / dt).
+        n_basis: B kernels per dimension.
+        start: [2] start of the first primitive.
+        goals: P initial (sub)goals, each [2]; also where the demonstrated minimum-jerk
+            segments end.
+        acc_weight: weight of ``|xdd|^2`` per step, for every primitive.
+        via: [2] via-point, or None.
+        via_time: seconds into primitive ``via_primitive`` at which ``via`` is due.
+        via_primitive: which primitive the via-point belongs to.
+        via_weight: weight of ``|x - via|^2`` at the via time.
+        target: [2] where the last primitive should end, or None.
+        target_weight: weight of ``|x_T - target|^2`` (terminal cost of the last primitive).
+    """
+
+    duration: float = 1.0
+    dt: float = 0.01
+    n_basis: int = 10
+    start: tuple[float, float] = (0.0, 0.0)
+    goals: tuple[tuple[float, float], ...] = ((1.0, 1.0),)
+    acc_weight: float = 1e-6
+    via: tuple[float, float] | None = (0.5, 0.9)
+    via_time: float = 0.5
+    via_primitive: int = 0
+    via_weight: float = 1.0
+    target: tuple[float, float] | None = None
+    target_weight: float = 1.0
+
+    def __post_init__(self):
+        if len(self.goals) < 1:
+            raise ValueError("goals must list at least one primitive goal")
+        if self.via is not None and not 0 <= self.via_time < self.duration:
+            raise ValueError(f"via_time must be in [0, duration), got {self.via_time!r}")
+        if not 0 <= self.via_primitive < len(self.goals):
+            raise ValueError(f"via_primitive must index goals, got {self.via_primitive!r}")
+        for name in ("acc_weight", "via_weight", "target_weight"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)!r}")
+
+
+PRESETS: dict[str, dict[str, Any]] = {
+    "viapoint": {},
+    "goal_target": dict(via=None, goals=((1.0, 1.0),), target=(0.7, 1.3), target_weight=10.0),
+    "two_primitives": dict(
+        via=None, goals=((1.0, 0.0), (2.0, 0.0)), target=(2.0, 0.0), target_weight=10.0, acc_weight=1e-3
+    ),
+}
+
+
+class PointTask:
+    """A 2-D point moved by a sequence of DMPs, costs without physics (see module doc)."""
+
+    noise_groups = (2,)
+
+    def __init__(self, config: PointConfig, name: str = "viapoint"):
+        self.config = config
+        self.name = name
+        self.n_primitives = len(config.goals)
+        self.dmp = dmp.DmpConfig(n_dims=2, n_basis=config.n_basis, duration=config.duration, dt=config.dt)
+        self.contexts = jnp.zeros((1, 1))  # a single context, no uncertainty
+
+    def initial_policy(self) -> Policy:
+        """Minimum-jerk segments between start and goals, fitted with ``dmp.fit``."""
+        c = self.config
+        starts = [c.start] + list(c.goals[:-1])
+        thetas, goals = [], []
+        for s, g in zip(starts, c.goals):
+            demo = dmp.minimum_jerk(jnp.asarray(s), jnp.asarray(g), self.dmp.n_steps)
+            thetas.append(dmp.fit(self.dmp, demo))
+            goals.append(jnp.asarray(g))
+        return Policy(theta=jnp.stack(thetas), goal=jnp.stack(goals))
+
+    def rollout(self, policy: Policy, context: jax.Array) -> Rollout:
+        """Costs of one trial: immediate [P, T], terminal [P]."""
+        del context
+        c = self.config
+        traj = dmp.integrate_sequence(self.dmp, jnp.asarray(c.start), policy.goal, policy.theta)
+        acc = c.acc_weight * jnp.sum(traj.xdd**2, axis=-1)  # [P, T]
+        immediate = acc
+        via_cost = jnp.zeros(())
+        if c.via is not None:
+            i = int(round(c.via_time / c.dt))
+            via_cost = c.via_weight * jnp.sum((traj.x[c.via_primitive, i] - jnp.asarray(c.via)) ** 2)
+            immediate = immediate.at[c.via_primitive, i].add(via_cost)
+        terminal = jnp.zeros((self.n_primitives,), acc.dtype)
+        target_cost = jnp.zeros(())
+        if c.target is not None:
+            target_cost = c.target_weight * jnp.sum((traj.x[-1, -1] - jnp.asarray(c.target)) ** 2)
+            terminal = terminal.at[-1].set(target_cost)
+        metrics = dict(acc=jnp.sum(acc), via=via_cost, target=target_cost)
+        return Rollout(immediate=immediate, terminal=terminal, metrics=metrics)
+
+
+def _factory(name: str):
+    def make(overrides: Mapping[str, Any]) -> PointTask:
+        cfg = strict.from_dict(PointConfig, {**PRESETS[name], **dict(overrides)}, "env")
+        return PointTask(cfg, name)
+
+    return make
+
+
+for _name in PRESETS:
+    register(_name, _factory(_name))
