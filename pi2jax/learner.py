@@ -38,6 +38,7 @@ __all__ = [
     "ask",
     "tell",
     "evaluate_costs",
+    "policy_control_cost",
 ]
 
 REUSE_MODES = ("none", "best", "importance")
@@ -378,3 +379,17 @@ def tell(state: LearnerState, samples: Samples, costs: Costs, cfg: LearnerConfig
     return LearnerState(
         policy=policy, noise=noise, noise_init=state.noise_init, update=update, key=key, buffer=buf
     )
+
+
+def policy_control_cost(policy: Policy, cfg: LearnerConfig) -> jax.Array:
+    """Control cost of a noise-free trial, ``sum_t 1/2 theta^T R theta`` (Eq. 7 with eps = 0).
+
+    Args:
+        policy: theta [P, D, B], goal [P, D].
+        cfg: learner settings (``control_cost`` r, ``R = r I``; T steps).
+
+    Returns:
+        [P] control cost of each primitive over its T steps.
+    """
+    per_step = 0.5 * cfg.control_cost * jnp.sum(policy.theta**2, axis=(-1, -2))
+    return per_step * cfg.dmp.n_steps
