@@ -19,7 +19,8 @@
     joints     hand_free (free: 7 qpos / 6 dof), spread1, spread2 (spread2 == spread1 through
                the equality "spread_coupling"), f1_flex, f2_flex, th_flex.
                Flex angle 0 = finger straight along +z, > 0 closes towards the palm axis,
-               < 0 opens (range -0.6 .. 2.0 rad); spread 0 = fingers 1, 2 parallel and opposite
+               < 0 opens (range -1.1 .. 2.0 rad; the BH280 cannot hyperextend,
+               but its 50 mm knuckle offset gives it a similar aperture); spread 0 = fingers 1, 2 parallel and opposite
                the thumb, pi/2 = fingers 1, 2 face each other (range 0 .. 1.57 rad).
     geoms      collision (class "hand_col"): palm_col, f1_prox_col, f1_dist_col, f2_prox_col,
                f2_dist_col, th_prox_col, th_dist_col  (all capsules: MJX supports
@@ -66,7 +67,7 @@
         <geom name="f1_knuckle_vis" class="hand_vis" type="cylinder" size="0.013 0.012"
               euler="0 90 0"/>
         <body name="f1_prox" gravcomp="1">
-          <joint name="f1_flex" type="hinge" axis="1 0 0" range="-0.6 2.0"/>
+          <joint name="f1_flex" type="hinge" axis="1 0 0" range="-1.1 2.0"/>
           <inertial pos="0 0 0.05" mass="0.13" diaginertia="1e-4 1e-4 1e-5"/>
           <geom name="f1_prox_col" class="hand_col" size="0.012" fromto="0 0 0 0 0 0.07"/>
           <geom name="f1_dist_col" class="hand_col" size="0.010"
@@ -81,7 +82,7 @@
         <geom name="f2_knuckle_vis" class="hand_vis" type="cylinder" size="0.013 0.012"
               euler="0 90 0"/>
         <body name="f2_prox" gravcomp="1">
-          <joint name="f2_flex" type="hinge" axis="1 0 0" range="-0.6 2.0"/>
+          <joint name="f2_flex" type="hinge" axis="1 0 0" range="-1.1 2.0"/>
           <inertial pos="0 0 0.05" mass="0.13" diaginertia="1e-4 1e-4 1e-5"/>
           <geom name="f2_prox_col" class="hand_col" size="0.012" fromto="0 0 0 0 0 0.07"/>
           <geom name="f2_dist_col" class="hand_col" size="0.010"
@@ -91,7 +92,7 @@
       </body>
 
       <body name="th_prox" pos="0 -0.045 0" gravcomp="1">
-        <joint name="th_flex" type="hinge" axis="-1 0 0" range="-0.6 2.0"/>
+        <joint name="th_flex" type="hinge" axis="-1 0 0" range="-1.1 2.0"/>
         <inertial pos="0 0 0.05" mass="0.13" diaginertia="1e-4 1e-4 1e-5"/>
         <geom name="th_knuckle_vis" class="hand_vis" type="cylinder" size="0.013 0.012"
               euler="0 90 0"/>
@@ -110,8 +111,10 @@
 
   <actuator>
     <position name="spread" class="hand" joint="spread1" ctrlrange="0 1.57"/>
-    <position name="f1_flex" class="hand" joint="f1_flex" ctrlrange="-0.6 2.0"/>
-    <position name="f2_flex" class="hand" joint="f2_flex" ctrlrange="-0.6 2.0"/>
-    <position name="th_flex" class="hand" joint="th_flex" ctrlrange="-0.6 2.0"/>
+    <position name="f1_flex" class="hand" joint="f1_flex" ctrlrange="-1.1 2.0"/>
+    <position name="f2_flex" class="hand" joint="f2_flex" ctrlrange="-1.1 2.0"/>
+    <!-- the thumb opposes two fingers: twice their gain and torque, so closing is balanced -->
+    <position name="th_flex" class="hand" joint="th_flex" ctrlrange="-1.1 2.0" kp="10"
+              forcerange="-3 3"/>
   </actuator>
 </mujoco>

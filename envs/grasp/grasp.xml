@@ -1,0 +1,30 @@
+<!--
+  grasp.xml: grasping under uncertainty (paper Sec. IV). The hand of ../assets/hand.xml, a
+  bottle (cylinder r = 0.05 m, h = 0.22 m, 0.4 kg) standing on a table (the plane z = 0).
+  World frame: the hand approaches along +x; the perceived bottle position is (0, 0) on the table.
+  Only hand <-> bottle and bottle <-> table collide (contype / conaffinity, see hand.xml).
+  Physics: timestep 0.005 s (2 substeps per 0.01 s DMP step), implicitfast integrator, Newton
+  solver with few iterations, pyramidal cones; Euler damping is irrelevant for implicitfast.
+-->
+<mujoco model="grasp">
+  <compiler angle="radian" autolimits="true"/>
+  <option timestep="0.005" integrator="implicitfast" solver="Newton" iterations="4"
+          ls_iterations="8" cone="pyramidal">
+    <flag eulerdamp="disable"/>
+  </option>
+  <size memory="2M"/>
+  <visual><global offwidth="640" offheight="480"/></visual>
+
+  <include file="../assets/hand.xml"/>
+
+  <worldbody>
+    <light pos="0 -1 2" dir="0 0.5 -1" directional="true"/>
+    <geom name="table" type="plane" size="1 1 0.05" contype="1" conaffinity="0"
+          friction="0.4 0.005 0.0001" rgba="0.6 0.5 0.4 1"/>
+    <body name="bottle" pos="0 0 0.11">
+      <freejoint name="bottle_free"/>
+      <geom name="bottle" type="cylinder" size="0.05 0.11" mass="0.4" contype="1" conaffinity="3"
+            condim="3" friction="0.4 0.005 0.0001" rgba="0.3 0.6 0.9 0.8"/>
+    </body>
+  </worldbody>
+</mujoco>
