@@ -279,7 +279,8 @@ def evaluate_costs(policy: Policy, trials: Policy, costs: Costs, cfg: LearnerCon
         cfg: learner settings.
 
     Returns:
-        dict with ``eps`` (Policy [K, ...], trials minus mean), ``m_eps`` [P, K, T, D, B],
+        dict with ``eps`` (Policy [K, ...], trials minus mean), ``coeff`` [P, K, T, D] and
+        ``u`` [T, B] (the factored projected noise ``M_t eps = u_t coeff``),
         ``S`` [P, K, T] per-step cost-to-go of each primitive, ``S_seq`` [K, P] sequence
         cost-to-go, ``valid`` [K].
     """
@@ -291,17 +292,19 @@ def evaluate_costs(policy: Policy, trials: Policy, costs: Costs, cfg: LearnerCon
     immediate = jnp.where(valid[:, None, None], costs.immediate, 0.0)
     terminal = jnp.where(valid[:, None], costs.terminal, 0.0)
 
-    def per_primitive(theta_p, eps_p, imm_p, term_p):
-        m_eps = pi2.projected_noise(w, R_proj, eps_p)  # [K, T, D, B]
-        ctrl = pi2.control_cost(theta_p, m_eps, R) if cfg.control_cost > 0 else None
-        return m_eps, pi2.cost_to_go(imm_p, term_p, ctrl)
+    u = pi2.projection_vectors(w, R_proj)  # [T, B]
 
-    m_eps, S = jax.vmap(per_primitive, in_axes=(0, 1, 1, 1))(
+    def per_primitive(theta_p, eps_p, imm_p, term_p):
+        coeff = pi2.noise_coefficients(w, eps_p)  # [K, T, D]
+        ctrl = pi2.control_cost(theta_p, u, coeff, R) if cfg.control_cost > 0 else None
+        return coeff, pi2.cost_to_go(imm_p, term_p, ctrl)
+
+    coeff, S = jax.vmap(per_primitive, in_axes=(0, 1, 1, 1))(
         policy.theta, eps.theta, immediate, terminal
-    )  # [P, K, T, D, B], [P, K, T]
+    )  # [P, K, T, D], [P, K, T]
     S = jnp.where(valid[None, :, None], S, jnp.inf)
     S_seq = pi2.sequence_cost_to_go(S[:, :, 0].T)  # [K, P]
-    return dict(eps=eps, m_eps=m_eps, S=S, S_seq=S_seq, valid=valid, kernel_w=w)
+    return dict(eps=eps, coeff=coeff, u=u, S=S, S_seq=S_seq, valid=valid, kernel_w=w)
 
 
 def tell(state: LearnerState, samples: Samples, costs: Costs, cfg: LearnerConfig) -> LearnerState:
@@ -354,7 +357,7 @@ def tell(state: LearnerState, samples: Samples, costs: Costs, cfg: LearnerConfig
 
     if cfg.explores_shape:
         P_t = jax.vmap(lambda S: pi2.probabilities(S, valid, cfg.eliteness, cfg.temperature))(ev["S"])
-        d_theta = jax.vmap(pi2.shape_update, in_axes=(0, 0, None))(P_t, ev["m_eps"], ev["kernel_w"])
+        d_theta = jax.vmap(pi2.shape_update, in_axes=(0, None, 0, None))(P_t, ev["u"], ev["coeff"], ev["kernel_w"])
         policy = policy._replace(theta=policy.theta + d_theta)  # Eq. 11
     if cfg.explores_goal:
         S_goal = ev["S"][:, :, 0].T if cfg.strategy == "greedy" else ev["S_seq"]  # [K, P]

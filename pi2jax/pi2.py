@@ -21,6 +21,7 @@ __all__ = [
     "Strategy",
     "valid_trials",
     "projection_vectors",
+    "noise_coefficients",
     "projected_noise",
     "control_cost",
     "cost_to_go",
@@ -78,33 +79,55 @@ def projection_vectors(basis: jax.Array, R: jax.Array) -> jax.Array:
     return r_inv_g / jnp.where(denom > 0, denom, 1.0)
 
 
-def projected_noise(basis: jax.Array, R: jax.Array, eps: jax.Array) -> jax.Array:
-    """``M_t eps`` for every trial, time step and dimension (Eq. 7).
+def noise_coefficients(basis: jax.Array, eps: jax.Array) -> jax.Array:
+    """Scalar projections ``c_{k,t,d} = g_t^T eps_{k,d}``, so that ``M_t eps = u_t c`` (Eq. 7).
 
     Args:
-        basis: [T, B] g_t (or w_t). R: [B, B]. eps: [K, D, B] shape noise (constant in time).
+        basis: [T, B] g_t (or w_t). eps: [K, D, B] shape noise (constant in time).
+
+    Returns:
+        [K, T, D].
+    """
+    return jnp.einsum("tb,kdb->ktd", basis, eps)
+
+
+def projected_noise(basis: jax.Array, R: jax.Array, eps: jax.Array) -> jax.Array:
+    """``M_t eps`` for every trial, time step and dimension (Eq. 7), materialised.
+
+    The learner never builds this [K, T, D, B] tensor (it uses the factored form
+    ``u_t c_{k,t,d}``); it is kept for inspection and tests.
+
+    Args:
+        basis: [T, B] g_t (or w_t). R: [B, B]. eps: [K, D, B] shape noise.
 
     Returns:
         [K, T, D, B].
     """
-    u = projection_vectors(basis, R)  # [T, B]
-    coeff = jnp.einsum("tb,kdb->ktd", basis, eps)  # g_t^T eps
-    return coeff[..., None] * u[None, :, None, :]
+    u = projection_vectors(basis, R)
+    return noise_coefficients(basis, eps)[..., None] * u[None, :, None, :]
 
 
-def control_cost(theta: jax.Array, m_eps: jax.Array, R: jax.Array) -> jax.Array:
+def control_cost(theta: jax.Array, u: jax.Array, coeff: jax.Array, R: jax.Array) -> jax.Array:
     """Immediate control cost ``1/2 Theta_t^T R Theta_t``, ``Theta_t = theta + M_t eps`` (Eq. 7),
     summed over dimensions.
 
+    With ``M_t eps = u_t c`` this is ``1/2 (theta^T R theta + 2 c theta^T R u_t + c^2 u_t^T R u_t)``,
+    evaluated without forming ``Theta_t`` for every trial and step.
+
     Args:
-        theta: [D, B] current shape parameters. m_eps: [K, T, D, B] from :func:`projected_noise`.
+        theta: [D, B] current shape parameters.
+        u: [T, B] projection vectors from :func:`projection_vectors`.
+        coeff: [K, T, D] noise coefficients from :func:`noise_coefficients`.
         R: [B, B].
 
     Returns:
         [K, T].
     """
-    big_theta = theta[None, None] + m_eps
-    return 0.5 * jnp.einsum("ktdb,bc,ktdc->kt", big_theta, R, big_theta)
+    ru = u @ R.T  # [T, B], R u_t
+    th_r_th = jnp.einsum("db,bc,dc->", theta, R, theta)
+    th_r_u = jnp.einsum("db,tb->td", theta, ru)  # theta_d^T R u_t
+    u_r_u = jnp.sum(u * ru, axis=-1)  # [T]
+    return 0.5 * (th_r_th + jnp.einsum("ktd,td->kt", 2.0 * coeff, th_r_u) + jnp.sum(coeff**2, -1) * u_r_u)
 
 
 def cost_to_go(immediate: jax.Array, terminal: jax.Array, control: jax.Array | None = None) -> jax.Array:
@@ -164,24 +187,26 @@ def probabilities(
     return e / jnp.where(total > 0, total, 1.0)
 
 
-def shape_update(P: jax.Array, m_eps: jax.Array, kernel_w: jax.Array) -> jax.Array:
+def shape_update(P: jax.Array, u: jax.Array, coeff: jax.Array, kernel_w: jax.Array) -> jax.Array:
     """Shape update ``delta theta`` (Eq. 9-10); Eq. 11 is ``theta + delta theta``.
 
-    Eq. 9: ``delta theta_ti = sum_k P_k,ti M_ti eps_k``. Eq. 10: average over time with
-    weights ``(N - i) w_{j,ti}``, separately for every basis function j.
+    Eq. 9: ``delta theta_ti = sum_k P_k,ti M_ti eps_k = u_ti sum_k P_k,ti c_k,ti``.
+    Eq. 10: average over time with weights ``(N - i) w_{j,ti}``, separately for every basis
+    function j.
 
     Args:
         P: [K, T] trial probabilities per time step (Eq. 8).
-        m_eps: [K, T, D, B] projected noise ``M_t eps``.
+        u: [T, B] projection vectors (:func:`projection_vectors`).
+        coeff: [K, T, D] noise coefficients (:func:`noise_coefficients`).
         kernel_w: [T, B] kernel activations w_{j,t} (Eq. 3).
 
     Returns:
         [D, B] delta theta.
     """
     n = P.shape[1]
-    d_theta_t = jnp.einsum("kt,ktdb->tdb", P, m_eps)  # Eq. 9
+    a = jnp.einsum("kt,ktd->td", P, coeff)  # Eq. 9: delta theta_t = u_t a_t
     time_w = (n - jnp.arange(n))[:, None] * kernel_w  # [T, B]
-    return jnp.einsum("tb,tdb->db", time_w, d_theta_t) / jnp.sum(time_w, axis=0)  # Eq. 10
+    return jnp.einsum("tb,tb,td->db", time_w, u, a) / jnp.sum(time_w, axis=0)  # Eq. 10
 
 
 def goal_update(P0: jax.Array, eps_g: jax.Array) -> jax.Array:

@@ -50,8 +50,8 @@ def test_cost_to_go_eq7(rng, jit):
 
     def f(theta, eps, r, phi):
         w = dmp.kernels(cfg, dmp.phase(cfg))
-        m_eps = pi2.projected_noise(w, R, eps)
-        return pi2.cost_to_go(r, phi, pi2.control_cost(theta, m_eps, R))
+        u = pi2.projection_vectors(w, R)
+        return pi2.cost_to_go(r, phi, pi2.control_cost(theta, u, pi2.noise_coefficients(w, eps), R))
 
     f = jax.jit(f) if jit else f
     got = f(theta[0], eps_theta[:, 0], r[:, 0], phi[:, 0])
@@ -84,7 +84,8 @@ def test_shape_update_eq9_10(rng, jit):
 
     def f(P, eps):
         wj = dmp.kernels(cfg, dmp.phase(cfg))
-        return pi2.shape_update(P, pi2.projected_noise(wj, R, eps), wj)
+        u = pi2.projection_vectors(wj, R)
+        return pi2.shape_update(P, u, pi2.noise_coefficients(wj, eps), wj)
 
     f = jax.jit(f) if jit else f
     np.testing.assert_allclose(f(P, eps_theta[:, 0]), expected, **TOL)
@@ -136,3 +137,14 @@ def test_dmp_integrate_matches_reference(rng):
         tr = f(cfg, x0, g, theta)
         np.testing.assert_allclose(tr.x, xs, rtol=1e-9, atol=1e-10)
         np.testing.assert_allclose(tr.xdd, accs, rtol=1e-9, atol=1e-8)
+
+
+def test_projected_noise_is_the_projection_matrix(rng):
+    cfg, c, h, s, theta, x0, goal, eps_theta, *_ = _setup(rng, P=1)
+    R = np.diag(rng.uniform(0.5, 2.0, size=cfg.n_basis))
+    G = np.array([[ref.basis_vector(s[i], c, h, x0[d], goal[0, d]) for d in range(cfg.n_dims)] for i in range(len(s))])
+    got = pi2.projected_noise(dmp.kernels(cfg, dmp.phase(cfg)), R, eps_theta[:, 0])
+    for k in range(eps_theta.shape[0]):
+        for i in range(len(s)):
+            for d in range(cfg.n_dims):
+                np.testing.assert_allclose(got[k, i, d], ref.projection(G[i, d], R) @ eps_theta[k, 0, d], **TOL)
