@@ -52,7 +52,7 @@ from pi2jax import dmp, strict
 from pi2jax.learner import Policy
 from pi2jax.tasks.base import Rollout
 
-__all__ = ["GraspConfig", "GraspTask", "make", "XML_PATH", "quat_pitch"]
+__all__ = ["GraspConfig", "GraspTask", "make", "ROBUST_GRASP", "XML_PATH", "quat_pitch"]
 
 XML_PATH = os.path.join(os.path.dirname(__file__), "grasp.xml")
 
@@ -106,8 +106,9 @@ class GraspConfig:
             D dims) over the movement: immediate cost ``acc_weight * |xdd_t|**2 * dmp_dt``
             per step (Eq. 23; the time step makes it independent of ``dmp_dt``). The paper's
             1e-9 was chosen so that accelerations make at most 5% of the initial cost; here
-            the initial movement has sum_t |xdd_t|^2 dt = 164 (mostly the fingers' closing),
-            so 1e-4 gives an acceleration cost of 0.016, about 4% of the initial ~0.4.
+            the initial movement has sum_t |xdd_t|^2 dt = 213 (mostly the fingers' closing),
+            so 7e-5 gives an acceleration cost of 0.015, 4.5% (x) and 3.6% (y) of the
+            initial expected costs 0.33 and 0.41 (MJX).
         acc_cost_cap: cap on one step's acceleration cost (also the value of a non-finite one).
         contact_dist: a finger touches the bottle when a contact distance is below this (m).
         fallen_drop: contacts count only while the bottle centre is at most this far below
@@ -135,7 +136,7 @@ class GraspConfig:
     grasp_spread: float = 0.2
     preshape_flex: float = -0.6
     grasp_flex: float = 1.4
-    acc_weight: float = 1e-4
+    acc_weight: float = 7e-5
     acc_cost_cap: float = 1.0
     contact_dist: float = 1e-3
     fallen_drop: float = 0.03
@@ -168,6 +169,15 @@ class GraspConfig:
 
 
 DURATION = 4.0  # s, the whole DMP (paper Fig. 8)
+
+# A demonstrated grasp that lifts the bottle at all five offsets along x AND along y, found
+# by a grid search over grasp goals and preshapes in C MuJoCo (palm face 6 cm behind the
+# bottle axis, 6 cm high, fingers opened to -1.0 rad during the reach) and confirmed in MJX:
+# expected cost 0.015 (acceleration only) for both axes. Its DMP differs from the initial
+# one in goal (position, finger targets) and shape (wider preshape), so learning can reach it.
+# Use: ``GraspTask(GraspConfig(**ROBUST_GRASP)).initial_policy()``.
+ROBUST_GRASP = {"grasp_pos": (-0.06, 0.0, 0.06), "preshape_flex": -1.0, "grasp_flex": 1.0,
+                "grasp_spread": 0.2}
 
 
 def load_model(config: GraspConfig) -> mujoco.MjModel:
