@@ -28,8 +28,8 @@ brushes counts as a failure, as in the paper). Terminal cost = 1 - success.
 Immediate cost (Eq. 23, without the control cost, which the learner adds):
 ``acc_weight * sum_d xdd_t[d]**2 * dmp_dt`` per DMP step.
 
-Physics blow-ups (non-finite qpos/qvel, or the bottle more than ``blowup_dist`` from where
-it started) give the worst finite cost: terminal 1 and immediate costs raised so that they
+Physics blow-ups (non-finite or huge qpos/qvel, or the bottle more than ``blowup_dist`` from
+where it started) give the worst finite cost: terminal 1 and immediate costs raised so that they
 sum to at least ``blowup_cost``; non-finite DMP accelerations are replaced by a capped value.
 
 Axis letters: ``C`` contexts, ``P`` primitives (1), ``T`` DMP steps, ``D`` = 11 dims,
@@ -114,7 +114,8 @@ class GraspConfig:
         fallen_drop: contacts count only while the bottle centre is at most this far below
             its resting height (m); a knocked-over bottle (centre 6 cm lower) does not count.
         blowup_dist: the trial blew up if the bottle ends up further than this from where it
-            started (m), or any qpos / qvel is non-finite.
+            started (m), or any qpos is non-finite or above 1e3.
+        max_speed: ... or any |qvel| exceeds this (m/s, rad/s); normal trials stay below ~20.
         blowup_cost: minimum sum of the immediate costs of a blown-up trial.
     """
 
@@ -141,6 +142,7 @@ class GraspConfig:
     contact_dist: float = 1e-3
     fallen_drop: float = 0.03
     blowup_dist: float = 1.0
+    max_speed: float = 100.0
     blowup_cost: float = 1.0
 
     def __post_init__(self):
@@ -321,8 +323,9 @@ class GraspTask:
         d = self.reset(context)
         start = self.bottle_pos(d)
 
-        def finite(dd):
-            return jnp.all(jnp.isfinite(dd.qpos)) & jnp.all(jnp.isfinite(dd.qvel))
+        def finite(dd):  # False once the physics blew up
+            return (jnp.all(jnp.isfinite(dd.qpos)) & jnp.all(jnp.abs(dd.qpos) < 1e3)
+                    & jnp.all(jnp.abs(dd.qvel) < cfg.max_speed))
 
         def dmp_step(carry, x):
             dd, ok = carry

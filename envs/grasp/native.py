@@ -92,7 +92,8 @@ class NativeGrasp:
             if d.qpos[b + 2] > rest_z - cfg.fallen_drop:
                 touch += self.finger_contacts()
         end = d.qpos[b:b + 3].copy()
-        ok &= bool(np.all(np.isfinite(d.qpos)) and np.linalg.norm(end - start) < cfg.blowup_dist)
+        ok &= bool(np.all(np.isfinite(d.qpos)) and np.linalg.norm(end - start) < cfg.blowup_dist
+                   and np.all(np.abs(d.qvel) < cfg.max_speed))
         per_finger = touch / cfg.n_lift
         return {"success": float(per_finger.mean()) if ok else 0.0, "per_finger": per_finger,
                 "bottle_end": end, "blowup": not ok}
