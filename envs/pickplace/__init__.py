@@ -1,0 +1,15 @@
+"""Pick-and-place between cupboard shelves with PI²SEQ (paper Sec. V), as an MJX task."""
+
+from envs.pickplace.env import PickPlaceConfig, PickPlaceTask, make
+
+__all__ = ["PickPlaceConfig", "PickPlaceTask", "make", "register"]
+
+
+def register() -> None:
+    """Register ``make`` under the name "pickplace" in the task registry of ``pi2jax.tasks``."""
+    from pi2jax.tasks import register as _register
+
+    _register(PickPlaceTask.name, make)
+
+
+register()

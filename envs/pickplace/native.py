@@ -1,0 +1,184 @@
+"""The pick-and-place trial in C MuJoCo (``mujoco.mj_step``): a fast twin for tuning and checks.
+
+Same scene, DMP closed loop, coupling term and costs as :meth:`PickPlaceTask.rollout`: the
+DMP step, coupling and reach envelope are the task's own jitted :meth:`PickPlaceTask.control`
+(called once per DMP step), only the physics and the contact test run in C MuJoCo / NumPy.
+About 30x faster than MJX on a CPU. C MuJoCo and MJX use different mesh colliders, so
+contacts (and borderline grasps) can differ slightly.
+
+Also a small native learning loop (:func:`learn`) with the project's PI² learner, for
+tuning the task before MJX training, and a CLI::
+
+    python -m envs.pickplace.native --direction up --strategy sequence --sessions 2
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import json
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+
+from pi2jax import dmp, exploration, learner
+from pi2jax.learner import Costs, Policy
+from envs.pickplace.env import HAND, HAND_QUAT, PickPlaceTask, make, tube_silhouette
+
+__all__ = ["NativePickPlace", "learn"]
+
+
+class NativePickPlace:
+    """C MuJoCo twin of a :class:`PickPlaceTask` (shares its config, model and control law)."""
+
+    def __init__(self, task: PickPlaceTask):
+        self.task = task
+        self.m = task.mj_model
+        self.d = mujoco.MjData(self.m)
+        self._control = jax.jit(task.control)
+        self._sil = jax.jit(tube_silhouette)
+
+    def _finger_contacts(self) -> np.ndarray:
+        out = np.zeros(3)
+        t, d = self.task, self.d
+        for k in range(d.ncon):
+            c = d.contact[k]
+            if c.dist >= t.config.contact_dist:
+                continue
+            g1, g2 = int(c.geom[0]), int(c.geom[1])
+            if t.tube_geom not in (g1, g2):
+                continue
+            f = t.finger_of_geom_np[g2 if g1 == t.tube_geom else g1]
+            if f >= 0:
+                out[f] = 1.0
+        return out
+
+    def reset(self):
+        t, m, d = self.task, self.m, self.d
+        mujoco.mj_resetData(m, d)
+        h, b = t.hand_qadr, t.tube_qadr
+        d.qpos[h:h + 3], d.qpos[h + 3:h + 7] = t.x_rest[:3], HAND_QUAT
+        d.qpos[t.finger_qadr] = t.x_rest[[3, 3, 4, 5, 6]]
+        d.qpos[b:b + 3], d.qpos[b + 3:b + 7] = t.tube_start, [1, 0, 0, 0]
+        d.mocap_pos[0], d.mocap_quat[0] = t.x_rest[:3], HAND_QUAT
+        d.ctrl[:] = t.x_rest[3:]
+        mujoco.mj_forward(m, d)
+
+    def simulate(self, policy: Policy) -> dict:
+        """One trial; per-step traces like :meth:`PickPlaceTask.simulate` (NumPy arrays)."""
+        t, m, d, c = self.task, self.m, self.d, self.task.config
+        n = t.dmp.n_steps
+        policy = Policy(*(jnp.asarray(a, jnp.float32) for a in policy))
+        self.reset()
+        b = t.tube_qadr
+        state = dmp.init_state(t.dmp, jnp.asarray(t.x_rest, jnp.float32), policy.goal[0])
+        q0 = d.qpos[b:b + 3].copy()
+        keys = ("cost", "G", "x", "mocap", "tube", "avoid", "dist", "acc", "held")
+        tr = {k: [] for k in keys}
+        ok, term = True, 0.0
+        for i in range(2 * n):
+            p, j = i // n, i % n
+            state, x, mocap, acc, avoid, dist = self._control(
+                p, j, policy, state, jnp.asarray(d.qpos[b:b + 7], jnp.float32))
+            x, mocap, avoid = np.asarray(x, float), np.asarray(mocap, float), np.asarray(avoid, float)
+            acc, dist = float(acc), float(dist)
+            d.mocap_pos[0] = mocap
+            d.ctrl[:] = x[HAND]
+            for _ in range(c.substeps):
+                mujoco.mj_step(m, d)
+            f = self._finger_contacts()
+            held = f[2] * max(f[0], f[1])
+            ok &= bool(np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel)))
+            if p == 1 and j == t.release_index:
+                term = abs(float(self._sil(jnp.asarray(d.qpos[b:b + 7]))[2]) - t.target_top)
+            cost, g = t.step_cost(p, j, held, acc, float(np.linalg.norm(avoid)))
+            for k, v in zip(keys, (cost, g, x, mocap, d.qpos[b:b + 7].copy(), avoid, dist, acc, held)):
+                tr[k].append(v)
+            if not ok:
+                break
+        tr = {k: np.asarray(v, float) for k, v in tr.items()}
+        if not ok:  # pad a blown-up trial to full length
+            tr = {k: np.concatenate([v, np.repeat(v[-1:] * np.nan, 2 * n - len(v), 0)]) for k, v in tr.items()}
+        moved = np.linalg.norm(np.nan_to_num(tr["tube"][-1, :3] - q0, nan=1e6))
+        tr["ok"] = np.bool_(ok and moved < c.blowup_dist)
+        tr["terminal"] = np.float64(term)
+        return tr
+
+    def rollout(self, policy: Policy):
+        """Rollout (immediate [2, T], terminal [2], metrics) of one trial, as NumPy."""
+        tr = self.simulate(policy)
+        r = self.task.costs_from_trace({k: jnp.asarray(v) for k, v in tr.items()}, policy)
+        return jax.tree.map(np.asarray, r), tr
+
+
+def learn(task: PickPlaceTask, strategy: str = "sequence", n_updates: int = 12, n_trials: int = 5,
+          shape_noise: float = 1.0, goal_noise: float = 0.02, seed: int = 0, decay: float = 0.9,
+          eliteness: float = 10.0, verbose: bool = True) -> dict:
+    """One PI² / PI²SEQ learning session with native rollouts (Sec. V-B settings).
+
+    Returns:
+        dict with per-update lists: ``cost`` (noise-free evaluation before each update and
+        after the last), ``F1``, ``F2``, ``min_y2``, and the final ``policy``.
+    """
+    sim = NativePickPlace(task)
+    cfg = learner.LearnerConfig(dmp=task.dmp, n_primitives=2, n_trials=n_trials, strategy=strategy,
+                                eliteness=eliteness, decay=decay)
+    sizes = task.noise_groups
+    noise = exploration.Noise(
+        shape=jnp.asarray(np.tile(exploration.group_noise([shape_noise, 0.0], sizes), (2, 1)), jnp.float32),
+        goal=jnp.asarray(np.tile(exploration.group_noise([goal_noise, 0.0], sizes), (2, 1)), jnp.float32))
+    pol0 = task.initial_policy()
+    state = learner.init(jax.random.PRNGKey(seed), pol0, noise, cfg)
+    ask = jax.jit(functools.partial(learner.ask, cfg=cfg))
+    tell = jax.jit(functools.partial(learner.tell, cfg=cfg))
+    hist = {k: [] for k in ("cost", "F1", "F2", "min_y2", "terminal", "cost_avoid", "cost_G")}
+
+    def evaluate(pol):
+        r, _ = sim.rollout(pol)
+        hist["cost"].append(float(r.metrics["cost_total"]))
+        for k in ("F1", "F2", "min_y2", "terminal", "cost_avoid", "cost_G"):
+            hist[k].append(float(r.metrics[k]))
+
+    for u in range(n_updates):
+        evaluate(state.policy)
+        if verbose:
+            print(f"[{strategy} s{seed}] update {u:2d} cost {hist['cost'][-1]:.4f} "
+                  f"avoid {hist['cost_avoid'][-1]:.4f} G {hist['cost_G'][-1]:.3f} term {hist['terminal'][-1]:.4f} "
+                  f"F1 {hist['F1'][-1]:+.4f} F2 {hist['F2'][-1]:+.4f} miny {hist['min_y2'][-1]:+.4f}", flush=True)
+        samples, state = ask(state)
+        imm, term = [], []
+        for k in range(n_trials):
+            r, _ = sim.rollout(jax.tree.map(lambda a: a[k], samples.policy))
+            imm.append(r.immediate)
+            term.append(r.terminal)
+        state = tell(state, samples, Costs(immediate=jnp.asarray(np.stack(imm)), terminal=jnp.asarray(np.stack(term))))
+    evaluate(state.policy)
+    if verbose:
+        print(f"[{strategy} s{seed}] final     cost {hist['cost'][-1]:.4f} F1 {hist['F1'][-1]:+.4f} "
+              f"F2 {hist['F2'][-1]:+.4f} miny {hist['min_y2'][-1]:+.4f}", flush=True)
+    hist["policy"] = jax.tree.map(np.asarray, state.policy)
+    return hist
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--direction", default="up", choices=("up", "down"))
+    ap.add_argument("--strategy", default="sequence")
+    ap.add_argument("--sessions", type=int, default=1)
+    ap.add_argument("--updates", type=int, default=12)
+    ap.add_argument("--shape-noise", type=float, default=1.0)
+    ap.add_argument("--goal-noise", type=float, default=0.02)
+    ap.add_argument("--out", default=None, help="write the histories as JSON here")
+    a = ap.parse_args(argv)
+    task = make({"direction": a.direction})
+    runs = [learn(task, a.strategy, a.updates, shape_noise=a.shape_noise, goal_noise=a.goal_noise, seed=s)
+            for s in range(a.sessions)]
+    if a.out:
+        with open(a.out, "w") as f:
+            json.dump([{k: v for k, v in r.items() if k != "policy"} for r in runs], f)
+
+
+if __name__ == "__main__":
+    main()
