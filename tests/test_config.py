@@ -1,0 +1,139 @@
+"""Strict experiment configs: every bad key or value is a ConfigError naming the field,
+raised before anything is run or written."""
+
+import dataclasses
+import os
+
+import jax.numpy as jnp
+import pytest
+import yaml
+
+from pi2jax import config as C
+from pi2jax import learner, tasks, trainer
+from pi2jax.strict import ConfigError
+from pi2jax.tasks import toy
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+TEST_CONFIG = os.path.join(REPO, "configs", "test_viapoint.yaml")
+
+
+def base():
+    with open(TEST_CONFIG) as f:
+        return yaml.safe_load(f)
+
+
+class _BadShapeTask(toy.PointTask):
+    def initial_policy(self):
+        p = super().initial_policy()
+        return p._replace(theta=jnp.zeros(p.theta.shape[:-1] + (p.theta.shape[-1] + 1,)))
+
+
+tasks.register("test_bad_shape", lambda o: _BadShapeTask(toy.PointConfig(**o), "test_bad_shape"))
+
+
+def test_all_configs_in_repo_build():
+    for name in sorted(os.listdir(os.path.join(REPO, "configs"))):
+        if not name.endswith(".yaml"):
+            continue
+        cfg = C.load(os.path.join(REPO, "configs", name))
+        try:
+            C.build(cfg)
+        except ConfigError as e:
+            if "unknown task" in str(e):
+                continue  # an env package that is not installed here
+            raise
+
+
+def test_learner_section_mirrors_learner_config():
+    lc = {f.name: f.default for f in dataclasses.fields(learner.LearnerConfig) if f.name not in ("dmp", "n_primitives")}
+    ls = {f.name: f.default for f in dataclasses.fields(C.LearnerSection)}
+    assert ls == lc
+
+
+def test_round_trip_and_overrides():
+    cfg = C.load(TEST_CONFIG, ["learner.n_trials=7", "run.n_sessions=3", "exploration.shape_noise=[1.5]", "learner.temperature=null"])
+    assert cfg.learner.n_trials == 7 and cfg.run.n_sessions == 3
+    assert cfg.exploration.shape_noise == (1.5,) and cfg.learner.temperature is None
+    again = C.from_mapping(yaml.safe_load(C.dump(cfg)))
+    assert again == cfg
+    exp = C.build(cfg)
+    assert exp.noise.shape.shape == (1, 2) and float(exp.noise.shape[0, 0]) == 1.5
+    assert exp.config.env["n_basis"] == 5  # env completed with the task's resolved fields
+
+
+def test_nested_noise_per_primitive():
+    d = base()
+    d["env"] = {"name": "two_primitives", "n_basis": 5, "dt": 0.02}
+    d["exploration"] = {"shape_noise": [[1.0], [2.0]], "goal_noise": [0.1]}
+    exp = C.build(C.from_mapping(d))
+    assert exp.noise.shape.tolist() == [[1.0, 1.0], [2.0, 2.0]]
+    assert exp.noise.goal.tolist() == [[0.1, 0.1], [0.1, 0.1]]
+
+
+BAD = [
+    # (overrides, text the message must contain)
+    (["lerner.n_trials=5"], "'lerner'"),
+    (["learner.n_trails=5"], "learner.n_trials"),
+    (["run.n_update=5"], "run.n_updates"),
+    (["env.n_basiss=5"], "env.n_basis"),
+    (["learner.n_trials=ten"], "learner.n_trials"),
+    (["learner.n_trials=1"], "n_trials"),
+    (["learner.strategy=shap"], "strategy"),
+    (["learner.reuse=all"], "reuse"),
+    (["learner.decay=0"], "decay"),
+    (["learner.decay=1.5"], "decay"),
+    (["learner.eliteness=0"], "eliteness"),
+    (["learner.temperature=-1"], "temperature"),
+    (["learner.control_cost=-1"], "control_cost"),
+    (["exploration.shape_noise=[-1.0]"], "shape_noise"),
+    (["exploration.goal_noise=[.nan]"], "goal_noise"),
+    (["exploration.shape_noise=3"], "shape_noise"),
+    (["run.n_updates=0"], "run.n_updates"),
+    (["run.n_sessions=0"], "run.n_sessions"),
+    (["run.checkpoint_every=0"], "run.checkpoint_every"),
+    (["run.seed=1.5"], "run.seed"),
+    (["env.dt=-0.1"], "env"),
+    (["env.name=viapont"], "'viapoint'"),
+]
+
+
+@pytest.mark.parametrize("overrides,needle", BAD)
+def test_bad_values_name_the_field(tmp_path, overrides, needle):
+    out = tmp_path / "run"
+    with pytest.raises(ConfigError, match=None) as e:
+        trainer.train(base(), out_dir=out, overrides=overrides)
+    assert needle in str(e.value), str(e.value)
+    assert not out.exists()
+
+
+@pytest.mark.parametrize(
+    "section,value,needle",
+    [
+        ("exploration", {"shape_noise": [1.0, 2.0]}, "noise groups"),  # 2 values, 1 group
+        ("exploration", {"shape_noise": [[1.0], [2.0]]}, "P = 1"),  # 2 rows, P = 1
+        ("exploration", {"goal_noise": [0.0]}, "exploration.shape_noise"),  # missing
+        ("env", {"name": "test_bad_shape"}, "initial policy theta"),  # policy B != DMP B
+        ("env", [1, 2], "env"),
+        ("learner", {"dmp": 3}, "learner.dmp"),
+    ],
+)
+def test_bad_structure_names_the_field(tmp_path, section, value, needle):
+    d = base()
+    d[section] = value
+    out = tmp_path / "run"
+    with pytest.raises(ConfigError) as e:
+        trainer.train(d, out_dir=out)
+    assert needle in str(e.value), str(e.value)
+    assert not out.exists()
+
+
+def test_bad_override_syntax():
+    with pytest.raises(ConfigError, match="dotted.key=value"):
+        C.load(TEST_CONFIG, ["learner.n_trials"])
+    with pytest.raises(ConfigError, match="not a section"):
+        C.load(TEST_CONFIG, ["name.sub=1"])
+
+
+def test_missing_config_file():
+    with pytest.raises(ConfigError, match="does not exist"):
+        C.load("no/such/config.yaml")
