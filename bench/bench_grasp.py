@@ -1,0 +1,88 @@
+"""Throughput of the batched grasp rollout next to a bare ``mjx.step`` scan.
+
+For each batch size N (trials x contexts, one grasp trial per row), times
+
+* rollout: ``jit(vmap(GraspTask.rollout))`` over N (policy, context) pairs, i.e. DMP
+  integration, mocap/actuator commands, contacts, lift and costs;
+* bare:    ``jit`` of a ``lax.scan`` of ``vmap(mjx.step)`` on the same model, batch and
+  number of physics steps ((T + lift steps) x substeps), with constant controls;
+
+and prints physics steps/s, trials/s and the ratio rollout / bare (1.0 = no overhead over
+the physics). ``--native`` adds single-threaded C MuJoCo (``mj_step``) steps/s of one trial.
+
+Usage: python bench/bench_grasp.py [--batch 5 10 20] [--dmp-dt 0.01] [--repeats 2] [--native]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from mujoco import mjx
+
+from envs.grasp import GraspConfig, GraspTask
+
+
+def _time(fn, *args, repeats):
+    jax.block_until_ready(fn(*args))  # compile
+    best = np.inf
+    for _ in range(repeats):
+        t = time.perf_counter()
+        jax.block_until_ready(fn(*args))
+        best = min(best, time.perf_counter() - t)
+    return best
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--batch", type=int, nargs="+", default=[5, 10])
+    p.add_argument("--dmp-dt", type=float, default=0.01)
+    p.add_argument("--substeps", type=int, default=2)
+    p.add_argument("--repeats", type=int, default=2)
+    p.add_argument("--native", action="store_true")
+    a = p.parse_args(argv)
+
+    task = GraspTask(GraspConfig(dmp_dt=a.dmp_dt, substeps=a.substeps))
+    cfg = task.config
+    n_phys = (task.dmp.n_steps + cfg.n_lift) * cfg.substeps
+    pol = task.initial_policy()
+    rollout = jax.jit(jax.vmap(task.rollout))
+
+    @jax.jit
+    def bare(d):
+        step = jax.vmap(lambda dd: mjx.step(task.mjx_model, dd))
+        d, _ = jax.lax.scan(lambda dd, _: (step(dd), None), d, None, length=n_phys)
+        return d.qpos
+
+    print(f"device {jax.devices()[0].platform}; T = {task.dmp.n_steps} DMP steps + {cfg.n_lift} lift "
+          f"steps, {cfg.substeps} substeps of {cfg.timestep * 1e3:.1f} ms = {n_phys} physics steps/trial")
+    print(f"{'batch':>6} {'rollout s':>10} {'steps/s':>10} {'trials/s':>9} "
+          f"{'bare s':>8} {'steps/s':>10} {'ratio':>6}")
+    for n in a.batch:
+        ctx = jnp.resize(task.contexts, (n, 3))
+        pols = jax.tree.map(lambda x: jnp.broadcast_to(x, (n,) + x.shape), pol)
+        t_roll = _time(rollout, pols, ctx, repeats=a.repeats)
+        d0 = jax.jit(jax.vmap(task.reset))(ctx)
+        t_bare = _time(bare, d0, repeats=a.repeats)
+        print(f"{n:>6} {t_roll:>10.3f} {n * n_phys / t_roll:>10.0f} {n / t_roll:>9.2f} "
+              f"{t_bare:>8.3f} {n * n_phys / t_bare:>10.0f} {t_bare / t_roll:>6.2f}", flush=True)
+
+    if a.native:
+        from envs.grasp.native import NativeGrasp
+
+        nat = NativeGrasp(task)
+        x = np.asarray(task.trajectory(pol).x)
+        t = time.perf_counter()
+        for c in np.asarray(task.contexts):
+            nat.rollout(x, c)
+        dt = time.perf_counter() - t
+        k = len(task.contexts)
+        print(f"native C MuJoCo, 1 thread: {k * n_phys / dt:.0f} physics steps/s, "
+              f"{k / dt:.1f} trials/s (incl. Python loop and contact checks)")
+
+
+if __name__ == "__main__":
+    main()
