@@ -32,3 +32,29 @@ __all__ = [
 ]
 
 __version__ = "0.1.0"
+
+# Training entry points (config, trainer, checkpoint, plots) load lazily: they pull in
+# orbax-checkpoint and matplotlib, which plain ``import pi2jax`` should not pay for.
+_LAZY = {
+    "config": ("pi2jax.config", None),
+    "trainer": ("pi2jax.trainer", None),
+    "checkpoint": ("pi2jax.checkpoint", None),
+    "plots": ("pi2jax.plots", None),
+    "ExperimentConfig": ("pi2jax.config", "ExperimentConfig"),
+    "load_config": ("pi2jax.config", "load"),
+    "ConfigError": ("pi2jax.strict", "ConfigError"),
+    "train": ("pi2jax.trainer", "train"),
+    "load_history": ("pi2jax.trainer", "load_history"),
+    "Checkpoints": ("pi2jax.checkpoint", "Checkpoints"),
+}
+__all__ += list(_LAZY)
+
+
+def __getattr__(name):
+    if name not in _LAZY:
+        raise AttributeError(f"module 'pi2jax' has no attribute {name!r}")
+    import importlib
+
+    module, attr = _LAZY[name]
+    mod = importlib.import_module(module)
+    return mod if attr is None else getattr(mod, attr)
