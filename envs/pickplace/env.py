@@ -550,6 +550,13 @@ class PickPlaceTask:
         return self.costs_from_trace(self.simulate(policy, context), policy)
 
 
+    def plot(self, run_dir: str, history: dict) -> list[str]:
+        """Task plot hook: features F1-F3 over updates and paths before / after (Fig. 13-14)."""
+        from envs.pickplace.plot import plot_run
+
+        return plot_run(self, run_dir, history)
+
+
 def make(overrides: Mapping[str, Any] | None = None) -> PickPlaceTask:
     """Build the task from config overrides (strict: an unknown key is an error)."""
     return PickPlaceTask(strict.from_dict(PickPlaceConfig, dict(overrides or {}), "env"))

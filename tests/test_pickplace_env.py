@@ -1,0 +1,131 @@
+"""Tests of the pick-and-place task (envs/pickplace) in its CPU test mode (T = 50 per primitive).
+
+One jitted, vmapped MJX rollout of K = 5 trials is compiled once (module fixture) and shared
+by the scripted-transport, missed-grasp, native-agreement and per-strategy tests.
+"""
+
+from __future__ import annotations
+
+import os
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from envs.pickplace.env import PickPlaceConfig, avoidance, make, tube_silhouette
+from pi2jax import config as config_lib
+from pi2jax import learner, pi2
+from pi2jax.learner import Costs, Policy
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+TEST_CONFIG = os.path.join(ROOT, "configs", "test_pickplace.yaml")
+K = 5
+
+
+@pytest.fixture(scope="module")
+def experiment():
+    return config_lib.build(config_lib.load(TEST_CONFIG))
+
+
+@pytest.fixture(scope="module")
+def task(experiment):
+    return experiment.task
+
+
+@pytest.fixture(scope="module")
+def rollout_k(task):
+    """jit(vmap over K trials) of the MJX rollout, shared by every test below."""
+    return jax.jit(jax.vmap(task.rollout, in_axes=(0, None)))
+
+
+@pytest.fixture(scope="module")
+def scripted(task, rollout_k):
+    """Trial 0: the demonstrated (initial) policy; trial 1: g1 12 cm short of the tube (the
+    grasp misses); trials 2-4: copies of trial 0."""
+    pol = task.initial_policy()
+    miss = pol._replace(goal=pol.goal.at[0, 1].add(-0.12))
+    batch = jax.tree.map(lambda a, b: jnp.stack([a, b, a, a, a]), pol, miss)
+    return jax.tree.map(np.asarray, rollout_k(batch, task.contexts[0]))
+
+
+def test_reset_and_step_are_finite(task):
+    d = jax.jit(task.reset)()
+    x = jnp.asarray(task.x_rest)
+    d = jax.jit(task.physics_step)(d, x[:3] + jnp.array([0.0, 0.01, 0.0]), x[3:])
+    assert np.all(np.isfinite(np.asarray(d.qpos))) and np.all(np.isfinite(np.asarray(d.qvel)))
+    assert np.allclose(np.asarray(d.qpos[task.tube_qadr:task.tube_qadr + 3]), task.tube_start, atol=2e-3)
+
+
+def test_scripted_transport_keeps_tube_in_hand(task, scripted):
+    m = {k: v[0] for k, v in scripted.metrics.items()}
+    assert m["blowup"] == 0
+    assert m["cost_G"] == 0 and m["dropped_frac"] == 0  # G(t) = 0 throughout the transport
+    assert m["terminal"] < 0.02  # placed on shelf4 (up), bottom within 2 cm of its top
+    assert np.all(np.isfinite(scripted.immediate)) and scripted.immediate.shape == (K, 2, task.dmp.n_steps)
+    assert np.all(scripted.terminal[:, 0] == 0)  # no terminal cost for DMP 1
+
+
+def test_missed_grasp_gives_g_one(task, scripted):
+    m = {k: v[1] for k, v in scripted.metrics.items()}
+    assert m["dropped_frac"] == 1.0
+    n_transport = task.release_index
+    assert m["cost_G"] == pytest.approx(4.0 * n_transport / task.dmp.n_steps, rel=1e-5)
+    assert scripted.metrics["cost_total"][1] > 5 * scripted.metrics["cost_total"][0]
+
+
+def test_mjx_matches_native_on_one_trial(task, scripted):
+    from envs.pickplace.native import NativePickPlace
+
+    r, _ = NativePickPlace(task).rollout(task.initial_policy())
+    for k in ("cost_G", "dropped_frac"):
+        assert float(r.metrics[k]) == float(scripted.metrics[k][0])
+    # different mesh colliders (C MuJoCo vs MJX): the avoidance path differs a little
+    assert float(r.metrics["cost_total"]) == pytest.approx(float(scripted.metrics["cost_total"][0]), rel=0.15)
+
+
+def _sil_at(y, z_bottom):
+    """Silhouette of an upright tube with axis at depth y and bottom at z_bottom."""
+    return tube_silhouette(jnp.array([0.0, y, z_bottom + 0.15, 1.0, 0.0, 0.0, 0.0]))
+
+
+def test_coupling_zero_far_from_shelves(task):
+    cfg = task.config
+    acc, dist = avoidance(_sil_at(-0.40, 1.40), task.shelves, cfg)  # 36 cm in front of the boards
+    assert np.all(np.asarray(acc) == 0) and float(dist) > cfg.avoid_range
+    # standing on a shelf (its top face is not avoided) and far from the others
+    acc, _ = avoidance(_sil_at(0.2, 0.80), task.shelves, PickPlaceConfig())
+    assert np.all(np.asarray(acc) == 0)
+
+
+def test_coupling_points_away_from_a_near_shelf(task):
+    cfg = task.config
+    top4 = task.shelves_np[3, 3]
+    # in front of shelf4's front face (tube back 5 cm before it), level with the board
+    acc, dist = avoidance(_sil_at(-0.09, top4 - 0.10), task.shelves, cfg)
+    acc = np.asarray(acc)
+    assert float(dist) == pytest.approx(0.05, abs=1e-5)
+    assert acc[1] == pytest.approx(-cfg.avoid_gain * (cfg.avoid_range - 0.05), rel=1e-5) and acc[2] == 0
+    # under shelf4 (tube top 6 cm below its underside): pushed down, field divided by 3 in z
+    bot4 = task.shelves_np[3, 2]
+    acc, dist = avoidance(_sil_at(0.2, bot4 - 0.06 - 0.30), task.shelves, cfg)
+    acc = np.asarray(acc)
+    assert acc[1] == 0 and acc[2] == pytest.approx(-cfg.avoid_gain * (cfg.avoid_range - 0.06) / 3, rel=1e-4)
+    # just above shelf4's front-top edge but still in front of it: pushed up and back
+    acc, _ = avoidance(_sil_at(-0.05, top4 + 0.03), task.shelves, cfg)
+    acc = np.asarray(acc)
+    assert acc[1] < 0 and acc[2] > 0
+
+
+@pytest.mark.parametrize("strategy", pi2.STRATEGIES)
+def test_test_config_rolls_out_and_updates_for_each_strategy(experiment, task, rollout_k, strategy):
+    exp = config_lib.build(config_lib.load(TEST_CONFIG, [f"learner.strategy={strategy}"]))
+    cfg = exp.learner
+    state = learner.init(jax.random.PRNGKey(0), exp.policy, exp.noise, cfg)
+    samples, state = learner.ask(state, cfg)
+    r = rollout_k(samples.policy, task.contexts[0])
+    assert np.all(np.isfinite(np.asarray(r.immediate))) and np.all(np.isfinite(np.asarray(r.terminal)))
+    new = learner.tell(state, samples, Costs(immediate=r.immediate, terminal=r.terminal), cfg)
+    assert np.all(np.isfinite(np.asarray(new.policy.goal)))
+    hand_moved = np.asarray(new.policy.goal[:, 3:] - exp.policy.goal[:, 3:])
+    assert np.all(hand_moved == 0)  # the hand posture is not learned (noise group 2 is 0)
