@@ -47,7 +47,8 @@ def learning_curve(history: dict[str, Any], path: str, title: str = "") -> str:
     if np.all(cost > 0) and np.nanmax(cost) / max(np.nanmin(cost), 1e-300) > 100:
         ax.set_yscale("log")
     if len(history["trials"]) > 1 and history["trials"][1] > 0:
-        top = ax.secondary_xaxis("top", functions=(lambda u, k=history["trials"][1]: u * k, lambda t, k=history["trials"][1]: t / k))
+        k = history["trials"][1]  # new trials per update
+        top = ax.secondary_xaxis("top", functions=(lambda u: u * k, lambda t: t / k))
         top.set_xlabel("trials")
     ax.set_title(title)
     ax.legend()

@@ -21,7 +21,6 @@ import json
 import os
 import shutil
 import signal
-import sys
 import threading
 import time
 from typing import Any, Callable, Mapping, NamedTuple, Sequence
@@ -32,7 +31,7 @@ import numpy as np
 
 from pi2jax import config as config_lib
 from pi2jax import learner, plots
-from pi2jax.checkpoint import CheckpointError, Checkpoints
+from pi2jax.checkpoint import CheckpointError, Checkpoints  # noqa: F401  (CheckpointError: raised through)
 from pi2jax.config import ConfigError, Experiment, ExperimentConfig
 from pi2jax.learner import Costs, LearnerConfig, LearnerState, Policy
 
@@ -432,7 +431,11 @@ def train(
         ckpts = Checkpoints(os.path.join(run_dir, CHECKPOINT_DIR), keep=rc.keep_checkpoints, create=False)
         step = ckpts.latest()
         if step is None:
-            raise RunDirError(f"cannot resume {run_dir}: it has no complete checkpoint")
+            ckpts.close()
+            raise RunDirError(f"cannot resume {run_dir}: it has no complete checkpoint (start it afresh with --overwrite)")
+        if step > rc.n_updates:
+            ckpts.close()
+            raise ConfigError(f"run.n_updates={rc.n_updates} is below the update of the latest checkpoint ({step})")
         states, _ = ckpts.restore(step, template)
         rows = [r for r in _read_metrics(metrics_path) if r["update"] <= step]
         if [r["update"] for r in rows] != list(range(step + 1)):
@@ -475,7 +478,8 @@ def train(
                 info = jax.device_get(info)
                 dt = time.perf_counter() - t0
                 u += 1
-                row = _record(u, k, info.evaluation, info.explore_cost, states, dt, elapsed0 + time.perf_counter() - t_start)
+                elapsed = elapsed0 + time.perf_counter() - t_start
+                row = _record(u, k, info.evaluation, info.explore_cost, states, dt, elapsed)
                 mfile.write(json.dumps(row) + "\n")
                 mfile.flush()
                 bar.update(1)
@@ -484,7 +488,8 @@ def train(
                     ckpts.save(u, states, cfg_dict)
                     saved_at = u
                     if not progress:
-                        say(f"update {u}/{rc.n_updates}  cost {row['cost_mean']:.5g} ± {row['cost_std']:.3g}  ({dt:.3g} s/update)")
+                        cost = f"{row['cost_mean']:.5g} ± {row['cost_std']:.3g}"
+                        say(f"update {u}/{rc.n_updates}  cost {cost}  ({dt:.3g} s/update)")
             if sig.signum is not None:
                 if saved_at != u:
                     ckpts.save(u, states, cfg_dict)

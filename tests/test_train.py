@@ -135,6 +135,7 @@ def test_determinism(reference, tmp_path):
         ("env.name=goal_target", "env.name"),
         ("learner.reuse=none", "learner.reuse"),
         ("learner.n_reuse=3", "learner.n_reuse"),
+        ("run.n_updates=3", "run.n_updates"),  # below the latest checkpoint
     ],
 )
 def test_refuse_incompatible_resume(reference, override, field):
