@@ -57,6 +57,10 @@ def to_arrays(tree: Any) -> dict[str, np.ndarray]:
     for path, x in leaves:
         if _is_key(x):
             x = jax.random.key_data(x)
+        if isinstance(x, jax.Array) and not x.is_fully_addressable:  # sharded across hosts
+            from jax.experimental import multihost_utils
+
+            x = multihost_utils.process_allgather(x, tiled=True)
         a = np.asarray(jax.device_get(x))
         if a.size:
             out[_name(path)] = a

@@ -123,6 +123,12 @@ class RunConfig:
         keep_checkpoints: how many of the latest checkpoints to keep (>= 1).
         out_dir: run directory (``--out-dir`` on the command line overrides it), or null.
         plots: write PNG plots at the end of the run.
+        devices: number of devices the session axis S is sharded over (a 1-D
+            ``jax.sharding.Mesh``); 1 = a single device (the default), 0 = every device
+            (all local devices, or all devices of all hosts with ``distributed``).
+            ``n_sessions`` must be a multiple of it.
+        distributed: call ``jax.distributed.initialize()`` first (multi-host runs; the
+            coordinator is taken from the environment, e.g. SLURM or JAX_COORDINATOR_ADDRESS).
     """
 
     n_updates: int = 50
@@ -132,11 +138,19 @@ class RunConfig:
     keep_checkpoints: int = 2
     out_dir: str | None = None
     plots: bool = True
+    devices: int = 1
+    distributed: bool = False
 
     def __post_init__(self):
         for name in ("n_updates", "n_sessions", "checkpoint_every", "keep_checkpoints"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"run.{name} must be >= 1, got {getattr(self, name)!r}")
+        if self.devices < 0:
+            raise ConfigError(f"run.devices must be >= 0 (0 = all devices), got {self.devices!r}")
+        if self.devices > 1 and self.n_sessions % self.devices:
+            raise ConfigError(
+                f"run.n_sessions={self.n_sessions} must be a multiple of run.devices={self.devices}"
+            )
 
 
 @dataclasses.dataclass(frozen=True)

@@ -173,13 +173,44 @@ class Functions(NamedTuple):
     step: Callable[[LearnerState], tuple[LearnerState, StepInfo]]
 
 
-def batched(task, cfg: LearnerConfig, policy: Policy, noise, n_sessions: int) -> Functions:
-    """vmap over the session axis S and jit :func:`init_sessions`, evaluation and step."""
-    init = jax.jit(
-        lambda seed: init_sessions(jax.random.key(seed), policy, noise, cfg, n_sessions)
-    )
-    evaluate = jax.jit(jax.vmap(lambda s: evaluate_policy(task, cfg, s.policy)))
-    step = jax.jit(jax.vmap(lambda s: session_step(task, cfg, s)))
+def session_sharding(n_devices: int = 1, n_sessions: int | None = None):
+    """Sharding of the leading session axis S over devices, or None for one device.
+
+    Sessions are independent, so sharding S needs no communication between devices: each
+    device simulates and updates its own block of sessions.
+
+    Args:
+        n_devices: how many devices (``jax.devices()``, all hosts) to use; 0 = all, 1 = none.
+        n_sessions: S, checked to be a multiple of the device count.
+
+    Returns:
+        A ``NamedSharding`` over a 1-D mesh with axis ``"sessions"`` (partition spec
+        ``P("sessions")``, which every leaf with a leading S axis accepts), or None.
+    """
+    devices = jax.devices()
+    n = len(devices) if n_devices == 0 else n_devices
+    if n > len(devices):
+        raise ConfigError(f"run.devices={n_devices} but only {len(devices)} devices are visible: {devices}")
+    if n <= 1:
+        return None
+    if n_sessions is not None and n_sessions % n:
+        raise ConfigError(f"run.n_sessions={n_sessions} must be a multiple of the {n} devices used (run.devices)")
+    mesh = jax.sharding.Mesh(np.asarray(devices[:n]), ("sessions",))
+    return jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("sessions"))
+
+
+def batched(task, cfg: LearnerConfig, policy: Policy, noise, n_sessions: int, sharding=None) -> Functions:
+    """vmap over the session axis S and jit :func:`init_sessions`, evaluation and step.
+
+    Args:
+        task, cfg, policy, noise, n_sessions: the experiment.
+        sharding: from :func:`session_sharding`; None keeps everything on one device.
+    """
+    shard = {} if sharding is None else dict(out_shardings=sharding)
+    shard_io = {} if sharding is None else dict(in_shardings=sharding, out_shardings=sharding)
+    init = jax.jit(lambda seed: init_sessions(jax.random.key(seed), policy, noise, cfg, n_sessions), **shard)
+    evaluate = jax.jit(jax.vmap(lambda s: evaluate_policy(task, cfg, s.policy)), **shard_io)
+    step = jax.jit(jax.vmap(lambda s: session_step(task, cfg, s)), **shard_io)
     return Functions(init=init, evaluate=evaluate, step=step)
 
 
@@ -194,9 +225,12 @@ def _functions(exp: Experiment) -> Functions:
         exp.config.run.n_sessions,
         tuple(np.asarray(exp.noise.shape).ravel()),
         tuple(np.asarray(exp.noise.goal).ravel()),
+        exp.config.run.devices,
     )
     if key not in _FUNCTIONS:
-        _FUNCTIONS[key] = (exp.task, batched(exp.task, exp.learner, exp.policy, exp.noise, exp.config.run.n_sessions))
+        rc = exp.config.run
+        sharding = session_sharding(rc.devices, rc.n_sessions)
+        _FUNCTIONS[key] = (exp.task, batched(exp.task, exp.learner, exp.policy, exp.noise, rc.n_sessions, sharding))
     return _FUNCTIONS[key][1]
 
 
@@ -347,6 +381,17 @@ def _progress_bar(enabled: bool, total: int, initial: int):
     return tqdm(total=total, initial=initial, disable=not enabled, unit="update", dynamic_ncols=True, leave=True)
 
 
+def _maybe_distributed(cfg: ExperimentConfig) -> None:
+    """``jax.distributed.initialize()`` once, before any computation, for multi-host runs."""
+    global _DISTRIBUTED
+    if cfg.run.distributed and not _DISTRIBUTED:
+        jax.distributed.initialize()
+        _DISTRIBUTED = True
+
+
+_DISTRIBUTED = False
+
+
 def train(
     config: ExperimentConfig | Mapping | str | os.PathLike | None,
     out_dir: str | os.PathLike | None = None,
@@ -398,6 +443,7 @@ def train(
             raise RunDirError(f"cannot resume {run_dir}: not a run directory (no {CONFIG_FILE} and {CHECKPOINT_DIR}/)")
         saved = config_lib.load(os.path.join(run_dir, CONFIG_FILE))
         cfg = _as_config(saved if config is None else config, overrides)
+        _maybe_distributed(cfg)
         old = config_lib.build(saved)
         exp = config_lib.build(cfg)
         changes = config_lib.state_shaping_changes(old, exp)
@@ -407,6 +453,7 @@ def train(
             )
     else:
         cfg = _as_config(config, overrides)
+        _maybe_distributed(cfg)
         exp = config_lib.build(cfg)
         if out_dir is None and cfg.run.out_dir is None:
             raise ConfigError("run.out_dir is not set and no out_dir was given")
@@ -437,6 +484,7 @@ def train(
             ckpts.close()
             raise ConfigError(f"run.n_updates={rc.n_updates} is below the update of the latest checkpoint ({step})")
         states, _ = ckpts.restore(step, template)
+        states = jax.device_put(states, jax.tree.map(lambda x: x.sharding, template))  # same layout as a fresh run
         rows = [r for r in _read_metrics(metrics_path) if r["update"] <= step]
         if [r["update"] for r in rows] != list(range(step + 1)):
             say(f"warning: {METRICS_FILE} lacks some updates <= {step}; the history will have gaps")
