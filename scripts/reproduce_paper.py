@@ -165,6 +165,12 @@ def main(argv=None) -> int:
         res[name] = grasp_analysis(run_dir, states) if name.startswith("grasp") else pickplace_analysis(run_dir)
         timing[name] = time.perf_counter() - t
         print(f"   {name}: {timing[name]:.1f} s", flush=True)
+    if "grasp_x" in res and "grasp_y" in res:
+        from envs.grasp.plot import plot_goals_xy
+
+        plot_goals_xy({"along x": trainer.load_history(os.path.join(args.out, "grasp_x")),
+                       "along y": trainer.load_history(os.path.join(args.out, "grasp_y"))},
+                      os.path.join(args.out, "grasp_goals_xy.png"))
     total = time.perf_counter() - t0
     md = tables(res)
     device = f"{jax.devices()[0].device_kind} x{len(jax.devices())}"

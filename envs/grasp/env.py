@@ -371,6 +371,12 @@ class GraspTask:
         }
         return Rollout(immediate=immediate[None], terminal=terminal[None], metrics=metrics)
 
+    def plot(self, run_dir: str, history: dict) -> list[str]:
+        """Task plot hook of the trainer: goal positions over updates (Fig. 10)."""
+        from envs.grasp.plot import plot_run
+
+        return plot_run(self, run_dir, history)
+
 
 def _normalize_quat(q: jax.Array) -> jax.Array:
     """Unit quaternion from a DMP's 4 quaternion dims (identity if degenerate)."""
@@ -382,3 +388,4 @@ def _normalize_quat(q: jax.Array) -> jax.Array:
 def make(overrides: Mapping[str, Any] | None = None) -> GraspTask:
     """Build the task from config overrides (strict: an unknown key is an error)."""
     return GraspTask(strict.from_dict(GraspConfig, dict(overrides or {}), "env"))
+
