@@ -42,7 +42,7 @@ def parse_args(argv):
     p.add_argument("--out-dir", metavar="DIR", help="run directory (default: run.out_dir of the config)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing run directory")
     p.add_argument("--quiet", action="store_true", help="no progress bar or log lines")
-    a = p.parse_args(argv)
+    a = p.parse_intermixed_args(argv)  # options and key=value overrides in any order
     config, overrides = None, list(a.args)
     if overrides and "=" not in overrides[0]:
         config = overrides.pop(0)

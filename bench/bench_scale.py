@@ -99,6 +99,8 @@ def main(argv=None) -> int:
     ap.add_argument("--repeats", type=int, default=2)
     ap.add_argument("--max-seconds", type=float, default=120.0, help="stop the sweep past this step time")
     ap.add_argument("--no-native", action="store_true")
+    ap.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE",
+                    help="config overrides for every task, e.g. env.dmp_dt=0.02 for a quick CPU check")
     a = ap.parse_args(argv)
     dev = jax.devices()[0]
     print(f"device: {dev.device_kind} ({dev.platform}) x{len(jax.devices())}; host cores: {os.cpu_count()}")
@@ -106,7 +108,7 @@ def main(argv=None) -> int:
     for name in a.tasks:
         last = 0.0
         for s in a.sessions:
-            exp = config_lib.build(config_lib.load(CONFIGS[name], [f"run.n_sessions={s}"]))
+            exp = config_lib.build(config_lib.load(CONFIGS[name], [f"run.n_sessions={s}", *a.set]))
             task, cfg = exp.task, exp.learner
             k_all = cfg.n_trials + 1  # exploration + evaluation
             n = s * k_all * task.contexts.shape[0]

@@ -165,12 +165,22 @@ class Functions(NamedTuple):
     Attributes:
         init: ``seed -> states`` [S, ...] (S from the config).
         evaluate: ``states -> Evaluation`` [S].
-        step: ``states -> (states, StepInfo)``, every leaf [S, ...].
+        update: ``states -> (states, explore_cost [S])``, every leaf [S, ...].
     """
 
     init: Callable[[int], LearnerState]
     evaluate: Callable[[LearnerState], Evaluation]
-    step: Callable[[LearnerState], tuple[LearnerState, StepInfo]]
+    update: Callable[[LearnerState], tuple[LearnerState, jax.Array]]
+
+    def step(self, states: LearnerState) -> tuple[LearnerState, StepInfo]:
+        """One update of every session, then the evaluation of the updated policies.
+
+        Two jitted calls rather than one program: the evaluation follows the update
+        anyway, and this way the rollout of the noise-free policy is compiled once (for
+        ``evaluate``) instead of twice.
+        """
+        states, explore = self.update(states)
+        return states, StepInfo(evaluation=self.evaluate(states), explore_cost=explore)
 
 
 def session_sharding(n_devices: int = 1, n_sessions: int | None = None):
@@ -210,8 +220,8 @@ def batched(task, cfg: LearnerConfig, policy: Policy, noise, n_sessions: int, sh
     shard_io = {} if sharding is None else dict(in_shardings=sharding, out_shardings=sharding)
     init = jax.jit(lambda seed: init_sessions(jax.random.key(seed), policy, noise, cfg, n_sessions), **shard)
     evaluate = jax.jit(jax.vmap(lambda s: evaluate_policy(task, cfg, s.policy)), **shard_io)
-    step = jax.jit(jax.vmap(lambda s: session_step(task, cfg, s)), **shard_io)
-    return Functions(init=init, evaluate=evaluate, step=step)
+    update = jax.jit(jax.vmap(lambda s: session_update(task, cfg, s)), **shard_io)
+    return Functions(init=init, evaluate=evaluate, update=update)
 
 
 _FUNCTIONS: dict[Any, tuple[Any, Functions]] = {}
@@ -468,7 +478,7 @@ def train(
 
     exp = exp._replace(config=dataclasses.replace(exp.config, run=dataclasses.replace(exp.config.run, out_dir=run_dir)))
     rc = exp.config.run
-    k = exp.learner.n_trials
+    k = exp.learner.n_trials * int(exp.task.contexts.shape[0])  # simulated trials per update (motions x contexts)
     fns = _functions(exp)
     template = fns.init(rc.seed)  # concrete: restoring rewraps keys with its key implementation
     metrics_path = os.path.join(run_dir, METRICS_FILE)

@@ -35,12 +35,14 @@ STRATEGIES = ("shape", "goal", "greedy", "sequence")
 
 
 def runs(quick: bool) -> dict[str, tuple[str, list[str]]]:
-    g, p = ("configs/test_grasp.yaml", "configs/test_pickplace.yaml") if quick else (
-        "configs/grasp_x.yaml", "configs/pickplace_up.yaml")
+    if quick:
+        gx, gy, p, pd = ("configs/test_grasp.yaml",) * 2 + ("configs/test_pickplace.yaml",) * 2
+    else:
+        gx, gy, p, pd = "configs/grasp_x.yaml", "configs/grasp_y.yaml", "configs/pickplace_up.yaml", "configs/pickplace_down.yaml"
     out = {
-        "grasp_x": (g, ["env.axis=x"]),
-        "grasp_y": (g, ["env.axis=y"]),
-        "pickplace_down_sequence": (p, ["env.direction=down", "learner.strategy=sequence"]),
+        "grasp_x": (gx, ["env.axis=x"]),
+        "grasp_y": (gy, ["env.axis=y"]),
+        "pickplace_down_sequence": (pd, ["env.direction=down", "learner.strategy=sequence"]),
     }
     for s in STRATEGIES:
         out[f"pickplace_up_{s}"] = (p, ["env.direction=up", f"learner.strategy={s}"])
@@ -52,13 +54,15 @@ def _ms(x) -> str:
     return f"{x.mean():.3f} ± {x.std():.3f}"
 
 
-def grasp_analysis(run_dir: str, states) -> dict:
+def grasp_analysis(run_dir: str) -> dict:
     """Initial / final expected cost, success at every position, and the paper's ablation
-    (learned theta with the initial goal, and the initial theta with the learned goal)."""
+    (learned theta with the initial goal, and the initial theta with the learned goal),
+    from a finished run directory (its ``final_policy.npz``)."""
     exp = config_lib.build(config_lib.load(os.path.join(run_dir, "config.yaml")))
     task, cfg = exp.task, exp.learner
     hist = trainer.load_history(run_dir)
-    learned = jax.tree.map(jnp.asarray, states.policy)
+    final = np.load(os.path.join(run_dir, "final_policy.npz"))
+    learned = Policy(theta=jnp.asarray(final["theta"]), goal=jnp.asarray(final["goal"]))
     init = jax.tree.map(lambda x: jnp.broadcast_to(x, (learned.theta.shape[0],) + x.shape), exp.policy)
     evaluate = jax.jit(jax.vmap(lambda p: trainer.evaluate_policy(task, cfg, p).cost))
     per_ctx = jax.jit(jax.vmap(lambda p: jax.vmap(task.rollout, (None, 0))(p, task.contexts).terminal[:, 0]))
@@ -145,6 +149,8 @@ def main(argv=None) -> int:
     ap.add_argument("--quick", action="store_true", help="test-mode configs (CPU smoke run)")
     ap.add_argument("--sessions", type=int, default=None, help="sessions per experiment (default: the paper's)")
     ap.add_argument("--only", choices=("grasp", "pickplace", "strategies"), nargs="*", default=None)
+    ap.add_argument("--runs", nargs="*", default=None, help="run only these (e.g. grasp_y pickplace_up_greedy)")
+    ap.add_argument("--analyze", action="store_true", help="only analyse finished runs found in --out")
     ap.add_argument("--devices", type=int, default=1, help="shard sessions over this many devices (0 = all)")
     args = ap.parse_args(argv)
     os.makedirs(args.out, exist_ok=True)
@@ -155,15 +161,25 @@ def main(argv=None) -> int:
             "pickplace" if name in ("pickplace_up_sequence", "pickplace_down_sequence") else "strategies")
         if args.only and group not in args.only and not (name == "pickplace_up_sequence" and "strategies" in args.only):
             continue
+        if args.runs is not None and name not in args.runs:
+            continue
+        run_dir = os.path.join(args.out, name)
+        if args.analyze:
+            if os.path.exists(os.path.join(run_dir, "final_policy.npz")):
+                res[name] = grasp_analysis(run_dir) if name.startswith("grasp") else pickplace_analysis(run_dir)
+                with open(os.path.join(run_dir, "analysis.json"), "w") as f:
+                    json.dump(dict(result=res[name], seconds=None), f)
+            continue
         ov = list(overrides) + [f"run.devices={args.devices}", f"name={name}"]
         if args.sessions:
             ov.append(f"run.n_sessions={args.sessions}")
-        run_dir = os.path.join(args.out, name)
         t = time.perf_counter()
         print(f"== {name}: {cfg} {' '.join(ov)}", flush=True)
-        states, _ = pi2jax.train(cfg, out_dir=run_dir, overrides=ov, overwrite=True, log=print)
-        res[name] = grasp_analysis(run_dir, states) if name.startswith("grasp") else pickplace_analysis(run_dir)
+        pi2jax.train(cfg, out_dir=run_dir, overrides=ov, overwrite=True, log=print)
+        res[name] = grasp_analysis(run_dir) if name.startswith("grasp") else pickplace_analysis(run_dir)
         timing[name] = time.perf_counter() - t
+        with open(os.path.join(run_dir, "analysis.json"), "w") as f:
+            json.dump(dict(result=res[name], seconds=timing[name]), f)
         print(f"   {name}: {timing[name]:.1f} s", flush=True)
     if "grasp_x" in res and "grasp_y" in res:
         from envs.grasp.plot import plot_goals_xy
@@ -172,6 +188,11 @@ def main(argv=None) -> int:
                        "along y": trainer.load_history(os.path.join(args.out, "grasp_y"))},
                       os.path.join(args.out, "grasp_goals_xy.png"))
     total = time.perf_counter() - t0
+    for name in runs(args.quick):  # runs of earlier invocations into the same --out
+        path = os.path.join(args.out, name, "analysis.json")
+        if name not in res and os.path.exists(path):
+            with open(path) as f:
+                res[name] = json.load(f)["result"]
     md = tables(res)
     device = f"{jax.devices()[0].device_kind} x{len(jax.devices())}"
     md += f"\nWall time {total:.0f} s on {device} (compilation included): " + ", ".join(
