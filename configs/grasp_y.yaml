@@ -1,8 +1,12 @@
 # Grasping under object-position uncertainty (paper Sec. IV): bottle displaced by
 # {-6, -4, 0, 4, 6} cm along y (sideways); every exploratory motion is run at
 # all 5 positions and its cost is the mean (expected cost).
-# PI² settings of the paper: 2 new exploratory motions x 5 positions per update plus the
-# 2 best motions of the previous update (K = 20 trials), decay 0.85, 10 updates.
+# PI² settings of the paper (2 best motions of the previous update reused, decay 0.85,
+# 10 updates) except K: 5 new exploratory motions x 5 positions per update (the paper: 2).
+# Along y our hand must learn a wider preshape (shape) and a closer, lower grasp (goal) at
+# once; with 2 new motions per update the sessions did not all get there in 10 updates
+# (measured on CPU, 2 sessions: 0.42 -> 0.43 and 0.23 after 8 updates), with 5 they did
+# (0.023 and 0.023 after 8 updates); see README for the full runs.
 # Shape noise: the paper's 3 / 15 / 30 (position / quaternion / fingers) times 10 / 3 / 3.
 # With our DMP (tau = 4 s) the paper's values move the palm path by ~1 mm and the fingers by
 # ~0.07 rad; the factors give ~1 cm and ~0.2 rad, comparable to the goal noise (3 cm).
@@ -13,7 +17,7 @@ env:
   name: grasp
   axis: y
 learner:
-  n_trials: 2
+  n_trials: 5
   strategy: sequence
   reuse: best
   n_reuse: 2

@@ -7,6 +7,8 @@ grasp that succeeds at all offsets) are checked at full resolution in C MuJoCo, 
 ~60x faster than MJX on a CPU.
 """
 
+import os
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -121,3 +123,18 @@ def test_make_is_strict_and_registered():
         make({"axsi": "y"})
     with pytest.raises(strict.ConfigError):
         make({"axis": "z"})
+
+
+def test_test_config_trains_two_updates(tmp_path):
+    """configs/test_grasp.yaml end to end through the trainer: 2 sessions x 2 updates of
+    2 exploratory motions x 5 bottle positions, checkpoints, metrics and plots."""
+    from pi2jax import trainer
+
+    cfg = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "configs", "test_grasp.yaml")
+    states, hist = trainer.train(cfg, tmp_path / "run")
+    assert hist["cost"].shape == (3, 2) and np.all(np.isfinite(hist["cost"]))
+    assert np.all(hist["cost"] <= 1.5)
+    assert int(np.asarray(states.update).min()) == 2
+    assert np.all(np.isfinite(np.asarray(states.policy.theta)))
+    for f in ("metrics.jsonl", "config.yaml", "final_policy.npz", "learning_curve.png", "goals_xy.png"):
+        assert (tmp_path / "run" / f).exists(), f

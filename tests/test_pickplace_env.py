@@ -134,10 +134,11 @@ def test_test_config_rolls_out_and_updates_for_each_strategy(experiment, task, r
 @pytest.mark.parametrize("strategy", pi2.STRATEGIES)
 def test_trainer_trains_test_config(tmp_path, strategy):
     """2 updates x 2 sessions through pi2jax.trainer (and the task's plot hook). Each
-    strategy compiles its own batched update (~2.5 min per strategy on a shared 2-core CPU),
-    which would blow this file's ~3 min budget: opt in with PI2JAX_SLOW=1."""
+    strategy compiles its own batched update (~1.5 min per strategy on 2 CPU cores), so by
+    default only PI²SEQ goes through the trainer (every strategy's update is checked on a
+    shared rollout above); PI2JAX_SLOW=1 trains the test config with all four."""
     trainer = pytest.importorskip("pi2jax.trainer")
-    if not os.environ.get("PI2JAX_SLOW"):
+    if strategy != "sequence" and not os.environ.get("PI2JAX_SLOW"):
         pytest.skip("set PI2JAX_SLOW=1 to train the test config with every strategy")
     _, hist = trainer.train(TEST_CONFIG, tmp_path / "run", overrides=[f"learner.strategy={strategy}"])
     assert hist["cost"].shape == (3, 2) and np.all(np.isfinite(hist["cost"]))

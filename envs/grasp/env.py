@@ -48,6 +48,8 @@ import mujoco
 import numpy as np
 from mujoco import mjx
 
+from envs import common
+from envs.common import FINGER_GEOMS  # noqa: F401  (re-exported for the native twins)
 from pi2jax import dmp, strict
 from pi2jax.learner import Policy
 from pi2jax.tasks.base import Rollout
@@ -60,8 +62,6 @@ XML_PATH = os.path.join(os.path.dirname(__file__), "grasp.xml")
 POS = slice(0, 3)
 QUAT = slice(3, 7)
 HAND = slice(7, 11)  # spread, finger 1 flex, finger 2 flex, thumb flex
-FINGER_GEOMS = (("f1_prox_col", "f1_dist_col"), ("f2_prox_col", "f2_dist_col"),
-                ("th_prox_col", "th_dist_col"))
 
 
 def quat_pitch(deg: float) -> np.ndarray:
@@ -235,10 +235,7 @@ class GraspTask:
         self._finger_qadr = np.array([m.jnt_qposadr[jid(n)] for n in
                                       ("spread1", "spread2", "f1_flex", "f2_flex", "th_flex")])
         self.bottle_geom = gid("bottle")
-        finger_of_geom = np.full(m.ngeom, -1, np.int32)
-        for f, names in enumerate(FINGER_GEOMS):
-            for n in names:
-                finger_of_geom[gid(n)] = f
+        finger_of_geom = common.finger_of_geom(m)
         self._finger_of_geom = jnp.asarray(finger_of_geom)
         body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "bottle")
         self.bottle_rest = jnp.asarray(m.body_pos[body])  # perceived position, resting height
@@ -289,19 +286,11 @@ class GraspTask:
 
     def physics_step(self, d: mjx.Data) -> mjx.Data:
         """``substeps`` MJX steps (one DMP step of time)."""
-        return jax.lax.fori_loop(0, self.config.substeps,
-                                 lambda _, dd: mjx.step(self.mjx_model, dd), d)
+        return common.substeps(self.mjx_model, d, self.config.substeps)
 
     def finger_contacts(self, d: mjx.Data) -> jax.Array:
         """[3] 1.0 where finger 1, finger 2, the thumb touch the bottle, else 0.0."""
-        con = d._impl.contact
-        g0, g1 = con.geom[:, 0], con.geom[:, 1]
-        is_b0, is_b1 = g0 == self.bottle_geom, g1 == self.bottle_geom
-        other = jnp.where(is_b0, g1, g0)
-        finger = jnp.where(is_b0 | is_b1, self._finger_of_geom[jnp.maximum(other, 0)], -1)
-        touching = con.dist < self.config.contact_dist
-        hit = (finger[None, :] == jnp.arange(3)[:, None]) & touching[None, :]
-        return jnp.any(hit, axis=1).astype(d.qpos.dtype)
+        return common.finger_contacts(d, self.bottle_geom, self._finger_of_geom, self.config.contact_dist)
 
     def bottle_pos(self, d: mjx.Data) -> jax.Array:
         """[3] bottle centre."""

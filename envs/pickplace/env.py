@@ -49,6 +49,8 @@ import mujoco
 import numpy as np
 from mujoco import mjx
 
+from envs import common
+from envs.common import FINGER_GEOMS  # noqa: F401  (re-exported for the native twins)
 from pi2jax import dmp, strict
 from pi2jax.learner import Policy
 from pi2jax.tasks.base import Rollout
@@ -71,8 +73,6 @@ XML_PATH = os.path.join(os.path.dirname(__file__), "pickplace.xml")
 HAND_QUAT = np.array([0.5, -0.5, -0.5, -0.5])
 POS = slice(0, 3)
 HAND = slice(3, 7)  # spread, f1 flex, f2 flex, thumb flex
-FINGER_GEOMS = (("f1_prox_col", "f1_dist_col"), ("f2_prox_col", "f2_dist_col"),
-                ("th_prox_col", "th_dist_col"))
 SHELVES = ("shelf1", "shelf2", "shelf3", "shelf4")
 TUBE_HALF = 0.15  # m, half height of the tube
 TUBE_RADIUS = 0.04
@@ -331,10 +331,7 @@ class PickPlaceTask:
         self.finger_qadr = np.array([m.jnt_qposadr[jid(n)] for n in
                                      ("spread1", "spread2", "f1_flex", "f2_flex", "th_flex")])
         self.tube_geom = gid("tube")
-        finger_of_geom = np.full(m.ngeom, -1, np.int32)
-        for f, names in enumerate(FINGER_GEOMS):
-            for n in names:
-                finger_of_geom[gid(n)] = f
+        finger_of_geom = common.finger_of_geom(m)
         self.finger_of_geom_np = finger_of_geom
         self._finger_of_geom = jnp.asarray(finger_of_geom)
         body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "tube")
@@ -460,18 +457,11 @@ class PickPlaceTask:
     def physics_step(self, d: mjx.Data, mocap: jax.Array, ctrl: jax.Array) -> mjx.Data:
         """Command the hand and run ``substeps`` MJX steps (one DMP step of time)."""
         d = d.replace(mocap_pos=mocap[None], ctrl=ctrl)
-        return jax.lax.fori_loop(0, self.config.substeps, lambda _, dd: mjx.step(self.mjx_model, dd), d)
+        return common.substeps(self.mjx_model, d, self.config.substeps)
 
     def finger_contacts(self, d: mjx.Data) -> jax.Array:
         """[3] 1.0 where finger 1, finger 2, the thumb touch the tube, else 0.0."""
-        con = d._impl.contact
-        g0, g1 = con.geom[:, 0], con.geom[:, 1]
-        is0, is1 = g0 == self.tube_geom, g1 == self.tube_geom
-        other = jnp.where(is0, g1, g0)
-        finger = jnp.where(is0 | is1, self._finger_of_geom[jnp.maximum(other, 0)], -1)
-        touching = con.dist < self.config.contact_dist
-        hit = (finger[None, :] == jnp.arange(3)[:, None]) & touching[None, :]
-        return jnp.any(hit, axis=1).astype(d.qpos.dtype)
+        return common.finger_contacts(d, self.tube_geom, self._finger_of_geom, self.config.contact_dist)
 
     def simulate(self, policy: Policy, context: jax.Array | None = None) -> dict:
         """Run one trial in MJX and return per-step traces (every field [P*T, ...]):
