@@ -181,18 +181,18 @@ def main(argv=None) -> int:
         with open(os.path.join(run_dir, "analysis.json"), "w") as f:
             json.dump(dict(result=res[name], seconds=timing[name]), f)
         print(f"   {name}: {timing[name]:.1f} s", flush=True)
-    if "grasp_x" in res and "grasp_y" in res:
-        from envs.grasp.plot import plot_goals_xy
-
-        plot_goals_xy({"along x": trainer.load_history(os.path.join(args.out, "grasp_x")),
-                       "along y": trainer.load_history(os.path.join(args.out, "grasp_y"))},
-                      os.path.join(args.out, "grasp_goals_xy.png"))
     total = time.perf_counter() - t0
     for name in runs(args.quick):  # runs of earlier invocations into the same --out
         path = os.path.join(args.out, name, "analysis.json")
         if name not in res and os.path.exists(path):
             with open(path) as f:
                 res[name] = json.load(f)["result"]
+    if "grasp_x" in res and "grasp_y" in res:
+        from envs.grasp.plot import plot_goals_xy
+
+        plot_goals_xy({"along x": trainer.load_history(os.path.join(args.out, "grasp_x")),
+                       "along y": trainer.load_history(os.path.join(args.out, "grasp_y"))},
+                      os.path.join(args.out, "grasp_goals_xy.png"))
     md = tables(res)
     device = f"{jax.devices()[0].device_kind} x{len(jax.devices())}"
     md += f"\nWall time {total:.0f} s on {device} (compilation included): " + ", ".join(
