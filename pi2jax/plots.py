@@ -26,7 +26,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-__all__ = ["learning_curve", "cost_components", "goals", "goals_plane", "write_all"]
+__all__ = ["learning_curve", "compare_learning_curves", "cost_components", "goals", "goals_plane", "write_all"]
 
 
 def _mean_std(ax, x, y, label=None, color=None):
@@ -34,6 +34,25 @@ def _mean_std(ax, x, y, label=None, color=None):
     (line,) = ax.plot(x, m, color=color, lw=2, label=label)
     ax.fill_between(x, m - s, m + s, color=line.get_color(), alpha=0.25, lw=0)
     return line
+
+
+def compare_learning_curves(histories: dict[str, dict[str, Any]], path: str, title: str = "") -> str:
+    """mu +- sigma learning curves of several runs in one plot (e.g. the four strategies of
+    the paper's Fig. 15), against the number of trials."""
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for i, (label, h) in enumerate(histories.items()):
+        _mean_std(ax, h["trials"], h["cost"], label=f"{label} ({h['cost'].shape[1]} sessions)", color=f"C{i}")
+    allc = np.concatenate([np.ravel(h["cost"]) for h in histories.values()])
+    if np.all(allc > 0) and allc.max() / allc.min() > 20:
+        ax.set_yscale("log")  # mu - sigma may dip below 0: matplotlib clips the band
+    ax.set_xlabel("trials")
+    ax.set_ylabel("cost of the noise-free motion")
+    ax.set_title(title)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
 
 
 def learning_curve(history: dict[str, Any], path: str, title: str = "") -> str:

@@ -193,6 +193,14 @@ def main(argv=None) -> int:
         plot_goals_xy({"along x": trainer.load_history(os.path.join(args.out, "grasp_x")),
                        "along y": trainer.load_history(os.path.join(args.out, "grasp_y"))},
                       os.path.join(args.out, "grasp_goals_xy.png"))
+    strategies = {s: os.path.join(args.out, f"pickplace_up_{s}") for s in STRATEGIES}
+    strategies = {s: d for s, d in strategies.items() if os.path.exists(os.path.join(d, "metrics.jsonl"))}
+    if len(strategies) > 1:
+        from pi2jax import plots
+
+        plots.compare_learning_curves({s: trainer.load_history(d) for s, d in strategies.items()},
+                                      os.path.join(args.out, "pickplace_strategies.png"),
+                                      "pick-and-place, moving up (Fig. 15)")
     md = tables(res)
     device = f"{jax.devices()[0].device_kind} x{len(jax.devices())}"
     md += f"\nWall time {total:.0f} s on {device} (compilation included): " + ", ".join(
