@@ -1,7 +1,8 @@
-"""MJX environments; importing this package registers them with ``pi2jax.tasks``."""
+"""MJX environments; importing this package registers them with ``pi2jax.tasks``.
+
+* ``grasp``: grasping a bottle under object-position uncertainty (paper Sec. IV).
+* ``pickplace``: pick-and-place between cupboard shelves with PI²SEQ (paper Sec. V).
+"""
 
 from envs import grasp  # noqa: F401  (registers "grasp")
-try:  # pick-and-place (issue 5); guarded so a broken optional env never blocks the others
-    from envs import pickplace  # noqa: F401  (registers "pickplace")
-except ImportError:  # pragma: no cover
-    pass
+from envs import pickplace  # noqa: F401  (registers "pickplace")
