@@ -70,8 +70,9 @@ def register(name: str, factory: Callable[[Mapping[str, Any]], Task]) -> None:
 def _load_plugins() -> None:
     try:  # the MJX environments live in the top-level ``envs`` package
         import envs  # noqa: F401
-    except ImportError:
-        pass
+    except ModuleNotFoundError as e:
+        if e.name != "envs":  # envs is there but broken: say so rather than hide its tasks
+            raise
 
 
 def names() -> list[str]:
