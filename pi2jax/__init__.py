@@ -8,9 +8,20 @@ Modules:
     tasks: task interface, registry, physics-free toy tasks.
 """
 
-from pi2jax import dmp, exploration, learner, pi2, strict, tasks
-from pi2jax.exploration import Noise
-from pi2jax.learner import Costs, LearnerConfig, LearnerState, Policy, Samples, ask, expected_costs, init, tell
+import os as _os
+
+# XLA's concurrency-optimised CPU scheduler hangs (all threads idle, the result never ready)
+# on the batched MJX rollouts here once a batch reaches a few hundred trials (seen with
+# jax 0.10.2: grasp, 10 sessions x 5 motions x 5 positions). Turn it off unless the user set
+# it; this only takes effect if pi2jax is imported before JAX runs its first computation.
+if "xla_cpu_enable_concurrency_optimized_scheduler" not in _os.environ.get("XLA_FLAGS", ""):
+    _os.environ["XLA_FLAGS"] = (
+        _os.environ.get("XLA_FLAGS", "") + " --xla_cpu_enable_concurrency_optimized_scheduler=false"
+    ).strip()
+
+from pi2jax import dmp, exploration, learner, pi2, strict, tasks  # noqa: E402
+from pi2jax.exploration import Noise  # noqa: E402
+from pi2jax.learner import Costs, LearnerConfig, LearnerState, Policy, Samples, ask, expected_costs, init, tell  # noqa: E402
 
 __all__ = [
     "dmp",
