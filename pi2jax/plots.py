@@ -29,6 +29,13 @@ import numpy as np  # noqa: E402
 __all__ = ["learning_curve", "compare_learning_curves", "cost_components", "goals", "goals_plane", "write_all"]
 
 
+def _save(fig, path: str) -> str:
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
+
+
 def _mean_std(ax, x, y, label=None, color=None):
     m, s = np.nanmean(y, axis=1), np.nanstd(y, axis=1)
     (line,) = ax.plot(x, m, color=color, lw=2, label=label)
@@ -49,10 +56,7 @@ def compare_learning_curves(histories: dict[str, dict[str, Any]], path: str, tit
     ax.set_ylabel("cost of the noise-free motion")
     ax.set_title(title)
     ax.legend()
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def learning_curve(history: dict[str, Any], path: str, title: str = "") -> str:
@@ -71,10 +75,7 @@ def learning_curve(history: dict[str, Any], path: str, title: str = "") -> str:
         top.set_xlabel("trials")
     ax.set_title(title)
     ax.legend()
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def cost_components(history: dict[str, Any], path: str, title: str = "") -> str:
@@ -90,10 +91,7 @@ def cost_components(history: dict[str, Any], path: str, title: str = "") -> str:
     ax.set_ylabel("cost (mean ± σ over sessions)")
     ax.set_title(title)
     ax.legend()
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def goals(history: dict[str, Any], path: str, title: str = "") -> str:
@@ -110,10 +108,7 @@ def goals(history: dict[str, Any], path: str, title: str = "") -> str:
         ax.set_title(f"{title} primitive {i + 1}".strip())
         if d <= 12:
             ax.legend(fontsize=7, ncol=2)
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def goals_plane(history: dict[str, Any], path: str, title: str = "") -> str:
@@ -136,10 +131,7 @@ def goals_plane(history: dict[str, Any], path: str, title: str = "") -> str:
             ax.set_title(f"{title} goal {i + 1}".strip())
             ax.set_aspect("equal", adjustable="datalim")
             ax.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def write_all(run_dir: str, history: dict[str, Any], task: Any = None, title: str = "") -> list[str]:
