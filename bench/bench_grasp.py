@@ -24,16 +24,9 @@ import numpy as np
 from mujoco import mjx
 
 from envs.grasp import GraspConfig, GraspTask
+from _timing import best_time  # noqa: E402  (bench/ is on sys.path when run as a script)
 
 
-def _time(fn, *args, repeats):
-    jax.block_until_ready(fn(*args))  # compile
-    best = np.inf
-    for _ in range(repeats):
-        t = time.perf_counter()
-        jax.block_until_ready(fn(*args))
-        best = min(best, time.perf_counter() - t)
-    return best
 
 
 def main(argv=None):
@@ -64,9 +57,9 @@ def main(argv=None):
     for n in a.batch:
         ctx = jnp.resize(task.contexts, (n, 3))
         pols = jax.tree.map(lambda x: jnp.broadcast_to(x, (n,) + x.shape), pol)
-        t_roll = _time(rollout, pols, ctx, repeats=a.repeats)
+        t_roll = best_time(rollout, pols, ctx, repeats=a.repeats)
         d0 = jax.jit(jax.vmap(task.reset))(ctx)
-        t_bare = _time(bare, d0, repeats=a.repeats)
+        t_bare = best_time(bare, d0, repeats=a.repeats)
         print(f"{n:>6} {t_roll:>10.3f} {n * n_phys / t_roll:>10.0f} {n / t_roll:>9.2f} "
               f"{t_bare:>8.3f} {n * n_phys / t_bare:>10.0f} {t_bare / t_roll:>6.2f}", flush=True)
 

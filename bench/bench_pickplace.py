@@ -22,19 +22,9 @@ import jax.numpy as jnp  # noqa: E402
 from mujoco import mjx  # noqa: E402
 
 from envs.pickplace.env import make  # noqa: E402
+from _timing import best_time  # noqa: E402  (bench/ is on sys.path when run as a script)
 
 TEST_MODE = dict(duration=1.0, dmp_dt=0.02, substeps=4, n_basis=10)
-
-
-def _best(fn, args, repeats):
-    out = fn(*args)
-    jax.block_until_ready(out)
-    best = float("inf")
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        jax.block_until_ready(fn(*args))
-        best = min(best, time.perf_counter() - t0)
-    return best
 
 
 def main(argv=None):
@@ -60,8 +50,8 @@ def main(argv=None):
         pols = jax.tree.map(lambda x: jnp.broadcast_to(x, (b,) + x.shape), pol)
         roll = jax.jit(jax.vmap(lambda p: task.rollout(p, task.contexts[0]).immediate))
         d0 = jax.vmap(lambda _: task.reset())(jnp.arange(b))
-        t_roll = _best(roll, (pols,), a.repeats)
-        t_bare = _best(jax.jit(jax.vmap(bare)), (d0,), a.repeats)
+        t_roll = best_time(roll, pols, repeats=a.repeats)
+        t_bare = best_time(jax.jit(jax.vmap(bare)), d0, repeats=a.repeats)
         sps, bsps = b * n_phys / t_roll, b * n_phys / t_bare
         print(f"{b:5d} {sps:16.0f} {b / t_roll:9.2f} {bsps:13.0f} {sps / bsps:6.2f}", flush=True)
     if a.native:
