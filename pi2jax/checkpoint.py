@@ -21,11 +21,51 @@ import jax
 import numpy as np
 import orbax.checkpoint as ocp
 
-__all__ = ["CheckpointError", "to_arrays", "from_arrays", "Checkpoints"]
+__all__ = ["CheckpointError", "to_arrays", "from_arrays", "Checkpoints", "set_aside_incomplete"]
+
+METADATA_FILE = "_CHECKPOINT_METADATA"  # orbax writes it into every finalised step directory
 
 
 class CheckpointError(RuntimeError):
-    """A checkpoint could not be written, or is damaged / does not fit the run."""
+    """A checkpoint could not be written, or is damaged / does not fit the run.
+
+    Attributes:
+        detail: the underlying error in full (orbax messages run to many lines), or None;
+            the message itself stays one line.
+    """
+
+    def __init__(self, message: str, detail: str | None = None):
+        super().__init__(message)
+        self.detail = detail
+
+
+def set_aside_incomplete(directory: str | os.PathLike) -> list[str]:
+    """Move step directories that orbax never finalised out of the way of the step list.
+
+    A directory named like a step (``99/``) without orbax's metadata file is not a
+    checkpoint (made by hand, or cut short outside orbax's temporary-directory protocol);
+    listed as a step it would count as the latest one. Empty ones are removed, others are
+    renamed ``<step>.incomplete`` (kept for inspection).
+
+    Returns:
+        One line per directory set aside, saying what was done.
+    """
+    directory = os.fspath(directory)
+    done = []
+    for name in sorted(os.listdir(directory)) if os.path.isdir(directory) else []:
+        path = os.path.join(directory, name)
+        if not (name.isdigit() and os.path.isdir(path)) or os.path.exists(os.path.join(path, METADATA_FILE)):
+            continue
+        if not os.listdir(path):
+            os.rmdir(path)
+            done.append(f"removed the empty checkpoint directory {path}")
+        else:
+            target = f"{path}.incomplete"
+            if os.path.exists(target):
+                target = f"{target}-{os.getpid()}"
+            os.rename(path, target)
+            done.append(f"{path} is not a complete checkpoint (no {METADATA_FILE}); moved it aside")
+    return done
 
 
 def _name(path) -> str:
@@ -147,7 +187,10 @@ class Checkpoints:
             )
             self._manager.wait_until_finished()
         except Exception as e:  # noqa: BLE001 - any failure of the save is fatal for the run
-            raise CheckpointError(f"saving checkpoint step {step} in {self.directory} failed: {e}") from e
+            raise CheckpointError(
+                f"saving checkpoint step {step} in {self.directory} failed ({type(e).__name__}: {_first_line(e)})",
+                detail=f"{type(e).__name__}: {e}",
+            ) from e
         if int(step) not in self.steps():
             raise CheckpointError(f"checkpoint step {step} in {self.directory} was not committed")
 
@@ -176,15 +219,33 @@ class Checkpoints:
             arrays = {k: np.asarray(v) for k, v in dict(got.state).items()}
             config = dict(got.config)
         except Exception as e:  # noqa: BLE001 - orbax raises many kinds for damaged files
+            earlier = [s for s in self.steps() if s < step]
+            todo = f"to resume from step {earlier[-1]}" if earlier else "and start the run again with --overwrite"
             raise CheckpointError(
-                f"checkpoint step {step} in {self.directory} is damaged or unreadable ({type(e).__name__}: {e}); "
-                f"delete {os.path.join(self.directory, str(step))} to resume from an earlier step"
+                f"checkpoint step {step} in {self.directory} is damaged or unreadable ({type(e).__name__}); "
+                f"delete {os.path.join(self.directory, str(step))} {todo}",
+                detail=f"{type(e).__name__}: {e}",
             ) from e
         try:
             state = from_arrays(arrays, template)
         except CheckpointError as e:
             raise CheckpointError(f"checkpoint step {step} in {self.directory}: {e}") from None
         return state, config
+
+    def saved_config(self, step: int) -> dict:
+        """The config saved with checkpoint ``step`` (without restoring the state).
+
+        Raises:
+            CheckpointError: the step is missing or its config is unreadable.
+        """
+        try:
+            return dict(self._manager.restore(step, args=ocp.args.Composite(config=ocp.args.JsonRestore())).config)
+        except Exception as e:  # noqa: BLE001 - orbax raises many kinds for damaged files
+            raise CheckpointError(
+                f"the config of checkpoint step {step} in {self.directory} is unreadable ({type(e).__name__}); "
+                f"delete {os.path.join(self.directory, str(step))} to resume from an earlier step",
+                detail=f"{type(e).__name__}: {e}",
+            ) from e
 
     def close(self) -> None:
         self._manager.close()
@@ -194,6 +255,11 @@ class Checkpoints:
 
     def __exit__(self, *exc):
         self.close()
+
+
+def _first_line(e: BaseException, limit: int = 200) -> str:
+    line = (str(e).strip().splitlines() or [""])[0]
+    return line if len(line) <= limit else line[: limit - 3] + "..."
 
 
 def _saved_names(meta: Any) -> list[str]:

@@ -18,6 +18,7 @@ from __future__ import annotations
 import dataclasses
 import difflib
 import os
+import typing
 from typing import Any, Mapping, NamedTuple, Sequence
 
 import numpy as np
@@ -42,46 +43,52 @@ __all__ = [
     "to_dict",
     "dump",
     "build",
-    "state_shaping_changes",
 ]
 
 _NoiseValues = tuple[float, ...] | tuple[tuple[float, ...], ...]
 
 
-@dataclasses.dataclass(frozen=True)
-class LearnerSection:
-    """The ``learner:`` section: :class:`~pi2jax.learner.LearnerConfig` without ``dmp`` and
-    ``n_primitives`` (both come from the task). Field meanings are LearnerConfig's.
+_FROM_TASK = ("dmp", "n_primitives")  # LearnerConfig fields the task fixes
 
-    Attributes:
-        n_trials: K, new exploratory motions per update (>= 2).
-        strategy: ``shape`` | ``goal`` | ``greedy`` | ``sequence`` (PI²SEQ).
-        reuse: ``none`` | ``best`` | ``importance``.
-        n_reuse: trials kept by ``reuse: best``.
-        eliteness: h of Eq. 8 (> 0), used when ``temperature`` is null.
-        temperature: explicit lambda of Eq. 8 (> 0), or null.
-        decay: gamma in (0, 1], exploration decays as ``gamma^u``.
-        control_cost: r of ``R = r I`` (>= 0).
-        min_refresh: minimal refresh rate of importance mixing, in (0, 1].
-    """
 
-    n_trials: int = 10
-    strategy: str = "sequence"
-    reuse: str = "none"
-    n_reuse: int = 0
-    eliteness: float = 10.0
-    temperature: float | None = None
-    decay: float = 0.9
-    control_cost: float = 0.0
-    min_refresh: float = 0.01
+def _learner_post_init(self) -> None:
+    self.learner_config(dmp.DmpConfig(n_dims=1))  # LearnerConfig validates every field
+    if self.reuse == "best" and self.n_reuse > self.n_trials:
+        raise ConfigError(
+            f"learner.n_reuse={self.n_reuse} must be <= learner.n_trials={self.n_trials}: reuse 'best' keeps "
+            "the n_reuse best of the K trials of an update"
+        )
 
-    def __post_init__(self):
-        self.learner_config(dmp.DmpConfig(n_dims=1))  # LearnerConfig validates every field
 
-    def learner_config(self, dmp_config: dmp.DmpConfig, n_primitives: int = 1) -> LearnerConfig:
-        """The full LearnerConfig for a task's DMP and P."""
-        fields = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
-        return LearnerConfig(dmp=dmp_config, n_primitives=n_primitives, **fields)
+def _learner_config(self, dmp_config: dmp.DmpConfig, n_primitives: int = 1) -> LearnerConfig:
+    """The full LearnerConfig for a task's DMP and P."""
+    fields = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+    return LearnerConfig(dmp=dmp_config, n_primitives=n_primitives, **fields)
+
+
+def _section_of(cls: type, name: str, skip: Sequence[str], namespace: dict) -> type:
+    """A frozen dataclass with the fields (types, defaults) of dataclass ``cls`` except ``skip``."""
+    hints = typing.get_type_hints(cls)
+    fields = [
+        (f.name, hints[f.name], dataclasses.field(default=f.default))
+        for f in dataclasses.fields(cls)
+        if f.name not in skip
+    ]
+    return dataclasses.make_dataclass(name, fields, frozen=True, namespace={"__module__": __name__, **namespace})
+
+
+LearnerSection = _section_of(
+    LearnerConfig,
+    "LearnerSection",
+    _FROM_TASK,
+    {
+        "__doc__": """The ``learner:`` section: the fields of :class:`~pi2jax.learner.LearnerConfig`
+    (same names, types, defaults and checks) without ``dmp`` and ``n_primitives``, which come
+    from the task; ``reuse: best`` also needs ``n_reuse <= n_trials``.""",
+        "__post_init__": _learner_post_init,
+        "learner_config": _learner_config,
+    },
+)
 
 
 def _check_noise(name: str, values: _NoiseValues) -> None:
@@ -145,6 +152,10 @@ class RunConfig:
         for name in ("n_updates", "n_sessions", "checkpoint_every", "keep_checkpoints"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"run.{name} must be >= 1, got {getattr(self, name)!r}")
+        if not 0 <= self.seed < strict.INT_LIMIT:
+            raise ConfigError(f"run.seed must be an integer in [0, 2**31), got {self.seed!r}")
+        if self.out_dir is not None and not self.out_dir.strip():
+            raise ConfigError("run.out_dir must not be empty (null: no default run directory)")
         if self.devices < 0:
             raise ConfigError(f"run.devices must be >= 0 (0 = all devices), got {self.devices!r}")
         if self.devices > 1 and self.n_sessions % self.devices:
@@ -207,9 +218,9 @@ def parse_overrides(items: Sequence[str]) -> list[tuple[str, Any]]:
         if not sep or not key or any(not part for part in key.split(".")):
             raise ConfigError(f"override {item!r} is not of the form dotted.key=value")
         try:
-            out.append((key, yaml.safe_load(value) if value != "" else None))
+            out.append((key, strict.parse_yaml(value) if value != "" else None))
         except yaml.YAMLError as e:
-            raise ConfigError(f"override {key}: cannot parse {value!r} as YAML ({e})") from None
+            raise ConfigError(f"override {key}: cannot parse {value!r} as YAML ({strict.yaml_problem(e)})") from None
     return out
 
 
@@ -236,16 +247,32 @@ def apply_overrides(data: Mapping[str, Any], overrides: Sequence[str] | Sequence
     return data
 
 
+def _read_text(path: str) -> str:
+    try:
+        with open(path, encoding="utf-8") as f:
+            return f.read()
+    except FileNotFoundError:
+        raise ConfigError(f"config file {path!r} does not exist") from None
+    except IsADirectoryError:
+        raise ConfigError(f"config file {path!r} is a directory, not a YAML file") from None
+    except UnicodeDecodeError as e:
+        raise ConfigError(f"config file {path!r} is not UTF-8 text (byte {e.start})") from None
+    except OSError as e:
+        raise ConfigError(f"config file {path!r} cannot be read: {e.strerror}") from None
+
+
 def load(path: str | os.PathLike, overrides: Sequence[str] = ()) -> ExperimentConfig:
     """Read a YAML config, apply ``key=value`` overrides, validate it strictly."""
+    path = os.fspath(path)
     try:
-        with open(path) as f:
-            data = yaml.safe_load(f)
-    except FileNotFoundError:
-        raise ConfigError(f"config file {os.fspath(path)!r} does not exist") from None
+        data = strict.parse_yaml(_read_text(path))
     except yaml.YAMLError as e:
-        raise ConfigError(f"{os.fspath(path)}: not valid YAML ({e})") from None
-    return from_mapping(apply_overrides(data or {}, overrides))
+        raise ConfigError(f"{path}: not valid YAML: {strict.yaml_problem(e)}") from None
+    if data is None:
+        data = {}
+    if not isinstance(data, Mapping):
+        raise ConfigError(f"{path}: a config must be a mapping of sections (name, env, ...), got a {type(data).__name__}")
+    return from_mapping(apply_overrides(data, overrides))
 
 
 _ORDER = ("name", "env", "learner", "exploration", "run")
@@ -354,26 +381,3 @@ def build(cfg: ExperimentConfig) -> Experiment:
     )
     resolved = dataclasses.replace(cfg, env=_resolved_env(task, cfg.env))
     return Experiment(config=resolved, task=task, learner=lcfg, policy=policy, noise=noise)
-
-
-def state_shaping_changes(old: Experiment, new: Experiment) -> list[str]:
-    """Fields that differ between two experiments and change the shape of the learner
-    state (so a checkpoint of ``old`` cannot be continued with ``new``).
-
-    Returns:
-        ``["field: old -> new", ...]``, empty if compatible.
-    """
-    pairs = {
-        "env.name": (old.config.env["name"], new.config.env["name"]),
-        "n_primitives (P)": (old.task.n_primitives, new.task.n_primitives),
-        "DMP n_dims (D)": (old.task.dmp.n_dims, new.task.dmp.n_dims),
-        "DMP n_basis (B)": (old.task.dmp.n_basis, new.task.dmp.n_basis),
-        "DMP n_steps (T)": (old.task.dmp.n_steps, new.task.dmp.n_steps),
-        "learner.n_trials": (old.config.learner.n_trials, new.config.learner.n_trials),
-        "learner.reuse": (old.config.learner.reuse, new.config.learner.reuse),
-        "learner.n_reuse (buffer size)": (old.learner.buffer_size, new.learner.buffer_size),
-        "run.n_sessions": (old.config.run.n_sessions, new.config.run.n_sessions),
-        "noise groups": (tuple(old.task.noise_groups), tuple(new.task.noise_groups)),
-    }
-    return [f"{k}: {a!r} -> {b!r}" for k, (a, b) in pairs.items() if a != b]
-

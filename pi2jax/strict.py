@@ -2,20 +2,29 @@
 
 An unknown key is an error naming it (with the closest valid key); a value of the wrong
 type is an error naming the field and the value. Nested dataclass fields are built
-recursively; tuples of numbers accept lists.
+recursively; tuples of numbers accept lists. Every float must be finite and every int fit
+in int32 (both are used inside jitted code), whatever dataclass declares them.
+:func:`parse_yaml` reads YAML as configs are read: duplicate keys refused, ``1e3`` a float.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import difflib
+import math
+import re
 import types
 import typing
 from typing import Any, Mapping
 
+import yaml
+
 
 class ConfigError(ValueError):
     """A configuration value or key is invalid; the message names the field."""
+
+
+INT_LIMIT = 2**31  # ints are int32 inside jitted code
 
 
 def _coerce(value: Any, tp: Any, where: str) -> Any:
@@ -26,14 +35,14 @@ def _coerce(value: Any, tp: Any, where: str) -> Any:
     if origin in (typing.Union, types.UnionType):
         if value is None and type(None) in args:
             return None
-        errors = []
-        for a in args:
-            if a is type(None):
-                continue
+        options = [a for a in args if a is not type(None)]
+        if len(options) == 1:  # Optional[X]: X's own message
+            return _coerce(value, options[0], where)
+        for a in options:
             try:
                 return _coerce(value, a, where)
-            except ConfigError as e:
-                errors.append(str(e))
+            except ConfigError:
+                continue
         raise ConfigError(f"{where}: {value!r} is not a valid {tp}")
     if dataclasses.is_dataclass(tp):
         if isinstance(value, tp):
@@ -64,11 +73,19 @@ def _coerce(value: Any, tp: Any, where: str) -> Any:
     if tp is int:
         if isinstance(value, bool) or not isinstance(value, int):
             raise ConfigError(f"{where}: expected an integer, got {value!r}")
+        if not -INT_LIMIT <= value < INT_LIMIT:
+            raise ConfigError(f"{where}: {value!r} is out of range (integers must lie in [-2**31, 2**31))")
         return value
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ConfigError(f"{where}: expected a number, got {value!r}")
-        return float(value)
+        try:
+            value = float(value)
+        except OverflowError:
+            value = math.inf
+        if not math.isfinite(value):
+            raise ConfigError(f"{where}: expected a finite number, got {value!r}")
+        return value
     if tp is str:
         if not isinstance(value, str):
             raise ConfigError(f"{where}: expected a string, got {value!r}")
@@ -104,3 +121,42 @@ def to_dict(obj: Any) -> Any:
     if isinstance(obj, dict):
         return {k: to_dict(v) for k, v in obj.items()}
     return obj
+
+
+class _Loader(yaml.SafeLoader):
+    """PyYAML's safe loader, stricter and closer to YAML 1.2: a key repeated in a mapping is
+    an error (YAML 1.1 lets the last one win silently), and ``2e1`` / ``1e300`` are floats
+    (YAML 1.1 reads a float without a dot as a string)."""
+
+    def construct_mapping(self, node, deep=False):
+        if isinstance(node, yaml.MappingNode):
+            seen = set()
+            for key_node, _ in node.value:
+                key = self.construct_object(key_node, deep=True)
+                try:
+                    repeated = key in seen
+                except TypeError:
+                    continue  # unhashable: reported by the base class
+                if repeated:
+                    raise yaml.constructor.ConstructorError(
+                        "while reading a mapping", node.start_mark, f"found a duplicate key {key!r}", key_node.start_mark
+                    )
+                seen.add(key)
+        return super().construct_mapping(node, deep)
+
+
+_Loader.add_implicit_resolver(
+    "tag:yaml.org,2002:float", re.compile(r"^[-+]?[0-9][0-9_]*(?:\.[0-9_]*)?[eE][-+]?[0-9]+$"), list("-+0123456789")
+)
+
+
+def yaml_problem(e: yaml.YAMLError) -> str:
+    """One line for a YAML error: the problem and where (PyYAML's own text spans lines)."""
+    mark = getattr(e, "problem_mark", None)
+    where = f" (line {mark.line + 1}, column {mark.column + 1})" if mark is not None else ""
+    return f"{getattr(e, 'problem', None) or ' '.join(str(e).split())}{where}"
+
+
+def parse_yaml(text: str) -> Any:
+    """Parse YAML text as configs are read (duplicate keys refused, ``1e3`` a float)."""
+    return yaml.load(text, Loader=_Loader)  # noqa: S506 - a subclass of SafeLoader

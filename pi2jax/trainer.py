@@ -1,14 +1,11 @@
-"""Batched training runs: S learning sessions updated together by one jitted function.
+"""Training runs: resolve a config, start or resume its run directory, loop, finish.
 
-One update of one session (:func:`session_update`) is ``ask`` -> a rollout of every
-exploratory motion in every context ``vmap_K(vmap_C(task.rollout))`` -> ``expected_costs``
-over C -> ``tell``. :func:`session_step` adds the noise-free evaluation of the updated
-policy (:func:`evaluate_policy`, the paper's learning curves). :func:`batched` vmaps both
-over the session axis S, which leads every array of the batched state, and jits them; the
-step is a pure function of the state, so the S axis can later be sharded over devices.
-
-:func:`train` runs a config: run directory, ``metrics.jsonl``, orbax checkpoints with exact
-resume, ``final_policy.npz``, plots and a progress bar. ``train.py`` is a thin CLI on it.
+:func:`train` is the outline; each step is a named function below. The computation is
+:mod:`pi2jax.batch` (pure, jitted, sharded over S), the files are :mod:`pi2jax.run_dir`
+(lock, atomic creation, metrics, final policy) and :mod:`pi2jax.checkpoint` (orbax).
+Everything that can be checked is checked before anything is compiled or written; SIGINT /
+SIGTERM are handled for the whole run (``handle_signals``). ``train.py`` / ``pi2jax-train``
+(:mod:`pi2jax.cli`) is a thin command line on :func:`train`.
 
 Axis letters: ``S`` sessions, ``K`` trials, ``C`` contexts, ``P`` primitives, ``T`` time
 steps, ``D`` DMP dimensions, ``B`` basis functions.
@@ -17,23 +14,30 @@ steps, ``D`` DMP dimensions, ``B`` basis functions.
 from __future__ import annotations
 
 import dataclasses
-import json
 import os
-import shutil
-import signal
-import threading
 import time
-from typing import Any, Callable, Mapping, NamedTuple, Sequence
+from typing import Any, Callable, Mapping, Sequence
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
+from pi2jax import batch, plots, resume as resume_lib
 from pi2jax import config as config_lib
-from pi2jax import learner, plots
-from pi2jax.checkpoint import CheckpointError, Checkpoints  # noqa: F401  (CheckpointError: raised through)
+from pi2jax.batch import (  # noqa: F401  (re-exported: bench/ and scripts/ use them from here)
+    Evaluation,
+    Functions,
+    StepInfo,
+    batched,
+    evaluate_policy,
+    init_sessions,
+    session_sharding,
+    session_update,
+)
+from pi2jax.checkpoint import CheckpointError, Checkpoints, set_aside_incomplete
 from pi2jax.config import ConfigError, Experiment, ExperimentConfig
-from pi2jax.learner import Costs, LearnerConfig, LearnerState, Policy
+from pi2jax.learner import LearnerState
+from pi2jax.run_dir import RunDir, RunDirError, load_history
+from pi2jax.signals import Interrupted, Signals
 
 __all__ = [
     "Evaluation",
@@ -43,290 +47,33 @@ __all__ = [
     "Interrupted",
     "evaluate_policy",
     "session_update",
-    "session_step",
     "init_sessions",
     "batched",
     "load_history",
     "train",
 ]
 
-CONFIG_FILE = "config.yaml"
-METRICS_FILE = "metrics.jsonl"
-CHECKPOINT_DIR = "checkpoints"
-FINAL_POLICY_FILE = "final_policy.npz"
+@dataclasses.dataclass
+class _Run:
+    """What the loop needs: the experiment, its files, its functions, where it stands."""
+
+    exp: Experiment
+    rd: RunDir
+    ckpts: Checkpoints
+    fns: Functions
+    states: LearnerState
+    start: int
+    elapsed0: float
+
+    @property
+    def trials_per_update(self) -> int:  # simulated trials per update (motions x contexts)
+        return self.exp.learner.n_trials * int(self.exp.task.contexts.shape[0])
+
+    def save(self, update: int) -> None:
+        self.ckpts.save(update, self.states, config_lib.to_dict(self.exp.config))
 
 
-class Evaluation(NamedTuple):
-    """Noise-free evaluation of one policy over all contexts.
-
-    Attributes:
-        cost: [] mean over contexts of (sum of immediate + sum of terminal costs) plus the
-            control cost of the policy summed over P.
-        components: each ``Rollout.metrics`` entry averaged over contexts, and
-            ``control_cost``; each [].
-    """
-
-    cost: jax.Array
-    components: dict
-
-
-class StepInfo(NamedTuple):
-    """What one update reports (per session; [S] leading when batched).
-
-    Attributes:
-        evaluation: evaluation of the updated policy.
-        explore_cost: [] mean total cost of the K exploratory motions (contexts averaged,
-            control cost excluded; trials that are not finite are left out).
-    """
-
-    evaluation: Evaluation
-    explore_cost: jax.Array
-
-
-class RunDirError(RuntimeError):
-    """The run directory cannot be used as asked (missing, not a run, not empty)."""
-
-
-class Interrupted(Exception):
-    """Training stopped by a signal after saving a checkpoint.
-
-    Attributes:
-        signum: the signal.
-        update: the update count of the checkpoint saved.
-    """
-
-    def __init__(self, signum: int, update: int):
-        super().__init__(f"stopped by {signal.Signals(signum).name} at update {update} (checkpoint saved)")
-        self.signum = signum
-        self.update = update
-
-
-# ---------------------------------------------------------------------------- pure functions
-
-
-def evaluate_policy(task, cfg: LearnerConfig, policy: Policy) -> Evaluation:
-    """Noise-free rollout of one policy in every context.
-
-    Args:
-        task: the task (``rollout(policy, context)``, ``contexts`` [C, ...]).
-        cfg: learner settings (control cost r and T).
-        policy: theta [P, D, B], goal [P, D].
-    """
-    r = jax.vmap(task.rollout, in_axes=(None, 0))(policy, task.contexts)  # immediate [C, P, T]
-    per_context = jnp.sum(r.immediate, axis=(1, 2)) + jnp.sum(r.terminal, axis=1)  # [C]
-    control = jnp.sum(learner.policy_control_cost(policy, cfg))
-    components = {k: jnp.mean(v) for k, v in r.metrics.items()}
-    components["control_cost"] = control
-    return Evaluation(cost=jnp.mean(per_context) + control, components=components)
-
-
-def session_update(task, cfg: LearnerConfig, state: LearnerState) -> tuple[LearnerState, jax.Array]:
-    """One PI² update of one session: ask, K x C rollouts, expected costs over C, tell.
-
-    Returns:
-        (next state, [] mean total cost of the exploratory motions).
-    """
-    samples, state = learner.ask(state, cfg)
-    per_trial = jax.vmap(task.rollout, in_axes=(None, 0))  # over contexts C
-    r = jax.vmap(per_trial, in_axes=(0, None))(samples.policy, task.contexts)  # immediate [K, C, P, T]
-    costs = learner.expected_costs(Costs(immediate=r.immediate, terminal=r.terminal), axis=1)
-    state = learner.tell(state, samples, costs, cfg)
-    total = jnp.sum(costs.immediate, axis=(1, 2)) + jnp.sum(costs.terminal, axis=1)  # [K]
-    explore = jnp.nanmean(jnp.where(jnp.isfinite(total), total, jnp.nan))
-    return state, explore
-
-
-def session_step(task, cfg: LearnerConfig, state: LearnerState) -> tuple[LearnerState, StepInfo]:
-    """:func:`session_update` followed by the evaluation of the updated policy."""
-    state, explore = session_update(task, cfg, state)
-    return state, StepInfo(evaluation=evaluate_policy(task, cfg, state.policy), explore_cost=explore)
-
-
-def init_sessions(key: jax.Array, policy: Policy, noise, cfg: LearnerConfig, n_sessions: int) -> LearnerState:
-    """Initial states of S sessions from the same policy and noise.
-
-    Args:
-        key: root PRNG key; session s gets ``fold_in(key, s)``.
-        policy: initial policy (theta [P, D, B], goal [P, D]).
-        noise: initial noise magnitudes (fields [P, D]).
-        cfg: learner settings.
-        n_sessions: S.
-
-    Returns:
-        LearnerState with a leading S axis on every leaf.
-    """
-    keys = jax.vmap(lambda s: jax.random.fold_in(key, s))(jnp.arange(n_sessions))
-    return jax.vmap(lambda k: learner.init(k, policy, noise, cfg))(keys)
-
-
-class Functions(NamedTuple):
-    """Jitted batched functions of one experiment.
-
-    Attributes:
-        init: ``seed -> states`` [S, ...] (S from the config).
-        evaluate: ``states -> Evaluation`` [S].
-        update: ``states -> (states, explore_cost [S])``, every leaf [S, ...].
-    """
-
-    init: Callable[[int], LearnerState]
-    evaluate: Callable[[LearnerState], Evaluation]
-    update: Callable[[LearnerState], tuple[LearnerState, jax.Array]]
-
-    def step(self, states: LearnerState) -> tuple[LearnerState, StepInfo]:
-        """One update of every session, then the evaluation of the updated policies.
-
-        Two jitted calls rather than one program: the evaluation follows the update
-        anyway, and this way the rollout of the noise-free policy is compiled once (for
-        ``evaluate``) instead of twice.
-        """
-        states, explore = self.update(states)
-        return states, StepInfo(evaluation=self.evaluate(states), explore_cost=explore)
-
-
-def session_sharding(n_devices: int = 1, n_sessions: int | None = None):
-    """Sharding of the leading session axis S over devices, or None for one device.
-
-    Sessions are independent, so sharding S needs no communication between devices: each
-    device simulates and updates its own block of sessions.
-
-    Args:
-        n_devices: how many devices (``jax.devices()``, all hosts) to use; 0 = all, 1 = none.
-        n_sessions: S, checked to be a multiple of the device count.
-
-    Returns:
-        A ``NamedSharding`` over a 1-D mesh with axis ``"sessions"`` (partition spec
-        ``P("sessions")``, which every leaf with a leading S axis accepts), or None.
-    """
-    devices = jax.devices()
-    n = len(devices) if n_devices == 0 else n_devices
-    if n > len(devices):
-        raise ConfigError(f"run.devices={n_devices} but only {len(devices)} devices are visible: {devices}")
-    if n <= 1:
-        return None
-    if n_sessions is not None and n_sessions % n:
-        raise ConfigError(f"run.n_sessions={n_sessions} must be a multiple of the {n} devices used (run.devices)")
-    mesh = jax.sharding.Mesh(np.asarray(devices[:n]), ("sessions",))
-    return jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("sessions"))
-
-
-def batched(task, cfg: LearnerConfig, policy: Policy, noise, n_sessions: int, sharding=None) -> Functions:
-    """vmap over the session axis S and jit :func:`init_sessions`, evaluation and step.
-
-    Args:
-        task, cfg, policy, noise, n_sessions: the experiment.
-        sharding: from :func:`session_sharding`; None keeps everything on one device.
-    """
-    shard = {} if sharding is None else dict(out_shardings=sharding)
-    shard_io = {} if sharding is None else dict(in_shardings=sharding, out_shardings=sharding)
-    init = jax.jit(lambda seed: init_sessions(jax.random.key(seed), policy, noise, cfg, n_sessions), **shard)
-    evaluate = jax.jit(jax.vmap(lambda s: evaluate_policy(task, cfg, s.policy)), **shard_io)
-    update = jax.jit(jax.vmap(lambda s: session_update(task, cfg, s)), **shard_io)
-    return Functions(init=init, evaluate=evaluate, update=update)
-
-
-_FUNCTIONS: dict[Any, tuple[Any, Functions]] = {}
-
-
-def _functions(exp: Experiment) -> Functions:
-    """Compiled functions, shared by runs of the same experiment in one process."""
-    key = (
-        json.dumps(config_lib.to_dict(exp.config)["env"], sort_keys=True, default=str),
-        exp.learner,
-        exp.config.run.n_sessions,
-        tuple(np.asarray(exp.noise.shape).ravel()),
-        tuple(np.asarray(exp.noise.goal).ravel()),
-        exp.config.run.devices,
-    )
-    if key not in _FUNCTIONS:
-        rc = exp.config.run
-        sharding = session_sharding(rc.devices, rc.n_sessions)
-        _FUNCTIONS[key] = (exp.task, batched(exp.task, exp.learner, exp.policy, exp.noise, rc.n_sessions, sharding))
-    return _FUNCTIONS[key][1]
-
-
-# ---------------------------------------------------------------------------- run directory
-
-
-def _tolist(x) -> Any:
-    a = np.asarray(x, dtype=float)
-    return a.tolist()
-
-
-def _record(update: int, k: int, ev, explore, states: LearnerState, update_time, elapsed) -> dict:
-    ev = jax.device_get(ev)
-    cost = np.asarray(ev.cost, dtype=float)
-    return {
-        "update": update,
-        "trials": update * k,
-        "cost": cost.tolist(),
-        "cost_mean": float(np.mean(cost)),
-        "cost_std": float(np.std(cost)),
-        "components": {name: _tolist(v) for name, v in ev.components.items()},
-        "explore_cost": None if explore is None else _tolist(explore),
-        "noise_shape": _tolist(states.noise.shape[0]),  # same in every session
-        "noise_goal": _tolist(states.noise.goal[0]),
-        "goal": _tolist(states.policy.goal),
-        "update_time": update_time,
-        "elapsed": elapsed,
-    }
-
-
-def _read_metrics(path: str) -> list[dict]:
-    """Complete lines of a metrics file (a line cut by a kill is dropped)."""
-    if not os.path.exists(path):
-        return []
-    rows = []
-    with open(path) as f:
-        for line in f:
-            if not line.endswith("\n"):
-                break
-            try:
-                rows.append(json.loads(line))
-            except json.JSONDecodeError:
-                break
-    return rows
-
-
-def _write_atomic(path: str, text: str | bytes) -> None:
-    tmp = f"{path}.tmp-{os.getpid()}"
-    with open(tmp, "wb" if isinstance(text, bytes) else "w") as f:
-        f.write(text)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
-
-
-def load_history(run_dir: str) -> dict[str, Any]:
-    """The learning history of a run, from its ``metrics.jsonl``.
-
-    Returns:
-        dict with ``update`` [U], ``trials`` [U], ``cost`` [U, S], ``components``
-        {name: [U, S]}, ``explore_cost`` [U, S] (NaN at update 0), ``goal`` [U, S, P, D],
-        ``noise_shape`` / ``noise_goal`` [U, P, D], ``update_time`` [U], ``elapsed`` [U].
-    """
-    rows = _read_metrics(os.path.join(run_dir, METRICS_FILE))
-    if not rows:
-        raise RunDirError(f"{run_dir} has no metrics")
-    s = len(rows[0]["cost"])
-    stack = lambda key: np.asarray([r[key] for r in rows], dtype=float)  # noqa: E731
-    return {
-        "update": np.asarray([r["update"] for r in rows]),
-        "trials": np.asarray([r["trials"] for r in rows]),
-        "cost": stack("cost"),
-        "components": {k: np.asarray([r["components"][k] for r in rows], float) for k in rows[0]["components"]},
-        "explore_cost": np.asarray(
-            [r["explore_cost"] if r["explore_cost"] is not None else [np.nan] * s for r in rows], float
-        ),
-        "goal": stack("goal"),
-        "noise_shape": stack("noise_shape"),
-        "noise_goal": stack("noise_goal"),
-        "update_time": np.asarray([r["update_time"] or 0.0 for r in rows], float),
-        "elapsed": np.asarray([r["elapsed"] or 0.0 for r in rows], float),
-    }
-
-
-def _is_run_dir(path: str) -> bool:
-    return os.path.isfile(os.path.join(path, CONFIG_FILE)) and os.path.isdir(os.path.join(path, CHECKPOINT_DIR))
+# ---------------------------------------------------------------------------- resolve
 
 
 def _as_config(config: ExperimentConfig | Mapping | str | os.PathLike, overrides: Sequence[str]) -> ExperimentConfig:
@@ -337,69 +84,213 @@ def _as_config(config: ExperimentConfig | Mapping | str | os.PathLike, overrides
     return config_lib.load(config, overrides)
 
 
-def _flat(d: Mapping, prefix: str = "") -> dict[str, Any]:
-    out = {}
-    for k, v in d.items():
-        if isinstance(v, Mapping):
-            out.update(_flat(v, f"{prefix}{k}."))
-        else:
-            out[f"{prefix}{k}"] = v
-    return out
+def _maybe_distributed(cfg: ExperimentConfig) -> None:
+    """``jax.distributed.initialize()`` once, before any computation, for multi-host runs."""
+    global _DISTRIBUTED
+    if cfg.run.distributed and not _DISTRIBUTED:
+        try:
+            jax.distributed.initialize()
+        except (ValueError, RuntimeError) as e:
+            raise ConfigError(
+                f"run.distributed=true but jax.distributed.initialize() failed: {str(e).splitlines()[0]} "
+                "(set the coordinator, e.g. JAX_COORDINATOR_ADDRESS, JAX_NUM_PROCESSES and JAX_PROCESS_ID, or run under SLURM)"
+            ) from None
+        _DISTRIBUTED = True
 
 
-def _save_final_policy(run_dir: str, states: LearnerState) -> None:
-    import io
-
-    buf = io.BytesIO()
-    np.savez(
-        buf,
-        theta=np.asarray(states.policy.theta),
-        goal=np.asarray(states.policy.goal),
-        noise_shape=np.asarray(states.noise.shape),
-        noise_goal=np.asarray(states.noise.goal),
-        update=np.asarray(states.update),
-    )
-    _write_atomic(os.path.join(run_dir, FINAL_POLICY_FILE), buf.getvalue())
+_DISTRIBUTED = False
 
 
-class _Signals:
-    """SIGINT / SIGTERM set a flag (the loop saves and stops); a second one acts at once."""
+def _build(cfg: ExperimentConfig, run_dir: str) -> Experiment:
+    """Build the experiment and check all that can be checked before compiling."""
+    _maybe_distributed(cfg)
+    exp = config_lib.build(cfg)
+    exp = exp._replace(config=dataclasses.replace(exp.config, run=dataclasses.replace(exp.config.run, out_dir=run_dir)))
+    batch.session_sharding(cfg.run.devices, cfg.run.n_sessions)
+    batch.check_memory(exp)
+    return exp
 
-    def __init__(self, enabled: bool):
-        self.signum: int | None = None
-        self._old: dict[int, Any] = {}
-        self._enabled = enabled and threading.current_thread() is threading.main_thread()
 
-    def _handle(self, signum, frame):
-        self.signum = signum
-        signal.signal(signum, self._old.get(signum, signal.SIG_DFL))
+def _run_dir_of(config, overrides: Sequence[str], out_dir, resume: bool) -> tuple[ExperimentConfig | None, RunDir]:
+    if config is None and not resume:
+        raise ConfigError("a config is needed to start a run")
+    cfg = None if config is None else _as_config(config, overrides)
+    if out_dir is None:
+        if cfg is None:
+            raise RunDirError("resume needs the run directory")
+        if cfg.run.out_dir is None:
+            raise ConfigError("run.out_dir is not set and no out_dir was given")
+        out_dir = cfg.run.out_dir
+    return cfg, RunDir(out_dir)
 
-    def __enter__(self):
-        if self._enabled:
-            for s in (signal.SIGINT, signal.SIGTERM):
-                self._old[s] = signal.signal(s, self._handle)
-        return self
 
-    def __exit__(self, *exc):
-        for s, h in self._old.items():
-            signal.signal(s, h)
+# ---------------------------------------------------------------------------- start
+
+
+def _start(exp: Experiment, rd: RunDir, sig: Signals, create: bool, overwrite: bool) -> _Run:
+    """Create the run directory (atomically, locked), evaluate update 0, save checkpoint 0."""
+    sig.stop_if_signalled(None)
+    if create:
+        rd.create(exp.config, overwrite=overwrite)
+    else:
+        rd.write_config(exp.config)
+    ckpts = Checkpoints(rd.checkpoint_dir, keep=exp.config.run.keep_checkpoints)
+    try:
+        t0 = time.perf_counter()
+        fns = batch.functions(exp)
+        states = fns.init(exp.config.run.seed)
+        run = _Run(exp, rd, ckpts, fns, states, start=0, elapsed0=0.0)
+        row = _record(run, 0, fns.evaluate(states), None, None, time.perf_counter() - t0)
+        sig.stop_if_signalled(None)
+        rd.append_metrics(row)
+        run.save(0)
+    except BaseException:
+        ckpts.close()
+        raise
+    run.elapsed0 = row["elapsed"]
+    return run
+
+
+# ---------------------------------------------------------------------------- resume
+
+
+def _resume(config, overrides: Sequence[str], rd: RunDir, sig: Signals, say) -> _Run:
+    """Lock the run directory, check the resumed config, restore the latest checkpoint."""
+    rd.check_existing()
+    rd.lock()
+    yaml_cfg = rd.read_config()
+    cfg = _as_config(yaml_cfg if config is None else config, overrides)
+    for msg in set_aside_incomplete(rd.checkpoint_dir):
+        say(msg)
+    ckpts = Checkpoints(rd.checkpoint_dir, keep=cfg.run.keep_checkpoints, create=False)
+    try:
+        step = ckpts.latest()
+        exp = _build(cfg, rd.path)
+        if step is None:
+            ckpts.close()
+            return _resume_without_checkpoint(exp, rd, sig, say)
+        return _restore(exp, rd, ckpts, step, yaml_cfg if config is None else None, overrides, say)
+    except BaseException:
+        ckpts.close()
+        raise
+
+
+def _resume_without_checkpoint(exp: Experiment, rd: RunDir, sig: Signals, say) -> _Run:
+    """A run stopped before its first checkpoint: start it again, unless it has metrics."""
+    if rd.metrics().rows:
+        raise RunDirError(f"cannot resume {rd.path}: it has metrics but no complete checkpoint "
+                          "(start it afresh with --overwrite)")
+    say(f"{rd.path} has no checkpoint yet: starting it at update 0")
+    return _start(exp, rd, sig, create=False, overwrite=False)
+
+
+def _restore(exp, rd, ckpts, step, yaml_cfg, overrides, say) -> _Run:
+    """Check the config against checkpoint ``step`` and restore it (metrics cut back to it)."""
+    rc = exp.config.run
+    ckpt_cfg = ckpts.saved_config(step)
+    changes = resume_lib.check_resume_config(rd.path, step, ckpt_cfg, yaml_cfg, exp, overrides)
+    shaping = resume_lib.state_shaping_changes(resume_lib.saved_experiment(ckpt_cfg, step), exp)
+    if shaping:
+        raise ConfigError(f"cannot resume {rd.path}: the config changes the shape of the learner state: "
+                          + "; ".join(shaping))
+    if step > rc.n_updates:
+        raise ConfigError(f"run.n_updates={rc.n_updates} is below the update of the latest checkpoint ({step})")
+    fns = batch.functions(exp)
+    template = fns.init(rc.seed)  # concrete: restoring rewraps keys with its key implementation
+    states, _ = ckpts.restore(step, template)
+    counts = np.unique(np.asarray(states.update))
+    if counts.tolist() != [step]:
+        raise CheckpointError(f"checkpoint step {step} in {ckpts.directory} holds update counts {counts.tolist()}, "
+                              f"not {step}; delete it to resume from an earlier step")
+    states = jax.device_put(states, jax.tree.map(lambda x: x.sharding, template))  # same layout as a fresh run
+    rows, notes = rd.keep_metrics_until(step)
+    for msg in notes:
+        say(f"warning: {msg}")
+    if [r["update"] for r in rows] != list(range(step + 1)):
+        say(f"warning: {os.path.basename(rd.metrics_path)} lacks some updates <= {step}; the history will have gaps")
+    if changes:
+        say("resuming with changed settings: " + resume_lib.listed(changes))
+    rd.write_config(exp.config)
+    say(f"resumed {rd.path} at update {step}")
+    elapsed0 = float(rows[-1].get("elapsed") or 0.0) if rows else 0.0
+    return _Run(exp, rd, ckpts, fns, states, start=step, elapsed0=elapsed0)
+
+
+# ---------------------------------------------------------------------------- loop and finish
+
+
+def _record(run: _Run, update: int, ev, explore, update_time, elapsed) -> dict:
+    """One metrics row: per-session costs, components, noise, goals, timing."""
+    ev = jax.device_get(ev)
+    cost = np.asarray(ev.cost, dtype=float)
+    states = run.states
+    as_list = lambda x: np.asarray(x, dtype=float).tolist()  # noqa: E731
+    return {
+        "update": update,
+        "trials": update * run.trials_per_update,
+        "cost": cost.tolist(),
+        "cost_mean": float(np.mean(cost)),
+        "cost_std": float(np.std(cost)),
+        "components": {name: as_list(v) for name, v in ev.components.items()},
+        "explore_cost": None if explore is None else as_list(explore),
+        "noise_shape": as_list(states.noise.shape[0]),  # same in every session
+        "noise_goal": as_list(states.noise.goal[0]),
+        "goal": as_list(states.policy.goal),
+        "update_time": update_time,
+        "elapsed": elapsed,
+    }
+
+
+def _loop(run: _Run, sig: Signals, bar, say, progress_fn) -> int:
+    """Update until ``run.n_updates`` or a signal; save every ``checkpoint_every``.
+
+    Returns:
+        The last update saved (also on a signal: then :class:`Interrupted` is raised).
+    """
+    rc = run.exp.config.run
+    u = saved = run.start
+    t_start = time.perf_counter()
+    while u < rc.n_updates and sig.signum is None:
+        t0 = time.perf_counter()
+        run.states, info = run.fns.step(run.states)
+        info = jax.device_get(info)
+        dt = time.perf_counter() - t0
+        u += 1
+        row = _record(run, u, info.evaluation, info.explore_cost, dt, run.elapsed0 + time.perf_counter() - t_start)
+        run.rd.append_metrics(row)
+        if progress_fn is not None:
+            progress_fn(u, row)
+        bar.update(1)
+        bar.set_postfix(cost=f"{row['cost_mean']:.4g}", s_per_update=f"{dt:.3g}")
+        if u % rc.checkpoint_every == 0 or u == rc.n_updates:
+            run.save(u)
+            saved = u
+            if bar.disable:
+                say(f"update {u}/{rc.n_updates}  cost {row['cost_mean']:.5g} ± {row['cost_std']:.3g}  ({dt:.3g} s/update)")
+    if saved != u:
+        run.save(u)
+    sig.stop_if_signalled(u)
+    return u
+
+
+def _finish(run: _Run, sig: Signals, say) -> dict[str, Any]:
+    """Final policy, history, plots (skipped if a signal came meanwhile)."""
+    run.rd.save_final_policy(run.states)
+    history = load_history(run.rd.path)
+    update = int(np.asarray(run.states.update).max())
+    if run.exp.config.run.plots:
+        sig.stop_if_signalled(update)
+        for msg in plots.write_all(run.rd.path, history, run.exp.task, title=run.exp.config.name):
+            say(msg)
+    sig.stop_if_signalled(update)
+    say(f"done: {run.rd.path} (update {update}, cost {history['cost'][-1].mean():.5g})")
+    return history
 
 
 def _progress_bar(enabled: bool, total: int, initial: int):
     from tqdm.auto import tqdm
 
     return tqdm(total=total, initial=initial, disable=not enabled, unit="update", dynamic_ncols=True, leave=True)
-
-
-def _maybe_distributed(cfg: ExperimentConfig) -> None:
-    """``jax.distributed.initialize()`` once, before any computation, for multi-host runs."""
-    global _DISTRIBUTED
-    if cfg.run.distributed and not _DISTRIBUTED:
-        jax.distributed.initialize()
-        _DISTRIBUTED = True
-
-
-_DISTRIBUTED = False
 
 
 def train(
@@ -412,25 +303,31 @@ def train(
     progress: bool = False,
     log: Callable[[str], None] | None = None,
     handle_signals: bool = False,
+    progress_fn: Callable[[int, dict], None] | None = None,
 ) -> tuple[LearnerState, dict[str, Any]]:
     """Run (or continue) an experiment.
 
-    Everything is validated before anything is written: a bad config raises
-    :class:`ConfigError`, an unusable run directory :class:`RunDirError`.
+    Everything is validated before anything is compiled or written: a bad config raises
+    :class:`ConfigError`, an unusable run directory :class:`RunDirError`. The run directory
+    is locked for the whole run (a second writer gets :class:`RunDirError` naming the PID).
 
     Args:
         config: an ExperimentConfig, its plain dict, or a YAML path; with ``resume`` it may
             be None (the run's own ``config.yaml`` is used).
         out_dir: run directory; defaults to ``run.out_dir`` of the config.
         resume: continue the run in ``out_dir`` from its latest complete checkpoint; the
-            config may change only fields that do not shape the learner state (e.g.
-            ``run.n_updates`` to extend it).
+            config may change only fields that act on the rest of the run (``run.n_updates``
+            to extend it, learner and env settings); changes that shape the learner state or
+            that the checkpoint would undo (``run.seed``, ``exploration.*``) are refused.
         overrides: ``dotted.key=value`` strings applied to the config.
         overwrite: replace an existing run directory (only one that holds a run).
         progress: show a tqdm progress bar.
         log: where to send one-line progress messages (None: silent).
-        handle_signals: on SIGINT / SIGTERM save a checkpoint and raise
-            :class:`Interrupted` (main thread only).
+        handle_signals: on SIGINT / SIGTERM (at any moment of the run) stop at the next
+            step, save a checkpoint if the loop had begun, and raise :class:`Interrupted`
+            (main thread only).
+        progress_fn: called as ``progress_fn(update, row)`` after each update with its
+            metrics row.
 
     Returns:
         (final batched LearnerState [S, ...], history as from :func:`load_history`).
@@ -439,128 +336,22 @@ def train(
         ConfigError, RunDirError, CheckpointError (a save failed or a checkpoint is
         damaged; names the step), Interrupted.
     """
+    if resume and overwrite:
+        raise RunDirError("resume and overwrite exclude each other: resume continues a run, overwrite replaces it")
     say = log or (lambda msg: None)
-    # ---- resolve and validate everything before touching the disk
-    if resume:
-        if out_dir is None:
-            if config is None:
-                raise RunDirError("resume needs the run directory")
-            out_dir = _as_config(config, overrides).run.out_dir
-        run_dir = os.path.abspath(os.fspath(out_dir))
-        if not os.path.isdir(run_dir):
-            raise RunDirError(f"cannot resume {run_dir}: no such directory")
-        if not _is_run_dir(run_dir):
-            raise RunDirError(f"cannot resume {run_dir}: not a run directory (no {CONFIG_FILE} and {CHECKPOINT_DIR}/)")
-        saved = config_lib.load(os.path.join(run_dir, CONFIG_FILE))
-        cfg = _as_config(saved if config is None else config, overrides)
-        _maybe_distributed(cfg)
-        old = config_lib.build(saved)
-        exp = config_lib.build(cfg)
-        changes = config_lib.state_shaping_changes(old, exp)
-        if changes:
-            raise ConfigError(
-                f"cannot resume {run_dir}: the config changes the shape of the learner state: " + "; ".join(changes)
-            )
-    else:
-        cfg = _as_config(config, overrides)
-        _maybe_distributed(cfg)
-        exp = config_lib.build(cfg)
-        if out_dir is None and cfg.run.out_dir is None:
-            raise ConfigError("run.out_dir is not set and no out_dir was given")
-        run_dir = os.path.abspath(os.fspath(out_dir if out_dir is not None else cfg.run.out_dir))
-        if os.path.exists(run_dir) and (not os.path.isdir(run_dir) or os.listdir(run_dir)):
-            if not overwrite:
-                raise RunDirError(
-                    f"{run_dir} exists and is not empty; pass --resume to continue it or --overwrite to replace it"
-                )
-            if not _is_run_dir(run_dir):
-                raise RunDirError(f"refusing to overwrite {run_dir}: it does not hold a pi2jax run")
-
-    exp = exp._replace(config=dataclasses.replace(exp.config, run=dataclasses.replace(exp.config.run, out_dir=run_dir)))
-    rc = exp.config.run
-    k = exp.learner.n_trials * int(exp.task.contexts.shape[0])  # simulated trials per update (motions x contexts)
-    fns = _functions(exp)
-    template = fns.init(rc.seed)  # concrete: restoring rewraps keys with its key implementation
-    metrics_path = os.path.join(run_dir, METRICS_FILE)
-    cfg_dict = config_lib.to_dict(exp.config)
-
-    if resume:
-        ckpts = Checkpoints(os.path.join(run_dir, CHECKPOINT_DIR), keep=rc.keep_checkpoints, create=False)
-        step = ckpts.latest()
-        if step is None:
-            ckpts.close()
-            raise RunDirError(f"cannot resume {run_dir}: it has no complete checkpoint (start it afresh with --overwrite)")
-        if step > rc.n_updates:
-            ckpts.close()
-            raise ConfigError(f"run.n_updates={rc.n_updates} is below the update of the latest checkpoint ({step})")
-        states, _ = ckpts.restore(step, template)
-        states = jax.device_put(states, jax.tree.map(lambda x: x.sharding, template))  # same layout as a fresh run
-        rows = [r for r in _read_metrics(metrics_path) if r["update"] <= step]
-        if [r["update"] for r in rows] != list(range(step + 1)):
-            say(f"warning: {METRICS_FILE} lacks some updates <= {step}; the history will have gaps")
-        _write_atomic(metrics_path, "".join(json.dumps(r) + "\n" for r in rows))
-        changed = {
-            key: (a, b)
-            for key, a in _flat(config_lib.to_dict(saved)).items()
-            if (b := _flat(cfg_dict).get(key)) != a and key != "run.out_dir"
-        }
-        if changed:
-            say("resuming with changed settings: " + ", ".join(f"{k_}: {a!r} -> {b!r}" for k_, (a, b) in changed.items()))
-        _write_atomic(os.path.join(run_dir, CONFIG_FILE), config_lib.dump(exp.config))
-        start = step
-        elapsed0 = float(rows[-1].get("elapsed") or 0.0) if rows else 0.0
-        say(f"resumed {run_dir} at update {step}")
-    else:
-        if os.path.exists(run_dir):
-            shutil.rmtree(run_dir)
-        os.makedirs(run_dir)
-        _write_atomic(os.path.join(run_dir, CONFIG_FILE), config_lib.dump(exp.config))
-        ckpts = Checkpoints(os.path.join(run_dir, CHECKPOINT_DIR), keep=rc.keep_checkpoints)
-        t0 = time.perf_counter()
-        states = template
-        ev = fns.evaluate(states)
-        row = _record(0, k, ev, None, states, None, time.perf_counter() - t0)
-        _write_atomic(metrics_path, json.dumps(row) + "\n")
-        ckpts.save(0, states, cfg_dict)
-        start, elapsed0 = 0, row["elapsed"]
-
-    t_start = time.perf_counter()
-    bar = _progress_bar(progress, rc.n_updates, min(start, rc.n_updates))
-    try:
-        with _Signals(handle_signals) as sig, open(metrics_path, "a") as mfile:
-            u = start
-            saved_at = start
-            while u < rc.n_updates and sig.signum is None:
-                t0 = time.perf_counter()
-                states, info = fns.step(states)
-                info = jax.device_get(info)
-                dt = time.perf_counter() - t0
-                u += 1
-                elapsed = elapsed0 + time.perf_counter() - t_start
-                row = _record(u, k, info.evaluation, info.explore_cost, states, dt, elapsed)
-                mfile.write(json.dumps(row) + "\n")
-                mfile.flush()
-                bar.update(1)
-                bar.set_postfix(cost=f"{row['cost_mean']:.4g}", s_per_update=f"{dt:.3g}")
-                if u % rc.checkpoint_every == 0 or u == rc.n_updates:
-                    ckpts.save(u, states, cfg_dict)
-                    saved_at = u
-                    if not progress:
-                        cost = f"{row['cost_mean']:.5g} ± {row['cost_std']:.3g}"
-                        say(f"update {u}/{rc.n_updates}  cost {cost}  ({dt:.3g} s/update)")
-            if sig.signum is not None:
-                if saved_at != u:
-                    ckpts.save(u, states, cfg_dict)
-                raise Interrupted(sig.signum, u)
-    finally:
-        bar.close()
-        ckpts.close()
-
-    _save_final_policy(run_dir, states)
-    history = load_history(run_dir)
-    if rc.plots:
-        for msg in plots.write_all(run_dir, history, exp.task, title=exp.config.name):
-            say(msg)
-    say(f"done: {run_dir} (update {int(np.asarray(states.update).max())}, cost {history['cost'][-1].mean():.5g})")
-    return states, history
-
+    with Signals(handle_signals) as sig:
+        cfg, rd = _run_dir_of(config, overrides, out_dir, resume)
+        with rd:
+            if resume:
+                run = _resume(config, overrides, rd, sig, say)
+            else:
+                rd.check_new(overwrite)
+                run = _start(_build(cfg, rd.path), rd, sig, create=True, overwrite=overwrite)
+            bar = _progress_bar(progress, run.exp.config.run.n_updates, min(run.start, run.exp.config.run.n_updates))
+            try:
+                _loop(run, sig, bar, say, progress_fn)
+            finally:
+                bar.close()
+                run.ckpts.close()
+            history = _finish(run, sig, say)
+    return run.states, history

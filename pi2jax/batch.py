@@ -1,0 +1,254 @@
+"""The pure, jitted, sharded functions of an experiment: S learning sessions updated together.
+
+One update of one session (:func:`session_update`) is ``ask`` -> a rollout of every
+exploratory motion in every context ``vmap_K(vmap_C(task.rollout))`` -> ``expected_costs``
+over C -> ``tell``; :func:`evaluate_policy` is the noise-free evaluation of a policy (the
+paper's learning curves). :func:`batched` vmaps both over the session axis S, which leads
+every array of the batched state, and jits them; sessions are independent, so the S axis is
+sharded over devices without communication (:func:`session_sharding`). Nothing here touches
+the disk: the run directory is :mod:`pi2jax.run_dir`, the run itself :mod:`pi2jax.trainer`.
+
+Axis letters: ``S`` sessions, ``K`` trials, ``C`` contexts, ``P`` primitives, ``T`` time
+steps, ``D`` DMP dimensions, ``B`` basis functions.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from typing import Any, Callable, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from pi2jax import config as config_lib
+from pi2jax import learner
+from pi2jax.config import ConfigError, Experiment
+from pi2jax.learner import Costs, LearnerConfig, LearnerState, Policy
+
+__all__ = [
+    "Evaluation",
+    "StepInfo",
+    "Functions",
+    "evaluate_policy",
+    "session_update",
+    "init_sessions",
+    "session_sharding",
+    "batched",
+    "functions",
+    "memory_estimate",
+    "check_memory",
+]
+
+
+class Evaluation(NamedTuple):
+    """Noise-free evaluation of one policy over all contexts.
+
+    Attributes:
+        cost: [] mean over contexts of (sum of immediate + sum of terminal costs) plus the
+            control cost of the policy summed over P.
+        components: each ``Rollout.metrics`` entry averaged over contexts, and
+            ``control_cost``; each [].
+    """
+
+    cost: jax.Array
+    components: dict
+
+
+class StepInfo(NamedTuple):
+    """What one update reports (per session; [S] leading when batched).
+
+    Attributes:
+        evaluation: evaluation of the updated policy.
+        explore_cost: [] mean total cost of the K exploratory motions (contexts averaged,
+            control cost excluded; trials that are not finite are left out).
+    """
+
+    evaluation: Evaluation
+    explore_cost: jax.Array
+
+
+def evaluate_policy(task, cfg: LearnerConfig, policy: Policy) -> Evaluation:
+    """Noise-free rollout of one policy in every context.
+
+    Args:
+        task: the task (``rollout(policy, context)``, ``contexts`` [C, ...]).
+        cfg: learner settings (control cost r and T).
+        policy: theta [P, D, B], goal [P, D].
+    """
+    r = jax.vmap(task.rollout, in_axes=(None, 0))(policy, task.contexts)  # immediate [C, P, T]
+    per_context = jnp.sum(r.immediate, axis=(1, 2)) + jnp.sum(r.terminal, axis=1)  # [C]
+    control = jnp.sum(learner.policy_control_cost(policy, cfg))
+    components = {k: jnp.mean(v) for k, v in r.metrics.items()}
+    components["control_cost"] = control
+    return Evaluation(cost=jnp.mean(per_context) + control, components=components)
+
+
+def session_update(task, cfg: LearnerConfig, state: LearnerState) -> tuple[LearnerState, jax.Array]:
+    """One PI² update of one session: ask, K x C rollouts, expected costs over C, tell.
+
+    Returns:
+        (next state, [] mean total cost of the exploratory motions).
+    """
+    samples, state = learner.ask(state, cfg)
+    per_trial = jax.vmap(task.rollout, in_axes=(None, 0))  # over contexts C
+    r = jax.vmap(per_trial, in_axes=(0, None))(samples.policy, task.contexts)  # immediate [K, C, P, T]
+    costs = learner.expected_costs(Costs(immediate=r.immediate, terminal=r.terminal), axis=1)
+    state = learner.tell(state, samples, costs, cfg)
+    total = jnp.sum(costs.immediate, axis=(1, 2)) + jnp.sum(costs.terminal, axis=1)  # [K]
+    explore = jnp.nanmean(jnp.where(jnp.isfinite(total), total, jnp.nan))
+    return state, explore
+
+
+def init_sessions(key: jax.Array, policy: Policy, noise, cfg: LearnerConfig, n_sessions: int) -> LearnerState:
+    """Initial states of S sessions from the same policy and noise.
+
+    Args:
+        key: root PRNG key; session s gets ``fold_in(key, s)``.
+        policy: initial policy (theta [P, D, B], goal [P, D]).
+        noise: initial noise magnitudes (fields [P, D]).
+        cfg: learner settings.
+        n_sessions: S.
+
+    Returns:
+        LearnerState with a leading S axis on every leaf.
+    """
+    keys = jax.vmap(lambda s: jax.random.fold_in(key, s))(jnp.arange(n_sessions))
+    return jax.vmap(lambda k: learner.init(k, policy, noise, cfg))(keys)
+
+
+class Functions(NamedTuple):
+    """Jitted batched functions of one experiment.
+
+    Attributes:
+        init: ``seed -> states`` [S, ...] (S from the config).
+        evaluate: ``states -> Evaluation`` [S].
+        update: ``states -> (states, explore_cost [S])``, every leaf [S, ...].
+    """
+
+    init: Callable[[int], LearnerState]
+    evaluate: Callable[[LearnerState], Evaluation]
+    update: Callable[[LearnerState], tuple[LearnerState, jax.Array]]
+
+    def step(self, states: LearnerState) -> tuple[LearnerState, StepInfo]:
+        """One update of every session, then the evaluation of the updated policies.
+
+        Two jitted calls rather than one program: the evaluation follows the update
+        anyway, and this way the rollout of the noise-free policy is compiled once (for
+        ``evaluate``) instead of twice.
+        """
+        states, explore = self.update(states)
+        return states, StepInfo(evaluation=self.evaluate(states), explore_cost=explore)
+
+
+def session_sharding(n_devices: int = 1, n_sessions: int | None = None):
+    """Sharding of the leading session axis S over devices, or None for one device.
+
+    Sessions are independent, so sharding S needs no communication between devices: each
+    device simulates and updates its own block of sessions.
+
+    Args:
+        n_devices: how many devices (``jax.devices()``, all hosts) to use; 0 = all, 1 = none.
+        n_sessions: S, checked to be a multiple of the device count.
+
+    Returns:
+        A ``NamedSharding`` over a 1-D mesh with axis ``"sessions"`` (partition spec
+        ``P("sessions")``, which every leaf with a leading S axis accepts), or None.
+    """
+    devices = jax.devices()
+    n = len(devices) if n_devices == 0 else n_devices
+    if n > len(devices):
+        raise ConfigError(f"run.devices={n_devices} but only {len(devices)} devices are visible: {devices}")
+    if n <= 1:
+        return None
+    if n_sessions is not None and n_sessions % n:
+        raise ConfigError(f"run.n_sessions={n_sessions} must be a multiple of the {n} devices used (run.devices)")
+    mesh = jax.sharding.Mesh(np.asarray(devices[:n]), ("sessions",))
+    return jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("sessions"))
+
+
+def batched(task, cfg: LearnerConfig, policy: Policy, noise, n_sessions: int, sharding=None) -> Functions:
+    """vmap over the session axis S and jit :func:`init_sessions`, evaluation and step.
+
+    Args:
+        task, cfg, policy, noise, n_sessions: the experiment.
+        sharding: from :func:`session_sharding`; None keeps everything on one device.
+    """
+    shard = {} if sharding is None else dict(out_shardings=sharding)
+    shard_io = {} if sharding is None else dict(in_shardings=sharding, out_shardings=sharding)
+    init = jax.jit(lambda seed: init_sessions(jax.random.key(seed), policy, noise, cfg, n_sessions), **shard)
+    evaluate = jax.jit(jax.vmap(lambda s: evaluate_policy(task, cfg, s.policy)), **shard_io)
+    update = jax.jit(jax.vmap(lambda s: session_update(task, cfg, s)), **shard_io)
+    return Functions(init=init, evaluate=evaluate, update=update)
+
+
+_COMPILED: dict[Any, Functions] = {}
+
+
+def functions(exp: Experiment) -> Functions:
+    """Compiled functions of an experiment, shared by its runs in one process."""
+    key = (
+        json.dumps(config_lib.to_dict(exp.config)["env"], sort_keys=True, default=str),
+        exp.learner,
+        exp.config.run.n_sessions,
+        tuple(np.asarray(exp.noise.shape).ravel()),
+        tuple(np.asarray(exp.noise.goal).ravel()),
+        exp.config.run.devices,
+    )
+    if key not in _COMPILED:
+        rc = exp.config.run
+        sharding = session_sharding(rc.devices, rc.n_sessions)
+        _COMPILED[key] = batched(exp.task, exp.learner, exp.policy, exp.noise, rc.n_sessions, sharding)
+    return _COMPILED[key]
+
+
+def memory_estimate(exp: Experiment) -> int:
+    """A lower bound, in bytes, of the memory one batched update needs (float32).
+
+    Counts what every update holds at once: the K exploratory parameter sets and their noise
+    ([S, K, P, D, B] twice), the trial buffer, the DMP trajectories of all S x K x C trials
+    (position, velocity, acceleration [S, K, C, P, T, D]), their costs [S, K, C, P, T] and
+    the kernel activations [S, K, P, T, B]. A physics task needs more (its simulator state
+    per trial), so this only catches batches that cannot fit in any case.
+    """
+    cfg, rc = exp.learner, exp.config.run
+    s, k = rc.n_sessions, cfg.n_trials + cfg.buffer_size
+    c = int(np.shape(exp.task.contexts)[0])
+    p, t, d, b = cfg.n_primitives, cfg.dmp.n_steps, cfg.dmp.n_dims, cfg.dmp.n_basis
+    floats = s * k * (2 * p * d * b + 2 * p * d) + s * k * c * p * t * (3 * d + 1) + s * k * p * t * b
+    return 4 * floats
+
+
+def _memory_available(n_devices: int) -> int | None:
+    """Bytes of memory the devices used offer (host RAM on CPU), or None if unknown."""
+    devices = jax.devices()
+    used = devices if n_devices == 0 else devices[: max(n_devices, 1)]
+    if used[0].platform == "cpu":
+        try:
+            return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+        except (ValueError, OSError, AttributeError):
+            return None
+    try:
+        return sum(int(dev.memory_stats()["bytes_limit"]) for dev in used)
+    except (KeyError, TypeError, AttributeError, RuntimeError):
+        return None
+
+
+def check_memory(exp: Experiment) -> None:
+    """Refuse a batch that cannot fit in the devices' memory, before anything is compiled.
+
+    Raises:
+        ConfigError: with the estimate, the memory available and the sizes behind it.
+    """
+    need = memory_estimate(exp)
+    have = _memory_available(exp.config.run.devices)
+    if have is not None and need > have:
+        cfg, rc = exp.learner, exp.config.run
+        gib = 2.0**30
+        raise ConfigError(
+            f"run.n_sessions x learner.n_trials: the batch needs at least {need / gib:.3g} GiB "
+            f"(S={rc.n_sessions} sessions x K={cfg.n_trials} trials x C={int(np.shape(exp.task.contexts)[0])} "
+            f"contexts, P={cfg.n_primitives}, T={cfg.dmp.n_steps}, D={cfg.dmp.n_dims}, B={cfg.dmp.n_basis}) "
+            f"but only {have / gib:.3g} GiB are available; lower run.n_sessions or learner.n_trials"
+        )
