@@ -85,10 +85,19 @@ def _one_line(e: BaseException) -> str:
 
 
 def main(argv=None, prog: str = "train.py") -> int:
-    # until the trainer takes over the signals (imports take seconds): stop with a message
-    if signal.getsignal(signal.SIGTERM) is not signal.SIG_IGN:
-        signal.signal(signal.SIGTERM, _stop)
+    """Run the command line; returns the exit status (see ``--help``)."""
     a, config, overrides = parse_args(sys.argv[1:] if argv is None else argv, prog)
+    # until the trainer takes over the signals (imports take seconds): stop with a message
+    old = signal.getsignal(signal.SIGTERM)
+    if old is not signal.SIG_IGN:
+        signal.signal(signal.SIGTERM, _stop)
+    try:
+        return _run(a, config, overrides, prog)
+    finally:
+        signal.signal(signal.SIGTERM, old)
+
+
+def _run(a, config, overrides, prog: str) -> int:
     try:
         from pi2jax.checkpoint import CheckpointError
         from pi2jax.strict import ConfigError

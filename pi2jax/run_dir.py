@@ -201,11 +201,12 @@ class RunDir:
         if os.path.exists(p) and not os.path.isdir(p):
             raise RunDirError(f"{p} is a file, not a run directory")
         if os.path.isdir(p) and os.listdir(p):
+            if self.is_run():
+                self._raise_if_locked()
             if not overwrite:
                 raise RunDirError(f"{p} exists and is not empty; pass --resume to continue it or --overwrite to replace it")
             if not self.is_run():
                 raise RunDirError(f"refusing to overwrite {p}: it does not hold a pi2jax run")
-            self._raise_if_locked()
         why = _why_not_creatable(p) if not os.path.isdir(p) else _why_not_creatable(os.path.join(p, "x"))
         if why:
             raise RunDirError(f"cannot create the run directory {p}: {why}")

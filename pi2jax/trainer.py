@@ -241,12 +241,16 @@ def _record(run: _Run, update: int, ev, explore, update_time, elapsed) -> dict:
     }
 
 
-def _loop(run: _Run, sig: Signals, bar, say, progress_fn) -> int:
-    """Update until ``run.n_updates`` or a signal; save every ``checkpoint_every``.
+def _loop(run: _Run, sig: Signals, progress: bool, say, progress_fn) -> None:
+    """Update until ``run.n_updates`` or a signal (then save and raise :class:`Interrupted`);
+    save every ``checkpoint_every``."""
+    rc = run.exp.config.run
+    with _progress_bar(progress, rc.n_updates, min(run.start, rc.n_updates)) as bar:
+        u = _updates(run, sig, bar, say, progress_fn)
+    sig.stop_if_signalled(u)
 
-    Returns:
-        The last update saved (also on a signal: then :class:`Interrupted` is raised).
-    """
+
+def _updates(run: _Run, sig: Signals, bar, say, progress_fn) -> int:
     rc = run.exp.config.run
     u = saved = run.start
     t_start = time.perf_counter()
@@ -269,7 +273,6 @@ def _loop(run: _Run, sig: Signals, bar, say, progress_fn) -> int:
                 say(f"update {u}/{rc.n_updates}  cost {row['cost_mean']:.5g} ± {row['cost_std']:.3g}  ({dt:.3g} s/update)")
     if saved != u:
         run.save(u)
-    sig.stop_if_signalled(u)
     return u
 
 
@@ -345,13 +348,8 @@ def train(
             if resume:
                 run = _resume(config, overrides, rd, sig, say)
             else:
-                rd.check_new(overwrite)
                 run = _start(_build(cfg, rd.path), rd, sig, create=True, overwrite=overwrite)
-            bar = _progress_bar(progress, run.exp.config.run.n_updates, min(run.start, run.exp.config.run.n_updates))
-            try:
-                _loop(run, sig, bar, say, progress_fn)
-            finally:
-                bar.close()
-                run.ckpts.close()
+            with run.ckpts:
+                _loop(run, sig, progress, say, progress_fn)
             history = _finish(run, sig, say)
     return run.states, history

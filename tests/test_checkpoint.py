@@ -11,7 +11,7 @@ import pytest
 from pi2jax import dmp, learner
 from pi2jax.checkpoint import CheckpointError, Checkpoints, from_arrays, to_arrays
 from pi2jax.exploration import Noise
-from pi2jax.trainer import init_sessions
+from pi2jax.batch import init_sessions
 
 # orbax's event-loop threads may report errors at exit after a failed save / restore
 pytestmark = pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")

@@ -1,5 +1,7 @@
-"""Sessions sharded over several (forced host) devices give the single-device result, and a
-checkpoint written by a sharded run resumes on one device."""
+"""Sessions sharded over several (forced host) devices give the single-device result (up to
+float32 reduction order: XLA may split a reduction differently per device count, which moves
+theta by a few 1e-6 relative on some CPUs), and a checkpoint written by a sharded run resumes
+on one device."""
 
 import os
 import subprocess
@@ -21,12 +23,17 @@ SCRIPT = textwrap.dedent(
     one, _ = trainer.train("configs/test_viapoint.yaml", out_dir=out + "/one", overrides=base)
     four, _ = trainer.train("configs/test_viapoint.yaml", out_dir=out + "/four", overrides=base + ["run.devices=4"])
     assert len(four.policy.theta.sharding.device_set) == 4
-    np.testing.assert_array_equal(np.asarray(one.policy.theta), np.asarray(four.policy.theta))
-    np.testing.assert_array_equal(np.asarray(one.policy.goal), np.asarray(four.policy.goal))
+
+    def close(a, b):  # float32 sums in another order: 1e-5 relative to the array's scale
+        a, b = np.asarray(a), np.asarray(b)
+        np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-5 * np.abs(b).max())
+
+    close(one.policy.theta, four.policy.theta)
+    close(one.policy.goal, four.policy.goal)
     # half the run sharded over 4 devices, the rest resumed on one device
     trainer.train("configs/test_viapoint.yaml", out_dir=out + "/mixed", overrides=base + ["run.devices=0", "run.n_updates=3"])
     mixed, _ = trainer.train(None, out_dir=out + "/mixed", resume=True, overrides=["run.devices=1", "run.n_updates=6"])
-    np.testing.assert_array_equal(np.asarray(one.policy.theta), np.asarray(mixed.policy.theta))
+    close(one.policy.theta, mixed.policy.theta)
     try:
         trainer.train("configs/test_viapoint.yaml", out_dir=out + "/bad", overrides=["run.n_sessions=3", "run.devices=4"])
     except ConfigError as e:

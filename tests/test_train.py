@@ -108,10 +108,11 @@ def test_ctrl_c_saves_then_resume_bitwise(reference, tmp_path):
         if msg.startswith("update"):
             os.kill(os.getpid(), signal.SIGINT)
 
+    before = signal.getsignal(signal.SIGINT)  # SIG_IGN when pytest was started in the background
     with pytest.raises(Interrupted) as e:
         run(out, run=dict(checkpoint_every=2), log=log, handle_signals=True)
     assert e.value.signum == signal.SIGINT and e.value.update == 2
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # handler restored
+    assert signal.getsignal(signal.SIGINT) is before  # whatever handler was there is restored
     with Checkpoints(out / "checkpoints") as ck:
         assert ck.latest() == 2
     states, history = run(out, resume=True)
