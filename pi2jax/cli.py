@@ -51,6 +51,8 @@ def parse_args(argv, prog: str = "train.py"):
     p.add_argument("--overwrite", action="store_true", help="replace an existing run directory")
     p.add_argument("--quiet", action="store_true", help="no progress bar or log lines")
     p.add_argument("--verbose", action="store_true", help="the full detail of checkpoint errors")
+    p.add_argument("--check", action="store_true",
+                   help="only validate the config and the run directory (exit 0 or 2); compile and write nothing")
     a = p.parse_intermixed_args(argv)  # options and key=value overrides in any order
     config, overrides = None, list(a.args)
     if overrides and "=" not in overrides[0]:
@@ -63,6 +65,8 @@ def parse_args(argv, prog: str = "train.py"):
             p.error(f"--{name.replace('_', '-')} must not be empty")
     if config is None and a.resume is None:
         p.error("a config file is needed (or --resume RUNDIR)")
+    if a.check and a.resume is not None:
+        p.error("--check validates a new run; it does not take --resume")
     if a.resume is not None and a.overwrite:
         p.error("--resume and --overwrite exclude each other (--resume continues a run, --overwrite replaces it)")
     if a.resume is not None and a.out_dir is not None and os.path.abspath(a.resume) != os.path.abspath(a.out_dir):
@@ -101,10 +105,13 @@ def _run(a, config, overrides, prog: str) -> int:
     try:
         from pi2jax.checkpoint import CheckpointError
         from pi2jax.strict import ConfigError
-        from pi2jax.trainer import Interrupted, RunDirError, train
+        from pi2jax.trainer import Interrupted, RunDirError, train, validate
 
         log = None if a.quiet else (lambda msg: print(msg, file=sys.stderr, flush=True))
         try:
+            if a.check:
+                validate(config, a.out_dir, overrides=overrides, overwrite=a.overwrite)
+                return 0
             train(
                 config,
                 out_dir=a.resume if a.resume is not None else a.out_dir,

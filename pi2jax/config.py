@@ -339,6 +339,9 @@ def _resolved_env(task: Any, env: Mapping[str, Any]) -> dict[str, Any]:
     return dict(env)
 
 
+_DMP_LIMIT = 2**28  # values of one policy's trajectories and kernels (1 GiB in float32)
+
+
 def build(cfg: ExperimentConfig) -> Experiment:
     """Build the task, learner settings, initial policy and noise; check they fit together.
 
@@ -363,7 +366,12 @@ def build(cfg: ExperimentConfig) -> Experiment:
         raise ConfigError(f"env ({name}): {e}") from None
 
     p, groups = task.n_primitives, tuple(task.noise_groups)
-    d, b = task.dmp.n_dims, task.dmp.n_basis
+    d, b, t = task.dmp.n_dims, task.dmp.n_basis, task.dmp.n_steps
+    if p * t * (d + b) > _DMP_LIMIT:  # fitting the initial policy alone would exhaust memory
+        raise ConfigError(
+            f"env ({name}): the DMP is too large: P={p} x T={t} steps x (D={d} + B={b} kernels) values "
+            f"exceed {_DMP_LIMIT:.3g}; check env.n_basis and the durations / time step"
+        )
     if sum(groups) != d:
         raise ConfigError(f"env ({name}): noise_groups {groups} sum to {sum(groups)}, not D = {d}")
     lcfg = cfg.learner.learner_config(task.dmp, p)

@@ -43,7 +43,8 @@ def _coerce(value: Any, tp: Any, where: str) -> Any:
                 return _coerce(value, a, where)
             except ConfigError:
                 continue
-        raise ConfigError(f"{where}: {value!r} is not a valid {tp}")
+        wanted = " or ".join(_describe(a) for a in options) + (" or null" if type(None) in args else "")
+        raise ConfigError(f"{where}: expected {wanted}, got {value!r}")
     if dataclasses.is_dataclass(tp):
         if isinstance(value, tp):
             return value
@@ -91,6 +92,20 @@ def _coerce(value: Any, tp: Any, where: str) -> Any:
             raise ConfigError(f"{where}: expected a string, got {value!r}")
         return value
     return value
+
+
+def _describe(tp: Any) -> str:
+    """``tuple[float, ...]`` -> "a list of numbers" (for messages)."""
+    names = {int: "an integer", float: "a number", str: "a string", bool: "true/false"}
+    if tp in names:
+        return names[tp]
+    if typing.get_origin(tp) is tuple:
+        args = typing.get_args(tp)
+        if len(args) == 2 and args[1] is Ellipsis:
+            inner = _describe(args[0])
+            return "a list of " + {"a number": "numbers", "an integer": "integers"}.get(inner, inner.replace("a list", "lists"))
+        return f"a list of {len(args)} values"
+    return "a mapping" if dataclasses.is_dataclass(tp) or typing.get_origin(tp) is dict else str(tp)
 
 
 def from_dict(cls: type, data: Mapping[str, Any] | None, where: str = "") -> Any:

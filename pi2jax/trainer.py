@@ -51,6 +51,7 @@ __all__ = [
     "batched",
     "load_history",
     "train",
+    "validate",
 ]
 
 @dataclasses.dataclass
@@ -122,6 +123,18 @@ def _run_dir_of(config, overrides: Sequence[str], out_dir, resume: bool) -> tupl
             raise ConfigError("run.out_dir is not set and no out_dir was given")
         out_dir = cfg.run.out_dir
     return cfg, RunDir(out_dir)
+
+
+def validate(config, out_dir=None, *, overrides: Sequence[str] = (), overwrite: bool = False) -> Experiment:
+    """Everything :func:`train` checks before it compiles or writes a new run, and nothing more.
+
+    Raises:
+        ConfigError, RunDirError: as :func:`train` would.
+    """
+    cfg, rd = _run_dir_of(config, overrides, out_dir, resume=False)
+    exp = _build(cfg, rd.path)
+    rd.check_new(overwrite)
+    return exp
 
 
 # ---------------------------------------------------------------------------- start
