@@ -44,10 +44,22 @@ def test_all_configs_in_repo_build():
             raise
 
 
-def test_learner_section_mirrors_learner_config():
-    lc = {f.name: f.default for f in dataclasses.fields(learner.LearnerConfig) if f.name not in ("dmp", "n_primitives")}
-    ls = {f.name: f.default for f in dataclasses.fields(C.LearnerSection)}
-    assert ls == lc
+def test_learner_section_is_derived_from_learner_config():
+    fields = lambda cls: {f.name: (f.default, f.type) for f in dataclasses.fields(cls)}  # noqa: E731
+    lc = {k: v for k, v in fields(learner.LearnerConfig).items() if k not in ("dmp", "n_primitives")}
+    assert {k: v[0] for k, v in fields(C.LearnerSection).items()} == {k: v[0] for k, v in lc.items()}
+    assert C.LearnerSection().learner_config(learner.dmp.DmpConfig(n_dims=2), 3).n_primitives == 3
+    with pytest.raises(ConfigError, match="unknown config key 'learner.n_trails'; did you mean 'learner.n_trials'"):
+        C.from_mapping({**base(), "learner": {"n_trails": 3}})
+
+
+def test_yaml_floats_without_a_dot_and_duplicate_keys(tmp_path):
+    cfg = C.load(TEST_CONFIG, ["learner.eliteness=2e1", "learner.temperature=1e300"])
+    assert cfg.learner.eliteness == 20.0 and cfg.learner.temperature == 1e300
+    path = tmp_path / "c.yaml"
+    path.write_text(open(TEST_CONFIG).read() + "name: again\n")
+    with pytest.raises(ConfigError, match="duplicate key 'name'"):
+        C.load(path)
 
 
 def test_round_trip_and_overrides():
@@ -94,6 +106,12 @@ BAD = [
     (["run.seed=1.5"], "run.seed"),
     (["env.dt=-0.1"], "env"),
     (["env.name=viapont"], "'viapoint'"),
+    (["learner.eliteness=.inf"], "learner.eliteness"),
+    (["learner.temperature=.nan"], "learner.temperature"),
+    (["env.acc_weight=-.inf"], "env.acc_weight"),
+    (["learner.reuse=best", "learner.n_reuse=6"], "learner.n_reuse"),
+    (["run.seed=2147483648"], "run.seed"),
+    (["run.out_dir=' '"], "run.out_dir"),
 ]
 
 
