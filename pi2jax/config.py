@@ -130,6 +130,8 @@ class RunConfig:
         keep_checkpoints: how many of the latest checkpoints to keep (>= 1).
         out_dir: run directory (``--out-dir`` on the command line overrides it), or null.
         plots: write PNG plots at the end of the run.
+        log_every: without a progress bar (stdout not a terminal), log a line every this
+            many updates (>= 1).
         devices: number of devices the session axis S is sharded over (a 1-D
             ``jax.sharding.Mesh``); 1 = a single device (the default), 0 = every device
             (all local devices, or all devices of all hosts with ``distributed``).
@@ -145,11 +147,12 @@ class RunConfig:
     keep_checkpoints: int = 2
     out_dir: str | None = None
     plots: bool = True
+    log_every: int = 1
     devices: int = 1
     distributed: bool = False
 
     def __post_init__(self):
-        for name in ("n_updates", "n_sessions", "checkpoint_every", "keep_checkpoints"):
+        for name in ("n_updates", "n_sessions", "checkpoint_every", "keep_checkpoints", "log_every"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"run.{name} must be >= 1, got {getattr(self, name)!r}")
         if not 0 <= self.seed < strict.INT_LIMIT:

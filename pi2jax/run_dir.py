@@ -8,9 +8,7 @@ PID) for the whole run; the OS releases it when the process ends, also on SIGKIL
 directory appears atomically: it is filled in a temporary sibling and renamed into place, so
 it is never seen without its ``config.yaml`` and ``checkpoints/``.
 
-Metrics rows are appended and flushed one per update. Reading is forgiving: a damaged line
-(cut by a kill, or garbage) is skipped and reported, never taken as the end of the file, and
-rows are de-duplicated by update.
+Metrics rows are appended and flushed one per update; reading them is :mod:`pi2jax.metrics`.
 """
 
 from __future__ import annotations
@@ -23,13 +21,12 @@ import os
 import shutil
 import tempfile
 import time
-import warnings
-from typing import Any, NamedTuple
 
 import numpy as np
 
 from pi2jax import config as config_lib
 from pi2jax.config import ExperimentConfig
+from pi2jax.metrics import METRICS_FILE, MetricsRead, RunDirError, load_history, read_metrics, write_csv
 
 __all__ = [
     "RunDirError",
@@ -46,64 +43,9 @@ __all__ = [
 ]
 
 CONFIG_FILE = "config.yaml"
-METRICS_FILE = "metrics.jsonl"
 CHECKPOINT_DIR = "checkpoints"
 FINAL_POLICY_FILE = "final_policy.npz"
 LOCK_FILE = ".lock"
-
-
-class RunDirError(RuntimeError):
-    """The run directory cannot be used as asked (missing, not a run, not empty, in use)."""
-
-
-class MetricsRead(NamedTuple):
-    """What :func:`read_metrics` found.
-
-    Attributes:
-        rows: the good rows, one per update, ascending (the last copy of a repeated update).
-        problems: one line per line skipped (``line 4: not JSON``) or update repeated.
-        n_lines: lines in the file (the last one counted even without its newline).
-    """
-
-    rows: list[dict]
-    problems: list[str]
-    n_lines: int
-
-
-def _parse_row(line: str) -> tuple[dict | None, str | None]:
-    if not line.endswith("\n"):
-        return None, "incomplete last line (cut off while it was written)"
-    try:
-        row = json.loads(line)
-    except (json.JSONDecodeError, UnicodeDecodeError):
-        return None, "not JSON"
-    if not isinstance(row, dict) or isinstance(row.get("update"), bool) or not isinstance(row.get("update"), int):
-        return None, "not a metrics row (no integer 'update')"
-    if not isinstance(row.get("cost"), list):
-        return None, "not a metrics row (no 'cost' list)"
-    return row, None
-
-
-def read_metrics(path: str | os.PathLike) -> MetricsRead:
-    """Read a metrics file, skipping (and reporting) damaged lines instead of stopping at them."""
-    if not os.path.exists(path):
-        return MetricsRead([], [], 0)
-    by_update: dict[int, dict] = {}
-    problems = []
-    n = 0
-    with open(path, encoding="utf-8", errors="replace") as f:
-        for n, line in enumerate(f, start=1):
-            if not line.strip():
-                problems.append(f"line {n}: empty")
-                continue
-            row, why = _parse_row(line)
-            if why is not None:
-                problems.append(f"line {n}: {why}")
-                continue
-            if row["update"] in by_update:
-                problems.append(f"line {n}: update {row['update']} repeated (the last copy is kept)")
-            by_update[row["update"]] = row
-    return MetricsRead([by_update[u] for u in sorted(by_update)], problems, n)
 
 
 def write_atomic(path: str | os.PathLike, data: str | bytes) -> None:
@@ -115,38 +57,6 @@ def write_atomic(path: str | os.PathLike, data: str | bytes) -> None:
         f.flush()
         os.fsync(f.fileno())
     os.replace(tmp, path)
-
-
-def load_history(run_dir: str | os.PathLike) -> dict[str, Any]:
-    """The learning history of a run, from its ``metrics.jsonl`` (damaged lines skipped).
-
-    Returns:
-        dict with ``update`` [U], ``trials`` [U], ``cost`` [U, S], ``components``
-        {name: [U, S]}, ``explore_cost`` [U, S] (NaN at update 0), ``goal`` [U, S, P, D],
-        ``noise_shape`` / ``noise_goal`` [U, P, D], ``update_time`` [U], ``elapsed`` [U].
-    """
-    read = read_metrics(os.path.join(run_dir, METRICS_FILE))
-    rows = read.rows
-    if not rows:
-        raise RunDirError(f"{run_dir} has no metrics")
-    if read.problems:
-        warnings.warn(f"{run_dir}/{METRICS_FILE}: skipped {'; '.join(read.problems)}", stacklevel=2)
-    s = len(rows[0]["cost"])
-    stack = lambda key: np.asarray([r[key] for r in rows], dtype=float)  # noqa: E731
-    return {
-        "update": np.asarray([r["update"] for r in rows]),
-        "trials": np.asarray([r["trials"] for r in rows]),
-        "cost": stack("cost"),
-        "components": {k: np.asarray([r["components"][k] for r in rows], float) for k in rows[0]["components"]},
-        "explore_cost": np.asarray(
-            [r["explore_cost"] if r["explore_cost"] is not None else [np.nan] * s for r in rows], float
-        ),
-        "goal": stack("goal"),
-        "noise_shape": stack("noise_shape"),
-        "noise_goal": stack("noise_goal"),
-        "update_time": np.asarray([r["update_time"] or 0.0 for r in rows], float),
-        "elapsed": np.asarray([r["elapsed"] or 0.0 for r in rows], float),
-    }
 
 
 def _why_not_creatable(path: str) -> str | None:
@@ -378,6 +288,12 @@ class RunDir:
             self._metrics_file = open(self.metrics_path, "a")
         self._metrics_file.write(json.dumps(row) + "\n")
         self._metrics_file.flush()
+
+    def write_metrics_csv(self) -> str:
+        """``metrics.csv`` in long format from ``metrics.jsonl``; returns its path."""
+        path = os.path.join(self.path, "metrics.csv")
+        write_csv(load_history(self.path), path)
+        return path
 
     def save_final_policy(self, states) -> None:
         """``final_policy.npz``: theta [S, P, D, B], goal [S, P, D], noise [S, P, D], update [S]."""

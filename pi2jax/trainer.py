@@ -282,17 +282,19 @@ def _updates(run: _Run, sig: Signals, bar, say, progress_fn) -> int:
         if u % rc.checkpoint_every == 0 or u == rc.n_updates:
             run.save(u)
             saved = u
-            if bar.disable:
-                say(f"update {u}/{rc.n_updates}  cost {row['cost_mean']:.5g} ± {row['cost_std']:.3g}  ({dt:.3g} s/update)")
+        if bar.disable and (u % rc.log_every == 0 or u == rc.n_updates):
+            say(f"update {u}/{rc.n_updates}  cost {row['cost_mean']:.5g} ± {row['cost_std']:.3g}  ({dt:.3g} s/update)"
+                + ("  [checkpoint]" if saved == u else ""))
     if saved != u:
         run.save(u)
     return u
 
 
 def _finish(run: _Run, sig: Signals, say) -> dict[str, Any]:
-    """Final policy, history, plots (skipped if a signal came meanwhile)."""
+    """Final policy, history, ``metrics.csv``, plots (skipped if a signal came meanwhile)."""
     run.rd.save_final_policy(run.states)
     history = load_history(run.rd.path)
+    run.rd.write_metrics_csv()
     update = int(np.asarray(run.states.update).max())
     if run.exp.config.run.plots:
         sig.stop_if_signalled(update)

@@ -3,6 +3,7 @@ that survive damaged lines, resumes that run the config they record, signals at 
 and refusals (exit 2, one line) before anything is compiled or written. Toy via-point task;
 in-process runs share their compiled functions."""
 
+import csv
 import json
 import os
 import shutil
@@ -304,3 +305,19 @@ def test_damaged_checkpoint_one_line_detail_with_verbose(copy, capsys):
     assert len(err) < 400, err
     assert cli.main(["--resume", str(copy), "--quiet", "--verbose"]) == 1
     assert len(capsys.readouterr().err.strip().splitlines()) > 1  # the detail follows
+
+
+def test_progress_lines_callback_and_long_csv(tmp_path):
+    out = tmp_path / "run"
+    messages, seen = [], []
+    _, history = start(out, overrides=["run.log_every=2"], log=messages.append,
+                       progress_fn=lambda u, row: seen.append((u, row["cost"])))
+    lines = [m for m in messages if m.startswith("update ")]
+    assert [m.split()[1] for m in lines] == ["2/6", "4/6", "6/6"]
+    assert [u for u, _ in seen] == list(range(1, N + 1))
+    assert [c for _, c in seen] == history["cost"][1:].tolist()
+    with open(out / "metrics.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == (N + 1) * 3 and {"update", "session", "cost", "acc", "via", "control_cost"} <= set(rows[0])
+    got = np.asarray([float(r["cost"]) for r in rows]).reshape(N + 1, 3)
+    np.testing.assert_array_equal(got, history["cost"])

@@ -105,7 +105,7 @@ def test_ctrl_c_saves_then_resume_bitwise(reference, tmp_path):
     out = tmp_path / "run"
 
     def log(msg):  # Ctrl-C arrives while the run is going
-        if msg.startswith("update"):
+        if msg.startswith("update 2/"):
             os.kill(os.getpid(), signal.SIGINT)
 
     before = signal.getsignal(signal.SIGINT)  # SIG_IGN when pytest was started in the background
