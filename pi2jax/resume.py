@@ -86,7 +86,8 @@ def check_resume_config(run_dir: str, step: int, ckpt_cfg: dict, yaml_cfg: Exper
             f"cannot resume {run_dir}: {listed(no_effect)} would have no effect (the noise magnitudes and PRNG keys "
             "of every session are restored from the checkpoint); start a new run to change them"
         )
-    return {k: v for k, v in changes.items() if k != "run.out_dir"}
+    saved = _flat(ckpt_cfg)  # a field the checkpoint predates takes its default: not a change
+    return {k: v for k, v in changes.items() if k != "run.out_dir" and k in saved}
 
 
 def saved_experiment(ckpt_cfg: dict, step: int) -> Experiment:
