@@ -227,9 +227,11 @@ def test_cli_sigkill_then_resume_bitwise(tmp_path, cli_env):
     # checkpoint every update: most of the time is spent saving, so the kill lands mid-save often
     proc = cli(cli_env, TEST_CONFIG, *OVERRIDES, "run.n_updates=100000", "run.checkpoint_every=1", "--out-dir", str(out))
     wait_for_lines(out / "metrics.jsonl", 4, proc)
+    with pytest.raises(RunDirError, match=f"in use by another run \\(PID {proc.pid}\\)"):  # one writer
+        train(None, out_dir=out, resume=True)
     proc.send_signal(signal.SIGKILL)
     proc.wait()
-    assert proc.returncode == -signal.SIGKILL
+    assert proc.returncode == -signal.SIGKILL  # the OS released its lock: the resume below gets it
     with Checkpoints(out / "checkpoints") as ck:
         last = ck.latest()
     n = last + 3
