@@ -189,10 +189,12 @@ def _resume(config, overrides: Sequence[str], rd: RunDir, sig: Signals, say) -> 
 
 
 def _resume_without_checkpoint(exp: Experiment, rd: RunDir, sig: Signals, say) -> _Run:
-    """A run stopped before its first checkpoint: start it again, unless it has metrics."""
-    if rd.metrics().rows:
+    """A run stopped before its first checkpoint: start it again, unless it has metrics of
+    updates after 0 (update 0 itself is recomputed the same)."""
+    if any(r["update"] > 0 for r in rd.metrics().rows):
         raise RunDirError(f"cannot resume {rd.path}: it has metrics but no complete checkpoint "
                           "(start it afresh with --overwrite)")
+    rd.keep_metrics_until(-1)
     say(f"{rd.path} has no checkpoint yet: starting it at update 0")
     return _start(exp, rd, sig, create=False, overwrite=False)
 
