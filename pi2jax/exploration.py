@@ -3,7 +3,8 @@ importance mixing (paper Sections IV-B1 and IV-D).
 
 Noise magnitudes are standard deviations of a zero-mean Gaussian, constant over a trial
 (one draw per trial, as in the reference PI² implementations). They decay as
-``sigma_u = gamma^u sigma_init`` with the update count ``u`` (an optax schedule).
+``sigma_u = gamma^u sigma_init`` with the update count ``u`` (an optax schedule), or by any
+other schedule ``u -> multiplier``.
 Axis letters: ``K`` trials, ``P`` primitives, ``D`` DMP dimensions, ``B`` basis functions.
 """
 
@@ -61,9 +62,15 @@ def decay_schedule(gamma: float) -> optax.Schedule:
     return optax.exponential_decay(init_value=1.0, transition_steps=1, decay_rate=gamma)
 
 
-def decayed(noise_init: Noise, gamma: float, update: jax.Array) -> Noise:
-    """Noise magnitudes after ``update`` updates."""
-    f = decay_schedule(gamma)(update)
+def decayed(noise_init: Noise, decay: float | optax.Schedule, update: jax.Array) -> Noise:
+    """Noise magnitudes after ``update`` updates.
+
+    Args:
+        noise_init: initial magnitudes Sigma_init (fields [P, D]).
+        decay: gamma (``Sigma = gamma^u Sigma_init``), or a schedule ``u -> multiplier``.
+        update: [] the update count u.
+    """
+    f = jnp.asarray((decay if callable(decay) else decay_schedule(decay))(update))
     return jax.tree.map(lambda x: x * f.astype(x.dtype), noise_init)
 
 

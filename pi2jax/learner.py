@@ -16,7 +16,6 @@ steps, ``D`` DMP dimensions, ``B`` basis functions.
 
 from __future__ import annotations
 
-import dataclasses
 from typing import NamedTuple
 
 import jax
@@ -24,12 +23,16 @@ import jax.numpy as jnp
 
 from pi2jax import dmp, exploration, pi2
 from pi2jax.exploration import Noise
+from pi2jax.learner_types import REUSE_MODES, Buffer, Costs, LearnerConfig, LearnerState, Samples
+from pi2jax.types import Policy  # re-exported: pi2jax.learner.Policy
 
 __all__ = [
     "Policy",
     "Samples",
     "Costs",
     "Buffer",
+    "Trials",
+    "CostsToGo",
     "LearnerState",
     "LearnerConfig",
     "REUSE_MODES",
@@ -37,154 +40,14 @@ __all__ = [
     "init",
     "ask",
     "tell",
+    "check_costs",
+    "gather_trials",
     "evaluate_costs",
+    "shape_step",
+    "goal_step",
+    "refill_buffer",
     "policy_control_cost",
 ]
-
-REUSE_MODES = ("none", "best", "importance")
-
-
-class Policy(NamedTuple):
-    """Parameters of a sequence of P primitives (the start of primitive d+1 is the goal of d).
-
-    Attributes:
-        theta: [P, D, B] shape parameters.
-        goal: [P, D] (sub)goals.
-    """
-
-    theta: jax.Array
-    goal: jax.Array
-
-
-class Samples(NamedTuple):
-    """K exploratory parameter sets.
-
-    Attributes:
-        policy: Policy with a leading K axis, ``theta + eps`` and ``g + eps_g``: what to simulate.
-        eps: Policy with a leading K axis, the exploration that was added.
-    """
-
-    policy: Policy
-    eps: Policy
-
-
-class Costs(NamedTuple):
-    """Costs of K trials (contexts already averaged).
-
-    Attributes:
-        immediate: [K, P, T] immediate costs r_t (control cost excluded: ``tell`` adds it).
-        terminal: [K, P] terminal costs phi_tN of each primitive.
-    """
-
-    immediate: jax.Array
-    terminal: jax.Array
-
-
-class Buffer(NamedTuple):
-    """Trials kept from the previous update (reuse or importance mixing).
-
-    Attributes:
-        policy: Policy [M, ...], the simulated (absolute) parameters.
-        costs: Costs [M, ...].
-        valid: [M] bool; empty slots are False.
-        mean: Policy, the mean they were drawn around (for importance mixing).
-        noise: Noise, the magnitudes they were drawn with.
-    """
-
-    policy: Policy
-    costs: Costs
-    valid: jax.Array
-    mean: Policy
-    noise: Noise
-
-
-class LearnerState(NamedTuple):
-    """State of one learning session.
-
-    Attributes:
-        policy: current parameters (theta [P, D, B], goal [P, D]).
-        noise: current exploration magnitudes (fields [P, D]).
-        noise_init: initial magnitudes (decay is ``gamma^u`` times these).
-        update: [] int32, number of updates so far (u).
-        key: PRNG key.
-        buffer: trials kept for the next update.
-    """
-
-    policy: Policy
-    noise: Noise
-    noise_init: Noise
-    update: jax.Array
-    key: jax.Array
-    buffer: Buffer
-
-
-@dataclasses.dataclass(frozen=True)
-class LearnerConfig:
-    """Static settings of the learner (hashable).
-
-    Attributes:
-        dmp: DMP settings shared by all primitives (gives T, B and the kernels).
-        n_primitives: P.
-        n_trials: K, new exploratory parameter sets per update.
-        strategy: one of ``pi2.STRATEGIES``.
-        reuse: ``none``, ``best`` (keep the ``n_reuse`` best trials of the previous
-            update, Section IV-B1) or ``importance`` (importance mixing, Section IV-D).
-        n_reuse: trials kept by ``best``.
-        eliteness: h of the normalised exponent (Eq. 8), used when ``temperature`` is None.
-        temperature: explicit lambda of Eq. 8, or None.
-        decay: gamma, exploration decays as ``gamma^u``.
-        control_cost: r with ``R = r I`` (Eq. 7).
-        min_refresh: minimal refresh rate of importance mixing.
-    """
-
-    dmp: dmp.DmpConfig
-    n_primitives: int = 1
-    n_trials: int = 10
-    strategy: str = "sequence"
-    reuse: str = "none"
-    n_reuse: int = 0
-    eliteness: float = 10.0
-    temperature: float | None = None
-    decay: float = 0.9
-    control_cost: float = 0.0
-    min_refresh: float = 0.01
-
-    def __post_init__(self):
-        if self.strategy not in pi2.STRATEGIES:
-            raise ValueError(f"strategy must be one of {pi2.STRATEGIES}, got {self.strategy!r}")
-        if self.reuse not in REUSE_MODES:
-            raise ValueError(f"reuse must be one of {REUSE_MODES}, got {self.reuse!r}")
-        if not isinstance(self.n_trials, int) or self.n_trials < 2:
-            raise ValueError(f"n_trials (K) must be an int >= 2, got {self.n_trials!r}")
-        if not isinstance(self.n_primitives, int) or self.n_primitives < 1:
-            raise ValueError(f"n_primitives must be an int >= 1, got {self.n_primitives!r}")
-        if not isinstance(self.n_reuse, int) or self.n_reuse < 0:
-            raise ValueError(f"n_reuse must be an int >= 0, got {self.n_reuse!r}")
-        if self.reuse == "best" and self.n_reuse < 1:
-            raise ValueError(f"reuse='best' needs n_reuse >= 1, got {self.n_reuse!r}")
-        if not self.eliteness > 0:
-            raise ValueError(f"eliteness (h) must be > 0, got {self.eliteness!r}")
-        if self.temperature is not None and not self.temperature > 0:
-            raise ValueError(f"temperature (lambda) must be > 0, got {self.temperature!r}")
-        if not 0 < self.decay <= 1:
-            raise ValueError(f"decay (gamma) must be in (0, 1], got {self.decay!r}")
-        if not self.control_cost >= 0:
-            raise ValueError(f"control_cost must be >= 0, got {self.control_cost!r}")
-        if not 0 < self.min_refresh <= 1:
-            raise ValueError(f"min_refresh must be in (0, 1], got {self.min_refresh!r}")
-
-    @property
-    def explores_shape(self) -> bool:
-        return self.strategy in ("shape", "greedy", "sequence")
-
-    @property
-    def explores_goal(self) -> bool:
-        return self.strategy in ("goal", "greedy", "sequence")
-
-    @property
-    def buffer_size(self) -> int:
-        return {"none": 0, "best": self.n_reuse, "importance": self.n_trials}[self.reuse]
-
 
 def expected_costs(costs: Costs, axis: int = 1) -> Costs:
     """Expected cost of each exploratory motion over contexts (Section IV-B1).
@@ -259,9 +122,70 @@ def ask(state: LearnerState, cfg: LearnerConfig) -> tuple[Samples, LearnerState]
     return Samples(policy=explored, eps=eps), state._replace(key=key)
 
 
+class Trials(NamedTuple):
+    """The trials one update learns from: new samples and, by reuse mode, kept ones.
+
+    Attributes:
+        policy: Policy [M, ...], the simulated (absolute) parameters.
+        costs: Costs [M, ...] (contexts averaged).
+        valid: [M] bool, trials with finite costs that are not empty buffer slots.
+    """
+
+    policy: Policy
+    costs: Costs
+    valid: jax.Array
+
+
+class CostsToGo(NamedTuple):
+    """What the update needs from the costs of the trials, relative to the current mean.
+
+    Attributes:
+        eps: Policy [M, ...], trials minus mean.
+        coeff: [P, M, T, D] noise coefficients, ``M_t eps = u_t coeff`` (Eq. 7).
+        u: [T, B] projection vectors.
+        kernel_w: [T, B] kernel activations.
+        per_step: [P, M, T] cost-to-go of each primitive (Eq. 7), inf for invalid trials.
+        sequence: [M, P] cost-to-go over the rest of the sequence (Eq. 17, 19).
+        valid: [M] bool, trials with finite costs.
+    """
+
+    eps: Policy
+    coeff: jax.Array
+    u: jax.Array
+    kernel_w: jax.Array
+    per_step: jax.Array
+    sequence: jax.Array
+    valid: jax.Array
+
+
+def check_costs(samples: Samples, costs: Costs, cfg: LearnerConfig) -> None:
+    """Raise a ValueError naming the expected shape if ``costs`` do not fit ``samples``.
+
+    Expected: immediate [K, P, T], terminal [K, P], with K the samples' trials.
+    """
+    k, p, t = samples.policy.goal.shape[0], cfg.n_primitives, cfg.dmp.n_steps
+    for name, want in (("immediate", (k, p, t)), ("terminal", (k, p))):
+        got = tuple(jnp.shape(getattr(costs, name)))
+        if got == want:
+            continue
+        axes = "[K, P, T]" if name == "immediate" else "[K, P]"
+        hint = ""
+        if len(got) == len(want) - 1 and got == want[:1] + want[2:]:
+            hint = f"; the primitive axis P is missing (for one primitive use costs.{name}[:, None])"
+        elif len(got) == len(want) + 1:
+            hint = "; a context axis C? average it first with learner.expected_costs"
+        raise ValueError(f"costs.{name} has shape {got}, expected {axes} = {want}{hint}")
+
+
 def _flat(policy: Policy) -> jax.Array:
+    """[M, P*D*B + P*D] parameters of M trials side by side."""
     k = policy.theta.shape[0]
     return jnp.concatenate([policy.theta.reshape(k, -1), policy.goal.reshape(k, -1)], axis=1)
+
+
+def _flat_mean(policy: Policy) -> jax.Array:
+    """[P*D*B + P*D] one parameter set, flattened as by :func:`_flat`."""
+    return _flat(jax.tree.map(lambda x: x[None], policy))[0]
 
 
 def _flat_std(noise: Noise, n_basis: int) -> jax.Array:
@@ -269,20 +193,54 @@ def _flat_std(noise: Noise, n_basis: int) -> jax.Array:
     return jnp.concatenate([shape_std.reshape(-1), noise.goal.reshape(-1)])
 
 
-def evaluate_costs(policy: Policy, trials: Policy, costs: Costs, cfg: LearnerConfig):
+def _concat(a, b):
+    return jax.tree.map(lambda x, y: jnp.concatenate([x, y]), a, b)
+
+
+def gather_trials(key: jax.Array, state: LearnerState, samples: Samples, costs: Costs, cfg: LearnerConfig) -> Trials:
+    """The trials of this update, by ``cfg.reuse``.
+
+    ``none``: the K samples. ``best``: the K samples and the ``n_reuse`` kept ones
+    (Section IV-B1). ``importance``: K trials chosen from buffer and samples by importance
+    mixing (Section IV-D), kept ones first.
+
+    Args:
+        key: PRNG key of the importance mixing (unused otherwise).
+        state: learner state (current mean and noise, the buffer).
+        samples: the K samples of this update. costs: their costs [K, ...].
+        cfg: learner settings.
+    """
+    new = Trials(samples.policy, costs, pi2.valid_trials(costs.immediate, costs.terminal))
+    buf = state.buffer
+    kept = Trials(buf.policy, buf.costs, buf.valid)
+    if cfg.reuse == "best":
+        return _concat(new, kept)
+    if cfg.reuse == "importance":
+        keep_old, take_new = exploration.importance_mixing(
+            key,
+            _flat(buf.policy),
+            buf.valid,
+            _flat_mean(buf.mean),
+            _flat_std(buf.noise, cfg.dmp.n_basis),
+            _flat(samples.policy),
+            _flat_mean(state.policy),
+            _flat_std(state.noise, cfg.dmp.n_basis),
+            cfg.min_refresh,
+        )
+        chosen = jnp.concatenate([keep_old, take_new])
+        idx = jnp.argsort(~chosen, stable=True)[: cfg.n_trials]
+        return jax.tree.map(lambda x: x[idx], _concat(kept, new))
+    return new
+
+
+def evaluate_costs(policy: Policy, trials: Policy, costs: Costs, cfg: LearnerConfig) -> CostsToGo:
     """Costs-to-go of a set of trials around ``policy`` (Eq. 7, 17, 19).
 
     Args:
         policy: current mean (theta [P, D, B], goal [P, D]).
-        trials: simulated parameters [K, ...].
-        costs: their costs [K, ...].
+        trials: simulated parameters [M, ...].
+        costs: their costs [M, ...].
         cfg: learner settings.
-
-    Returns:
-        dict with ``eps`` (Policy [K, ...], trials minus mean), ``coeff`` [P, K, T, D] and
-        ``u`` [T, B] (the factored projected noise ``M_t eps = u_t coeff``),
-        ``S`` [P, K, T] per-step cost-to-go of each primitive, ``S_seq`` [K, P] sequence
-        cost-to-go, ``valid`` [K].
     """
     eps = jax.tree.map(lambda x, m: x - m[None], trials, policy)
     w = dmp.kernels(cfg.dmp, dmp.phase(cfg.dmp)).astype(policy.theta.dtype)  # [T, B]
@@ -295,16 +253,62 @@ def evaluate_costs(policy: Policy, trials: Policy, costs: Costs, cfg: LearnerCon
     u = pi2.projection_vectors(w, R_proj)  # [T, B]
 
     def per_primitive(theta_p, eps_p, imm_p, term_p):
-        coeff = pi2.noise_coefficients(w, eps_p)  # [K, T, D]
+        coeff = pi2.noise_coefficients(w, eps_p)  # [M, T, D]
         ctrl = pi2.control_cost(theta_p, u, coeff, R) if cfg.control_cost > 0 else None
         return coeff, pi2.cost_to_go(imm_p, term_p, ctrl)
 
-    coeff, S = jax.vmap(per_primitive, in_axes=(0, 1, 1, 1))(
+    coeff, per_step = jax.vmap(per_primitive, in_axes=(0, 1, 1, 1))(
         policy.theta, eps.theta, immediate, terminal
-    )  # [P, K, T, D], [P, K, T]
-    S = jnp.where(valid[None, :, None], S, jnp.inf)
-    S_seq = pi2.sequence_cost_to_go(S[:, :, 0].T)  # [K, P]
-    return dict(eps=eps, coeff=coeff, u=u, S=S, S_seq=S_seq, valid=valid, kernel_w=w)
+    )  # [P, M, T, D], [P, M, T]
+    per_step = jnp.where(valid[None, :, None], per_step, jnp.inf)
+    sequence = pi2.sequence_cost_to_go(per_step[:, :, 0].T)  # [M, P]
+    return CostsToGo(eps=eps, coeff=coeff, u=u, kernel_w=w, per_step=per_step, sequence=sequence, valid=valid)
+
+
+def shape_step(theta: jax.Array, ctg: CostsToGo, valid: jax.Array, cfg: LearnerConfig) -> jax.Array:
+    """Shapes after one update (Eq. 8-11), each primitive from its own per-step cost-to-go.
+
+    Args:
+        theta: [P, D, B] current shapes. ctg: costs-to-go of the trials.
+        valid: [M] bool, the trials to learn from. cfg: learner settings.
+
+    Returns:
+        [P, D, B] ``theta + delta theta``.
+    """
+    probs = jax.vmap(lambda c: pi2.probabilities(c, valid, cfg.eliteness, cfg.temperature))(ctg.per_step)  # [P, M, T]
+    d_theta = jax.vmap(pi2.shape_update, in_axes=(0, None, 0, None))(probs, ctg.u, ctg.coeff, ctg.kernel_w)
+    return theta + d_theta  # Eq. 11
+
+
+def goal_step(goal: jax.Array, ctg: CostsToGo, valid: jax.Array, cfg: LearnerConfig) -> jax.Array:
+    """(Sub)goals after one update: Eq. 14-16 for ``greedy`` (each primitive's own total
+    cost), Eq. 17-22 for ``goal`` and ``sequence`` (cost of the rest of the sequence).
+
+    Args:
+        goal: [P, D] current goals. ctg: costs-to-go of the trials.
+        valid: [M] bool, the trials to learn from. cfg: learner settings.
+
+    Returns:
+        [P, D] ``g + delta g``.
+    """
+    goal_ctg = ctg.per_step[:, :, 0].T if cfg.strategy == "greedy" else ctg.sequence  # [M, P]
+    probs = pi2.probabilities(goal_ctg, valid, cfg.eliteness, cfg.temperature)  # [M, P], Eq. 14 / 20
+    d_goal = jax.vmap(pi2.goal_update, in_axes=(1, 1))(probs, ctg.eps.goal)  # [P, D], Eq. 15 / 21
+    return goal + d_goal  # Eq. 16 / 22
+
+
+def refill_buffer(state: LearnerState, trials: Trials, ctg: CostsToGo, valid: jax.Array, cfg: LearnerConfig) -> Buffer:
+    """The trials kept for the next update: the ``n_reuse`` best by total sequence cost
+    (``best``), all of them (``importance``), none (``none``), with the mean and noise
+    they were drawn around."""
+    if cfg.reuse == "best":
+        idx = exploration.best_indices(ctg.sequence[:, 0], valid, cfg.n_reuse)
+        keep = jax.tree.map(lambda x: x[idx], trials._replace(valid=valid))
+    elif cfg.reuse == "importance":
+        keep = trials._replace(valid=valid)
+    else:
+        return state.buffer
+    return Buffer(policy=keep.policy, costs=keep.costs, valid=keep.valid, mean=state.policy, noise=state.noise)
 
 
 def tell(state: LearnerState, samples: Samples, costs: Costs, cfg: LearnerConfig) -> LearnerState:
@@ -323,64 +327,28 @@ def tell(state: LearnerState, samples: Samples, costs: Costs, cfg: LearnerConfig
 
     Returns:
         The next state (update count + 1, noise decayed, buffer refilled).
+
+    Raises:
+        ValueError: if the costs do not have the shapes above.
     """
+    check_costs(samples, costs, cfg)
     key, k_mix = jax.random.split(state.key)
-    buf = state.buffer
-    new_valid = pi2.valid_trials(costs.immediate, costs.terminal)
-    if cfg.reuse == "best":
-        trials = jax.tree.map(lambda a, b: jnp.concatenate([a, b]), samples.policy, buf.policy)
-        tcosts = jax.tree.map(lambda a, b: jnp.concatenate([a, b]), costs, buf.costs)
-        tvalid = jnp.concatenate([new_valid, buf.valid])
-    elif cfg.reuse == "importance":
-        keep_old, take_new = exploration.importance_mixing(
-            k_mix,
-            _flat(buf.policy),
-            buf.valid,
-            _flat(jax.tree.map(lambda x: x[None], buf.mean))[0],
-            _flat_std(buf.noise, cfg.dmp.n_basis),
-            _flat(samples.policy),
-            _flat(jax.tree.map(lambda x: x[None], state.policy))[0],
-            _flat_std(state.noise, cfg.dmp.n_basis),
-            cfg.min_refresh,
-        )
-        chosen = jnp.concatenate([keep_old, take_new])
-        idx = jnp.argsort(~chosen, stable=True)[: cfg.n_trials]
-        trials = jax.tree.map(lambda a, b: jnp.concatenate([a, b])[idx], buf.policy, samples.policy)
-        tcosts = jax.tree.map(lambda a, b: jnp.concatenate([a, b])[idx], buf.costs, costs)
-        tvalid = jnp.concatenate([buf.valid, new_valid])[idx]
-    else:
-        trials, tcosts, tvalid = samples.policy, costs, new_valid
-
-    ev = evaluate_costs(state.policy, trials, tcosts, cfg)
-    valid = ev["valid"] & tvalid
+    trials = gather_trials(k_mix, state, samples, costs, cfg)
+    ctg = evaluate_costs(state.policy, trials.policy, trials.costs, cfg)
+    valid = ctg.valid & trials.valid
     policy = state.policy
-
     if cfg.explores_shape:
-        P_t = jax.vmap(lambda S: pi2.probabilities(S, valid, cfg.eliteness, cfg.temperature))(ev["S"])
-        d_theta = jax.vmap(pi2.shape_update, in_axes=(0, None, 0, None))(P_t, ev["u"], ev["coeff"], ev["kernel_w"])
-        policy = policy._replace(theta=policy.theta + d_theta)  # Eq. 11
+        policy = policy._replace(theta=shape_step(policy.theta, ctg, valid, cfg))
     if cfg.explores_goal:
-        S_goal = ev["S"][:, :, 0].T if cfg.strategy == "greedy" else ev["S_seq"]  # [K, P]
-        P_g = pi2.probabilities(S_goal, valid, cfg.eliteness, cfg.temperature)  # Eq. 14 / 20
-        d_goal = jnp.einsum("kp,kpd->pd", P_g, ev["eps"].goal)  # Eq. 15 / 21
-        policy = policy._replace(goal=policy.goal + d_goal)  # Eq. 16 / 22
-
-    if cfg.reuse == "best":
-        idx = exploration.best_indices(ev["S_seq"][:, 0], valid, cfg.n_reuse)
-        buf = Buffer(
-            policy=jax.tree.map(lambda x: x[idx], trials),
-            costs=jax.tree.map(lambda x: x[idx], tcosts),
-            valid=valid[idx],
-            mean=state.policy,
-            noise=state.noise,
-        )
-    elif cfg.reuse == "importance":
-        buf = Buffer(policy=trials, costs=tcosts, valid=valid, mean=state.policy, noise=state.noise)
-
+        policy = policy._replace(goal=goal_step(policy.goal, ctg, valid, cfg))
     update = state.update + 1
-    noise = exploration.decayed(state.noise_init, cfg.decay, update)
     return LearnerState(
-        policy=policy, noise=noise, noise_init=state.noise_init, update=update, key=key, buffer=buf
+        policy=policy,
+        noise=exploration.decayed(state.noise_init, cfg.decay, update),
+        noise_init=state.noise_init,
+        update=update,
+        key=key,
+        buffer=refill_buffer(state, trials, ctg, valid, cfg),
     )
 
 

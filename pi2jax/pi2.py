@@ -3,6 +3,8 @@
 Every function here is one equation (or a small group) of the paper, written for one
 learning session and batched by the caller with ``vmap``. Axis letters: ``K`` trials,
 ``P`` primitives, ``T`` time steps, ``D`` DMP dimensions, ``B`` basis functions.
+The paper's cost-to-go S and probabilities P are named ``ctg`` and ``probs`` in code, as
+``S`` (sessions) and ``P`` (primitives) are axis letters.
 
 Trials whose costs are not finite (NaN/Inf, e.g. a physics blow-up) are invalid: they
 get probability 0 at every time step, so an update never becomes NaN, and if every
@@ -138,14 +140,14 @@ def cost_to_go(immediate: jax.Array, terminal: jax.Array, control: jax.Array | N
         control: [K, T] control costs from :func:`control_cost`, or None.
 
     Returns:
-        [K, T] S, with ``S[:, 0]`` the total cost of each trial.
+        [K, T] cost-to-go S(tau_i); ``[:, 0]`` is the total cost of each trial.
     """
     r = immediate if control is None else immediate + control
     return terminal[:, None] + jnp.flip(jnp.cumsum(jnp.flip(r, -1), -1), -1)
 
 
 def probabilities(
-    S: jax.Array,
+    ctg: jax.Array,
     valid: jax.Array | None = None,
     eliteness: float = 10.0,
     temperature: float | None = None,
@@ -160,7 +162,7 @@ def probabilities(
     trials get probability 0; a column with no valid trial is all zeros.
 
     Args:
-        S: [K, ...] costs-to-go.
+        ctg: [K, ...] costs-to-go S (Eq. 7, 17, 19).
         valid: [K] bool, or None (valid where every entry of the trial is finite).
         eliteness: h > 0, used when ``temperature`` is None.
         temperature: lambda > 0, or None.
@@ -169,12 +171,12 @@ def probabilities(
         [K, ...] probabilities summing to 1 over K (or 0 where nothing is valid).
     """
     if valid is None:
-        valid = jnp.all(jnp.isfinite(S.reshape(S.shape[0], -1)), axis=1)
-    mask = jnp.reshape(valid, (-1,) + (1,) * (S.ndim - 1)) & jnp.isfinite(S)
-    big = jnp.finfo(S.dtype).max
-    s_min = jnp.min(jnp.where(mask, S, big), axis=0)
-    s_max = jnp.max(jnp.where(mask, S, -big), axis=0)
-    shifted = jnp.where(mask, S - s_min, 0.0)
+        valid = jnp.all(jnp.isfinite(ctg.reshape(ctg.shape[0], -1)), axis=1)
+    mask = jnp.reshape(valid, (-1,) + (1,) * (ctg.ndim - 1)) & jnp.isfinite(ctg)
+    big = jnp.finfo(ctg.dtype).max
+    s_min = jnp.min(jnp.where(mask, ctg, big), axis=0)
+    s_max = jnp.max(jnp.where(mask, ctg, -big), axis=0)
+    shifted = jnp.where(mask, ctg - s_min, 0.0)
     if temperature is None:
         span = s_max - s_min
         ok = jnp.isfinite(span) & (span > 0)
@@ -187,7 +189,7 @@ def probabilities(
     return e / jnp.where(total > 0, total, 1.0)
 
 
-def shape_update(P: jax.Array, u: jax.Array, coeff: jax.Array, kernel_w: jax.Array) -> jax.Array:
+def shape_update(probs: jax.Array, u: jax.Array, coeff: jax.Array, kernel_w: jax.Array) -> jax.Array:
     """Shape update ``delta theta`` (Eq. 9-10); Eq. 11 is ``theta + delta theta``.
 
     Eq. 9: ``delta theta_ti = sum_k P_k,ti M_ti eps_k = u_ti sum_k P_k,ti c_k,ti``.
@@ -195,7 +197,7 @@ def shape_update(P: jax.Array, u: jax.Array, coeff: jax.Array, kernel_w: jax.Arr
     function j.
 
     Args:
-        P: [K, T] trial probabilities per time step (Eq. 8).
+        probs: [K, T] trial probabilities P(tau_i) per time step (Eq. 8).
         u: [T, B] projection vectors (:func:`projection_vectors`).
         coeff: [K, T, D] noise coefficients (:func:`noise_coefficients`).
         kernel_w: [T, B] kernel activations w_{j,t} (Eq. 3).
@@ -203,31 +205,31 @@ def shape_update(P: jax.Array, u: jax.Array, coeff: jax.Array, kernel_w: jax.Arr
     Returns:
         [D, B] delta theta.
     """
-    n = P.shape[1]
-    a = jnp.einsum("kt,ktd->td", P, coeff)  # Eq. 9: delta theta_t = u_t a_t
+    n = probs.shape[1]
+    a = jnp.einsum("kt,ktd->td", probs, coeff)  # Eq. 9: delta theta_t = u_t a_t
     time_w = (n - jnp.arange(n))[:, None] * kernel_w  # [T, B]
     return jnp.einsum("tb,tb,td->db", time_w, u, a) / jnp.sum(time_w, axis=0)  # Eq. 10
 
 
-def goal_update(P0: jax.Array, eps_g: jax.Array) -> jax.Array:
+def goal_update(probs0: jax.Array, eps_g: jax.Array) -> jax.Array:
     """Goal update ``delta g = sum_k P(tau_0)_k eps^g_k`` (Eq. 15, 21); Eq. 16/22 add it to g.
 
     Args:
-        P0: [K] probabilities from the cost-to-go at t = 0 (Eq. 14) or from the
+        probs0: [K] probabilities P(tau_0) from the cost-to-go at t = 0 (Eq. 14) or from the
             sequence cost-to-go (Eq. 20).
         eps_g: [K, D] goal exploration.
 
     Returns:
         [D] delta g.
     """
-    return jnp.einsum("k,kd->d", P0, eps_g)
+    return jnp.einsum("k,kd->d", probs0, eps_g)
 
 
 def sequence_cost_to_go(total_costs: jax.Array) -> jax.Array:
     """Cost-to-go over a sequence, ``S(Pi_d) = sum_{j>=d} S(tau^j_t0)`` (Eq. 17, 19).
 
     Args:
-        total_costs: [K, P] total cost of each primitive of each trial (``S[:, 0]``).
+        total_costs: [K, P] total cost of each primitive of each trial (cost-to-go at t = 0).
 
     Returns:
         [K, P].

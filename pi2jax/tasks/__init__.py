@@ -1,6 +1,8 @@
-"""Tasks: the interface, the registry and physics-free toy tasks."""
+"""Tasks: the interface, finding them by name (entry points), and physics-free toy tasks.
 
-from pi2jax.tasks.base import Rollout, Task, make, names, register
-from pi2jax.tasks import toy  # noqa: F401  (registers the toy tasks)
+``toy`` is not imported here: like every task module it loads when a task of it is made.
+"""
 
-__all__ = ["Rollout", "Task", "make", "names", "register", "toy"]
+from pi2jax.tasks.base import ENTRY_POINT_GROUP, Rollout, Task, make, names, register
+
+__all__ = ["ENTRY_POINT_GROUP", "Rollout", "Task", "make", "names", "register"]

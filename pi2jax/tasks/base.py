@@ -1,93 +1,68 @@
-"""The task interface the trainer uses, and the task registry.
+"""Finding tasks by name: package entry points, loaded only when asked for.
 
-A task simulates ONE trial (one parameter set) in ONE context; the trainer batches it
-with ``vmap`` over contexts ``C``, trials ``K`` and sessions ``S``. Environments register
-a factory by name (``register``), and the trainer builds them with ``make(name, overrides)``.
+A package offers tasks by declaring, in its ``pyproject.toml``::
+
+    [project.entry-points."pi2jax.tasks"]
+    my_task = "my_package.my_module:make"
+
+where ``make(overrides: Mapping[str, Any]) -> Task`` builds the task from its config
+fields. :func:`names` lists the declared names from the installed metadata without
+importing any task module; :func:`make` imports only the module of the task it builds.
+:func:`register` adds a factory at run time (a notebook, a test) without packaging.
 """
 
 from __future__ import annotations
 
-from typing import Any, Callable, Mapping, NamedTuple, Protocol, runtime_checkable
+import importlib.metadata
+from typing import Any, Callable, Mapping
 
-import jax
+from pi2jax.types import Rollout, Task
 
-from pi2jax import dmp
-from pi2jax.learner import Policy
+__all__ = ["ENTRY_POINT_GROUP", "Rollout", "Task", "Factory", "register", "make", "names"]
 
-__all__ = ["Rollout", "Task", "register", "make", "names"]
+ENTRY_POINT_GROUP = "pi2jax.tasks"
 
+Factory = Callable[[Mapping[str, Any]], Task]
 
-class Rollout(NamedTuple):
-    """Result of one trial in one context.
-
-    Attributes:
-        immediate: [P, T] immediate costs r_t of each primitive (no control cost).
-        terminal: [P] terminal cost of each primitive.
-        metrics: dict of [] scalars (cost components, success, ...), for logging.
-    """
-
-    immediate: jax.Array
-    terminal: jax.Array
-    metrics: dict
+_REGISTERED: dict[str, Factory] = {}
 
 
-@runtime_checkable
-class Task(Protocol):
-    """What the trainer needs from an environment.
-
-    Attributes:
-        name: registry name.
-        dmp: DMP settings shared by all primitives (D dims, B kernels, T steps).
-        n_primitives: P.
-        noise_groups: sizes of the groups of DMP dims that share a noise magnitude,
-            e.g. ``(3, 4, 4)`` for position / quaternion / fingers; sums to D.
-        contexts: [C, ...] array, one row per context (e.g. object offset).
-    """
-
-    name: str
-    dmp: dmp.DmpConfig
-    n_primitives: int
-    noise_groups: tuple[int, ...]
-    contexts: jax.Array
-
-    def initial_policy(self) -> Policy:
-        """Initial parameters (theta [P, D, B], goal [P, D])."""
-        ...
-
-    def rollout(self, policy: Policy, context: jax.Array) -> Rollout:
-        """Simulate one trial with ``policy`` (exploration already added) in ``context``."""
-        ...
+def _entry_points() -> dict[str, importlib.metadata.EntryPoint]:
+    return {ep.name: ep for ep in importlib.metadata.entry_points(group=ENTRY_POINT_GROUP)}
 
 
-_REGISTRY: dict[str, Callable[[Mapping[str, Any]], Task]] = {}
-
-
-def register(name: str, factory: Callable[[Mapping[str, Any]], Task]) -> None:
-    """Register ``factory(overrides) -> Task`` under ``name``."""
-    _REGISTRY[name] = factory
-
-
-def _load_plugins() -> None:
-    try:  # the MJX environments live in the top-level ``envs`` package
-        import envs  # noqa: F401
-    except ModuleNotFoundError as e:
-        if e.name != "envs":  # envs is there but broken: say so rather than hide its tasks
-            raise
+def register(name: str, factory: Factory) -> None:
+    """Offer ``factory(overrides) -> Task`` under ``name`` for this process; it takes
+    precedence over an installed entry point of the same name."""
+    _REGISTERED[name] = factory
 
 
 def names() -> list[str]:
-    """Registered task names."""
-    _load_plugins()
-    return sorted(_REGISTRY)
+    """Names of the tasks on offer (entry points and :func:`register`), sorted; imports none."""
+    return sorted(set(_entry_points()) | set(_REGISTERED))
 
 
 def make(name: str, overrides: Mapping[str, Any] | None = None) -> Task:
-    """Build a registered task; ``overrides`` are its config fields."""
-    _load_plugins()
-    if name not in _REGISTRY:
-        import difflib
+    """Build the task ``name``; ``overrides`` are its config fields.
 
-        close = difflib.get_close_matches(name, list(_REGISTRY), n=1)
-        hint = f"; did you mean {close[0]!r}?" if close else ""
-        raise ValueError(f"unknown task {name!r}{hint} (known: {', '.join(sorted(_REGISTRY))})")
-    return _REGISTRY[name](dict(overrides or {}))
+    Raises:
+        ValueError: if no task of that name is on offer (the message lists those that are).
+    """
+    factory = _REGISTERED.get(name)
+    if factory is None:
+        eps = _entry_points()
+        if name not in eps:
+            raise ValueError(_unknown(name, sorted(set(eps) | set(_REGISTERED))))
+        factory = eps[name].load()
+    return factory(dict(overrides or {}))
+
+
+def _unknown(name: str, known: list[str]) -> str:
+    if not known:
+        return (f"unknown task {name!r}: no tasks are on offer; is pi2jax installed with its metadata "
+                f"(pip install -e .)? Tasks are found through the entry point group {ENTRY_POINT_GROUP!r}")
+    import difflib
+
+    close = difflib.get_close_matches(name, known, n=1)
+    hint = f"; did you mean {close[0]!r}?" if close else ""
+    return f"unknown task {name!r}{hint} (known: {', '.join(known)})"

@@ -26,10 +26,9 @@ import jax
 import jax.numpy as jnp
 
 from pi2jax import dmp, strict
-from pi2jax.learner import Policy
-from pi2jax.tasks.base import Rollout, register
+from pi2jax.types import Policy, Rollout
 
-__all__ = ["PointConfig", "PointTask", "PRESETS"]
+__all__ = ["PointConfig", "PointTask", "PRESETS", "make", "viapoint", "goal_target", "two_primitives"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -130,13 +129,22 @@ class PointTask:
         return Rollout(immediate=immediate, terminal=terminal, metrics=metrics)
 
 
-def _factory(name: str):
-    def make(overrides: Mapping[str, Any]) -> PointTask:
-        cfg = strict.from_dict(PointConfig, {**PRESETS[name], **dict(overrides)}, "env")
-        return PointTask(cfg, name)
+def make(name: str, overrides: Mapping[str, Any] | None = None) -> PointTask:
+    """The preset ``name`` (a key of ``PRESETS``) with its config fields replaced by ``overrides``."""
+    if name not in PRESETS:
+        raise ValueError(f"unknown toy task {name!r} (known: {', '.join(PRESETS)})")
+    cfg = strict.from_dict(PointConfig, {**PRESETS[name], **dict(overrides or {})}, "env")
+    return PointTask(cfg, name)
 
-    return make
+
+# the factories named by the entry points in pyproject.toml (group "pi2jax.tasks")
+def viapoint(overrides: Mapping[str, Any]) -> PointTask:
+    return make("viapoint", overrides)
 
 
-for _name in PRESETS:
-    register(_name, _factory(_name))
+def goal_target(overrides: Mapping[str, Any]) -> PointTask:
+    return make("goal_target", overrides)
+
+
+def two_primitives(overrides: Mapping[str, Any]) -> PointTask:
+    return make("two_primitives", overrides)
