@@ -10,13 +10,18 @@ All functions are jit-able and vmap-able over a leading session axis ``S``::
     samples, state = jax.vmap(lambda s: ask(s, cfg))(state)              # samples [S, K, ...]
     state = jax.vmap(lambda s, x, c: tell(s, x, c, cfg))(state, samples, costs)
 
+or, with a function from the K simulated parameter sets to their costs, ``step(state,
+cost_fn, cfg)``. ``tell`` is an outline of named steps: :func:`check_costs`,
+:func:`gather_trials` (by reuse mode), :func:`evaluate_costs` (costs-to-go),
+:func:`shape_step`, :func:`goal_step` and :func:`refill_buffer`.
+
 Axis letters: ``S`` sessions, ``K`` trials, ``C`` contexts, ``P`` primitives, ``T`` time
 steps, ``D`` DMP dimensions, ``B`` basis functions.
 """
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from typing import Callable, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -40,6 +45,7 @@ __all__ = [
     "init",
     "ask",
     "tell",
+    "step",
     "check_costs",
     "gather_trials",
     "evaluate_costs",
@@ -350,6 +356,19 @@ def tell(state: LearnerState, samples: Samples, costs: Costs, cfg: LearnerConfig
         key=key,
         buffer=refill_buffer(state, trials, ctg, valid, cfg),
     )
+
+
+def step(state: LearnerState, cost_fn: Callable[[Policy], Costs], cfg: LearnerConfig) -> LearnerState:
+    """One whole update: :func:`ask`, ``cost_fn`` on the K samples, :func:`tell`.
+
+    Args:
+        state: learner state.
+        cost_fn: simulated parameters (Policy [K, ...]) -> their Costs (immediate [K, P, T],
+            terminal [K, P]), e.g. a vmapped rollout averaged over contexts.
+        cfg: learner settings.
+    """
+    samples, state = ask(state, cfg)
+    return tell(state, samples, cost_fn(samples.policy), cfg)
 
 
 def policy_control_cost(policy: Policy, cfg: LearnerConfig) -> jax.Array:

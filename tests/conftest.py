@@ -1,5 +1,53 @@
+"""Shared fixtures (x64, keys, paths) and the test tiers.
+
+Tiers: ``python3 -m pytest -m "not slow"`` runs the equation, learner, config and toy
+trainer tests (about a minute on 2 CPU cores); ``python3 -m pytest`` runs everything but
+``very_slow`` (compiled MJX, train.py subprocesses, sharding too); ``-m very_slow`` selects
+the tests too slow for the full suite (they are skipped unless selected by name of marker).
+"""
+
 import os
 import sys
+from pathlib import Path
+
+import jax
+import pytest
 
 # tests import the reference transcription as a plain module
 sys.path.insert(0, os.path.dirname(__file__))
+
+REPO = Path(__file__).resolve().parent.parent
+
+
+def pytest_collection_modifyitems(config, items):
+    if "very_slow" in (config.getoption("markexpr") or ""):
+        return
+    skip = pytest.mark.skip(reason="very slow: select it with -m very_slow")
+    for item in items:
+        if "very_slow" in item.keywords:
+            item.add_marker(skip)
+
+
+@pytest.fixture
+def x64():
+    """float64 for the duration of a test (``pytestmark = pytest.mark.usefixtures("x64")``)."""
+    with jax.enable_x64(True):
+        yield
+
+
+@pytest.fixture
+def key():
+    """A fixed PRNG key; split it for each consumer."""
+    return jax.random.key(0)
+
+
+@pytest.fixture(scope="session")
+def repo_root() -> Path:
+    """The repository root (train.py, configs/)."""
+    return REPO
+
+
+@pytest.fixture(scope="session")
+def configs_dir() -> Path:
+    """The experiment configs of the repository."""
+    return REPO / "configs"

@@ -8,10 +8,7 @@ import pytest
 from pi2jax import dmp
 
 
-@pytest.fixture(autouse=True)
-def x64():
-    with jax.enable_x64(True):
-        yield
+pytestmark = pytest.mark.usefixtures("x64")
 
 
 def _two_segment_demo(cfg):

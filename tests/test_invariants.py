@@ -3,6 +3,7 @@
 import jax
 import jax.numpy as jnp
 import numpy as np
+import optax
 import pytest
 from scipy.optimize import linprog
 
@@ -11,10 +12,7 @@ from pi2jax import dmp, exploration, learner, pi2
 from pi2jax.exploration import Noise
 
 
-@pytest.fixture(autouse=True)
-def x64():
-    with jax.enable_x64(True):
-        yield
+pytestmark = pytest.mark.usefixtures("x64")
 
 
 P_, D_, B_, T_ = 2, 2, 4, 10
@@ -106,8 +104,7 @@ def test_vmap_over_sessions_equals_loop():
     batched = jax.tree.map(lambda *x: jnp.stack(x), *states)
 
     def one_update(state, costs):
-        samples, state = learner.ask(state, cfg)
-        return learner.tell(state, samples, costs, cfg)
+        return learner.step(state, lambda _: costs, cfg)
 
     costs = [_costs(np.random.default_rng(10 + s), cfg.n_trials) for s in range(3)]
     out_v = jax.jit(jax.vmap(one_update))(batched, jax.tree.map(lambda *x: jnp.stack(x), *costs))
@@ -173,8 +170,7 @@ def test_importance_mixing_update_runs_and_refills_buffer():
     state = _state(cfg)
     rng = np.random.default_rng(6)
     for _ in range(3):
-        samples, state = learner.ask(state, cfg)
-        state = learner.tell(state, samples, _costs(rng, 6), cfg)
+        state = learner.step(state, lambda _: _costs(rng, 6), cfg)
     assert state.buffer.valid.shape == (6,) and bool(state.buffer.valid.all())
     assert np.all(np.isfinite(state.policy.theta))
 
@@ -210,3 +206,56 @@ def test_learner_config_errors_name_the_field():
         learner.init(jax.random.key(0), learner.Policy(jnp.zeros((1, 2, 3)), jnp.zeros((1, 2))), Noise(jnp.ones((1, 2)), jnp.ones((1, 2))), cfg)
     with pytest.raises(ValueError, match=">= 0"):
         exploration.group_noise([1.0, -2.0], [1, 1])
+
+
+@pytest.mark.parametrize(
+    "immediate, terminal, needle",
+    [
+        ((5, T_), (5, P_), r"costs.immediate has shape \(5, 10\), expected \[K, P, T\] = \(5, 2, 10\); the primitive axis P is missing"),
+        ((5, P_, T_ + 1), (5, P_), r"costs.immediate has shape \(5, 2, 11\), expected \[K, P, T\] = \(5, 2, 10\)"),
+        ((5, 3, P_, T_), (5, 3, P_), r"a context axis C\? average it first"),
+        ((5, P_, T_), (5,), r"costs.terminal has shape \(5,\), expected \[K, P\] = \(5, 2\); the primitive axis P"),
+        ((4, P_, T_), (4, P_), r"costs.immediate has shape \(4, 2, 10\), expected \[K, P, T\] = \(5, 2, 10\)"),
+    ],
+)
+def test_tell_names_the_expected_cost_shape(immediate, terminal, needle):
+    cfg = _cfg()
+    samples, state = learner.ask(_state(cfg), cfg)
+    bad = learner.Costs(jnp.zeros(immediate), jnp.zeros(terminal))
+    with pytest.raises(ValueError, match=needle):
+        learner.tell(state, samples, bad, cfg)
+    with pytest.raises(ValueError, match=needle):  # shapes are static: the same under jit
+        jax.jit(learner.tell, static_argnums=3)(state, samples, bad, cfg)
+
+
+def test_learner_config_accepts_numpy_integers():
+    cfg = _cfg(n_trials=np.int64(6), n_primitives=np.int32(P_), reuse="best", n_reuse=np.int16(2))
+    assert (cfg.n_trials, cfg.n_primitives, cfg.n_reuse) == (6, P_, 2)
+    assert all(type(v) is int for v in (cfg.n_trials, cfg.n_primitives, cfg.n_reuse))
+    assert cfg == _cfg(n_trials=6, reuse="best", n_reuse=2)  # same static config, same jit cache entry
+    for bad in (np.float64(6.0), True, 6.0):
+        with pytest.raises(ValueError, match="n_trials"):
+            _cfg(n_trials=bad)
+
+
+def test_noise_decay_takes_any_schedule():
+    """gamma is the schedule gamma^u; any other ``u -> multiplier`` (here optax's linear and
+    cosine schedules) scales Sigma_init the same way, inside jit too."""
+    sched = {
+        "linear": optax.linear_schedule(1.0, 0.2, transition_steps=4),
+        "cosine": optax.cosine_decay_schedule(1.0, decay_steps=5, alpha=0.1),
+        "gamma": 0.7,
+    }
+    for name, decay in sched.items():
+        cfg = _cfg(decay=decay)
+        f = decay if callable(decay) else (lambda u, g=decay: g**u)
+        state = _state(cfg)
+        step = jax.jit(learner.step, static_argnums=(1, 2))
+        cost_fn = lambda _: _costs(np.random.default_rng(0), cfg.n_trials)  # noqa: E731
+        for u in range(1, 4):
+            state = step(state, cost_fn, cfg)
+            # optax schedules compute in float32
+            np.testing.assert_allclose(state.noise.shape, 2.0 * f(u), rtol=1e-6, err_msg=name)
+            np.testing.assert_allclose(state.noise.goal, 0.3 * f(u), rtol=1e-6, err_msg=name)
+    with pytest.raises(ValueError, match="decay"):
+        _cfg(decay="fast")

@@ -9,6 +9,16 @@ from pi2jax import learner, tasks
 from pi2jax.exploration import Noise
 
 
+def _rollout_costs(task):
+    """Policy [K, ...] -> Costs [K, ...] of the task's rollouts in its first context."""
+
+    def costs(policies):
+        roll = jax.vmap(lambda p: task.rollout(p, task.contexts[0]))(policies)
+        return learner.Costs(roll.immediate, roll.terminal)
+
+    return costs
+
+
 def _run(task_name, strategy, shape_noise, goal_noise, n_updates=50, n_sessions=3, decay=0.95, reuse="none", n_reuse=0):
     task = tasks.make(task_name)
     P, D = task.n_primitives, task.dmp.n_dims
@@ -23,9 +33,7 @@ def _run(task_name, strategy, shape_noise, goal_noise, n_updates=50, n_sessions=
         return jnp.sum(r.immediate) + jnp.sum(r.terminal)
 
     def update(state, _):
-        samples, state = learner.ask(state, cfg)
-        roll = jax.vmap(lambda p: task.rollout(p, task.contexts[0]))(samples.policy)
-        return learner.tell(state, samples, learner.Costs(roll.immediate, roll.terminal), cfg), None
+        return learner.step(state, _rollout_costs(task), cfg), None
 
     @jax.jit
     def session(key):
@@ -75,9 +83,7 @@ def test_python_loop_equals_scan():
     noise = Noise(shape=jnp.full((1, 2), 20.0), goal=jnp.zeros((1, 2)))
 
     def update(state, _):
-        samples, state = learner.ask(state, cfg)
-        roll = jax.vmap(lambda p: task.rollout(p, task.contexts[0]))(samples.policy)
-        return learner.tell(state, samples, learner.Costs(roll.immediate, roll.terminal), cfg), None
+        return learner.step(state, _rollout_costs(task), cfg), None
 
     state0 = learner.init(jax.random.key(3), task.initial_policy(), noise, cfg)
     scanned, _ = jax.jit(lambda s: jax.lax.scan(update, s, None, length=5))(state0)

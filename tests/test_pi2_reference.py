@@ -1,5 +1,5 @@
 """The JAX PI² equations against the loop-by-loop NumPy transcription (tests/reference.py),
-on fresh random inputs, in float64, with and without jit."""
+on random inputs of three fixed seeds, in float64, with and without jit."""
 
 import jax
 import jax.numpy as jnp
@@ -13,18 +13,12 @@ from pi2jax.exploration import Noise
 TOL = dict(rtol=1e-9, atol=1e-11)
 
 
-@pytest.fixture(autouse=True)
-def x64():
-    with jax.enable_x64(True):
-        yield
+pytestmark = pytest.mark.usefixtures("x64")
 
 
 @pytest.fixture(params=[0, 1, 2])
 def rng(request):
-    # fresh inputs each run, seed printed on failure
-    seed = np.random.SeedSequence().entropy % (2**32) + request.param
-    print("seed", seed)
-    return np.random.default_rng(seed)
+    return np.random.default_rng(request.param)
 
 
 def _setup(rng, K=5, P=2, D=2, B=4, T=12):
