@@ -21,12 +21,9 @@ import time
 import jax
 import jax.numpy as jnp
 import numpy as np
-from mujoco import mjx
 
-from envs.grasp import GraspConfig, GraspTask
-from _timing import best_time  # noqa: E402  (bench/ is on sys.path when run as a script)
-
-
+from pi2jax_envs.grasp import GraspConfig, GraspTask
+from _timing import bare_physics, best_time  # noqa: E402  (bench/ is on sys.path when run as a script)
 
 
 def main(argv=None):
@@ -44,11 +41,7 @@ def main(argv=None):
     pol = task.initial_policy()
     rollout = jax.jit(jax.vmap(task.rollout))
 
-    @jax.jit
-    def bare(d):
-        step = jax.vmap(lambda dd: mjx.step(task.mjx_model, dd))
-        d, _ = jax.lax.scan(lambda dd, _: (step(dd), None), d, None, length=n_phys)
-        return d.qpos
+    bare = bare_physics(task.mjx_model, n_phys)
 
     print(f"device {jax.devices()[0].platform}; T = {task.dmp.n_steps} DMP steps + {cfg.n_lift} lift "
           f"steps, {cfg.substeps} substeps of {cfg.timestep * 1e3:.1f} ms = {n_phys} physics steps/trial")
@@ -64,7 +57,7 @@ def main(argv=None):
               f"{t_bare:>8.3f} {n * n_phys / t_bare:>10.0f} {t_bare / t_roll:>6.2f}", flush=True)
 
     if a.native:
-        from envs.grasp.native import NativeGrasp
+        from pi2jax_envs.grasp.native import NativeGrasp
 
         nat = NativeGrasp(task)
         x = np.asarray(task.trajectory(pol).x)

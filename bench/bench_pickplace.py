@@ -1,6 +1,6 @@
 """Throughput of the pick-and-place rollout: physics steps/s and trials/s of the batched
 closed-loop rollout (DMP + coupling + contacts + costs inside the physics ``lax.scan``) vs a
-bare ``mjx.step`` scan of the same model at the same batch size.
+bare ``lax.scan`` of ``vmap(mjx.step)`` of the same model at the same batch size.
 
     python bench/bench_pickplace.py --batch 1 5 25 [--test-mode] [--native]
 
@@ -19,10 +19,9 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
-from mujoco import mjx  # noqa: E402
 
-from envs.pickplace.env import make  # noqa: E402
-from _timing import best_time  # noqa: E402  (bench/ is on sys.path when run as a script)
+from pi2jax_envs.pickplace.env import make  # noqa: E402
+from _timing import bare_physics, best_time  # noqa: E402  (bench/ is on sys.path when run as a script)
 
 TEST_MODE = dict(duration=1.0, dmp_dt=0.02, substeps=4, n_basis=10)
 
@@ -40,10 +39,7 @@ def main(argv=None):
     print(f"device {jax.devices()[0]}, {n_phys} physics steps per trial "
           f"(2 x {task.dmp.n_steps} DMP steps x {task.config.substeps} substeps)")
     pol = task.initial_policy()
-    m = task.mjx_model
-
-    def bare(d):
-        return jax.lax.scan(lambda dd, _: (mjx.step(m, dd), None), d, None, length=n_phys)[0].qpos
+    bare = bare_physics(task.mjx_model, n_phys)
 
     print(f"{'batch':>5} {'rollout steps/s':>16} {'trials/s':>9} {'bare steps/s':>13} {'ratio':>6}")
     for b in a.batch:
@@ -51,11 +47,11 @@ def main(argv=None):
         roll = jax.jit(jax.vmap(lambda p: task.rollout(p, task.contexts[0]).immediate))
         d0 = jax.vmap(lambda _: task.reset())(jnp.arange(b))
         t_roll = best_time(roll, pols, repeats=a.repeats)
-        t_bare = best_time(jax.jit(jax.vmap(bare)), d0, repeats=a.repeats)
+        t_bare = best_time(bare, d0, repeats=a.repeats)
         sps, bsps = b * n_phys / t_roll, b * n_phys / t_bare
         print(f"{b:5d} {sps:16.0f} {b / t_roll:9.2f} {bsps:13.0f} {sps / bsps:6.2f}", flush=True)
     if a.native:
-        from envs.pickplace.native import NativePickPlace
+        from pi2jax_envs.pickplace.native import NativePickPlace
 
         sim = NativePickPlace(task)
         sim.rollout(pol)

@@ -31,13 +31,13 @@ import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
-from mujoco import mjx
 from mujoco import rollout as mj_rollout
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 from pi2jax import config as config_lib  # noqa: E402
 from pi2jax import trainer  # noqa: E402
+from _timing import bare_physics, best_time  # noqa: E402  (bench/ is on sys.path when run as a script)
 
 CONFIGS = {"grasp": "configs/grasp_x.yaml", "pickplace": "configs/pickplace_up.yaml"}
 
@@ -55,23 +55,9 @@ def peak_memory_gb() -> float:
 
 
 def bench_bare(task, n: int, n_phys: int, repeats: int) -> float:
-    m = task.mjx_model
-
-    @jax.jit
-    def bare(d):
-        step = jax.vmap(lambda dd: mjx.step(m, dd))
-        d, _ = jax.lax.scan(lambda dd, _: (step(dd), None), d, None, length=n_phys)
-        return d.qpos
-
     ctx = jnp.resize(task.contexts, (n,) + task.contexts.shape[1:])
     d0 = jax.jit(jax.vmap(task.reset))(ctx)
-    jax.block_until_ready(bare(d0))
-    best = np.inf
-    for _ in range(repeats):
-        t = time.perf_counter()
-        jax.block_until_ready(bare(d0))
-        best = min(best, time.perf_counter() - t)
-    return best
+    return best_time(bare_physics(task.mjx_model, n_phys), d0, repeats=repeats)
 
 
 def bench_native(task, n: int, n_phys: int) -> float:

@@ -4,8 +4,9 @@ Modules:
     dmp: Dynamic Movement Primitives (Eq. 1-4, 12-13, 25), fitting from demonstrations.
     pi2: the PI² equations (Eq. 7-11 shape, 14-16 goal, 17-22 subgoals).
     exploration: noise magnitudes, decay, reuse of best trials, importance mixing.
-    learner: learner state and pure init / ask / tell.
-    tasks: task interface, registry, physics-free toy tasks.
+    types: Policy, Rollout and the Task protocol (what environments depend on).
+    learner: learner state and pure init / ask / tell (tell as named steps), step.
+    tasks: finding tasks by name (entry points ``pi2jax.tasks``), physics-free toy tasks.
 """
 
 import os as _os
@@ -19,9 +20,10 @@ if "xla_cpu_enable_concurrency_optimized_scheduler" not in _os.environ.get("XLA_
         _os.environ.get("XLA_FLAGS", "") + " --xla_cpu_enable_concurrency_optimized_scheduler=false"
     ).strip()
 
-from pi2jax import dmp, exploration, learner, pi2, strict, tasks  # noqa: E402
+from pi2jax import dmp, exploration, learner, pi2, strict, tasks, types  # noqa: E402
 from pi2jax.exploration import Noise  # noqa: E402
-from pi2jax.learner import Costs, LearnerConfig, LearnerState, Policy, Samples, ask, expected_costs, init, tell  # noqa: E402
+from pi2jax.learner import Costs, LearnerConfig, LearnerState, Samples, ask, expected_costs, init, step, tell  # noqa: E402
+from pi2jax.types import Policy, Rollout, Task  # noqa: E402
 
 __all__ = [
     "dmp",
@@ -30,15 +32,19 @@ __all__ = [
     "pi2",
     "strict",
     "tasks",
+    "types",
     "Noise",
     "Costs",
     "LearnerConfig",
     "LearnerState",
     "Policy",
+    "Rollout",
     "Samples",
+    "Task",
     "ask",
     "expected_costs",
     "init",
+    "step",
     "tell",
 ]
 

@@ -188,7 +188,7 @@ def main(argv=None) -> int:
             with open(path) as f:
                 res[name] = json.load(f)["result"]
     if "grasp_x" in res and "grasp_y" in res:
-        from envs.grasp.plot import plot_goals_xy
+        from pi2jax_envs.grasp.plot import plot_goals_xy
 
         plot_goals_xy({"along x": trainer.load_history(os.path.join(args.out, "grasp_x")),
                        "along y": trainer.load_history(os.path.join(args.out, "grasp_y"))},

@@ -1,9 +1,9 @@
 """Shared fixtures (x64, keys, paths) and the test tiers.
 
 Tiers: ``python3 -m pytest -m "not slow"`` runs the equation, learner, config and toy
-trainer tests (about a minute on 2 CPU cores); ``python3 -m pytest`` runs everything but
-``very_slow`` (compiled MJX, train.py subprocesses, sharding too); ``-m very_slow`` selects
-the tests too slow for the full suite (they are skipped unless selected by name of marker).
+trainer tests; ``python3 -m pytest`` runs everything but ``very_slow`` (compiled MJX,
+train.py subprocesses, sharding too); ``-m very_slow`` selects the tests too slow for the
+full suite (they are skipped unless the marker expression names them).
 """
 
 import os
@@ -17,6 +17,18 @@ import pytest
 sys.path.insert(0, os.path.dirname(__file__))
 
 REPO = Path(__file__).resolve().parent.parent
+
+
+def pytest_configure(config):
+    """Keep compiled XLA programs between runs in pytest's cache folder (``.pytest_cache``),
+    unless the user chose a compilation cache or runs with ``-p no:cacheprovider``: a
+    second run of the fast tier then spends seconds, not a minute, compiling."""
+    cache = getattr(config, "cache", None)
+    if cache is None or os.environ.get("JAX_COMPILATION_CACHE_DIR") or jax.config.jax_compilation_cache_dir:
+        return
+    jax.config.update("jax_compilation_cache_dir", str(cache.mkdir("jax-compilation")))
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0)
+    jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
 
 
 def pytest_collection_modifyitems(config, items):

@@ -31,6 +31,7 @@ class _BadShapeTask(toy.PointTask):
 tasks.register("test_bad_shape", lambda o: _BadShapeTask(toy.PointConfig(**o), "test_bad_shape"))
 
 
+@pytest.mark.slow  # builds the MJX tasks too
 def test_all_configs_in_repo_build():
     for name in sorted(os.listdir(os.path.join(REPO, "configs"))):
         if not name.endswith(".yaml"):

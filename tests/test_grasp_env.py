@@ -15,10 +15,12 @@ import numpy as np
 import pytest
 
 import pi2jax.tasks
-from envs.grasp import ROBUST_GRASP, GraspConfig, GraspTask, make
-from envs.grasp.native import NativeGrasp
+from pi2jax_envs.grasp import ROBUST_GRASP, GraspConfig, GraspTask, make
+from pi2jax_envs.grasp.native import NativeGrasp
 from pi2jax import strict
 from pi2jax.learner import Policy
+
+pytestmark = pytest.mark.slow
 
 TEST_MODE = {"dmp_dt": 0.02, "substeps": 2}
 MISS = jnp.array([0.0, 0.35, 0.0])  # bottle 35 cm to the side: the hand closes on air

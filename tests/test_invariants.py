@@ -240,22 +240,24 @@ def test_learner_config_accepts_numpy_integers():
 
 def test_noise_decay_takes_any_schedule():
     """gamma is the schedule gamma^u; any other ``u -> multiplier`` (here optax's linear and
-    cosine schedules) scales Sigma_init the same way, inside jit too."""
-    sched = {
+    cosine schedules) scales Sigma_init the same way, and tell applies the config's."""
+    noise0 = Noise(shape=jnp.full((P_, D_), 2.0), goal=jnp.full((P_, D_), 0.3))
+    schedules = {
         "linear": optax.linear_schedule(1.0, 0.2, transition_steps=4),
         "cosine": optax.cosine_decay_schedule(1.0, decay_steps=5, alpha=0.1),
-        "gamma": 0.7,
+        "gamma": lambda u: 0.7**u,
     }
-    for name, decay in sched.items():
-        cfg = _cfg(decay=decay)
-        f = decay if callable(decay) else (lambda u, g=decay: g**u)
-        state = _state(cfg)
-        step = jax.jit(learner.step, static_argnums=(1, 2))
-        cost_fn = lambda _: _costs(np.random.default_rng(0), cfg.n_trials)  # noqa: E731
-        for u in range(1, 4):
-            state = step(state, cost_fn, cfg)
+    for name, f in schedules.items():
+        decay = 0.7 if name == "gamma" else f
+        for u in range(4):
+            noise = exploration.decayed(noise0, decay, jnp.asarray(u))
             # optax schedules compute in float32
-            np.testing.assert_allclose(state.noise.shape, 2.0 * f(u), rtol=1e-6, err_msg=name)
-            np.testing.assert_allclose(state.noise.goal, 0.3 * f(u), rtol=1e-6, err_msg=name)
+            np.testing.assert_allclose(noise.shape, 2.0 * f(u), rtol=1e-6, err_msg=name)
+            np.testing.assert_allclose(noise.goal, 0.3 * f(u), rtol=1e-6, err_msg=name)
+    cfg = _cfg(decay=schedules["linear"])
+    state = _state(cfg)
+    for u in range(1, 3):
+        state = learner.step(state, lambda _: _costs(np.random.default_rng(u), cfg.n_trials), cfg)
+        np.testing.assert_allclose(state.noise.shape, 2.0 * schedules["linear"](u), rtol=1e-6)
     with pytest.raises(ValueError, match="decay"):
         _cfg(decay="fast")

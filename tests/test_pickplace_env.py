@@ -13,10 +13,12 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from envs.pickplace.env import PickPlaceConfig, avoidance, make, tube_silhouette
+from pi2jax_envs.pickplace.env import PickPlaceConfig, avoidance, make, tube_silhouette
 from pi2jax import config as config_lib
 from pi2jax import learner, pi2
 from pi2jax.learner import Costs, Policy
+
+pytestmark = pytest.mark.slow
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 TEST_CONFIG = os.path.join(ROOT, "configs", "test_pickplace.yaml")
@@ -75,7 +77,7 @@ def test_missed_grasp_gives_g_one(task, scripted):
 
 
 def test_mjx_matches_native_on_one_trial(task, scripted):
-    from envs.pickplace.native import NativePickPlace
+    from pi2jax_envs.pickplace.native import NativePickPlace
 
     r, _ = NativePickPlace(task).rollout(task.initial_policy())
     for k in ("cost_G", "dropped_frac"):
@@ -131,15 +133,15 @@ def test_test_config_rolls_out_and_updates_for_each_strategy(experiment, task, r
     assert np.all(hand_moved == 0)  # the hand posture is not learned (noise group 2 is 0)
 
 
-@pytest.mark.parametrize("strategy", pi2.STRATEGIES)
+@pytest.mark.parametrize(
+    "strategy", [s if s == "sequence" else pytest.param(s, marks=pytest.mark.very_slow) for s in pi2.STRATEGIES]
+)
 def test_trainer_trains_test_config(tmp_path, strategy):
     """2 updates x 2 sessions through pi2jax.trainer (and the task's plot hook). Each
-    strategy compiles its own batched update (~1.5 min per strategy on 2 CPU cores), so by
-    default only PI²SEQ goes through the trainer (every strategy's update is checked on a
-    shared rollout above); PI2JAX_SLOW=1 trains the test config with all four."""
+    strategy compiles its own batched update (~1.5 min per strategy on 2 CPU cores), so the
+    full suite trains only PI²SEQ (every strategy's update is checked on a shared rollout
+    above); ``-m very_slow`` trains the test config with the other three."""
     trainer = pytest.importorskip("pi2jax.trainer")
-    if strategy != "sequence" and not os.environ.get("PI2JAX_SLOW"):
-        pytest.skip("set PI2JAX_SLOW=1 to train the test config with every strategy")
     _, hist = trainer.train(TEST_CONFIG, tmp_path / "run", overrides=[f"learner.strategy={strategy}"])
     assert hist["cost"].shape == (3, 2) and np.all(np.isfinite(hist["cost"]))
     assert (tmp_path / "run" / "features.png").exists() and (tmp_path / "run" / "paths.png").exists()

@@ -221,6 +221,7 @@ def wait_for_lines(path, n, proc, timeout=120):
     raise AssertionError("train.py made no progress")
 
 
+@pytest.mark.slow
 def test_cli_sigkill_then_resume_bitwise(tmp_path, cli_env):
     out = tmp_path / "run"
     # checkpoint every update: most of the time is spent saving, so the kill lands mid-save often
@@ -242,6 +243,7 @@ def test_cli_sigkill_then_resume_bitwise(tmp_path, cli_env):
     assert_same_run(states, load_history(str(out)), ref_states, ref_history)
 
 
+@pytest.mark.slow
 def test_cli_sigterm_saves_and_exits_nonzero(tmp_path, cli_env):
     out = tmp_path / "run"
     proc = cli(cli_env, TEST_CONFIG, *OVERRIDES, "run.n_updates=100000", "run.checkpoint_every=100000", "--out-dir", str(out))
@@ -258,6 +260,7 @@ def test_cli_sigterm_saves_and_exits_nonzero(tmp_path, cli_env):
     assert_same_run(states, history, ref_states, ref_history)
 
 
+@pytest.mark.slow
 def test_cli_errors(tmp_path):
     res = subprocess.run([sys.executable, TRAIN, "--resume", str(tmp_path / "missing")], cwd=REPO,
                          capture_output=True, text=True)
