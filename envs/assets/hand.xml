@@ -1,5 +1,6 @@
 <!--
-  hand.xml: a three-fingered, 4-DOF hand after the Barrett BH280, driven by a mocap body.
+  hand.xml: a three-fingered, 4-DOF hand after the Barrett BH280 on a free joint; the arm that
+  carries it is a bounded wrench applied to the "hand" body (envs/hand.py), not a body here.
 
   Use: `<include file="hand.xml"/>` at the TOP level of a scene's <mujoco> element (not inside a
   <worldbody>): this file brings its own <default>, <worldbody>, <equality> and <actuator>
@@ -14,7 +15,7 @@
   towards the palm axis (the BH280's coupled distal joint modelled rigidly).
 
   Names:
-    bodies     hand_mocap (mocap, no geoms), hand (free), f1_base, f1_prox, f2_base, f2_prox,
+    bodies     hand (free), f1_base, f1_prox, f2_base, f2_prox,
                th_prox (thumb)
     joints     hand_free (free: 7 qpos / 6 dof), spread1, spread2 (spread2 == spread1 through
                the equality "spread_coupling"), f1_flex, f2_flex, th_flex.
@@ -26,14 +27,15 @@
                f2_dist_col, th_prox_col, th_dist_col  (all capsules: MJX supports
                capsule-{plane, sphere, capsule, cylinder, box}); the rest are visual only.
     sites      hand_site (palm centre), f1_tip, f2_tip, th_tip
-    equality   hand_weld (weld hand to hand_mocap: the hand's 3-D position and quaternion track
-               the mocap body), spread_coupling (joint: spread2 = spread1)
+    equality   spread_coupling (joint: spread2 = spread1)
     actuators  (position servos, ctrl in rad, this order = the hand's 4 DOF)
                spread (spread1), f1_flex, f2_flex, th_flex
   Collision bits (contype / conaffinity): hand geoms 2 / 0, so the hand never collides with
   itself. A scene gives movable objects contype 1, conaffinity 3 (they collide with the hand
-  and with static geoms), static geoms contype 1, conaffinity 0 (add 2 to let the hand hit them).
-  Hand bodies use gravcomp=1, so the weld only carries inertial and contact forces.
+  and with static geoms), static geoms contype 1, conaffinity 2 (so the hand hits them too;
+  conaffinity 0 lets the hand pass through).
+  Hand bodies use gravcomp=1 (the arm's gravity compensation), so the arm's bounded wrench
+  only carries inertial and contact forces.
 -->
 <mujoco model="hand">
   <default>
@@ -51,9 +53,6 @@
   </default>
 
   <worldbody>
-    <body name="hand_mocap" mocap="true">
-      <site name="hand_mocap_site" type="sphere" size="0.005" rgba="0 1 0 0.3" group="4"/>
-    </body>
     <body name="hand" childclass="hand" gravcomp="1">
       <freejoint name="hand_free"/>
       <inertial pos="0 0 -0.03" mass="0.8" diaginertia="0.0012 0.0012 0.0010"/>
@@ -105,7 +104,6 @@
   </worldbody>
 
   <equality>
-    <weld name="hand_weld" body1="hand_mocap" body2="hand" solref="0.02 1" solimp="0.95 0.99 0.001"/>
     <joint name="spread_coupling" joint1="spread2" joint2="spread1" polycoef="0 1 0 0 0"/>
   </equality>
 

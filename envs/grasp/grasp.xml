@@ -2,7 +2,9 @@
   grasp.xml: grasping under uncertainty (paper Sec. IV). The hand of ../assets/hand.xml, a
   bottle (cylinder r = 0.05 m, h = 0.22 m, 0.4 kg) standing on a table (the plane z = 0).
   World frame: the hand approaches along +x; the perceived bottle position is (0, 0) on the table.
-  Only hand <-> bottle and bottle <-> table collide (contype / conaffinity, see hand.xml).
+  Collisions (contype / conaffinity, see hand.xml): hand <-> bottle, bottle <-> table and
+  hand <-> table (the table's conaffinity 2): 17 + 14 contact slots in MJX.
+  Cameras: "overview" (from behind the hand's start, above) and "side" (from -y).
   Physics: timestep 0.005 s (2 substeps per 0.01 s DMP step), implicitfast integrator, Newton
   solver with few iterations, pyramidal cones; Euler damping is irrelevant for implicitfast.
 -->
@@ -19,7 +21,9 @@
 
   <worldbody>
     <light pos="0 -1 2" dir="0 0.5 -1" directional="true"/>
-    <geom name="table" type="plane" size="1 1 0.05" contype="1" conaffinity="0"
+    <camera name="overview" pos="-0.9 -0.6 0.7" xyaxes="0.55 -0.83 0 0.35 0.23 0.91"/>
+    <camera name="side" pos="-0.05 -1.0 0.2" xyaxes="1 0 0 0 0.1 1"/>
+    <geom name="table" type="plane" size="1 1 0.05" contype="1" conaffinity="2"
           friction="0.4 0.005 0.0001" rgba="0.6 0.5 0.4 1"/>
     <body name="bottle" pos="0 0 0.11">
       <freejoint name="bottle_free"/>
