@@ -24,8 +24,9 @@ distance < ``contact_dist``) while the bottle is held up: its centre has risen s
 began by at least ``lift_ratio`` x the commanded rise - ``lift_tol`` (0.5 x rise - 5 mm) and
 its axis is within ``max_tilt`` (30 deg) of vertical. A bottle that stays on the table while
 the fingers touch it (too heavy, too slippery) scores 0. Terminal cost = 1 - success.
-Metrics also give ``bottle_lift`` (m, end minus start height of the bottle centre) and
-``lifted`` (1 when it rose by at least ``lifted_height`` = 10 cm and is upright).
+Metrics also give ``bottle_lift`` (m, end minus start height of the bottle centre),
+``lifted`` (1 when it rose by at least ``lifted_height`` = 10 cm and is upright) and
+``lowest_hand_z`` (m, the lowest point of the hand's capsules over the trial; table top 0).
 Immediate cost (Eq. 23, without the control cost, which the learner adds):
 ``acc_weight * sum_d xdd_t[d]**2 * dmp_dt`` per DMP step.
 
@@ -180,6 +181,10 @@ class GraspTask:
         """[3] bottle centre."""
         return d.qpos[self.ids.obj_qadr:self.ids.obj_qadr + 3]
 
+    def lowest_hand_z(self, d: mjx.Data) -> jax.Array:
+        """[] lowest point of the hand's collision capsules (m; the table top is z = 0)."""
+        return hand.lowest_z(jnp, d.geom_xpos, d.geom_xmat, self.mjx_model.geom_size, self.ids)
+
     def _bottle_quat(self, d) -> jax.Array:
         return d.qpos[self.ids.obj_qadr + 3:self.ids.obj_qadr + 7]
 
@@ -203,28 +208,31 @@ class GraspTask:
         d = self.reset(context)
         start = self.bottle_pos(d)
 
-        def dmp_step(carry, xs):
-            dd, ok = carry
-            dd = self.physics_step(dd, xs[0], xs[1][POS])
-            return (dd, ok & self._finite(dd)), None
+        def advance(carry, x, vel):
+            dd, ok, low = carry
+            dd = self.physics_step(dd, x, vel)
+            return dd, ok & self._finite(dd), jnp.minimum(low, self.lowest_hand_z(dd))
 
-        (d, ok), _ = jax.lax.scan(dmp_step, (d, jnp.bool_(True)), (traj.x, traj.xd))
-        lift_start = self.bottle_pos(d)
+        carry = (d, jnp.bool_(True), self.lowest_hand_z(d))
+        carry, _ = jax.lax.scan(lambda c, xs: (advance(c, xs[0], xs[1][POS]), None), carry,
+                                (traj.x, traj.xd))
+        lift_start = self.bottle_pos(carry[0])
         pos, vel = self.lift_commands(traj.x[-1])
 
         def lift_step(carry, xs):
-            dd, ok = carry
-            dd = self.physics_step(dd, traj.x[-1].at[POS].set(xs[0]), xs[1])
-            out = (self.finger_contacts(dd), self.bottle_pos(dd)[2] - lift_start[2],
-                   tilt_cos(jnp, self._bottle_quat(dd)))
-            return (dd, ok & self._finite(dd)), out
+            carry = advance(carry, traj.x[-1].at[POS].set(xs[0]), xs[1])
+            dd = carry[0]
+            return carry, (self.finger_contacts(dd), self.bottle_pos(dd)[2] - lift_start[2],
+                           tilt_cos(jnp, self._bottle_quat(dd)))
 
-        (d, ok), (touch, brise, up) = jax.lax.scan(lift_step, (d, ok), (pos, vel))
+        (d, ok, low), (touch, brise, up) = jax.lax.scan(lift_step, carry, (pos, vel))
         end = self.bottle_pos(d)
         ok = ok & (jnp.linalg.norm(jnp.nan_to_num(end - start, nan=1e6)) < self.config.blowup_dist)
         rise = jnp.asarray(self.config.lift_profile()[0], touch.dtype)
         per_finger = lift_success(jnp, self.config, touch, brise, up, rise)
-        return self._costs(traj, ok, per_finger, end[2] - start[2], up[-1])
+        r = self._costs(traj, ok, per_finger, end[2] - start[2], up[-1])
+        r.metrics["lowest_hand_z"] = jnp.nan_to_num(low)
+        return r
 
     def _costs(self, traj, ok, per_finger, lift, upright_cos) -> Rollout:
         """Rollout from the trial's outcome: Eq. 23 immediate, Eq. 24 terminal, metrics."""

@@ -1,6 +1,6 @@
 """The pick-and-place trial in C MuJoCo (``mujoco.mj_step``): a fast twin for tuning and checks.
 
-Same scene, DMP closed loop, coupling term and costs as :meth:`PickPlaceTask.rollout`: the
+Same scene, arm law, DMP closed loop, coupling term and costs as :meth:`PickPlaceTask.rollout`: the
 DMP step, coupling and reach envelope are the task's own jitted :meth:`PickPlaceTask.control`
 (called once per DMP step), only the physics and the contact test run in C MuJoCo / NumPy.
 About 30x faster than MJX on a CPU. C MuJoCo and MJX use different mesh colliders, so
@@ -17,21 +17,23 @@ from __future__ import annotations
 import argparse
 import functools
 import json
+from typing import Callable
 
 import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
 
+from .. import hand
+from .env import HAND, HAND_QUAT, PickPlaceTask, Trace, make, tube_silhouette
 from pi2jax import dmp, exploration, learner
 from pi2jax.learner import Costs, Policy
-from envs.pickplace.env import HAND, HAND_QUAT, PickPlaceTask, make, tube_silhouette
 
 __all__ = ["NativePickPlace", "learn"]
 
 
 class NativePickPlace:
-    """C MuJoCo twin of a :class:`PickPlaceTask` (shares its config, model and control law)."""
+    """C MuJoCo twin of a :class:`PickPlaceTask` (shares its config, model, arm and control law)."""
 
     def __init__(self, task: PickPlaceTask):
         self.task = task
@@ -40,76 +42,53 @@ class NativePickPlace:
         self._control = jax.jit(task.control)
         self._sil = jax.jit(tube_silhouette)
 
-    def _finger_contacts(self) -> np.ndarray:
-        out = np.zeros(3)
-        t, d = self.task, self.d
-        for k in range(d.ncon):
-            c = d.contact[k]
-            if c.dist >= t.config.contact_dist:
-                continue
-            g1, g2 = int(c.geom[0]), int(c.geom[1])
-            if t.tube_geom not in (g1, g2):
-                continue
-            f = t.finger_of_geom_np[g2 if g1 == t.tube_geom else g1]
-            if f >= 0:
-                out[f] = 1.0
-        return out
-
     def reset(self):
-        t, m, d = self.task, self.m, self.d
-        mujoco.mj_resetData(m, d)
-        h, b = t.hand_qadr, t.tube_qadr
-        d.qpos[h:h + 3], d.qpos[h + 3:h + 7] = t.x_rest[:3], HAND_QUAT
-        d.qpos[t.finger_qadr] = t.x_rest[[3, 3, 4, 5, 6]]
-        d.qpos[b:b + 3], d.qpos[b + 3:b + 7] = t.tube_start, [1, 0, 0, 0]
-        d.mocap_pos[0], d.mocap_quat[0] = t.x_rest[:3], HAND_QUAT
-        d.ctrl[:] = t.x_rest[3:]
-        mujoco.mj_forward(m, d)
+        t = self.task
+        hand.reset_native(self.m, self.d, t.ids, t.x_rest[:3], HAND_QUAT, t.x_rest[3:], t.tube_start)
 
-    def simulate(self, policy: Policy) -> dict:
-        """One trial; per-step traces like :meth:`PickPlaceTask.simulate` (NumPy arrays)."""
+    def simulate(self, policy: Policy, on_step: Callable | None = None) -> Trace:
+        """One trial; its :class:`Trace` like :meth:`PickPlaceTask.simulate` (NumPy arrays).
+
+        Args:
+            policy: theta [2, D, B], goal [2, D].
+            on_step: called as ``on_step(mj_model, mj_data)`` after every DMP step.
+        """
         t, m, d, c = self.task, self.m, self.d, self.task.config
         n = t.dmp.n_steps
         policy = Policy(*(jnp.asarray(a, jnp.float32) for a in policy))
         self.reset()
-        b = t.tube_qadr
         state = dmp.init_state(t.dmp, jnp.asarray(t.x_rest, jnp.float32), policy.goal[0])
-        q0 = d.qpos[b:b + 3].copy()
-        keys = ("cost", "G", "x", "mocap", "tube", "avoid", "dist", "acc", "held")
-        tr = {k: [] for k in keys}
-        ok, term = True, 0.0
+        q0 = t.tube_pose(d).copy()
+        rows, ok, term, prev = [], True, 0.0, np.asarray(t.x_rest[:3], float)
         for i in range(2 * n):
             p, j = i // n, i % n
-            state, x, mocap, acc, avoid, dist = self._control(
-                p, j, policy, state, jnp.asarray(d.qpos[b:b + 7], jnp.float32))
-            x, mocap, avoid = np.asarray(x, float), np.asarray(mocap, float), np.asarray(avoid, float)
-            acc, dist = float(acc), float(dist)
-            d.mocap_pos[0] = mocap
-            d.ctrl[:] = x[HAND]
-            for _ in range(c.substeps):
-                mujoco.mj_step(m, d)
-            f = self._finger_contacts()
+            state, x, target, acc, avoid, dist = self._control(
+                p, j, policy, state, jnp.asarray(t.tube_pose(d), jnp.float32))
+            x, target, avoid = np.asarray(x, float), np.asarray(target, float), np.asarray(avoid, float)
+            cmd = hand.native_command(target, HAND_QUAT, (target - prev) / c.dmp_dt, x[HAND])
+            hand.step_native(m, d, t.ids, t.arm, cmd, c.substeps)
+            prev = target
+            f = hand.finger_contacts_native(d, t.ids, c.contact_dist)
             held = f[2] * max(f[0], f[1])
             ok &= bool(np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel)))
             if p == 1 and j == t.release_index:
-                term = abs(float(self._sil(jnp.asarray(d.qpos[b:b + 7]))[2]) - t.target_top)
-            cost, g = t.step_cost(p, j, held, acc, float(np.linalg.norm(avoid)))
-            for k, v in zip(keys, (cost, g, x, mocap, d.qpos[b:b + 7].copy(), avoid, dist, acc, held)):
-                tr[k].append(v)
+                term = abs(float(self._sil(jnp.asarray(t.tube_pose(d)))[2]) - t.target_top)
+            cost, g = t.step_cost(p, j, held, float(acc), float(np.linalg.norm(avoid)))
+            rows.append((cost, g, x, target, t.tube_pose(d).copy(), avoid, float(dist), float(acc), held))
+            if on_step is not None:
+                on_step(m, d)
             if not ok:
                 break
-        tr = {k: np.asarray(v, float) for k, v in tr.items()}
+        cols = [np.asarray(v, float) for v in zip(*rows)]
         if not ok:  # pad a blown-up trial to full length
-            tr = {k: np.concatenate([v, np.repeat(v[-1:] * np.nan, 2 * n - len(v), 0)]) for k, v in tr.items()}
-        moved = np.linalg.norm(np.nan_to_num(tr["tube"][-1, :3] - q0, nan=1e6))
-        tr["ok"] = np.bool_(ok and moved < c.blowup_dist)
-        tr["terminal"] = np.float64(term)
-        return tr
+            cols = [np.concatenate([v, np.repeat(v[-1:] * np.nan, 2 * n - len(v), 0)]) for v in cols]
+        moved = np.linalg.norm(np.nan_to_num(cols[4][-1, :3] - q0[:3], nan=1e6))
+        return Trace(*cols, ok=np.bool_(ok and moved < c.blowup_dist), terminal=np.float64(term))
 
-    def rollout(self, policy: Policy):
-        """Rollout (immediate [2, T], terminal [2], metrics) of one trial, as NumPy."""
-        tr = self.simulate(policy)
-        r = self.task.costs_from_trace({k: jnp.asarray(v) for k, v in tr.items()}, policy)
+    def rollout(self, policy: Policy, on_step: Callable | None = None):
+        """(Rollout (immediate [2, T], terminal [2], metrics) as NumPy, :class:`Trace`) of one trial."""
+        tr = self.simulate(policy, on_step)
+        r = self.task.costs_from_trace(Trace(*(jnp.asarray(v) for v in tr)), policy)
         return jax.tree.map(np.asarray, r), tr
 
 

@@ -12,10 +12,11 @@
     tube       a convex 12-sided prism mesh (flats 4 cm from the axis): mesh-box through
                convex_convex, hand capsule-mesh through capsule_convex;
     shelves    boxes; only shelf2..shelf4 collide (shelf1 and the cupboard walls are visual);
-    hand       capsules (hand.xml), which never touch the shelves (bits below).
-  Collision bits (hand.xml's convention): tube contype 1 / conaffinity 3, shelves 1 / 0,
-  hand 2 / 0, so the only pairs are tube-hand (7 capsules x 2 contacts) and tube-shelf
-  (3 boards x 4 contacts): 26 contact slots in MJX.
+    hand       capsules (hand.xml).
+  Collision bits (hand.xml's convention): tube contype 1 / conaffinity 3, shelves 1 / 2,
+  hand 2 / 0, so the pairs are tube-hand (7 capsules x 2 contacts), tube-shelf (3 boards x
+  4 contacts) and hand-shelf (7 capsules x 3 boards x 2 contacts).
+  Cameras: "overview" (from the robot's side, left and above) and "side" (from +x).
   Physics: 5 ms timestep (2 substeps per 10 ms DMP step), implicitfast, Newton with few
   iterations, pyramidal cones (as envs/grasp).
 -->
@@ -43,7 +44,7 @@
 
   <default>
     <default class="shelf">
-      <geom type="box" size="0.4 0.2 0.01" contype="1" conaffinity="0" condim="3"
+      <geom type="box" size="0.4 0.2 0.01" contype="1" conaffinity="2" condim="3"
             friction="0.6 0.005 0.0001" rgba="0.72 0.58 0.42 1"/>
     </default>
     <default class="cupboard_vis">
@@ -53,9 +54,11 @@
 
   <worldbody>
     <light pos="0 -1.5 3" dir="0 0.5 -1" directional="true"/>
+    <camera name="overview" pos="-1.2 -1.6 2.2" xyaxes="0.8 -0.6 0 0.22 0.3 0.93"/>
+    <camera name="side" pos="2.2 0.0 1.4" xyaxes="0 1 0 0 0 1"/>
     <geom name="floor" type="plane" size="2 2 0.05" pos="0 0 0" contype="0" conaffinity="0"
           rgba="0.5 0.5 0.5 1"/>
-    <geom name="shelf1" class="shelf" pos="0 0.2 0.29" contype="0"/>
+    <geom name="shelf1" class="shelf" pos="0 0.2 0.29" contype="0" conaffinity="0"/>
     <geom name="shelf2" class="shelf" pos="0 0.2 0.79"/>
     <geom name="shelf3" class="shelf" pos="0 0.2 1.29"/>
     <geom name="shelf4" class="shelf" pos="0 0.2 1.79"/>

@@ -28,16 +28,16 @@ def _draw_shelves(ax, task):
 
 
 def plot_paths(task, policies: Sequence[Policy], path: str, labels: Sequence[str] | None = None,
-               traces: Sequence[dict] | None = None) -> str:
-    """End-effector (mocap) paths in the y-z plane, avoidance-active steps in red.
+               traces: Sequence | None = None) -> str:
+    """End-effector (commanded palm) paths in the y-z plane, avoidance-active steps in red.
 
     Args:
         task: a PickPlaceTask.
         policies: policies to simulate (the first drawn light grey as "before", the others dark).
         path: output PNG.
-        labels: legend labels. traces: precomputed traces (skips simulation).
+        labels: legend labels. traces: precomputed ``Trace``s (skips simulation).
     """
-    from envs.pickplace.native import NativePickPlace
+    from .native import NativePickPlace
 
     if traces is None:
         sim = NativePickPlace(task)
@@ -46,14 +46,14 @@ def plot_paths(task, policies: Sequence[Policy], path: str, labels: Sequence[str
     _draw_shelves(ax, task)
     n = task.dmp.n_steps
     for k, tr in enumerate(traces):
-        y, z = tr["mocap"][:, 1], tr["mocap"][:, 2]
+        y, z = tr.target[:, 1], tr.target[:, 2]
         col = "0.75" if k == 0 else "0.2"
         lab = (labels[k] if labels else ("before" if k == 0 else ("after" if k == 1 else None)))
         ax.plot(y, z, color=col, lw=1.5, label=lab)
-        active = np.linalg.norm(tr["avoid"], axis=-1) > 0
+        active = np.linalg.norm(tr.avoid, axis=-1) > 0
         seg = np.where(active, z, np.nan)
         ax.plot(y, seg, color="C3", lw=2.5, label="avoidance active" if k == len(traces) - 1 else None)
-        tb = tr["tube"][n::3]  # tube base (bottom centre) during DMP 2 at ~ 1/3 rate
+        tb = tr.tube[n::3]  # tube base (bottom centre) during DMP 2 at ~ 1/3 rate
         ax.plot(tb[:, 1], tb[:, 2] - 0.15, ".", color=col, ms=2)
         ax.plot(*task.g_demo[:, 1:3].T, "k+")
     ax.set_xlabel("y (m)  (cupboard at y > 0)")
