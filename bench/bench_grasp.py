@@ -3,7 +3,7 @@
 For each batch size N (trials x contexts, one grasp trial per row), times
 
 * rollout: ``jit(vmap(GraspTask.rollout))`` over N (policy, context) pairs, i.e. DMP
-  integration, mocap/actuator commands, contacts, lift and costs;
+  integration, the arm wrench and servo commands, contacts, lift and costs;
 * bare:    ``jit`` of a ``lax.scan`` of ``vmap(mjx.step)`` on the same model, batch and
   number of physics steps ((T + lift steps) x substeps), with constant controls;
 

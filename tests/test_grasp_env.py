@@ -1,7 +1,8 @@
 """Tests of the grasping-under-uncertainty MJX task (envs/grasp).
 
-One jitted, vmapped rollout in a short-horizon test mode (DMP dt 0.02 s, 2 substeps, so
-T = 200 and half the physics steps) is compiled once per module and shared: the MJX model is
+One jitted, vmapped rollout in a test mode (DMP dt 0.02 s, so T = 200, with 4 substeps: the
+default 5 ms physics step, which the hand's impact on the table needs) is compiled once per
+module and shared: the MJX model is
 an argument of that program, so the nominal and the 10 kg bottle run through the same
 compiled function. The tuning claims (initial expected cost, a grasp that succeeds at all
 offsets) are checked at full resolution in C MuJoCo, which is much faster than MJX on a CPU.
@@ -20,7 +21,7 @@ from envs.grasp import ROBUST_GRASP, GraspConfig, GraspTask, make
 from envs.grasp.native import NativeGrasp
 from pi2jax import strict
 
-TEST_MODE = {"dmp_dt": 0.02, "substeps": 2}
+TEST_MODE = {"dmp_dt": 0.02, "substeps": 4}
 MISS = jnp.array([0.0, 0.35, 0.0])  # bottle 35 cm to the side: the hand closes on air
 HEAVY = {"bottle_mass": 10.0}  # 98 N: more than the arm's 40 N
 BELOW_TABLE = {"grasp_pos": (-0.10, 0.0, -0.02)}  # palm goal 2 cm below the table top

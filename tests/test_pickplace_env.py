@@ -15,7 +15,7 @@ import pytest
 
 from envs.pickplace.env import PickPlaceConfig, avoidance, make, tube_silhouette
 from pi2jax import config as config_lib
-from pi2jax import learner, pi2
+from pi2jax import dmp, learner, pi2
 from pi2jax.learner import Costs, Policy
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -52,9 +52,36 @@ def scripted(task, rollout_k):
 def test_reset_and_step_are_finite(task):
     d = jax.jit(task.reset)()
     x = jnp.asarray(task.x_rest)
-    d = jax.jit(task.physics_step)(d, x[:3] + jnp.array([0.0, 0.01, 0.0]), x[3:])
+    d = jax.jit(task.physics_step)(d, x[:3] + jnp.array([0.0, 0.01, 0.0]), jnp.zeros(3), x[3:])
     assert np.all(np.isfinite(np.asarray(d.qpos))) and np.all(np.isfinite(np.asarray(d.qvel)))
-    assert np.allclose(np.asarray(d.qpos[task.tube_qadr:task.tube_qadr + 3]), task.tube_start, atol=2e-3)
+    assert np.allclose(np.asarray(task.tube_pose(d)[:3]), task.tube_start, atol=2e-3)
+
+
+def test_reach_limit_and_amplitude_factor_switches():
+    """env.reach_limit saturates the arm's commanded height (or not); env.amplitude_factor
+    is Eq. 2's (g - x0) factor of both DMPs."""
+    cfg = {"duration": 1.0, "dmp_dt": 0.02, "n_basis": 10}
+    for on in (True, False):
+        t = make({**cfg, "reach_limit": on, "amplitude_factor": on})
+        assert t.dmp.scale_by_amplitude is on
+        pol = t.initial_policy()
+        high = pol._replace(goal=pol.goal.at[0, 2].set(2.5))  # DMP 1 sent 0.5 m above the reach
+        state = dmp.init_state(t.dmp, jnp.asarray(t.x_rest), high.goal[0])
+        for j in range(t.dmp.n_steps):
+            state, x, target, *_ = t.control(0, j, high, state, jnp.asarray(np.r_[t.tube_start, 1, 0, 0, 0]))
+        assert float(x[2]) > 2.3
+        if on:
+            assert float(target[2]) <= t.config.reach_max_z + 1e-6
+        else:
+            assert float(target[2]) == pytest.approx(float(x[2]))
+
+
+def test_native_replay_calls_back_once_per_step(task):
+    seen = []
+    r = task.native_replay(task.initial_policy(), on_step=lambda m, d: seen.append(d.time))
+    assert len(seen) == 2 * task.dmp.n_steps
+    assert np.allclose(np.diff(seen), task.config.dmp_dt)
+    assert r["placed"] == 1.0 and r["success"] == 1.0 and r["trace"].tube.shape == (2 * task.dmp.n_steps, 7)
 
 
 def test_scripted_transport_keeps_tube_in_hand(task, scripted):
