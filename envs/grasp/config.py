@@ -6,7 +6,7 @@ import dataclasses
 
 import numpy as np
 
-from pi2jax import strict
+from pi2jax import dmp, strict
 
 __all__ = ["GraspConfig", "ROBUST_GRASP", "DURATION", "quat_pitch"]
 
@@ -152,12 +152,11 @@ class GraspConfig:
         return ctx
 
     def lift_profile(self) -> tuple[np.ndarray, np.ndarray]:
-        """Commanded rise [L] (m, minimum jerk to ``lift_height``) and its rate [L] (m/s) at
-        each lift step."""
-        u = np.linspace(0.0, 1.0, self.n_lift + 1)[1:]
-        rise = self.lift_height * (10 * u**3 - 15 * u**4 + 6 * u**5)
-        rate = self.lift_height * (30 * u**2 - 60 * u**3 + 30 * u**4) / self.lift_duration
-        return rise, rate
+        """Commanded rise [L] (m, minimum jerk to ``lift_height``) and its rate [L] (m/s,
+        backward differences) at each lift step."""
+        rise = np.asarray(dmp.minimum_jerk(np.zeros(1), np.full(1, self.lift_height), self.n_lift + 1),
+                          float)[1:, 0]
+        return rise, np.diff(rise, prepend=0.0) / self.dmp_dt
 
 
 # A demonstrated grasp that lifts the bottle at all five offsets along x AND along y, found
