@@ -92,8 +92,8 @@ def load_model(xml_path: str, timestep: float, iterations: int, ls_iterations: i
     Args:
         xml_path: the scene's MJCF file.
         timestep: physics time step (s). iterations, ls_iterations: solver iterations.
-        geoms: geom name -> attributes to set before compiling, ``mass`` (kg; the body's
-            inertia follows) and ``friction`` (sliding coefficient), e.g.
+        geoms: geom name -> attributes to set before compiling: ``mass`` (kg; the body's
+            inertia follows), ``friction`` (sliding coefficient), ``conaffinity`` (int), e.g.
             ``{"bottle": {"mass": 10.0}}``.
     """
     spec = mujoco.MjSpec.from_file(xml_path)
@@ -102,14 +102,16 @@ def load_model(xml_path: str, timestep: float, iterations: int, ls_iterations: i
         if g is None:
             raise ValueError(f"{xml_path} has no geom named {name!r}")
         for key, value in attrs.items():
-            if not value > 0:
+            if key == "conaffinity":
+                g.conaffinity = int(value)
+            elif key not in ("mass", "friction"):
+                raise ValueError(f"unknown geom attribute {key!r} (mass, friction or conaffinity)")
+            elif not value > 0:
                 raise ValueError(f"{key} of geom {name!r} must be > 0, got {value!r}")
-            if key == "mass":
+            elif key == "mass":
                 g.mass = float(value)
-            elif key == "friction":
-                g.friction[0] = float(value)
             else:
-                raise ValueError(f"unknown geom attribute {key!r} (mass or friction)")
+                g.friction[0] = float(value)
     m = spec.compile()
     m.opt.timestep = timestep
     m.opt.iterations = iterations

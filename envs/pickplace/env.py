@@ -5,7 +5,7 @@ Scene (``pickplace.xml``): a cupboard with four shelf boards (tops at z = 0.30, 
 12-sided convex prism so MJX can collide it with the box shelves) standing on the centre
 shelf (shelf3), and the 4-DOF hand of ``envs/assets/hand.xml`` held by the arm at a fixed
 orientation, palm pointing at the shelves (+y). The tube collides with the hand and the
-shelves, the hand with the shelves (shelf2-4).
+shelves (shelf2-4), the hand with the source (shelf3) and the target shelf.
 
 Sequence (Fig. 12): two 7-D DMPs, ``x = [hand x, y, z, spread, f1 flex, f2 flex, thumb flex]``:
   DMP 1 reaches from the rest pose to the grasp pose g1 (preshaping the fingers) and closes
@@ -113,7 +113,11 @@ class PickPlaceTask:
         self.config = c = config
         self.dmp = dmp.DmpConfig(n_dims=7, n_basis=c.n_basis, duration=c.duration, dt=c.dmp_dt,
                                  scale_by_amplitude=c.amplitude_factor)
-        self.mj_model = m = hand.load_model(XML_PATH, c.timestep, c.solver_iterations, c.ls_iterations)
+        # the hand collides with the source and the target board only (the third is out of
+        # its way): 28 hand-shelf contact slots in MJX instead of 42
+        away = {"shelf2" if c.direction == "up" else "shelf4": {"conaffinity": 0}}
+        self.mj_model = m = hand.load_model(XML_PATH, c.timestep, c.solver_iterations, c.ls_iterations,
+                                            geoms=away)
         self.mjx_model = mjx.put_model(m)
         self.contexts = jnp.zeros((1, 1))
         self.ids = hand.Ids(m, "tube")

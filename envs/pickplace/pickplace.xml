@@ -15,7 +15,8 @@
     hand       capsules (hand.xml).
   Collision bits (hand.xml's convention): tube contype 1 / conaffinity 3, shelves 1 / 2,
   hand 2 / 0, so the pairs are tube-hand (7 capsules x 2 contacts), tube-shelf (3 boards x
-  4 contacts) and hand-shelf (7 capsules x 3 boards x 2 contacts).
+  4 contacts) and hand-shelf (7 capsules x 3 boards x 2 contacts; envs/pickplace/env.py turns
+  off the board that is neither source nor target: 54 contact slots in MJX).
   Cameras: "overview" (from the robot's side, left and above) and "side" (from +x).
   Physics: 5 ms timestep (2 substeps per 10 ms DMP step), implicitfast, Newton with few
   iterations, pyramidal cones (as envs/grasp).
