@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 
+import jax
 import numpy as np
 
 from pi2jax import dmp, strict
@@ -154,8 +155,9 @@ class GraspConfig:
     def lift_profile(self) -> tuple[np.ndarray, np.ndarray]:
         """Commanded rise [L] (m, minimum jerk to ``lift_height``) and its rate [L] (m/s,
         backward differences) at each lift step."""
-        rise = np.asarray(dmp.minimum_jerk(np.zeros(1), np.full(1, self.lift_height), self.n_lift + 1),
-                          float)[1:, 0]
+        with jax.ensure_compile_time_eval():  # concrete even when called under jit
+            rise = dmp.minimum_jerk(np.zeros(1), np.full(1, self.lift_height), self.n_lift + 1)
+        rise = np.asarray(rise, float)[1:, 0]
         return rise, np.diff(rise, prepend=0.0) / self.dmp_dt
 
 

@@ -109,6 +109,7 @@ class GraspTask:
         contexts: [C, 3] bottle displacement from its perceived position (m).
         ids: addresses of hand and bottle (``envs/hand.Ids``). arm: the arm's gains and limits.
         mj_model: the C MuJoCo model; mjx_model: the same on device.
+        lift_rise, lift_rate: [L] commanded rise (m) and its rate (m/s) per lift step.
     """
 
     name = "grasp"
@@ -132,6 +133,7 @@ class GraspTask:
         self.grasp_goal = jnp.asarray(grasp)
         self.bottle_rest = jnp.asarray(self.ids.obj_rest)  # perceived position, resting height
         self._data0 = mjx.make_data(self.mjx_model)
+        self.lift_rise, self.lift_rate = config.lift_profile()  # [L] each, NumPy (not traced)
         self._native = None
 
     # ------------------------------------------------------------------ policy
@@ -156,7 +158,7 @@ class GraspTask:
     def lift_commands(self, last: jax.Array):
         """Palm positions [L, 3] and velocities [L, 3] of the scripted lift from the DMP's
         last sample ``last`` [D]."""
-        rise, rate = (jnp.asarray(a, last.dtype) for a in self.config.lift_profile())
+        rise, rate = (jnp.asarray(a, last.dtype) for a in (self.lift_rise, self.lift_rate))
         up = jnp.zeros((rise.shape[0], 3), last.dtype).at[:, 2].set(1.0)
         return last[POS] + rise[:, None] * up, rate[:, None] * up
 
@@ -228,7 +230,7 @@ class GraspTask:
         (d, ok, low), (touch, brise, up) = jax.lax.scan(lift_step, carry, (pos, vel))
         end = self.bottle_pos(d)
         ok = ok & (jnp.linalg.norm(jnp.nan_to_num(end - start, nan=1e6)) < self.config.blowup_dist)
-        rise = jnp.asarray(self.config.lift_profile()[0], touch.dtype)
+        rise = jnp.asarray(self.lift_rise, touch.dtype)
         per_finger = lift_success(jnp, self.config, touch, brise, up, rise)
         r = self._costs(traj, ok, per_finger, end[2] - start[2], up[-1])
         r.metrics["lowest_hand_z"] = jnp.nan_to_num(low)

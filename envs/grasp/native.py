@@ -70,7 +70,7 @@ class NativeGrasp:
             if on_step is not None:
                 on_step(m, d)
         ok = bool(np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel)))
-        rise, rate = cfg.lift_profile()
+        rise, rate = t.lift_rise, t.lift_rate
         lift_start = d.qpos[b + 2]
         touch, brise, up = [], [], []
         for dz, vz in zip(rise, rate):
