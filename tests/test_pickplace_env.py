@@ -170,3 +170,16 @@ def test_trainer_trains_test_config(tmp_path, strategy):
     _, hist = trainer.train(TEST_CONFIG, tmp_path / "run", overrides=[f"learner.strategy={strategy}"])
     assert hist["cost"].shape == (3, 2) and np.all(np.isfinite(hist["cost"]))
     assert (tmp_path / "run" / "features.png").exists() and (tmp_path / "run" / "paths.png").exists()
+
+
+def test_hand_stays_on_the_source_shelf(task):
+    """The hand collides with the shelves: DMP 1's goal 5 cm into shelf3's board (palm centre
+    below its top) leaves every hand capsule at most 5 mm below the top (native twin)."""
+    from envs import hand
+
+    pol = task.initial_policy()
+    low = pol._replace(goal=pol.goal.at[0, 2].set(task.source_top - 0.05))
+    zs = []
+    task.native_replay(low, on_step=lambda m, d: zs.append(
+        float(hand.lowest_z(np, d.geom_xpos, d.geom_xmat, m.geom_size, task.ids))))
+    assert min(zs[: task.dmp.n_steps]) > task.source_top - 0.005
