@@ -16,7 +16,7 @@ import pytest
 from envs.pickplace.env import PickPlaceConfig, avoidance, make, tube_silhouette
 from pi2jax import config as config_lib
 from pi2jax import dmp, learner, pi2
-from pi2jax.learner import Costs, Policy
+from pi2jax.learner import Costs
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 TEST_CONFIG = os.path.join(ROOT, "configs", "test_pickplace.yaml")
