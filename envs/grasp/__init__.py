@@ -1,15 +1,7 @@
 """Grasping under object position uncertainty (paper Sec. IV), as an MJX task."""
 
-from envs.grasp.env import ROBUST_GRASP, GraspConfig, GraspTask, make
+from .config import ROBUST_GRASP, GraspConfig
+from .env import GraspTask, make
 
-__all__ = ["ROBUST_GRASP", "GraspConfig", "GraspTask", "make", "register"]
+__all__ = ["ROBUST_GRASP", "GraspConfig", "GraspTask", "make"]
 
-
-def register() -> None:
-    """Register ``make`` under the name "grasp" in the task registry of ``pi2jax.tasks``."""
-    from pi2jax.tasks import register as _register
-
-    _register(GraspTask.name, make)
-
-
-register()
