@@ -1,0 +1,423 @@
+"""Evaluate a finished run anywhere: the noise-free final policy of every session (and the
+initial policy, for comparison) in the contexts of the run's config or of overrides.
+
+    python3 -m pi2jax.evaluate RUN_DIR [dotted.key=value ...]
+    python3 -m pi2jax.evaluate runs/grasp_x env.offsets=[-0.05,-0.03,0.03,0.05]
+
+The run's ``config.yaml`` is loaded, the overrides applied and the experiment built through
+the normal config path (:func:`pi2jax.config.apply_overrides` / ``from_mapping`` / ``build``),
+so any env field works (``env.axis=y``, ``env.offsets=[...]``, ``env.bottle_mass=1.0``, ...)
+with the same strict checks as training. Overrides that change the shape of the policy
+(``P``, ``D`` or ``B``, or another task) are refused, naming the fields.
+
+Every policy is rolled out once per context with :func:`per_context_evaluation`, the same
+cost as the trainer's learning curves (:func:`pi2jax.trainer.evaluate_policy`, which is its
+mean over ``C``), but keeping the ``C`` axis. The S learned policies and the initial policy
+are one batch: ``vmap_S(vmap_C(task.rollout))``, one jitted program.
+
+Output: a table per context (cost, success and every ``Rollout.metrics`` entry: mean ± std
+and [min, max] over sessions, and how many sessions reach ``success >= 0.9``) printed, and
+written as JSON and CSV to ``RUN_DIR/eval/<name>.{json,csv}``, ``<name>`` derived from the
+overrides (:func:`eval_name`). Nothing else in the run directory is written.
+
+Axis letters: ``S`` sessions, ``C`` contexts, ``P`` primitives, ``D`` DMP dims, ``B`` kernels.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import hashlib
+import io
+import json
+import os
+import re
+import sys
+from typing import Any, Callable, NamedTuple, Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from pi2jax import config as config_lib
+from pi2jax import learner
+from pi2jax.config import ConfigError, Experiment
+from pi2jax.learner import LearnerConfig, Policy
+
+__all__ = [
+    "ContextEvaluation",
+    "LoadedRun",
+    "per_context_evaluation",
+    "batched_per_context",
+    "load_run",
+    "eval_name",
+    "evaluate_run",
+    "format_report",
+    "main",
+    "EvaluateError",
+]
+
+CONFIG_FILE = "config.yaml"
+FINAL_POLICY_FILE = "final_policy.npz"
+EVAL_DIR = "eval"
+SUCCESS_THRESHOLD = 0.9
+
+
+class EvaluateError(RuntimeError):
+    """The run directory cannot be evaluated (missing files, not a finished run)."""
+
+
+class ContextEvaluation(NamedTuple):
+    """Noise-free evaluation of one policy, per context.
+
+    Attributes:
+        cost: [C] sum of immediate + terminal costs of the context plus the control cost of
+            the policy summed over P (the same in every context).
+        metrics: every ``Rollout.metrics`` entry, [C] each, and ``control_cost`` [C].
+    """
+
+    cost: jax.Array
+    metrics: dict
+
+
+def per_context_evaluation(task, cfg: LearnerConfig, policy: Policy) -> ContextEvaluation:
+    """Roll out one noise-free policy in every context of ``task``, keeping the C axis.
+
+    Its mean over C is :func:`pi2jax.trainer.evaluate_policy` (the learning-curve cost).
+
+    Args:
+        task: the task (``rollout(policy, context)``, ``contexts`` [C, ...]).
+        cfg: learner settings (control cost r and T).
+        policy: theta [P, D, B], goal [P, D].
+    """
+    r = jax.vmap(task.rollout, in_axes=(None, 0))(policy, task.contexts)  # immediate [C, P, T]
+    per_context = jnp.sum(r.immediate, axis=(1, 2)) + jnp.sum(r.terminal, axis=1)  # [C]
+    control = jnp.sum(learner.policy_control_cost(policy, cfg))
+    metrics = dict(r.metrics)
+    metrics["control_cost"] = jnp.broadcast_to(control, per_context.shape)
+    return ContextEvaluation(cost=per_context + control, metrics=metrics)
+
+
+def batched_per_context(task, cfg: LearnerConfig) -> Callable[[Policy], ContextEvaluation]:
+    """Jitted ``policies [S, ...] -> ContextEvaluation`` with ``cost [S, C]``, metrics [S, C]."""
+    return jax.jit(jax.vmap(lambda p: per_context_evaluation(task, cfg, p)))
+
+
+# ---------------------------------------------------------------------------- run directory
+
+
+class LoadedRun(NamedTuple):
+    """A finished run, rebuilt with overrides.
+
+    Attributes:
+        run_dir: absolute path.
+        experiment: the experiment of the run's config with the overrides applied.
+        learned: the final policies of the S sessions (theta [S, P, D, B], goal [S, P, D]).
+        updates: [S] update count of each final policy.
+        overrides: the overrides as given.
+    """
+
+    run_dir: str
+    experiment: Experiment
+    learned: Policy
+    updates: np.ndarray
+    overrides: tuple[str, ...]
+
+
+def _changed_keys(base: dict, overrides: Sequence[str]) -> list[str]:
+    """``key=value`` of the overrides whose value differs from the run's config."""
+    out = []
+    for key, value in config_lib.parse_overrides(overrides):
+        node: Any = base
+        for part in key.split("."):
+            node = node.get(part, None) if isinstance(node, dict) else None
+        if node != value:
+            out.append(f"{key}={value!r}")
+    return out
+
+
+def load_run(run_dir: str | os.PathLike, overrides: Sequence[str] = ()) -> LoadedRun:
+    """Read a run's ``config.yaml`` and ``final_policy.npz`` (read-only) and rebuild its
+    experiment with ``overrides``.
+
+    Raises:
+        EvaluateError: no such run, or it has no final policy (not finished).
+        ConfigError: a bad override (named by the config layer), another task, or a change of
+            the policy shape (P, D, B), naming the overrides responsible.
+    """
+    run_dir = os.path.abspath(os.fspath(run_dir))
+    cfg_path = os.path.join(run_dir, CONFIG_FILE)
+    pol_path = os.path.join(run_dir, FINAL_POLICY_FILE)
+    if not os.path.isdir(run_dir):
+        raise EvaluateError(f"cannot evaluate {run_dir}: no such directory")
+    if not os.path.isfile(cfg_path):
+        raise EvaluateError(f"cannot evaluate {run_dir}: not a run directory (no {CONFIG_FILE})")
+    if not os.path.isfile(pol_path):
+        raise EvaluateError(
+            f"cannot evaluate {run_dir}: no {FINAL_POLICY_FILE} (the run has not finished; "
+            f"finish it with --resume {run_dir})"
+        )
+    overrides = tuple(overrides)
+    saved = config_lib.to_dict(config_lib.load(cfg_path))
+    data = config_lib.apply_overrides(saved, overrides)
+    exp = config_lib.build(config_lib.from_mapping(data))
+    if exp.config.env["name"] != saved["env"]["name"]:
+        raise ConfigError(
+            f"env.name: the run trained task {saved['env']['name']!r}; evaluating it as "
+            f"{exp.config.env['name']!r} is not supported"
+        )
+    with np.load(pol_path) as z:
+        theta, goal = np.asarray(z["theta"]), np.asarray(z["goal"])
+        updates = np.asarray(z["update"]) if "update" in z else np.full(theta.shape[0], -1)
+    want = tuple(np.shape(exp.policy.theta))
+    if theta.ndim != 4 or theta.shape[1:] != want or goal.shape[1:] != want[:2]:
+        changed = _changed_keys(saved, overrides)
+        who = ", ".join(changed) if changed else "the current task code"
+        raise ConfigError(
+            f"{who}: changes the policy shape; {FINAL_POLICY_FILE} has theta [S, P, D, B] = "
+            f"{theta.shape}, the task now needs (P, D, B) = {want} (DMP dims and kernels "
+            f"cannot change for an evaluation)"
+        )
+    dtype = jnp.asarray(exp.policy.theta).dtype
+    learned = Policy(theta=jnp.asarray(theta, dtype), goal=jnp.asarray(goal, dtype))
+    return LoadedRun(run_dir=run_dir, experiment=exp, learned=learned, updates=updates, overrides=overrides)
+
+
+def eval_name(overrides: Sequence[str]) -> str:
+    """File-name stem for an evaluation with these overrides.
+
+    ``[]`` -> ``run_config``; ``["env.offsets=[-0.05,-0.03]", "env.axis=y"]`` ->
+    ``env.offsets=-0.05,-0.03__env.axis=y``: spaces and brackets dropped, ``],[`` between
+    pairs becomes ``_``, any other character outside ``[A-Za-z0-9._,=+-]`` becomes ``-``.
+    Long names are cut and end in a hash of the full overrides, so they stay distinct.
+    """
+    if not overrides:
+        return "run_config"
+    parts = []
+    for o in overrides:
+        s = o.replace(" ", "").replace("],[", "_").replace("[", "").replace("]", "")
+        parts.append(re.sub(r"[^A-Za-z0-9._,=+\-]", "-", s))
+    name = "__".join(parts).lstrip(".-") or "overrides"
+    if len(name) > 120:
+        digest = hashlib.sha1("\0".join(overrides).encode()).hexdigest()[:10]
+        name = f"{name[:100]}__{digest}"
+    return name
+
+
+# ---------------------------------------------------------------------------- statistics
+
+
+def _stats(values: np.ndarray) -> dict:
+    v = np.asarray(values, dtype=float)
+    return {
+        "mean": float(np.mean(v)),
+        "std": float(np.std(v)),
+        "min": float(np.min(v)),
+        "max": float(np.max(v)),
+        "values": v.tolist(),
+    }
+
+
+def _summary(cost: np.ndarray, metrics: dict, threshold: float, success_all: np.ndarray | None) -> dict:
+    """Statistics over sessions of one policy kind in one context (or over all contexts).
+
+    Args:
+        cost: [S]; metrics: {name: [S]}; success_all: [S] success per session used for the
+            count (None when the task has no ``success`` metric).
+    """
+    out = {"cost": _stats(cost), "metrics": {k: _stats(v) for k, v in metrics.items()}}
+    if success_all is not None:
+        out["n_success"] = int(np.sum(success_all >= threshold))
+        out["n_sessions"] = int(np.size(success_all))
+    return out
+
+
+def _context_label(ctx: np.ndarray) -> str:
+    flat = np.ravel(ctx)
+    return "[" + ", ".join(f"{x:+.3f}" for x in flat) + "]"
+
+
+def evaluate_loaded(run: LoadedRun, threshold: float = SUCCESS_THRESHOLD) -> dict:
+    """Evaluate a :class:`LoadedRun`; returns the report (see :func:`evaluate_run`)."""
+    exp = run.experiment
+    task = exp.task
+    init = jax.tree.map(lambda a: jnp.asarray(a)[None], exp.policy)
+    both = jax.tree.map(lambda a, b: jnp.concatenate([a, b.astype(a.dtype)]), init, run.learned)
+    ev = jax.device_get(batched_per_context(task, exp.learner)(both))  # cost [1 + S, C]
+    cost = np.asarray(ev.cost, float)
+    metrics = {k: np.asarray(v, float) for k, v in ev.metrics.items()}
+    names = ["success"] * ("success" in metrics) + [k for k in metrics if k != "success"]
+    metrics = {k: metrics[k] for k in names}
+    has_success = "success" in metrics
+    contexts = np.asarray(task.contexts)
+
+    def kind(rows: slice, c: int | None) -> dict:
+        pick = (lambda a: a[rows].mean(axis=1)) if c is None else (lambda a: a[rows, c])
+        succ = None
+        if has_success:
+            s = metrics["success"][rows]
+            succ = s.min(axis=1) if c is None else s[:, c]  # all contexts: the worst one counts
+        return _summary(pick(cost), {k: pick(v) for k, v in metrics.items()}, threshold, succ)
+
+    init_rows, learned_rows = slice(0, 1), slice(1, None)
+    report = {
+        "run_dir": run.run_dir,
+        "overrides": list(run.overrides),
+        "name": exp.config.name,
+        "task": task.name,
+        "env": exp.config.env,
+        "n_sessions": int(cost.shape[0] - 1),
+        "final_updates": np.asarray(run.updates).tolist(),
+        "success_threshold": threshold,
+        "quantities": ["cost", *names],
+        "contexts": [
+            {
+                "index": c,
+                "context": contexts[c].tolist(),
+                "label": _context_label(contexts[c]),
+                "initial": kind(init_rows, c),
+                "learned": kind(learned_rows, c),
+            }
+            for c in range(cost.shape[1])
+        ],
+        "all_contexts": {"initial": kind(init_rows, None), "learned": kind(learned_rows, None)},
+    }
+    return report
+
+
+def _fmt(s: dict, spread: bool) -> str:
+    if not spread:
+        return f"{s['mean']:.4g}"
+    return f"{s['mean']:.4g} ± {s['std']:.2g}  [{s['min']:.4g}, {s['max']:.4g}]"
+
+
+def _block(title: str, entry: dict, report: dict) -> list[str]:
+    s = report["n_sessions"]
+    rows = [("quantity", "initial", f"learned, {s} session{'s' * (s != 1)}: mean ± std  [min, max]")]
+    rows.append(("cost", _fmt(entry["initial"]["cost"], False), _fmt(entry["learned"]["cost"], True)))
+    for k in report["quantities"][1:]:
+        rows.append((k, _fmt(entry["initial"]["metrics"][k], False), _fmt(entry["learned"]["metrics"][k], True)))
+    w0, w1 = max(len(r[0]) for r in rows), max(len(r[1]) for r in rows)
+    lines = [title] + [f"  {a:<{w0}}  {b:<{w1}}  {c}" for a, b, c in rows]
+    if "n_success" in entry["learned"]:
+        t = report["success_threshold"]
+        lines.append(
+            f"  sessions with success >= {t:g}: learned {entry['learned']['n_success']}/{s}, "
+            f"initial {'yes' if entry['initial']['n_success'] else 'no'}"
+        )
+    return lines
+
+
+def format_report(report: dict) -> str:
+    """The printed table: one block per context, then the mean over all contexts."""
+    lines = [
+        f"evaluation of {report['run_dir']} ({report['task']}, {report['n_sessions']} sessions, "
+        f"final updates {sorted(set(report['final_updates']))})"
+        + (f" with {' '.join(report['overrides'])}" if report["overrides"] else " with the run's config"),
+    ]
+    for c in report["contexts"]:
+        lines += [""] + _block(f"context {c['index']}  {c['label']}", c, report)
+    lines += [""] + _block("all contexts (mean over C; success count: at every context)", report["all_contexts"], report)
+    return "\n".join(lines)
+
+
+def _csv_text(report: dict) -> str:
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(["context", "label", "policy", "quantity", "mean", "std", "min", "max", "n_sessions", "n_success"])
+    entries = [(str(c["index"]), c["label"], c) for c in report["contexts"]]
+    entries.append(("all", "mean over contexts", report["all_contexts"]))
+    for idx, label, e in entries:
+        for kind in ("initial", "learned"):
+            k = e[kind]
+            for q in report["quantities"]:
+                s = k["cost"] if q == "cost" else k["metrics"][q]
+                w.writerow([idx, label, kind, q, repr(s["mean"]), repr(s["std"]), repr(s["min"]), repr(s["max"]),
+                            len(s["values"]), k.get("n_success", "")])
+    return buf.getvalue()
+
+
+def _write_atomic(path: str, text: str) -> None:
+    tmp = f"{path}.tmp-{os.getpid()}"
+    with open(tmp, "w") as f:
+        f.write(text)
+    os.replace(tmp, path)
+
+
+def write_report(report: dict) -> tuple[str, str]:
+    """Write ``RUN_DIR/eval/<name>.json`` and ``.csv``; returns both paths."""
+    out = os.path.join(report["run_dir"], EVAL_DIR)
+    os.makedirs(out, exist_ok=True)
+    stem = os.path.join(out, eval_name(report["overrides"]))
+    _write_atomic(stem + ".json", json.dumps(report, indent=1, default=float) + "\n")
+    _write_atomic(stem + ".csv", _csv_text(report))
+    return stem + ".json", stem + ".csv"
+
+
+def evaluate_run(
+    run_dir: str | os.PathLike,
+    overrides: Sequence[str] = (),
+    *,
+    threshold: float = SUCCESS_THRESHOLD,
+    write: bool = True,
+) -> dict:
+    """Evaluate the initial and the S final policies of a run in every context.
+
+    Args:
+        run_dir: a finished run (``config.yaml``, ``final_policy.npz``).
+        overrides: ``dotted.key=value`` strings applied to the run's config.
+        threshold: success level counted per context (``success >= threshold``).
+        write: write ``RUN_DIR/eval/<name>.json`` and ``.csv``.
+
+    Returns:
+        The report: ``contexts`` (per context: ``context``, ``label``, ``initial`` /
+        ``learned`` with ``cost`` and ``metrics[name]`` statistics ``mean, std, min, max,
+        values [S]``, and ``n_success``), ``all_contexts`` (the same for the mean over C;
+        ``n_success`` counts sessions above the threshold at every context), ``quantities``,
+        ``env`` (resolved), ``overrides``, ``final_updates`` [S]; plus ``json`` / ``csv``
+        paths when written.
+    """
+    report = evaluate_loaded(load_run(run_dir, overrides), threshold)
+    if write:
+        report["json"], report["csv"] = write_report(report)
+    return report
+
+
+HELP = """\
+Evaluate a finished run: the noise-free final policy of every session and the initial
+policy, in every context of the run's config or of dotted overrides, e.g.
+  python3 -m pi2jax.evaluate runs/grasp_x
+  python3 -m pi2jax.evaluate runs/grasp_x env.offsets=[-0.05,-0.03,0.03,0.05]
+  python3 -m pi2jax.evaluate runs/grasp_x env.axis=y
+Prints a table per context (cost, success and every metric of the task: mean ± std and
+[min, max] over sessions; sessions with success >= 0.9) and writes it as JSON and CSV into
+RUN_DIR/eval/<name derived from the overrides>. The run's own files are never modified.
+Overrides that change the policy shape (DMP dims or kernels, P, the task) are refused.
+Exit status: 0 done; 2 bad overrides or not a finished run directory.
+"""
+
+
+def main(argv: Sequence[str] | None = None, prog: str = "pi2jax.evaluate") -> int:
+    """CLI: ``RUN_DIR [key=value ...] [--threshold X] [--no-write]``; returns the exit status."""
+    p = argparse.ArgumentParser(prog=prog, description=HELP, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("run_dir", metavar="RUN_DIR")
+    p.add_argument("overrides", nargs="*", metavar="key=value")
+    p.add_argument("--threshold", type=float, default=SUCCESS_THRESHOLD, help="success level counted (default 0.9)")
+    p.add_argument("--no-write", action="store_true", help="print only; write nothing into RUN_DIR/eval/")
+    a = p.parse_intermixed_args(sys.argv[1:] if argv is None else argv)
+    for o in a.overrides:
+        if "=" not in o:
+            p.error(f"expected a dotted.key=value override, got {o!r}")
+    try:
+        report = evaluate_run(a.run_dir, a.overrides, threshold=a.threshold, write=not a.no_write)
+    except (ConfigError, EvaluateError) as e:
+        print(f"{prog}: error: {e}", file=sys.stderr)
+        return 2
+    print(format_report(report))
+    if "json" in report:
+        print(f"\nwritten: {report['json']}\n         {report['csv']}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
