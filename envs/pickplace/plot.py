@@ -18,8 +18,15 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from pi2jax.learner import Policy  # noqa: E402
+from pi2jax.plots import DimGroup, mean_std, save  # noqa: E402
 
-__all__ = ["plot_paths", "plot_features", "plot_run"]
+__all__ = ["DIM_GROUPS", "plot_paths", "plot_features", "plot_run"]
+
+# Names and units of the pick-and-place DMP's 7 dimensions, by noise group (pi2jax.plots.goals).
+DIM_GROUPS = (
+    DimGroup("end-effector position", "m", ("x", "y", "z")),
+    DimGroup("hand joints", "rad", ("spread", "finger 1", "finger 2", "thumb")),
+)
 
 
 def _draw_shelves(ax, task):
@@ -62,10 +69,7 @@ def plot_paths(task, policies: Sequence[Policy], path: str, labels: Sequence[str
     ax.set_aspect("equal")
     ax.legend(fontsize=7, loc="lower left")
     ax.set_title(f"pickplace {task.config.direction}: end-effector paths")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save(fig, path, dpi=110)
 
 
 def plot_features(history: dict[str, Any], path: str, title: str = "") -> str:
@@ -75,18 +79,13 @@ def plot_features(history: dict[str, Any], path: str, title: str = "") -> str:
     feats = {"F1": comp["F1"], "F2": comp["F2"], "F3": comp["min_y2"] - comp["min_y2"][:1]}
     fig, ax = plt.subplots(figsize=(5, 3.5))
     for i, (name, v) in enumerate(feats.items()):
-        m, s = v.mean(axis=1), v.std(axis=1)
-        ax.plot(x, m, color=f"C{i}", label=name)
-        ax.fill_between(x, m - s, m + s, color=f"C{i}", alpha=0.2)
+        mean_std(ax, x, v, label=name, color=f"C{i}", alpha=0.2)
     ax.axhline(0, color="k", lw=0.5)
     ax.set_xlabel("update")
     ax.set_ylabel("relative to initial (m)")
     ax.set_title(title)
     ax.legend()
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-    return path
+    return save(fig, path)
 
 
 def plot_run(task, run_dir: str, history: dict[str, Any]) -> list[str]:
