@@ -153,7 +153,7 @@ def _camera(m, camera: str | None):
             return name
     cam = mujoco.MjvCamera()  # free camera: from the side and a little above, whole scene
     cam.lookat[:] = m.stat.center
-    cam.distance = 3.0 * m.stat.extent
+    cam.distance = 2.2 * m.stat.extent
     cam.azimuth, cam.elevation = 120.0, -20.0
     return cam
 
