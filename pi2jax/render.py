@@ -138,9 +138,9 @@ def _encoder():
 # ---------------------------------------------------------------------------- frames
 
 
-def _camera(m, camera: str | None):
-    """A camera id of ``m`` named ``camera`` (or the first of "overview", "side"), else a
-    free camera framing the whole scene."""
+def _camera(m, d, camera: str | None):
+    """A camera of ``m`` named ``camera`` (or the first of "overview", "side"), else a free
+    camera from the side and a little above, framing the bodies where they are in ``d``."""
     import mujoco
 
     names = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_CAMERA, i) for i in range(m.ncam)]
@@ -151,9 +151,10 @@ def _camera(m, camera: str | None):
     for name in ("overview", "side"):
         if name in names:
             return name
-    cam = mujoco.MjvCamera()  # free camera: from the side and a little above, whole scene
-    cam.lookat[:] = m.stat.center
-    cam.distance = 2.2 * m.stat.extent
+    cam = mujoco.MjvCamera()
+    pos = np.asarray(d.xpos[1:]) if m.nbody > 1 else np.asarray([m.stat.center])
+    cam.lookat[:] = pos.mean(axis=0)
+    cam.distance = max(0.6, 3.0 * float(np.max(np.ptp(pos, axis=0))))
     cam.azimuth, cam.elevation = 120.0, -20.0
     return cam
 
@@ -184,7 +185,7 @@ class FrameGrabber:
             w = min(self.width, int(m.vis.global_.offwidth))
             h = min(self.height, int(m.vis.global_.offheight))
             self._renderer = mujoco.Renderer(m, h, w)
-            self._cam = _camera(m, self.camera)
+            self._cam = _camera(m, d, self.camera)
         self._renderer.update_scene(d, camera=self._cam)
         # shadows cost ~6x the frame time with software OpenGL (Mesa llvmpipe)
         self._renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = self.shadows
