@@ -68,8 +68,10 @@ def assert_same_run(states, history, ref_states, ref_history):
 def test_end_to_end(reference):
     states, history, out = reference
     for name in ("config.yaml", "metrics.jsonl", "final_policy.npz", "learning_curve.png",
-                 "cost_components.png", "goals.png", "goals_plane.png"):
+                 "cost_components.png"):
         assert (out / name).is_file(), name
+    assert not (out / "goals.png").exists()  # shape-only learning: the goal never moves
+    assert not (out / "metrics.png").exists()  # acc, via, control_cost: all are cost terms
     assert sorted(os.listdir(out / "checkpoints")) == ["4", "8"]
     assert [r["update"] for r in metrics_rows(out)] == list(range(N + 1))
     assert history["cost"].shape == (N + 1, 3) and history["goal"].shape == (N + 1, 3, 1, 2)
