@@ -278,6 +278,16 @@ def _strip(initial: list[np.ndarray], learned: list[np.ndarray], n: int = 5, sca
     return np.concatenate(rows, axis=0)
 
 
+def _scalars(result: dict) -> dict[str, float]:
+    """The numeric scalar entries of a native result (arrays and text left out)."""
+    out = {}
+    for k, v in result.items():
+        a = np.asarray(v) if isinstance(v, (bool, int, float, np.generic, np.ndarray)) or hasattr(v, "__array__") else None
+        if a is not None and a.ndim == 0 and a.dtype.kind in "biuf":
+            out[k] = float(a)
+    return out
+
+
 def _fmt(x: Any) -> str:
     return "n/a" if x is None else f"{x:.2f}"
 
@@ -362,7 +372,7 @@ def render_run(
                 grab.close()
             if not grab.frames:
                 raise RenderError(f"the native replay of {task.name} never called on_step: no frames")
-            native[kind] = {k: float(v) for k, v in r.items() if np.ndim(v) == 0 and np.isreal(v)}
+            native[kind] = _scalars(r)
             panels[kind] = grab.frames
         succ = {k: native[k].get("success") for k in native}
         row = {"index": c, "context": ctx.tolist(), "label": label, "native": native}
