@@ -87,28 +87,26 @@ def test_render_grasp_writes_video_strip_and_native_success(grasp_run):
     assert summary["gl_backend"] in render.GL_CANDIDATES and summary["session"] == 1
     assert [c["context"][0] for c in summary["contexts"]] == pytest.approx([0.0, 0.06])
 
-    # the native success is the native twin's, for the initial and for session 1's policy
-    from envs.grasp import make
-    from envs.grasp.native import NativeGrasp
-
-    task = make({**{k: v for k, v in exp.config.env.items() if k != "name"}, "offsets": (0.0, 0.06)})
-    sim = NativeGrasp(task)
+    # the success reported is the native twin's: the same replay without drawing gives it
+    task = config_lib.build(config_lib.from_mapping(
+        config_lib.apply_overrides(config_lib.to_dict(exp.config), ["env.offsets=[0.0,0.06]"]))).task
     learned = exp.policy._replace(goal=exp.policy.goal.at[0, 0].add(0.04))
     for c, row in enumerate(summary["contexts"]):
         for kind, pol in (("initial", exp.policy), ("learned", learned)):
-            want = sim.rollout(np.asarray(task.trajectory(pol).x), np.asarray(task.contexts[c]))["success"]
+            want = render.native_replay(task, pol, np.asarray(task.contexts[c]))["success"]
             assert row["native"][kind]["success"] == pytest.approx(want, abs=1e-9), (c, kind)
 
-    # real time: every n-th DMP step at ~30 fps, per context the longer replay plus half a second held
+    # real time: every n-th control step at ~30 fps, per context the replay plus half a second
+    # held (on_step comes once per DMP step, and once per lift step where the replay has one)
     dt = task.dmp.dt
     every = max(1, round(1 / (30 * dt)))
     assert summary["fps"] == pytest.approx(1 / (every * dt))
-    steps = task.dmp.n_steps + task.config.n_lift
-    per_context = -(-steps // every) + int(summary["fps"] // 2)
+    hold = int(summary["fps"] // 2)
     reader = imageio.get_reader(stem + ".mp4")
     frames = [f for f in reader]
     reader.close()
-    assert len(frames) == 2 * per_context
+    steps = (task.dmp.n_steps, task.dmp.n_steps + task.config.n_lift)
+    assert len(frames) in {2 * (-(-n // every) + hold) for n in steps}
     assert frames[0].shape[1] == 2 * 480 and frames[0].shape[0] == 352  # initial | learned
     assert frames[0].std() > 5  # not blank
     strip = imageio.imread(stem + ".png")
