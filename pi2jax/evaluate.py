@@ -13,7 +13,8 @@ with the same strict checks as training. Overrides that change the shape of the 
 Every policy is rolled out once per context with :func:`per_context_evaluation`, the same
 cost as the trainer's learning curves (:func:`pi2jax.trainer.evaluate_policy`, which is its
 mean over ``C``), but keeping the ``C`` axis. The S learned policies and the initial policy
-are one batch: ``vmap_S(vmap_C(task.rollout))``, one jitted program.
+go through one jitted program ``vmap_S(vmap_C(task.rollout))`` (the initial policy repeated S
+times, so the learned batch has the shape of the trainer's evaluation).
 
 Output: a table per context (cost, success and every ``Rollout.metrics`` entry: mean ± std
 and [min, max] over sessions, and how many sessions reach ``success >= 0.9``) printed, and
@@ -241,11 +242,16 @@ def evaluate_loaded(run: LoadedRun, threshold: float = SUCCESS_THRESHOLD) -> dic
     """Evaluate a :class:`LoadedRun`; returns the report (see :func:`evaluate_run`)."""
     exp = run.experiment
     task = exp.task
-    init = jax.tree.map(lambda a: jnp.asarray(a)[None], exp.policy)
-    both = jax.tree.map(lambda a, b: jnp.concatenate([a, b.astype(a.dtype)]), init, run.learned)
-    ev = jax.device_get(batched_per_context(task, exp.learner)(both))  # cost [1 + S, C]
-    cost = np.asarray(ev.cost, float)
-    metrics = {k: np.asarray(v, float) for k, v in ev.metrics.items()}
+    # The learned policies are one batch of S, the shape of the trainer's evaluation: MJX
+    # contacts of a borderline grasp can flip with the rounding of a differently shaped
+    # program. The initial policy goes through the same compiled program, repeated S times.
+    fn = batched_per_context(task, exp.learner)
+    s = int(run.learned.theta.shape[0])
+    learned = jax.device_get(fn(run.learned))  # cost [S, C]
+    init = jax.device_get(fn(jax.tree.map(lambda a: jnp.broadcast_to(jnp.asarray(a), (s, *np.shape(a))), exp.policy)))
+    cost = np.concatenate([np.asarray(init.cost, float)[:1], np.asarray(learned.cost, float)])  # [1 + S, C]
+    metrics = {k: np.concatenate([np.asarray(init.metrics[k], float)[:1], np.asarray(v, float)])
+               for k, v in learned.metrics.items()}
     names = ["success"] * ("success" in metrics) + [k for k in metrics if k != "success"]
     metrics = {k: metrics[k] for k in names}
     has_success = "success" in metrics

@@ -157,7 +157,10 @@ def test_grasp_per_offset_with_other_offsets(grasp_run):
                 e["cost"]["values"],
                 np.asarray(m["terminal"]["values"]) + m["acc_cost"]["values"] + np.asarray(m["control_cost"]["values"]),
                 rtol=1e-5)
-    # the run's own offsets reproduce the learning curve's last point
+    # the run's own offsets reproduce the learning curve's first and last points. (The
+    # learned policies are evaluated as a batch of S, the trainer's shape: the same policy in
+    # a differently shaped batch can flip a borderline contact, a whole context's success.)
     base = evaluate.evaluate_run(grasp_run, write=False)
-    np.testing.assert_allclose(base["all_contexts"]["learned"]["cost"]["values"],
-                               load_history(grasp_run)["cost"][-1], rtol=1e-4)
+    h = load_history(grasp_run)
+    np.testing.assert_allclose(base["all_contexts"]["learned"]["cost"]["values"], h["cost"][-1], rtol=1e-5)
+    np.testing.assert_allclose(base["all_contexts"]["initial"]["cost"]["values"], h["cost"][0, :1], rtol=1e-5)
