@@ -72,6 +72,7 @@ def grasp_run(tmp_path_factory):
     return exp, str(out)
 
 
+@pytest.mark.slow
 @needs_gl
 def test_render_grasp_writes_video_strip_and_native_success(grasp_run):
     imageio = pytest.importorskip("imageio.v2")
@@ -113,6 +114,7 @@ def test_render_grasp_writes_video_strip_and_native_success(grasp_run):
     assert strip.shape[:2] == (2 * 176, 5 * 240)
 
 
+@pytest.mark.slow
 def test_render_refuses_a_task_without_a_scene(tmp_path):
     from pi2jax.trainer import train
 
