@@ -27,8 +27,19 @@ resume:
   Learner and env settings given as overrides apply from the checkpoint on.
 
 outputs (in the run directory):
-  config.yaml, metrics.jsonl, checkpoints/, final_policy.npz, *.png, .lock
+  config.yaml, metrics.jsonl, metrics.csv, checkpoints/, final_policy.npz, *.png, .lock,
+  eval/ (--evaluate), render/ (--render)
   One process at a time writes a run directory (a second one is refused with the PID).
+
+after a run (see --evaluate --help, --render --help):
+  python train.py --evaluate runs/grasp_x [env.offsets=[-0.05,0.05] ...]   per-context table
+  python train.py --render runs/grasp_x [--session N] [overrides]           MP4 + PNG strip
+
+tasks (env.name), found through the "pi2jax.tasks" entry points:
+  {tasks}
+  Each task's env fields are the attributes of its config dataclass (e.g. GraspConfig in
+  envs/grasp/config.py, PickPlaceConfig in envs/pickplace/config.py); an unknown field
+  is an error that names the closest valid one.
 
 exit status:
   0 done; 1 a checkpoint could not be saved or restored; 2 bad config, arguments or
@@ -37,11 +48,21 @@ exit status:
 """
 
 
+def _epilog() -> str:
+    try:
+        from pi2jax.tasks import names  # reads installed metadata only, imports no task
+
+        listed = ", ".join(names()) or "(none installed: pip install -e .)"
+    except Exception as e:  # noqa: BLE001  (help must print whatever the install state)
+        listed = f"(could not list: {e})"
+    return EPILOG.replace("{tasks}", listed)
+
+
 def parse_args(argv, prog: str = "train.py"):
     p = argparse.ArgumentParser(
         prog=prog,
         description="Run PI² learning sessions (all S sessions batched) from a YAML config.",
-        epilog=EPILOG,
+        epilog=_epilog(),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("args", nargs="*", metavar="CONFIG [key=value ...]",
@@ -90,7 +111,14 @@ def _one_line(e: BaseException) -> str:
 
 def main(argv=None, prog: str = "train.py") -> int:
     """Run the command line; returns the exit status (see ``--help``)."""
-    a, config, overrides = parse_args(sys.argv[1:] if argv is None else argv, prog)
+    argv = list(sys.argv[1:] if argv is None else argv)
+    for flag, module in (("--evaluate", "pi2jax.evaluate"), ("--render", "pi2jax.render")):
+        if flag in argv:  # a finished run's evaluation / rendering: their own argument parsers
+            import importlib
+
+            argv.remove(flag)
+            return importlib.import_module(module).main(argv, prog=f"{prog} {flag}")
+    a, config, overrides = parse_args(argv, prog)
     # until the trainer takes over the signals (imports take seconds): stop with a message
     old = signal.getsignal(signal.SIGTERM)
     if old is not signal.SIG_IGN:
