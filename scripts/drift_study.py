@@ -35,6 +35,7 @@ from pi2jax.learner import Costs  # noqa: E402
 TOYS = {
     "two_primitives_shape": ("configs/two_primitives_shape.yaml", []),
     "viapoint_acc_only": ("configs/viapoint.yaml", ["env.via_weight=0.0"]),
+    "viapoint": ("configs/viapoint.yaml", []),
 }
 
 
@@ -148,7 +149,7 @@ def main(argv=None) -> int:
     ap.add_argument("--updates", type=int, default=60)
     ap.add_argument("--sessions", type=int, default=8)
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--toys", nargs="*", default=list(TOYS), choices=list(TOYS))
+    ap.add_argument("--toys", nargs="*", default=["two_primitives_shape", "viapoint_acc_only"], choices=list(TOYS))
     ap.add_argument("--variants", nargs="*", default=None, help="names of VARIANTS to run (default: all)")
     ap.add_argument("--lambdas", type=float, nargs="*", default=None,
                     help="fixed temperatures to try (default: span0 / h and span0 / (10 h), span0 the "
