@@ -1,15 +1,33 @@
-"""Reproduce the paper's experiments and print its results tables beside ours.
+"""Reproduce the paper's experiments and print its results tables beside ours, with spreads.
 
-    python scripts/reproduce_paper.py                 # everything, the paper's session counts
-    python scripts/reproduce_paper.py --sessions 20   # more sessions per experiment (GPU)
-    python scripts/reproduce_paper.py --quick         # CPU smoke run on the test-mode configs
-    python scripts/reproduce_paper.py --only grasp    # a subset (grasp, pickplace, strategies)
+    python scripts/reproduce_paper.py                       # everything, the paper's session counts
+    python scripts/reproduce_paper.py --sessions 50         # 50 sessions per experiment (GPU)
+    python scripts/reproduce_paper.py --quick               # CPU smoke run on the test-mode configs
+    python scripts/reproduce_paper.py --only grasp_x,pickplace   # runs or groups (grasp, pickplace, strategies)
+    python scripts/reproduce_paper.py --analyse-only        # tables from the finished runs in --out
+    python scripts/reproduce_paper.py --native              # also replay the grasps in C MuJoCo (slow)
 
 Runs (each a normal ``train.py`` run directory under ``--out``):
   grasp_x, grasp_y                 Sec. IV, Fig. 9-10: 10 updates, 3 sessions each
   pickplace_up/down_sequence       Sec. V-C1, Fig. 13-14: PI²SEQ, 12 updates, 5 sessions
   pickplace_up_{shape,goal,greedy} Sec. V-C2, Fig. 15 (with pickplace_up_sequence)
-It writes ``results.json`` and ``results.md`` into ``--out`` and prints the tables.
+
+Statistics (``pi2jax.stats``), over the S sessions of a run: mean ± sample std (ddof 1) and a
+95 % percentile-bootstrap interval of the mean (10 000 resamples, seed 0); counts of sessions
+with a Wilson 95 % interval of the proportion.
+
+Grasp analysis, per run, from ``final_policy.npz`` and one jitted, vmapped evaluation
+(policies x contexts; the same function for both batches below, so at most two compiles):
+  * the trainer's batch composition: learned, learned θ + initial g, initial θ + learned g
+    ([3S] policies x the 5 training offsets): costs, per-position success and ``bottle_lift``;
+  * robustness: the learned policies in a second batch, the 5 training offsets interleaved
+    with the 4 offsets half-way between them ([S] x 9): success at the training offsets
+    under a different batch composition, and at the in-between offsets;
+  * with ``--native`` and a task with ``native_replay(policy, context)``: the same at the
+    training offsets in C MuJoCo.
+Pick-and-place analysis from ``metrics.jsonl`` (no rollouts): features F1, F2, F3 and costs.
+
+Writes ``results.json`` and ``results.md`` into ``--out`` and prints the tables.
 """
 
 from __future__ import annotations
@@ -28,10 +46,14 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 import pi2jax  # noqa: E402
 from pi2jax import config as config_lib  # noqa: E402
-from pi2jax import trainer  # noqa: E402
+from pi2jax import learner, stats, trainer  # noqa: E402
 from pi2jax.learner import Policy  # noqa: E402
 
 STRATEGIES = ("shape", "goal", "greedy", "sequence")
+GROUPS = ("grasp", "pickplace", "strategies")
+SUCCESS_MIN = 0.9  # a position counts as grasped when its success (Eq. 24) is at least this
+LIFT_MIN = 0.10  # metres the bottle must rise for "lifted"
+PAPER_ABLATION = {"learned_theta_initial_goal": 0.32, "initial_theta_learned_goal": 0.56}
 
 
 def runs(quick: bool) -> dict[str, tuple[str, list[str]]]:
@@ -49,98 +71,290 @@ def runs(quick: bool) -> dict[str, tuple[str, list[str]]]:
     return out
 
 
-def _ms(x) -> str:
-    x = np.asarray(x, float)
-    return f"{x.mean():.3f} ± {x.std():.3f}"
+def groups_of(name: str) -> set[str]:
+    if name.startswith("grasp"):
+        return {"grasp"}
+    if name == "pickplace_up_sequence":
+        return {"pickplace", "strategies"}
+    return {"pickplace"} if name == "pickplace_down_sequence" else {"strategies"}
 
 
-def grasp_analysis(run_dir: str) -> dict:
-    """Initial / final expected cost, success at every position, and the paper's ablation
-    (learned theta with the initial goal, and the initial theta with the learned goal),
-    from a finished run directory (its ``final_policy.npz``)."""
+def selected(only: str | None, names) -> list[str]:
+    """Run names picked by ``--only`` (comma-separated run names or groups; None = all)."""
+    if only is None:
+        return list(names)
+    items = [s.strip() for s in only.split(",") if s.strip()]
+    bad = [s for s in items if s not in names and s not in GROUPS]
+    if bad:
+        raise SystemExit(f"--only: unknown {', '.join(bad)} (runs: {', '.join(names)}; groups: {', '.join(GROUPS)})")
+    return [n for n in names if n in items or groups_of(n) & set(items)]
+
+
+def _warn(msg: str) -> None:
+    print(f"warning: {msg}", file=sys.stderr, flush=True)
+
+
+# ---------------------------------------------------------------------------- grasp analysis
+
+
+def interleaved_contexts(contexts: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The training contexts with the midpoints between neighbours inserted, e.g. offsets
+    (-6, -4, 0, 4, 6) cm -> (-6, -5, -4, -2, 0, 2, 4, 5, 6) cm.
+
+    Args:
+        contexts: [C, ...] training contexts, in order.
+
+    Returns:
+        ([2C-1, ...] contexts, [C] indices of the training ones, [C-1] of the in-between ones).
+    """
+    c = np.asarray(contexts)
+    mids = 0.5 * (c[:-1] + c[1:])
+    out = np.empty((2 * len(c) - 1,) + c.shape[1:], c.dtype)
+    out[0::2], out[1::2] = c, mids
+    idx = np.arange(len(out))
+    return out, idx[0::2], idx[1::2]
+
+
+def _per_context_program(task, cfg):
+    """jit(vmap over policies of vmap over contexts): total cost [N, C] and metrics {k: [N, C]}."""
+
+    def one(policy, contexts):
+        r = jax.vmap(task.rollout, in_axes=(None, 0))(policy, contexts)
+        total = jnp.sum(r.immediate, axis=(1, 2)) + jnp.sum(r.terminal, axis=1)  # [C]
+        control = jnp.sum(learner.policy_control_cost(policy, cfg))
+        return total + control, dict(r.metrics, terminal0=r.terminal[:, 0])
+
+    return jax.jit(jax.vmap(one, in_axes=(0, None)))
+
+
+def _success_and_lift(metrics: dict, where: str):
+    """Per-context success and lift [N, C] from rollout metrics, read defensively."""
+    if "success" in metrics:
+        success = np.asarray(metrics["success"])
+    else:
+        _warn(f"{where}: no 'success' metric; using 1 - terminal cost (Eq. 24)")
+        success = 1.0 - np.asarray(metrics["terminal0"])
+    lift = None
+    for key in ("bottle_lift", "lift"):
+        if key in metrics:
+            lift = np.asarray(metrics[key])
+            break
+    if lift is None:
+        _warn(f"{where}: no 'bottle_lift' metric (have: {', '.join(sorted(metrics))}); lift counts are left out")
+    return success, lift
+
+
+def _native(task, policies: Policy, contexts: np.ndarray, where: str):
+    """Success and lift [S, C] of the policies replayed in C MuJoCo, or None."""
+    replay = getattr(task, "native_replay", None)
+    if replay is None:
+        _warn(f"{where}: task {task.name!r} has no native_replay(policy, context); --native skipped")
+        return None
+    succ, lift = [], []
+    for s in range(policies.theta.shape[0]):
+        p = jax.tree.map(lambda x: np.asarray(x[s]), policies)
+        row_s, row_l = [], []
+        for c in contexts:
+            out = replay(p, np.asarray(c))
+            m = getattr(out, "metrics", out)
+            row_s.append(float(m["success"]) if "success" in m else 1.0 - float(np.ravel(out.terminal)[0]))
+            row_l.append(float(m["bottle_lift"]) if "bottle_lift" in m else np.nan)
+        succ.append(row_s)
+        lift.append(row_l)
+    return np.asarray(succ), np.asarray(lift)
+
+
+def _position_counts(success, lift) -> dict:
+    out = dict(success_all=stats.count(np.all(success >= SUCCESS_MIN, axis=1)),
+               success_per_position=success.mean(0).tolist())
+    if lift is not None and np.all(np.isfinite(lift)):
+        out["lifted_all"] = stats.count(np.all(lift >= LIFT_MIN, axis=1))
+        out["lift_per_position"] = lift.mean(0).tolist()
+    return out
+
+
+def grasp_analysis(run_dir: str, native: bool = False) -> dict:
+    """Costs, per-position success / lift, the ablation and robustness of a finished grasp run."""
     exp = config_lib.build(config_lib.load(os.path.join(run_dir, "config.yaml")))
     task, cfg = exp.task, exp.learner
     hist = trainer.load_history(run_dir)
     final = np.load(os.path.join(run_dir, "final_policy.npz"))
     learned = Policy(theta=jnp.asarray(final["theta"]), goal=jnp.asarray(final["goal"]))
-    init = jax.tree.map(lambda x: jnp.broadcast_to(x, (learned.theta.shape[0],) + x.shape), exp.policy)
-    evaluate = jax.jit(jax.vmap(lambda p: trainer.evaluate_policy(task, cfg, p).cost))
-    per_ctx = jax.jit(jax.vmap(lambda p: jax.vmap(task.rollout, (None, 0))(p, task.contexts).terminal[:, 0]))
-    success = 1.0 - np.asarray(per_ctx(learned))  # [S, C]; terminal = 1 - success (Eq. 24)
-    return dict(
-        initial=hist["cost"][0].tolist(),
-        final=hist["cost"][-1].tolist(),
+    n = learned.theta.shape[0]
+    init = jax.tree.map(lambda x: jnp.broadcast_to(x, (n,) + x.shape), exp.policy)
+    evaluate = _per_context_program(task, cfg)
+
+    # the trainer's composition: [3S] policies x the training contexts
+    batch = jax.tree.map(lambda *xs: jnp.concatenate(xs), learned, Policy(learned.theta, init.goal),
+                         Policy(init.theta, learned.goal))
+    t0 = time.perf_counter()
+    total, metrics = jax.device_get(evaluate(batch, task.contexts))
+    t_train = time.perf_counter() - t0
+    cost = np.asarray(total).mean(1)  # [3S]
+    success, lift = _success_and_lift({k: np.asarray(v)[:n] for k, v in metrics.items()}, run_dir)
+
+    # second evaluation: learned policies x (training offsets interleaved with in-between ones)
+    ctx9, i_train, i_mid = interleaved_contexts(np.asarray(task.contexts))
+    t0 = time.perf_counter()
+    _, metrics9 = jax.device_get(evaluate(learned, jnp.asarray(ctx9)))
+    t_robust = time.perf_counter() - t0
+    success9, lift9 = _success_and_lift({k: np.asarray(v) for k, v in metrics9.items()}, run_dir)
+    trainer_success = hist["components"].get("success")
+    res = dict(
+        sessions=n,
+        initial=stats.summary(hist["cost"][0]),
+        final=stats.summary(hist["cost"][-1]),
+        final_eval=stats.summary(cost[:n]),
+        learned_theta_initial_goal=stats.summary(cost[n:2 * n]),
+        initial_theta_learned_goal=stats.summary(cost[2 * n:]),
+        trainer=_position_counts(success, lift),
+        second=_position_counts(success9[:, i_train], None if lift9 is None else lift9[:, i_train]),
+        between=_position_counts(success9[:, i_mid], None if lift9 is None else lift9[:, i_mid]),
+        contexts=np.asarray(task.contexts).tolist(),
+        contexts_between=ctx9[i_mid].tolist(),
+        success_per_session=success.tolist(),
+        success_second_per_session=success9.tolist(),
+        lift_per_session=None if lift is None else lift.tolist(),
+        trainer_final_success=None if trainer_success is None else stats.summary(trainer_success[-1]),
         curve_mean=hist["cost"].mean(1).tolist(),
-        success_per_position=success.tolist(),
-        all_positions_lifted=int(np.sum(np.all(success > 0.99, axis=1))),
-        learned_theta_initial_goal=np.asarray(evaluate(Policy(learned.theta, init.goal))).tolist(),
-        initial_theta_learned_goal=np.asarray(evaluate(Policy(init.theta, learned.goal))).tolist(),
         goal_xy=hist["goal"][:, :, 0, :2].mean(1).tolist(),
+        eval_seconds=dict(training_batch=t_train, robustness_batch=t_robust),
     )
+    # flip between the two evaluations, per session and training position
+    res["flips"] = int(np.sum((success >= SUCCESS_MIN) != (success9[:, i_train] >= SUCCESS_MIN)))
+    if native:
+        nat = _native(task, learned, np.asarray(task.contexts), run_dir)
+        if nat is not None:
+            res["native"] = _position_counts(*nat)
+    return res
+
+
+# ---------------------------------------------------------------------------- pick-and-place
+
+
+FEATURES = {"F1": ("F1",), "F2": ("F2",), "F3": ("min_y2", "F3")}
 
 
 def pickplace_analysis(run_dir: str) -> dict:
+    """Costs and the change of the features F1-F3 over learning, from ``metrics.jsonl``."""
     hist = trainer.load_history(run_dir)
     c = hist["components"]
-    return dict(
-        initial=hist["cost"][0].tolist(),
-        final=hist["cost"][-1].tolist(),
-        curve_mean=hist["cost"].mean(1).tolist(),
-        F1=(c["F1"][-1] - c["F1"][0]).tolist(),
-        F2=(c["F2"][-1] - c["F2"][0]).tolist(),
-        F3=(c["min_y2"][-1] - c["min_y2"][0]).tolist(),
-    )
+    out = dict(sessions=int(hist["cost"].shape[1]), initial=stats.summary(hist["cost"][0]),
+               final=stats.summary(hist["cost"][-1]), curve_mean=hist["cost"].mean(1).tolist())
+    for f, keys in FEATURES.items():
+        key = next((k for k in keys if k in c), None)
+        if key is None:
+            _warn(f"{run_dir}: no metric for {f} (looked for {', '.join(keys)}; have {', '.join(sorted(c))})")
+            out[f] = None
+            continue
+        delta = c[key][-1] - c[key][0]
+        # F1 / F2 are logged relative to the initial goal: their first value is 0 -> std 0 is real
+        out[f] = stats.summary(delta)
+    return out
+
+
+# ---------------------------------------------------------------------------- tables
+
+
+def _f(r, key, **kw) -> str:
+    return stats.fmt(r.get(key) if r else None, **kw)
+
+
+def _counts(r, part, key) -> str:
+    return stats.fmt_count(((r or {}).get(part) or {}).get(key))
 
 
 def tables(res: dict) -> str:
-    lines = []
-    if "grasp_x" in res or "grasp_y" in res:
+    lines = ["μ ± σ (sample std over sessions) [95 % percentile-bootstrap interval of the mean]; "
+             "counts: k / n sessions [95 % Wilson interval].", ""]
+    gx, gy = res.get("grasp_x"), res.get("grasp_y")
+    if gx or gy:
         lines += [
             "### Grasping under uncertainty (Sec. IV)",
             "",
             "| | paper | x axis (ours) | y axis (ours) |",
             "|---|---|---|---|",
         ]
-        gx, gy = res.get("grasp_x"), res.get("grasp_y")
-        row = lambda label, paper, key: lines.append(  # noqa: E731
-            f"| {label} | {paper} | " + " | ".join(_ms(g[key]) if g else "-" for g in (gx, gy)) + " |")
-        row("initial expected cost", "0.42", "initial")
-        row("after 10 updates", "0.04", "final")
-        row("learned θ, initial g", "0.32", "learned_theta_initial_goal")
-        row("initial θ, learned g", "0.56", "initial_theta_learned_goal")
-        lines.append(
-            "| sessions lifting at all 5 positions | 6 / 6 | "
-            + " | ".join(f"{g['all_positions_lifted']} / {len(g['final'])}" if g else "-" for g in (gx, gy)) + " |")
+
+        def row(label, paper, cell):
+            lines.append(f"| {label} | {paper} | " + " | ".join(cell(g) if g else "-" for g in (gx, gy)) + " |")
+
+        row("initial expected cost", "0.42", lambda g: _f(g, "initial"))
+        row("after the last update", "0.04", lambda g: _f(g, "final"))
+        row("learned θ, initial g", "0.32", lambda g: _f(g, "learned_theta_initial_goal"))
+        row("initial θ, learned g", "0.56", lambda g: _f(g, "initial_theta_learned_goal"))
+        row(f"sessions with success ≥ {SUCCESS_MIN} at all 5 positions", "6 / 6",
+            lambda g: _counts(g, "trainer", "success_all"))
+        row(f"sessions lifting the bottle ≥ {LIFT_MIN:.2f} m at all 5 positions", "6 / 6",
+            lambda g: _counts(g, "trainer", "lifted_all"))
+        lines += ["", "#### Robustness of the learned grasps (per axis)", "",
+                  "| | x axis | y axis |", "|---|---|---|"]
+
+        def rrow(label, cell):
+            lines.append(f"| {label} | " + " | ".join(cell(g) if g else "-" for g in (gx, gy)) + " |")
+
+        rrow(f"success ≥ {SUCCESS_MIN} at all training offsets, trainer's batch", lambda g: _counts(g, "trainer", "success_all"))
+        rrow(f"... in a second batch (9 offsets)", lambda g: _counts(g, "second", "success_all"))
+        rrow(f"success ≥ {SUCCESS_MIN} at all 4 in-between offsets", lambda g: _counts(g, "between", "success_all"))
+        rrow(f"lift ≥ {LIFT_MIN:.2f} m at all in-between offsets", lambda g: _counts(g, "between", "lifted_all"))
+        rrow("(session, offset) pairs whose success flips between the two batches", lambda g: str(g["flips"]))
+        rrow("mean success per training offset, trainer's batch",
+             lambda g: " ".join(f"{v:.2f}" for v in g["trainer"]["success_per_position"]))
+        rrow("... second batch", lambda g: " ".join(f"{v:.2f}" for v in g["second"]["success_per_position"]))
+        rrow("mean success per in-between offset", lambda g: " ".join(f"{v:.2f}" for v in g["between"]["success_per_position"]))
+        if any(g and "native" in g for g in (gx, gy)):
+            rrow(f"success ≥ {SUCCESS_MIN} at all training offsets, C MuJoCo", lambda g: _counts(g, "native", "success_all"))
+            rrow(f"lift ≥ {LIFT_MIN:.2f} m at all training offsets, C MuJoCo", lambda g: _counts(g, "native", "lifted_all"))
+        lines += ["", "#### Ablation per axis (paper: learned θ + initial g 0.32, initial θ + learned g 0.56)", ""]
+        for axis, g in (("x", gx), ("y", gy)):
+            if g:
+                a, b = g["learned_theta_initial_goal"], g["initial_theta_learned_goal"]
+                lines.append(f"- {axis}: learned θ + initial g {stats.fmt(a)} (paper 0.32); "
+                             f"initial θ + learned g {stats.fmt(b)} (paper 0.56); both learned {_f(g, 'final_eval')}.")
         lines.append("")
-    pp = {k: v for k, v in res.items() if k.startswith("pickplace")}
-    if "pickplace_up_sequence" in pp or "pickplace_down_sequence" in pp:
+    up, down = res.get("pickplace_up_sequence"), res.get("pickplace_down_sequence")
+    if up or down:
         lines += [
             "### Pick-and-place with PI²SEQ (Sec. V-C1, Fig. 14): change after learning",
             "",
             "| feature | paper (up) | ours (up) | paper (down) | ours (down) |",
             "|---|---|---|---|---|",
         ]
-        up, down = pp.get("pickplace_up_sequence"), pp.get("pickplace_down_sequence")
         for f, name, pu, pd in (("F1", "F1: z of g1 (m)", "decreases", "increases"),
                                 ("F2", "F2: z of g2 (m)", "decreases", "increases"),
                                 ("F3", "F3: min y of DMP 2 (m)", "decreases", "decreases")):
-            lines.append(f"| {name} | {pu} | {_ms(up[f]) if up else '-'} | {pd} | {_ms(down[f]) if down else '-'} |")
+            lines.append(f"| {name} | {pu} | {_f(up, f, signed=True)} | {pd} | {_f(down, f, signed=True)} |")
         lines.append("")
-    if any(f"pickplace_up_{s}" in pp for s in STRATEGIES):
+    strat = {s: res.get(f"pickplace_up_{s}") for s in STRATEGIES}
+    if any(strat.values()):
         lines += [
-            "### Learning strategies, moving up (Sec. V-C2, Fig. 15): final cost",
+            "### Learning strategies, moving up (Sec. V-C2, Fig. 15)",
             "",
-            "| strategy | paper | ours: initial | ours: final | ours: F1 (m) |",
-            "|---|---|---|---|---|",
+            "| strategy | paper | ours: initial | ours: final | ours: F1 (m) | rank (final mean) |",
+            "|---|---|---|---|---|---|",
         ]
         paper = {"shape": "higher than PI²SEQ", "goal": "higher than PI²SEQ",
                  "greedy": "> 1.0 (grasps higher)", "sequence": "lowest mean and variance"}
-        for s in STRATEGIES:
-            r = pp.get(f"pickplace_up_{s}")
-            if r:
-                lines.append(f"| {s} | {paper[s]} | {_ms(r['initial'])} | {_ms(r['final'])} | {_ms(r['F1'])} |")
+        done = {s: r for s, r in strat.items() if r}
+        order = sorted(done, key=lambda s: done[s]["final"]["mean"])
+        for s, r in done.items():
+            lines.append(f"| {s} | {paper[s]} | {_f(r, 'initial')} | {_f(r, 'final')} | "
+                         f"{_f(r, 'F1', signed=True)} | {order.index(s) + 1} |")
         lines.append("")
     return "\n".join(lines)
+
+
+# ---------------------------------------------------------------------------- main
+
+
+def enable_cache(cache_dir: str | None) -> None:
+    """JAX's persistent compilation cache in ``cache_dir`` (None or '' = off)."""
+    if not cache_dir:
+        return
+    os.makedirs(cache_dir, exist_ok=True)
+    jax.config.update("jax_compilation_cache_dir", os.path.abspath(cache_dir))
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+    jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
 
 
 def main(argv=None) -> int:
@@ -148,41 +362,40 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default="runs/paper")
     ap.add_argument("--quick", action="store_true", help="test-mode configs (CPU smoke run)")
     ap.add_argument("--sessions", type=int, default=None, help="sessions per experiment (default: the paper's)")
-    ap.add_argument("--only", choices=("grasp", "pickplace", "strategies"), nargs="*", default=None)
-    ap.add_argument("--runs", nargs="*", default=None, help="run only these (e.g. grasp_y pickplace_up_greedy)")
-    ap.add_argument("--analyze", action="store_true", help="only analyse finished runs found in --out")
+    ap.add_argument("--only", default=None, help="comma-separated runs or groups (grasp, pickplace, strategies)")
+    ap.add_argument("--analyse-only", "--analyze", dest="analyse_only", action="store_true",
+                    help="no training: analyse the finished runs found in --out")
+    ap.add_argument("--native", action="store_true", help="also replay the learned grasps in C MuJoCo (native_replay)")
+    ap.add_argument("--cache-dir", default="runs/jax_cache", help="persistent compilation cache ('' = off)")
     ap.add_argument("--devices", type=int, default=1, help="shard sessions over this many devices (0 = all)")
     args = ap.parse_args(argv)
+    enable_cache(args.cache_dir)
     os.makedirs(args.out, exist_ok=True)
     t0 = time.perf_counter()
     res, timing = {}, {}
-    for name, (cfg, overrides) in runs(args.quick).items():
-        group = "grasp" if name.startswith("grasp") else (
-            "pickplace" if name in ("pickplace_up_sequence", "pickplace_down_sequence") else "strategies")
-        if args.only and group not in args.only and not (name == "pickplace_up_sequence" and "strategies" in args.only):
-            continue
-        if args.runs is not None and name not in args.runs:
-            continue
+    all_runs = runs(args.quick)
+    for name in selected(args.only, list(all_runs)):
+        cfg, overrides = all_runs[name]
         run_dir = os.path.join(args.out, name)
-        if args.analyze:
-            if os.path.exists(os.path.join(run_dir, "final_policy.npz")):
-                res[name] = grasp_analysis(run_dir) if name.startswith("grasp") else pickplace_analysis(run_dir)
-                with open(os.path.join(run_dir, "analysis.json"), "w") as f:
-                    json.dump(dict(result=res[name], seconds=None), f)
+        if not args.analyse_only:
+            ov = list(overrides) + [f"run.devices={args.devices}", f"name={name}"]
+            if args.sessions:
+                ov.append(f"run.n_sessions={args.sessions}")
+            print(f"== {name}: {cfg} {' '.join(ov)}", flush=True)
+            t = time.perf_counter()
+            pi2jax.train(cfg, out_dir=run_dir, overrides=ov, overwrite=True, log=print)
+            timing[f"{name} (train)"] = time.perf_counter() - t
+        elif not os.path.exists(os.path.join(run_dir, "final_policy.npz")):
+            _warn(f"{run_dir}: no finished run (final_policy.npz), skipped")
             continue
-        ov = list(overrides) + [f"run.devices={args.devices}", f"name={name}"]
-        if args.sessions:
-            ov.append(f"run.n_sessions={args.sessions}")
         t = time.perf_counter()
-        print(f"== {name}: {cfg} {' '.join(ov)}", flush=True)
-        pi2jax.train(cfg, out_dir=run_dir, overrides=ov, overwrite=True, log=print)
-        res[name] = grasp_analysis(run_dir) if name.startswith("grasp") else pickplace_analysis(run_dir)
-        timing[name] = time.perf_counter() - t
+        res[name] = grasp_analysis(run_dir, args.native) if name.startswith("grasp") else pickplace_analysis(run_dir)
+        timing[f"{name} (analysis)"] = time.perf_counter() - t
         with open(os.path.join(run_dir, "analysis.json"), "w") as f:
-            json.dump(dict(result=res[name], seconds=timing[name]), f)
-        print(f"   {name}: {timing[name]:.1f} s", flush=True)
+            json.dump(dict(result=res[name], seconds={k: v for k, v in timing.items() if k.startswith(name)}), f)
+        print(f"   {name}: " + ", ".join(f"{k} {v:.1f} s" for k, v in timing.items() if k.startswith(name)), flush=True)
     total = time.perf_counter() - t0
-    for name in runs(args.quick):  # runs of earlier invocations into the same --out
+    for name in all_runs:  # analyses of earlier invocations into the same --out
         path = os.path.join(args.out, name, "analysis.json")
         if name not in res and os.path.exists(path):
             with open(path) as f:
@@ -206,7 +419,11 @@ def main(argv=None) -> int:
     md += f"\nWall time {total:.0f} s on {device} (compilation included): " + ", ".join(
         f"{k} {v:.0f} s" for k, v in timing.items()) + "\n"
     with open(os.path.join(args.out, "results.json"), "w") as f:
-        json.dump(dict(results=res, timing=timing, total_s=total, device=device), f, indent=1)
+        json.dump(dict(results=res, timing=timing, total_s=total, device=device,
+                       statistics=dict(interval="95 % percentile bootstrap of the mean over sessions, "
+                                                "10000 resamples, seed 0", std="sample std, ddof 1",
+                                       counts="Wilson 95 % interval", success_min=SUCCESS_MIN,
+                                       lift_min_m=LIFT_MIN)), f, indent=1)
     with open(os.path.join(args.out, "results.md"), "w") as f:
         f.write(md)
     print(md)

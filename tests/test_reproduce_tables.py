@@ -1,0 +1,64 @@
+"""scripts/reproduce_paper.py without simulation: run selection, the robustness contexts and
+the tables from synthetic per-session results (the rollouts are covered by its --quick run)."""
+
+import importlib.util
+import os
+
+import numpy as np
+import pytest
+
+from pi2jax import stats
+
+_spec = importlib.util.spec_from_file_location(
+    "reproduce_paper", os.path.join(os.path.dirname(__file__), "..", "scripts", "reproduce_paper.py"))
+rp = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(rp)
+
+
+def test_only_selects_runs_and_groups():
+    names = list(rp.runs(True))
+    assert rp.selected("grasp_x", names) == ["grasp_x"]
+    assert rp.selected("grasp", names) == ["grasp_x", "grasp_y"]
+    assert set(rp.selected("pickplace", names)) == {"pickplace_up_sequence", "pickplace_down_sequence"}
+    assert len(rp.selected("strategies", names)) == 4
+    with pytest.raises(SystemExit, match="grasp_z"):
+        rp.selected("grasp_z", names)
+
+
+def test_interleaved_contexts():
+    c = np.zeros((5, 3))
+    c[:, 1] = [-0.06, -0.04, 0.0, 0.04, 0.06]
+    out, i_train, i_mid = rp.interleaved_contexts(c)
+    np.testing.assert_allclose(out[:, 1], [-0.06, -0.05, -0.04, -0.02, 0.0, 0.02, 0.04, 0.05, 0.06])
+    np.testing.assert_array_equal(out[i_train], c)
+    np.testing.assert_allclose(out[i_mid, 1], [-0.05, -0.02, 0.02, 0.05])
+
+
+def _grasp_result(rng, n=50):
+    success = (rng.uniform(size=(n, 5)) > 0.05).astype(float)
+    lift = rng.uniform(0.05, 0.2, size=(n, 5))
+    return dict(
+        sessions=n, initial=stats.summary(rng.normal(0.42, 0.01, n)), final=stats.summary(rng.normal(0.04, 0.01, n)),
+        final_eval=stats.summary(rng.normal(0.04, 0.01, n)),
+        learned_theta_initial_goal=stats.summary(rng.normal(0.3, 0.05, n)),
+        initial_theta_learned_goal=stats.summary(rng.normal(0.5, 0.05, n)),
+        trainer=rp._position_counts(success, lift), second=rp._position_counts(success, lift),
+        between=rp._position_counts(success[:, :4], lift[:, :4]), flips=3,
+    ), lift
+
+
+def test_tables_show_every_number_with_its_spread():
+    rng = np.random.default_rng(0)
+    pp = lambda: dict(initial=stats.summary(rng.normal(0.5, 0.01, 50)), final=stats.summary(rng.normal(0.2, 0.05, 50)),  # noqa: E731
+                      F1=stats.summary(rng.normal(-0.04, 0.02, 50)), F2=stats.summary(rng.normal(-0.01, 0.02, 50)),
+                      F3=None)
+    (gx, lift_x), (gy, _) = _grasp_result(rng), _grasp_result(rng)
+    res = {"grasp_x": gx, "grasp_y": gy, "pickplace_up_sequence": pp(),
+           "pickplace_down_sequence": pp(), "pickplace_up_goal": pp()}
+    md = rp.tables(res)
+    for text in ("0.32", "0.56", "paper 0.32", "in a second batch", "in-between", "/ 50 [", "F3: min y of DMP 2 (m) | decreases | - |"):
+        assert text in md, text
+    # header 1 + grasp 4 rows x 2 axes + ablation 3 x 2 + F1, F2 up / down (F3 missing) + 2 strategies x 3
+    assert md.count("±") == 1 + 8 + 6 + 4 + 6
+    assert gx["trainer"]["lifted_all"]["k"] == int(np.sum(np.all(lift_x >= rp.LIFT_MIN, axis=1)))
+    assert f"| sessions lifting the bottle ≥ 0.10 m at all 5 positions | 6 / 6 | {stats.fmt_count(gx['trainer']['lifted_all'])}" in md
