@@ -77,8 +77,8 @@ def curves(config: str, overrides, n_sessions: int, n_updates: int, seed: int = 
 
     def tell_variant(state, samples, costs):
         ev = learner.evaluate_costs(state.policy, samples.policy, costs, cfg)
-        P_t = jax.vmap(lambda S: weights(S, ev["valid"]))(ev["S"])  # [P, K, T]
-        d_theta = jax.vmap(pi2.shape_update, in_axes=(0, None, 0, None))(P_t, ev["u"], ev["coeff"], ev["kernel_w"])
+        P_t = jax.vmap(lambda S: weights(S, ev.valid))(ev.per_step)  # [P, K, T]
+        d_theta = jax.vmap(pi2.shape_update, in_axes=(0, None, 0, None))(P_t, ev.u, ev.coeff, ev.kernel_w)
         noise = exploration.decayed(state.noise_init, cfg.decay, state.update + 1)
         return state._replace(policy=state.policy._replace(theta=state.policy.theta + d_theta),
                               update=state.update + 1, noise=noise)
@@ -88,8 +88,8 @@ def curves(config: str, overrides, n_sessions: int, n_updates: int, seed: int = 
         r = jax.vmap(jax.vmap(task.rollout, (None, 0)), (0, None))(samples.policy, task.contexts)
         costs = learner.expected_costs(Costs(r.immediate, r.terminal), axis=1)
         ev = learner.evaluate_costs(state.policy, samples.policy, costs, cfg)
-        S = ev["S"][0]  # [K, T], primitive 0
-        P = weights(S, ev["valid"])
+        S = ev.per_step[0]  # [K, T], primitive 0
+        P = weights(S, ev.valid)
         span = jnp.max(S, 0) - jnp.min(S, 0)  # [T]
         k_eff = 1.0 / jnp.sum(P**2, 0)  # [T]
         diag = (jnp.mean(jnp.max(P[:, t_late:], 0)), jnp.mean(span[t_late:]) / span[0],
@@ -184,7 +184,7 @@ def _initial_span(exp, n_sessions: int, seed: int) -> float:
         samples, _ = learner.ask(state, cfg)
         r = jax.vmap(jax.vmap(task.rollout, (None, 0)), (0, None))(samples.policy, task.contexts)
         costs = learner.expected_costs(Costs(r.immediate, r.terminal), axis=1)
-        S0 = learner.evaluate_costs(state.policy, samples.policy, costs, cfg)["S"][0, :, 0]
+        S0 = learner.evaluate_costs(state.policy, samples.policy, costs, cfg).per_step[0, :, 0]
         return jnp.max(S0) - jnp.min(S0)
 
     states = trainer.init_sessions(jax.random.key(seed), exp.policy, exp.noise, cfg, n_sessions)

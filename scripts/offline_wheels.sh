@@ -22,14 +22,14 @@ case "$mode" in
       --python-version "${PYVER:-3.12}" --implementation cp \
       --platform manylinux_2_28_x86_64 --platform manylinux_2_27_x86_64 \
       --platform manylinux_2_17_x86_64 --platform manylinux2014_x86_64 --platform any \
-      -d "$dir" "mujoco==$MUJOCO" "mujoco-core==$MUJOCO" "mujoco-mjx==$MJX" trimesh glfw pyopengl
+      -d "$dir" "mujoco==$MUJOCO" "mujoco-core==$MUJOCO" "mujoco-studio==$MUJOCO" "mujoco-mjx==$MJX" trimesh glfw pyopengl
     echo "wheels for mujoco==$MUJOCO, mujoco-mjx==$MJX in $dir; copy the folder to the GPU node"
     ;;
   install)
     args=(--no-index --no-deps --no-compile --no-cache-dir --upgrade)
     if [ -n "${TARGET:-}" ]; then args+=(--target "$TARGET"); fi
     python3 -m pip install -q "${args[@]}" "$dir"/*.whl
-    python3 - <<'PY'
+    PYTHONPATH="${TARGET:+$TARGET:}${PYTHONPATH:-}" python3 - <<'PY'
 import jax, mujoco
 from mujoco import mjx  # noqa: F401
 print("mujoco", mujoco.__version__, "| jax", jax.__version__, "| devices", jax.devices())

@@ -50,7 +50,14 @@ from pi2jax import learner, stats, trainer  # noqa: E402
 from pi2jax.learner import Policy  # noqa: E402
 
 STRATEGIES = ("shape", "goal", "greedy", "sequence")
-GROUPS = ("grasp", "pickplace", "strategies")
+GROUPS = ("grasp", "pickplace", "strategies", "variants")
+# Issue-9 item 3: the pick-and-place assumptions measured, each against the defaults
+# (reach limit on, no (g - x0) factor, no reuse): PI²SEQ up and down and the four strategies up.
+VARIANTS = {
+    "noreach": ["env.reach_limit=false"],
+    "amplitude": ["env.amplitude_factor=true"],
+    "reuse": ["learner.reuse=best", "learner.n_reuse=5"],
+}
 SUCCESS_MIN = 0.9  # a position counts as grasped when its success (Eq. 24) is at least this
 LIFT_MIN = 0.10  # metres the bottle must rise for "lifted"
 PAPER_ABLATION = {"learned_theta_initial_goal": 0.32, "initial_theta_learned_goal": 0.56}
@@ -68,10 +75,16 @@ def runs(quick: bool) -> dict[str, tuple[str, list[str]]]:
     }
     for s in STRATEGIES:
         out[f"pickplace_up_{s}"] = (p, ["env.direction=up", f"learner.strategy={s}"])
+    for v, extra in VARIANTS.items():
+        out[f"pickplace_down_sequence_{v}"] = (pd, ["env.direction=down", "learner.strategy=sequence", *extra])
+        for s in STRATEGIES:
+            out[f"pickplace_up_{s}_{v}"] = (p, ["env.direction=up", f"learner.strategy={s}", *extra])
     return out
 
 
 def groups_of(name: str) -> set[str]:
+    if any(name.endswith(f"_{v}") for v in VARIANTS):
+        return {"variants"}
     if name.startswith("grasp"):
         return {"grasp"}
     if name == "pickplace_up_sequence":
@@ -81,8 +94,8 @@ def groups_of(name: str) -> set[str]:
 
 def selected(only: str | None, names) -> list[str]:
     """Run names picked by ``--only`` (comma-separated run names or groups; None = all)."""
-    if only is None:
-        return list(names)
+    if only is None:  # everything but the assumption variants (--only variants)
+        return [n for n in names if "variants" not in groups_of(n)]
     items = [s.strip() for s in only.split(",") if s.strip()]
     bad = [s for s in items if s not in names and s not in GROUPS]
     if bad:
@@ -341,7 +354,31 @@ def tables(res: dict) -> str:
             lines.append(f"| {s} | {paper[s]} | {_f(r, 'initial')} | {_f(r, 'final')} | "
                          f"{_f(r, 'F1', signed=True)} | {order.index(s) + 1} |")
         lines.append("")
+    lines += _variant_table(res)
     return "\n".join(lines)
+
+
+def _variant_table(res: dict) -> list[str]:
+    """Features and strategy ranking of each pick-and-place assumption beside the defaults."""
+    rows = []
+    for v in ("", *VARIANTS):
+        tag = f"_{v}" if v else ""
+        up, down = res.get(f"pickplace_up_sequence{tag}"), res.get(f"pickplace_down_sequence{tag}")
+        done = {s: res[f"pickplace_up_{s}{tag}"] for s in STRATEGIES if res.get(f"pickplace_up_{s}{tag}")}
+        if not (up or down) or (v and not any(res.get(k) for k in res if k.endswith(tag))):
+            continue
+        order = sorted(done, key=lambda s: done[s]["final"]["mean"])
+        rank = " < ".join(f"{s} {done[s]['final']['mean']:.3f}" for s in order)
+        name = {"": "defaults (reach limit, no (g - x0), no reuse)", "noreach": "no reach limit",
+                "amplitude": "with the (g - x0) factor of Eq. 2", "reuse": "reuse of the 5 best trials"}[v]
+        rows.append(f"| {name} | {_f(up, 'F1', signed=True)} | {_f(up, 'F2', signed=True)} | "
+                    f"{_f(up, 'F3', signed=True)} | {_f(down, 'F1', signed=True)} | {_f(down, 'F2', signed=True)} | "
+                    f"{_f(down, 'F3', signed=True)} | {_f(up, 'final')} | {_f(down, 'final')} | {rank or '-'} |")
+    if len(rows) < 2:
+        return []
+    return ["", "### Pick-and-place assumptions (PI²SEQ features; strategies moving up, by final mean cost)", "",
+            "| variant | F1 up | F2 up | F3 up | F1 down | F2 down | F3 down | final cost up | final cost down "
+            "| strategies up (best first) |", "|---|---|---|---|---|---|---|---|---|---|", *rows, ""]
 
 
 # ---------------------------------------------------------------------------- main
@@ -368,7 +405,15 @@ def main(argv=None) -> int:
     ap.add_argument("--native", action="store_true", help="also replay the learned grasps in C MuJoCo (native_replay)")
     ap.add_argument("--cache-dir", default="runs/jax_cache", help="persistent compilation cache ('' = off)")
     ap.add_argument("--devices", type=int, default=1, help="shard sessions over this many devices (0 = all)")
+    ap.add_argument("--jobs", type=int, default=1,
+                    help="train and analyse this many runs at once, each in its own process (compilation "
+                         "runs on the host's cores in parallel; the processes share the GPU)")
+    ap.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="overrides for every run")
     args = ap.parse_args(argv)
+    if args.jobs > 1 and not args.analyse_only:
+        t0 = time.perf_counter()
+        _run_jobs(args, argv)  # each child trains and analyses one run into --out
+        return _collect(args, t0, {}, {})
     enable_cache(args.cache_dir)
     os.makedirs(args.out, exist_ok=True)
     t0 = time.perf_counter()
@@ -378,7 +423,7 @@ def main(argv=None) -> int:
         cfg, overrides = all_runs[name]
         run_dir = os.path.join(args.out, name)
         if not args.analyse_only:
-            ov = list(overrides) + [f"run.devices={args.devices}", f"name={name}"]
+            ov = list(overrides) + list(args.set) + [f"run.devices={args.devices}", f"name={name}"]
             if args.sessions:
                 ov.append(f"run.n_sessions={args.sessions}")
             print(f"== {name}: {cfg} {' '.join(ov)}", flush=True)
@@ -394,6 +439,48 @@ def main(argv=None) -> int:
         with open(os.path.join(run_dir, "analysis.json"), "w") as f:
             json.dump(dict(result=res[name], seconds={k: v for k, v in timing.items() if k.startswith(name)}), f)
         print(f"   {name}: " + ", ".join(f"{k} {v:.1f} s" for k, v in timing.items() if k.startswith(name)), flush=True)
+    return _collect(args, t0, res, timing)
+
+
+def _run_jobs(args, argv) -> None:
+    """Run every selected experiment as a child process of this script, ``--jobs`` at a time."""
+    import subprocess
+
+    names = selected(args.only, list(runs(args.quick)))
+    rest, skip = [], False
+    for a in list(sys.argv[1:] if argv is None else argv):  # the same options, minus --jobs / --only
+        if skip:
+            skip = False
+            continue
+        if a in ("--jobs", "--only"):
+            skip = True
+            continue
+        if not a.startswith(("--jobs=", "--only=")):
+            rest.append(a)
+    os.makedirs(args.out, exist_ok=True)
+    pending, running, failed = list(names), {}, []
+    while pending or running:
+        while pending and len(running) < args.jobs:
+            name = pending.pop(0)
+            log = open(os.path.join(args.out, f"{name}.log"), "w")
+            cmd = [sys.executable, os.path.abspath(__file__), *rest, "--only", name]
+            running[name] = (subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT), log, time.perf_counter())
+            print(f"started {name}", flush=True)
+        time.sleep(1.0)
+        for name, (proc, log, t) in list(running.items()):
+            if proc.poll() is not None:
+                log.close()
+                del running[name]
+                print(f"finished {name} (exit {proc.returncode}, {time.perf_counter() - t:.0f} s)", flush=True)
+                if proc.returncode:
+                    failed.append(name)
+    if failed:
+        _warn("failed: " + ", ".join(failed) + f" (logs in {args.out}/<name>.log)")
+
+
+def _collect(args, t0: float, res: dict, timing: dict) -> int:
+    """Tables and figures from every ``analysis.json`` in ``--out``; results.md / results.json."""
+    all_runs = runs(args.quick)
     total = time.perf_counter() - t0
     for name in all_runs:  # analyses of earlier invocations into the same --out
         path = os.path.join(args.out, name, "analysis.json")

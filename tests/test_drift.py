@@ -46,10 +46,10 @@ def _run(exp, total_cost_weights=False, n_updates=N_UPDATES):
 
     def tell_total(state, samples, costs):  # the sharp weights of the total cost, at every step
         ev = learner.evaluate_costs(state.policy, samples.policy, costs, cfg)
-        P_t = jax.vmap(lambda S: jnp.broadcast_to(pi2.probabilities(S[:, :1], ev["valid"], cfg.eliteness), S.shape))(
-            ev["S"]
+        P_t = jax.vmap(lambda S: jnp.broadcast_to(pi2.probabilities(S[:, :1], ev.valid, cfg.eliteness), S.shape))(
+            ev.per_step
         )
-        d_theta = jax.vmap(pi2.shape_update, in_axes=(0, None, 0, None))(P_t, ev["u"], ev["coeff"], ev["kernel_w"])
+        d_theta = jax.vmap(pi2.shape_update, in_axes=(0, None, 0, None))(P_t, ev.u, ev.coeff, ev.kernel_w)
         return state._replace(
             policy=state.policy._replace(theta=state.policy.theta + d_theta),
             update=state.update + 1,
@@ -59,7 +59,7 @@ def _run(exp, total_cost_weights=False, n_updates=N_UPDATES):
     def one(state):
         samples, state = learner.ask(state, cfg)
         costs = _costs(task, samples)
-        S = learner.evaluate_costs(state.policy, samples.policy, costs, cfg)["S"][0]  # [K, T]
+        S = learner.evaluate_costs(state.policy, samples.policy, costs, cfg).per_step[0]  # [K, T]
         P = pi2.probabilities(S, None, cfg.eliteness, cfg.temperature)
         span = jnp.max(S, 0) - jnp.min(S, 0)
         diag = (jnp.mean(1.0 / jnp.sum(P[:, t_late:] ** 2, 0)), jnp.mean(span[t_late:]) / span[0])
