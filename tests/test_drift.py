@@ -24,6 +24,8 @@ from pi2jax import config as config_lib
 from pi2jax import dmp, exploration, learner, pi2, trainer
 from pi2jax.learner import Costs
 
+pytestmark = pytest.mark.slow  # 40-update learning studies (about half a minute)
+
 CONFIG = "configs/two_primitives_shape.yaml"
 N_UPDATES, N_SESSIONS, LATE = 40, 4, 0.3
 

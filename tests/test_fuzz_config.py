@@ -97,6 +97,7 @@ def test_mutated_toy_configs(tmp_path_factory, capsys, example):
     check(tmp_path_factory, capsys, example)
 
 
+@pytest.mark.slow  # builds the MJX tasks
 @pytest.mark.skipif(not PHYSICS, reason="no physics configs")
 # building an MJX task takes a while; the layers every task shares are fuzzed on the toy tasks
 @settings(max_examples=5, deadline=None, suppress_health_check=list(HealthCheck), derandomize=True)
@@ -105,6 +106,7 @@ def test_mutated_physics_configs(tmp_path_factory, capsys, example):
     check(tmp_path_factory, capsys, example)
 
 
+@pytest.mark.slow  # builds the MJX tasks
 def test_shipped_configs_validate(tmp_path, capsys):
     for path in CONFIGS:
         assert cli.main([path, "--check", "--quiet", "--out-dir", str(tmp_path / "run")]) == 0, capsys.readouterr().err

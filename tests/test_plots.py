@@ -129,6 +129,7 @@ def grasp_task():
     return GraspTask(GraspConfig(dmp_dt=0.02))
 
 
+@pytest.mark.slow  # builds the MJX grasp task
 def test_grasp_palm_paths_start_reach_the_goal_and_lift(grasp_task):
     from envs.grasp.plot import palm_paths
 
@@ -143,6 +144,7 @@ def test_grasp_palm_paths_start_reach_the_goal_and_lift(grasp_task):
     np.testing.assert_allclose(p[:, -1, 2] - p[:, t - 1, 2], grasp_task.config.lift_height, atol=1e-6)
 
 
+@pytest.mark.slow  # builds the MJX grasp task
 def test_grasp_plot_hook(grasp_task, tmp_path):
     from envs.grasp.plot import plot_run
 

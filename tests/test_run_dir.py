@@ -193,6 +193,7 @@ def wait_for(path, proc, timeout=120):
         time.sleep(0.001)
 
 
+@pytest.mark.slow  # train.py subprocess
 def test_kill_right_after_the_run_dir_appears_then_resume_or_overwrite(tmp_path, finished):
     out = tmp_path / "run"
     proc = subprocess.Popen([sys.executable, TRAIN, TEST_CONFIG, *OVERRIDES, f"run.n_updates={N}",
@@ -209,6 +210,7 @@ def test_kill_right_after_the_run_dir_appears_then_resume_or_overwrite(tmp_path,
     assert updates(out) == list(range(N + 1))
 
 
+@pytest.mark.slow  # train.py subprocess
 def test_sigint_during_startup_exits_130_with_a_message(tmp_path):
     out = tmp_path / "run"
     proc = subprocess.Popen([sys.executable, TRAIN, TEST_CONFIG, *OVERRIDES, "--out-dir", str(out)], cwd=REPO,

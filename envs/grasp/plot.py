@@ -58,22 +58,18 @@ def plot_goals_xy(histories: Mapping[str, dict[str, Any]], path: str) -> str:
 
 def _bottle(task) -> tuple[float, float]:
     """(radius, height) of the bottle geom of the task's model."""
-    r, half = task.mj_model.geom_size[task.bottle_geom][:2]
+    r, half = task.mj_model.geom_size[task.ids.obj_geom][:2]
     return float(r), 2.0 * float(half)
 
 
 def palm_paths(task, policies: Sequence[Policy]) -> np.ndarray:
     """[N, T + L, 3] commanded palm position of each policy: the DMP (T steps), then the
     scripted lift (L steps) that raises the last DMP pose by ``lift_height``."""
-    cfg = task.config
-    u = np.linspace(0.0, 1.0, cfg.n_lift + 1)[1:]
-    rise = cfg.lift_height * (10 * u**3 - 15 * u**4 + 6 * u**5)
     out = []
     for pol in policies:
-        x = np.asarray(task.trajectory(pol).x)[:, :3]  # [T, 3]
-        lift = np.repeat(x[-1:], len(rise), axis=0)
-        lift[:, 2] += rise
-        out.append(np.concatenate([x, lift]))
+        traj = task.trajectory(pol).x  # [T, D]
+        lift, _ = task.lift_commands(traj[-1])  # [L, 3], the task's own lift profile
+        out.append(np.concatenate([np.asarray(traj[:, :3]), np.asarray(lift)]))
     return np.stack(out)
 
 
