@@ -2,7 +2,7 @@
 # Prepare an offline GPU node for pi2jax.
 #
 #   scripts/offline_wheels.sh download [DIR]   # on a machine with network: fetch the wheels the
-#                                              # GPU node lacks, for the versions pinned in pyproject.toml
+#                                              # GPU node lacks, for the versions in constraints.txt
 #   scripts/offline_wheels.sh install  [DIR]   # on the GPU node, without network: install them
 #
 # The GPU node is assumed to have CUDA JAX, optax, orbax-checkpoint, numpy, scipy, pyyaml,
@@ -13,7 +13,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 mode=${1:-}
 dir=${2:-.whl}
-pin() { sed -n "s/.*\"$1==\([^\"]*\)\".*/\1/p" pyproject.toml | head -1; }
+pin() { sed -n "s/^$1==\(.*\)$/\1/p" constraints.txt | head -1; }
 MUJOCO=$(pin mujoco)
 MJX=$(pin mujoco-mjx)
 case "$mode" in
