@@ -1,14 +1,20 @@
 """Throughput of the full training step against the bare simulator, swept over the batch.
 
-For each task and each number of sessions S (batch = S x (K + 1) x C trials per update: the
-K exploratory motions and the noise-free evaluation, in every context), times
+For each task and each number of sessions S (batch N = S x (K + 1) x C trials per update: the
+K new exploratory motions and the noise-free evaluation, in every context), times
 
-* train:  the trainer's jitted step (``pi2jax.trainer.batched``): ask, DMP, physics, costs,
-          expected costs, tell, evaluation; compile time and steady-state time per update;
-* bare:   a jitted ``lax.scan`` of ``vmap(mjx.step)`` of the same model at the same batch and
-          number of physics steps, with constant controls (a), and
-* native: C MuJoCo ``mujoco.rollout`` of the same model, batch and horizon with one thread
-          per CPU core of this host (b),
+* train:  the trainer's two jitted calls (``pi2jax.batch.batched``): ``update`` (ask, DMP,
+          physics, costs, expected costs, tell) and ``evaluate`` (the noise-free rollout of
+          every session: the learning curve), each timed on its own, so the profile of one
+          training step (update + evaluate) is printed beside its total;
+* bare:   a jitted ``lax.scan`` over the DMP steps of ``vmap`` of the task's own physics step
+          (the arm's bounded wrench, the finger servos, ``substeps`` ``mjx.step``) replaying the
+          commands of the same N trials (the sampled motions' DMP trajectories and lift, or for
+          pick-and-place the closed-loop commands recorded in ``task.simulate``): the same
+          contacts as training, without the DMP, costs, contact metrics or learner;
+* native: C MuJoCo ``mujoco.rollout`` of the same model and N trials on all host cores,
+          replaying the finger controls and the arm's wrench recorded per DMP step in the bare
+          replay (open loop, held for the substeps),
 
 and prints physics steps/s, trials/s, updates/s, compile time, peak device memory, and the
 ratios train / bare (target >= 0.9 on a GPU) and train / native (target >= 10 on a GPU).
@@ -16,8 +22,8 @@ The sweep stops early once throughput stops rising (< 5 % gain) or a step exceed
 ``--max-seconds``.
 
 Usage:
-    python bench/bench_scale.py                                  # CPU-sized defaults
-    python bench/bench_scale.py --tasks grasp pickplace --sessions 8 32 128 512   # a GPU
+    python bench/bench_scale.py --set env.dmp_dt=0.04                # a quick CPU check
+    python bench/bench_scale.py --tasks grasp pickplace --sessions 16 64 256 1024   # a GPU
 """
 
 from __future__ import annotations
@@ -35,18 +41,10 @@ from mujoco import rollout as mj_rollout
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
+from pi2jax import batch, learner  # noqa: E402
 from pi2jax import config as config_lib  # noqa: E402
-from pi2jax import trainer  # noqa: E402
-from _timing import bare_physics, best_time  # noqa: E402  (bench/ is on sys.path when run as a script)
 
 CONFIGS = {"grasp": "configs/grasp_x.yaml", "pickplace": "configs/pickplace_up.yaml"}
-
-
-def physics_steps_per_trial(task) -> int:
-    c = task.config
-    if task.name == "grasp":
-        return (task.dmp.n_steps + c.n_lift) * c.substeps
-    return task.n_primitives * task.dmp.n_steps * c.substeps
 
 
 def peak_memory_gb() -> float:
@@ -54,27 +52,77 @@ def peak_memory_gb() -> float:
     return stats.get("peak_bytes_in_use", 0) / 2**30
 
 
-def bench_bare(task, n: int, n_phys: int, repeats: int) -> float:
-    ctx = jnp.resize(task.contexts, (n,) + task.contexts.shape[1:])
-    d0 = jax.jit(jax.vmap(task.reset))(ctx)
-    return best_time(bare_physics(task.mjx_model, n_phys), d0, repeats=repeats)
+def trial_policies(states, cfg) -> tuple:
+    """The N = S x (K + 1) policies one training step simulates (per context): each session's
+    K sampled motions and its noise-free policy. Returns a Policy with leading axis [N]."""
+    samples, _ = jax.vmap(lambda s: learner.ask(s, cfg))(states)  # policy [S, K, ...]
+    both = jax.tree.map(lambda k, m: jnp.concatenate([k, m[:, None]], axis=1), samples.policy, states.policy)
+    return jax.tree.map(lambda a: a.reshape((-1,) + a.shape[2:]), both)
 
 
-def bench_native(task, n: int, n_phys: int) -> float:
-    """Seconds for n trials of n_phys steps with mujoco.rollout on all cores."""
+def commands(task, policy, context):
+    """Per-DMP-step physics-step arguments of one trial (leading axis: steps)."""
+    if task.name == "grasp":
+        traj = task.trajectory(policy)
+        pos, vel = task.lift_commands(traj.x[-1])
+        x = jnp.concatenate([traj.x, jnp.broadcast_to(traj.x[-1], (pos.shape[0],) + traj.x.shape[1:]).at[:, :3].set(pos)])
+        return (x, jnp.concatenate([traj.xd[:, :3], vel]))
+    tr = task.simulate(policy, context)
+    prev = jnp.concatenate([tr.target[:1], tr.target[:-1]])
+    return (tr.target, (tr.target - prev) / task.config.dmp_dt, tr.x[:, 3:7])
+
+
+def replay(task, record: bool = False):
+    """jit: (d [N], commands [N, steps, ...]) -> qpos [N, nq] (or, with ``record``, the
+    per-step ctrl [N, steps, nu] and xfrc_applied [N, steps, nbody, 6] as well)."""
+    step = jax.vmap(task.physics_step)
+
+    def body(d, cmd):
+        d = step(d, *cmd)
+        return d, ((d.ctrl, d.xfrc_applied) if record else None)
+
+    @jax.jit
+    def run(d, cmds):
+        d, rec = jax.lax.scan(body, d, jax.tree.map(lambda a: jnp.swapaxes(a, 0, 1), cmds))
+        return (d.qpos, jax.tree.map(lambda a: jnp.swapaxes(a, 0, 1), rec)) if record else d.qpos
+
+    return run
+
+
+def best(fn, *args, repeats: int) -> tuple[float, float]:
+    """(first call incl. compile, best of ``repeats`` later calls), seconds."""
+    t = time.perf_counter()
+    jax.block_until_ready(fn(*args))
+    first = time.perf_counter() - t
+    out = np.inf
+    for _ in range(repeats):
+        t = time.perf_counter()
+        jax.block_until_ready(fn(*args))
+        out = min(out, time.perf_counter() - t)
+    return first, out
+
+
+def bench_native(task, d0, ctrl: np.ndarray, xfrc: np.ndarray) -> float:
+    """Seconds for the N trials in ``mujoco.rollout`` on all cores, open-loop ctrl + wrench."""
     m = task.mj_model
+    n, steps = ctrl.shape[:2]
+    sub = task.config.substeps
+    spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+    init = np.zeros((n, mujoco.mj_stateSize(m, spec)))
+    d = mujoco.MjData(m)
+    qpos, qvel = np.asarray(d0.qpos), np.asarray(d0.qvel)
+    for i in range(n):
+        d.qpos[:], d.qvel[:] = qpos[i], qvel[i]
+        mujoco.mj_forward(m, d)
+        mujoco.mj_getState(m, d, init[i], spec)
+    cspec = mujoco.mjtState.mjSTATE_CTRL | mujoco.mjtState.mjSTATE_XFRC_APPLIED
+    control = np.concatenate([ctrl, xfrc.reshape(n, steps, -1)], axis=-1)
+    control = np.repeat(control, sub, axis=1)  # held for the substeps of each DMP step
     nthread = os.cpu_count() or 1
     datas = [mujoco.MjData(m) for _ in range(nthread)]
-    d = mujoco.MjData(m)
-    mujoco.mj_forward(m, d)
-    spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
-    state = np.zeros(mujoco.mj_stateSize(m, spec))
-    mujoco.mj_getState(m, d, state, spec)
-    init = np.tile(state, (n, 1))
-    ctrl = np.tile(d.ctrl, (n, n_phys, 1))
-    mj_rollout.rollout(m, datas, init[:1], ctrl[:1, :10])  # warm up the pool
+    mj_rollout.rollout(m, datas, init[:1], control[:1, :10], control_spec=cspec)  # warm up
     t = time.perf_counter()
-    mj_rollout.rollout(m, datas, init, ctrl)
+    mj_rollout.rollout(m, datas, init, control, control_spec=cspec)
     return time.perf_counter() - t
 
 
@@ -86,7 +134,7 @@ def main(argv=None) -> int:
     ap.add_argument("--max-seconds", type=float, default=120.0, help="stop the sweep past this step time")
     ap.add_argument("--no-native", action="store_true")
     ap.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE",
-                    help="config overrides for every task, e.g. env.dmp_dt=0.02 for a quick CPU check")
+                    help="config overrides for every task, e.g. env.dmp_dt=0.04 for a quick CPU check")
     a = ap.parse_args(argv)
     dev = jax.devices()[0]
     print(f"device: {dev.device_kind} ({dev.platform}) x{len(jax.devices())}; host cores: {os.cpu_count()}")
@@ -96,40 +144,44 @@ def main(argv=None) -> int:
         for s in a.sessions:
             exp = config_lib.build(config_lib.load(CONFIGS[name], [f"run.n_sessions={s}", *a.set]))
             task, cfg = exp.task, exp.learner
-            k_all = cfg.n_trials + 1  # exploration + evaluation
-            n = s * k_all * task.contexts.shape[0]
-            n_phys = physics_steps_per_trial(task)
-            fns = trainer.batched(task, cfg, exp.policy, exp.noise, s)
+            c = int(task.contexts.shape[0])
+            n = s * (cfg.n_trials + 1) * c
+            fns = batch.batched(task, cfg, exp.policy, exp.noise, s)
             states = fns.init(0)
-            t = time.perf_counter()
-            states, info = fns.step(states)
-            jax.block_until_ready(info)
-            compile_s = time.perf_counter() - t
-            best = np.inf
-            for _ in range(a.repeats):
-                t = time.perf_counter()
-                states, info = fns.step(states)
-                jax.block_until_ready(info)
-                best = min(best, time.perf_counter() - t)
-            t_bare = bench_bare(task, n, n_phys, a.repeats)
-            t_nat = np.nan if a.no_native else bench_native(task, n, n_phys)
-            sps = n * n_phys / best
-            row = dict(task=name, S=s, batch=n, update_s=best, compile_s=compile_s, steps_s=sps,
-                       trials_s=n / best, updates_s=1 / best, bare_steps_s=n * n_phys / t_bare,
+            (c_up, t_up), (c_ev, t_ev) = best(fns.update, states, repeats=a.repeats), best(fns.evaluate, states, repeats=a.repeats)
+            step_s = t_up + t_ev
+            pols = trial_policies(states, cfg)  # [S (K + 1)]
+            pols = jax.tree.map(lambda x: jnp.repeat(x, c, axis=0), pols)  # [N]: every policy in every context
+            ctx = jnp.tile(task.contexts, (s * (cfg.n_trials + 1), 1))
+            cmds = jax.jit(jax.vmap(lambda p, x: commands(task, p, x)))(pols, ctx)
+            d0 = jax.jit(jax.vmap(task.reset))(ctx)
+            n_dmp = int(jax.tree.leaves(cmds)[0].shape[1])
+            n_phys = n_dmp * task.config.substeps
+            _, t_bare = best(replay(task), d0, cmds, repeats=a.repeats)
+            if a.no_native:
+                t_nat = np.nan
+            else:
+                _, (ctrl, xfrc) = replay(task, record=True)(d0, cmds)
+                t_nat = bench_native(task, jax.device_get(d0), np.asarray(ctrl, float), np.asarray(xfrc, float))
+            sps = n * n_phys / step_s
+            row = dict(task=name, S=s, batch=n, step_s=step_s, update_s=t_up, eval_s=t_ev,
+                       compile_s=c_up - t_up + c_ev - t_ev, steps_s=sps, trials_s=n / step_s,
+                       updates_s=1 / step_s, bare_steps_s=n * n_phys / t_bare,
                        native_steps_s=n * n_phys / t_nat, mem_gb=peak_memory_gb())
             rows.append(row)
-            print(f"{name:>9} S={s:<5} batch={n:<7} update {best:8.3f} s (compile {compile_s:6.1f} s) "
-                  f"{sps:12.0f} steps/s  bare {row['bare_steps_s']:12.0f}  native {row['native_steps_s']:10.0f}",
-                  flush=True)
-            if best > a.max_seconds or (last and sps < 1.05 * last):
+            print(f"{name:>9} S={s:<5} batch={n:<7} step {step_s:8.3f} s (update {t_up:.3f} + evaluate {t_ev:.3f}; "
+                  f"compile {row['compile_s']:6.1f} s) {sps:12.0f} steps/s  bare {row['bare_steps_s']:12.0f}  "
+                  f"native {row['native_steps_s']:10.0f}", flush=True)
+            if step_s > a.max_seconds or (last and sps < 1.05 * last):
                 break
             last = sps
     print()
-    print("| task | S | batch (trials) | s/update | updates/s | trials/s | physics steps/s | bare mjx.step steps/s "
-          "| train/bare | native steps/s (all cores) | train/native | compile s | peak mem GB |")
+    print("| task | S | batch (trials) | s/step (update + evaluate) | updates/s | trials/s | physics steps/s "
+          "| bare replay steps/s | train/bare | native steps/s (all cores) | train/native | compile s | peak mem GB |")
     print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
-        print(f"| {r['task']} | {r['S']} | {r['batch']} | {r['update_s']:.3f} | {r['updates_s']:.2f} | "
+        print(f"| {r['task']} | {r['S']} | {r['batch']} | {r['step_s']:.3f} ({r['update_s']:.3f} + {r['eval_s']:.3f}) | "
+              f"{r['updates_s']:.2f} | "
               f"{r['trials_s']:.0f} | {r['steps_s']:.3g} | {r['bare_steps_s']:.3g} | "
               f"{r['steps_s'] / r['bare_steps_s']:.2f} | {r['native_steps_s']:.3g} | "
               f"{r['steps_s'] / r['native_steps_s']:.2f} | {r['compile_s']:.1f} | {r['mem_gb']:.2f} |")

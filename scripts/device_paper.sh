@@ -18,9 +18,14 @@ pack() { tar czf "$OUT/paper.tar.gz.tmp" --exclude=checkpoints -C "$OUT" paper 2
 ( while sleep 60; do pack; done ) &
 packer=$!
 nvidia-smi --query-gpu=name,memory.total --format=csv,noheader 2>/dev/null
+if [ -n "${GPU_CHECKPOINT:-}" ]; then  # a small GPU-made run whose checkpoint a CPU test resumes
+  ( python3 train.py configs/test_viapoint.yaml run.n_sessions=2 run.n_updates=3 --out-dir "$OUT/gpu_viapoint" --quiet \
+      && tar czf "$OUT/gpu_viapoint.tar.gz" -C "$OUT" gpu_viapoint && rm -rf "$OUT/gpu_viapoint" ) &
+fi
 python3 scripts/reproduce_paper.py --out "$OUT/paper" --sessions "${SESSIONS:-50}" --jobs "${JOBS:-7}" \
   ${ONLY:+--only "$ONLY"} --cache-dir /tmp/jax_cache ${EXTRA:-} 2>&1 | tee "$OUT/paper/reproduce.log"
 rc=$?
 kill $packer 2>/dev/null
+wait
 pack
 exit $rc
