@@ -14,7 +14,11 @@ K new exploratory motions and the noise-free evaluation, in every context), time
           contacts as training, without the DMP, costs, contact metrics or learner;
 * native: C MuJoCo ``mujoco.rollout`` of the same model and N trials on all host cores,
           replaying the finger controls and the arm's wrench recorded per DMP step in the bare
-          replay (open loop, held for the substeps),
+          replay (open loop, held for the substeps). The arm is a feedback law that
+          ``mujoco.rollout`` cannot run, so without its feedback the native hand drifts from
+          the path (at a coarse test-mode time step it blows up, which MuJoCo reports and
+          resets): this figure is a throughput reference of the same model and batch, not the
+          same contacts,
 
 and prints physics steps/s, trials/s, updates/s, compile time, peak device memory, and the
 ratios train / bare (target >= 0.9 on a GPU) and train / native (target >= 10 on a GPU).
