@@ -31,6 +31,7 @@ __all__ = [
     "Evaluation",
     "StepInfo",
     "Functions",
+    "context_rollouts",
     "evaluate_policy",
     "session_update",
     "init_sessions",
@@ -69,18 +70,29 @@ class StepInfo(NamedTuple):
     explore_cost: jax.Array
 
 
-def evaluate_policy(task, cfg: LearnerConfig, policy: Policy) -> Evaluation:
-    """Noise-free rollout of one policy in every context.
+def context_rollouts(task, cfg: LearnerConfig, policy: Policy) -> tuple[jax.Array, jax.Array, dict]:
+    """Noise-free rollout of one policy in every context, keeping the C axis.
 
     Args:
         task: the task (``rollout(policy, context)``, ``contexts`` [C, ...]).
         cfg: learner settings (control cost r and T).
         policy: theta [P, D, B], goal [P, D].
+
+    Returns:
+        (cost [C] of each context without the control cost, control cost [] summed over P,
+        metrics {name: [C]}).
     """
     r = jax.vmap(task.rollout, in_axes=(None, 0))(policy, task.contexts)  # immediate [C, P, T]
     per_context = jnp.sum(r.immediate, axis=(1, 2)) + jnp.sum(r.terminal, axis=1)  # [C]
     control = jnp.sum(learner.policy_control_cost(policy, cfg))
-    components = {k: jnp.mean(v) for k, v in r.metrics.items()}
+    return per_context, control, dict(r.metrics)
+
+
+def evaluate_policy(task, cfg: LearnerConfig, policy: Policy) -> Evaluation:
+    """Noise-free rollout of one policy in every context, averaged over the contexts (the
+    paper's learning curves). Args as :func:`context_rollouts`."""
+    per_context, control, metrics = context_rollouts(task, cfg, policy)
+    components = {k: jnp.mean(v) for k, v in metrics.items()}
     components["control_cost"] = control
     return Evaluation(cost=jnp.mean(per_context) + control, components=components)
 

@@ -41,7 +41,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from pi2jax import config as config_lib
-from pi2jax import learner
+from pi2jax import batch
 from pi2jax.config import ConfigError, Experiment
 from pi2jax.learner import LearnerConfig, Policy
 
@@ -91,10 +91,7 @@ def per_context_evaluation(task, cfg: LearnerConfig, policy: Policy) -> ContextE
         cfg: learner settings (control cost r and T).
         policy: theta [P, D, B], goal [P, D].
     """
-    r = jax.vmap(task.rollout, in_axes=(None, 0))(policy, task.contexts)  # immediate [C, P, T]
-    per_context = jnp.sum(r.immediate, axis=(1, 2)) + jnp.sum(r.terminal, axis=1)  # [C]
-    control = jnp.sum(learner.policy_control_cost(policy, cfg))
-    metrics = dict(r.metrics)
+    per_context, control, metrics = batch.context_rollouts(task, cfg, policy)
     metrics["control_cost"] = jnp.broadcast_to(control, per_context.shape)
     return ContextEvaluation(cost=per_context + control, metrics=metrics)
 

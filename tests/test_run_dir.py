@@ -22,20 +22,11 @@ from pi2jax.run_dir import RunDir, RunDirError, read_metrics
 from pi2jax.strict import ConfigError
 from pi2jax.trainer import Interrupted, train
 
-REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-TRAIN = os.path.join(REPO, "train.py")
-TEST_CONFIG = os.path.join(REPO, "configs", "test_viapoint.yaml")
-OVERRIDES = ["learner.reuse=best", "learner.n_reuse=2", "run.n_sessions=3", "run.plots=false"]
+from toyrun import OVERRIDES, REPO, TEST_CONFIG, TRAIN, config  # noqa: E402,F401
+
 N = 6
 
 pytestmark = pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")
-
-
-def config(**run):
-    with open(TEST_CONFIG) as f:
-        d = yaml.safe_load(f)
-    d["run"].update(run)
-    return d
 
 
 def start(out, n=N, overrides=(), **kw):

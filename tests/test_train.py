@@ -19,21 +19,11 @@ from pi2jax.checkpoint import CheckpointError, Checkpoints, to_arrays
 from pi2jax.strict import ConfigError
 from pi2jax.trainer import Interrupted, RunDirError, load_history, train
 
-REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-TRAIN = os.path.join(REPO, "train.py")
-TEST_CONFIG = os.path.join(REPO, "configs", "test_viapoint.yaml")
-# reuse of the best trials, so the checkpointed state has a non-empty trial buffer
-OVERRIDES = ["learner.reuse=best", "learner.n_reuse=2", "run.n_sessions=3", "run.plots=false"]
+from toyrun import OVERRIDES, REPO, TEST_CONFIG, TRAIN, config  # noqa: E402,F401
+
 N = 8
 
 pytestmark = pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")
-
-
-def config(**run):
-    with open(TEST_CONFIG) as f:
-        d = yaml.safe_load(f)
-    d["run"].update(run)
-    return d
 
 
 def run(out, n=N, resume=False, **kw):
