@@ -19,7 +19,8 @@ times, so the learned batch has the shape of the trainer's evaluation).
 Output: a table per context (cost, success and every ``Rollout.metrics`` entry: mean ± std
 and [min, max] over sessions, and how many sessions reach ``success >= 0.9``) printed, and
 written as JSON and CSV to ``RUN_DIR/eval/<name>.{json,csv}``, ``<name>`` derived from the
-overrides (:func:`eval_name`). Nothing else in the run directory is written.
+overrides (:func:`eval_name`). Nothing else in the run directory is written. The table, the
+files and their names are :mod:`pi2jax.eval_report` (re-exported here).
 
 Axis letters: ``S`` sessions, ``C`` contexts, ``P`` primitives, ``D`` DMP dims, ``B`` kernels.
 """
@@ -27,12 +28,7 @@ Axis letters: ``S`` sessions, ``C`` contexts, ``P`` primitives, ``D`` DMP dims, 
 from __future__ import annotations
 
 import argparse
-import csv
-import hashlib
-import io
-import json
 import os
-import re
 import sys
 from typing import Any, Callable, NamedTuple, Sequence
 
@@ -43,6 +39,7 @@ import numpy as np
 from pi2jax import config as config_lib
 from pi2jax import batch
 from pi2jax.config import ConfigError, Experiment
+from pi2jax.eval_report import EVAL_DIR, eval_name, format_report, write_report
 from pi2jax.learner import LearnerConfig, Policy
 
 __all__ = [
@@ -56,11 +53,11 @@ __all__ = [
     "format_report",
     "main",
     "EvaluateError",
+    "EVAL_DIR",  # re-exported from pi2jax.eval_report, like eval_name and format_report
 ]
 
 CONFIG_FILE = "config.yaml"
 FINAL_POLICY_FILE = "final_policy.npz"
-EVAL_DIR = "eval"
 SUCCESS_THRESHOLD = 0.9
 
 
@@ -181,27 +178,6 @@ def load_run(run_dir: str | os.PathLike, overrides: Sequence[str] = ()) -> Loade
     return LoadedRun(run_dir=run_dir, experiment=exp, learned=learned, updates=updates, overrides=overrides)
 
 
-def eval_name(overrides: Sequence[str]) -> str:
-    """File-name stem for an evaluation with these overrides.
-
-    ``[]`` -> ``run_config``; ``["env.offsets=[-0.05,-0.03]", "env.axis=y"]`` ->
-    ``env.offsets=-0.05,-0.03__env.axis=y``: spaces and brackets dropped, ``],[`` between
-    pairs becomes ``_``, any other character outside ``[A-Za-z0-9._,=+-]`` becomes ``-``.
-    Long names are cut and end in a hash of the full overrides, so they stay distinct.
-    """
-    if not overrides:
-        return "run_config"
-    parts = []
-    for o in overrides:
-        s = o.replace(" ", "").replace("],[", "_").replace("[", "").replace("]", "")
-        parts.append(re.sub(r"[^A-Za-z0-9._,=+\-]", "-", s))
-    name = "__".join(parts).lstrip(".-") or "overrides"
-    if len(name) > 120:
-        digest = hashlib.sha1("\0".join(overrides).encode()).hexdigest()[:10]
-        name = f"{name[:100]}__{digest}"
-    return name
-
-
 # ---------------------------------------------------------------------------- statistics
 
 
@@ -286,75 +262,6 @@ def evaluate_loaded(run: LoadedRun, threshold: float = SUCCESS_THRESHOLD) -> dic
         "all_contexts": {"initial": kind(init_rows, None), "learned": kind(learned_rows, None)},
     }
     return report
-
-
-def _fmt(s: dict, spread: bool) -> str:
-    if not spread:
-        return f"{s['mean']:.4g}"
-    return f"{s['mean']:.4g} ± {s['std']:.2g}  [{s['min']:.4g}, {s['max']:.4g}]"
-
-
-def _block(title: str, entry: dict, report: dict) -> list[str]:
-    s = report["n_sessions"]
-    rows = [("quantity", "initial", f"learned, {s} session{'s' * (s != 1)}: mean ± std  [min, max]")]
-    rows.append(("cost", _fmt(entry["initial"]["cost"], False), _fmt(entry["learned"]["cost"], True)))
-    for k in report["quantities"][1:]:
-        rows.append((k, _fmt(entry["initial"]["metrics"][k], False), _fmt(entry["learned"]["metrics"][k], True)))
-    w0, w1 = max(len(r[0]) for r in rows), max(len(r[1]) for r in rows)
-    lines = [title] + [f"  {a:<{w0}}  {b:<{w1}}  {c}" for a, b, c in rows]
-    if "n_success" in entry["learned"]:
-        t = report["success_threshold"]
-        lines.append(
-            f"  sessions with success >= {t:g}: learned {entry['learned']['n_success']}/{s}, "
-            f"initial {'yes' if entry['initial']['n_success'] else 'no'}"
-        )
-    return lines
-
-
-def format_report(report: dict) -> str:
-    """The printed table: one block per context, then the mean over all contexts."""
-    lines = [
-        f"evaluation of {report['run_dir']} ({report['task']}, {report['n_sessions']} sessions, "
-        f"final updates {sorted(set(report['final_updates']))})"
-        + (f" with {' '.join(report['overrides'])}" if report["overrides"] else " with the run's config"),
-    ]
-    for c in report["contexts"]:
-        lines += [""] + _block(f"context {c['index']}  {c['label']}", c, report)
-    lines += [""] + _block("all contexts (mean over C; success count: at every context)", report["all_contexts"], report)
-    return "\n".join(lines)
-
-
-def _csv_text(report: dict) -> str:
-    buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\n")
-    w.writerow(["context", "label", "policy", "quantity", "mean", "std", "min", "max", "n_sessions", "n_success"])
-    entries = [(str(c["index"]), c["label"], c) for c in report["contexts"]]
-    entries.append(("all", "mean over contexts", report["all_contexts"]))
-    for idx, label, e in entries:
-        for kind in ("initial", "learned"):
-            k = e[kind]
-            for q in report["quantities"]:
-                s = k["cost"] if q == "cost" else k["metrics"][q]
-                w.writerow([idx, label, kind, q, repr(s["mean"]), repr(s["std"]), repr(s["min"]), repr(s["max"]),
-                            len(s["values"]), k.get("n_success", "")])
-    return buf.getvalue()
-
-
-def _write_atomic(path: str, text: str) -> None:
-    tmp = f"{path}.tmp-{os.getpid()}"
-    with open(tmp, "w") as f:
-        f.write(text)
-    os.replace(tmp, path)
-
-
-def write_report(report: dict) -> tuple[str, str]:
-    """Write ``RUN_DIR/eval/<name>.json`` and ``.csv``; returns both paths."""
-    out = os.path.join(report["run_dir"], EVAL_DIR)
-    os.makedirs(out, exist_ok=True)
-    stem = os.path.join(out, eval_name(report["overrides"]))
-    _write_atomic(stem + ".json", json.dumps(report, indent=1, default=float) + "\n")
-    _write_atomic(stem + ".csv", _csv_text(report))
-    return stem + ".json", stem + ".csv"
 
 
 def evaluate_run(
