@@ -27,7 +27,6 @@ Axis letters: ``S`` sessions, ``C`` contexts, ``P`` primitives, ``D`` DMP dims, 
 
 from __future__ import annotations
 
-import argparse
 import os
 import sys
 from typing import Any, Callable, NamedTuple, Sequence
@@ -41,6 +40,7 @@ from pi2jax import batch
 from pi2jax.config import ConfigError, Experiment
 from pi2jax.eval_report import EVAL_DIR, eval_name, format_report, write_report
 from pi2jax.learner import LearnerConfig, Policy
+from pi2jax.run_cli import parse_run_args, run_parser
 
 __all__ = [
     "ContextEvaluation",
@@ -309,15 +309,10 @@ Exit status: 0 done; 2 bad overrides or not a finished run directory.
 
 def main(argv: Sequence[str] | None = None, prog: str = "pi2jax.evaluate") -> int:
     """CLI: ``RUN_DIR [key=value ...] [--threshold X] [--no-write]``; returns the exit status."""
-    p = argparse.ArgumentParser(prog=prog, description=HELP, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("run_dir", metavar="RUN_DIR")
-    p.add_argument("overrides", nargs="*", metavar="key=value")
+    p = run_parser(prog, HELP)
     p.add_argument("--threshold", type=float, default=SUCCESS_THRESHOLD, help="success level counted (default 0.9)")
     p.add_argument("--no-write", action="store_true", help="print only; write nothing into RUN_DIR/eval/")
-    a = p.parse_intermixed_args(sys.argv[1:] if argv is None else argv)
-    for o in a.overrides:
-        if "=" not in o:
-            p.error(f"expected a dotted.key=value override, got {o!r}")
+    a = parse_run_args(p, argv)
     try:
         report = evaluate_run(a.run_dir, a.overrides, threshold=a.threshold, write=not a.no_write)
     except (ConfigError, EvaluateError) as e:

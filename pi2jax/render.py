@@ -27,7 +27,6 @@ imageio-ffmpeg, the ``render`` extra) is imported only here, with a clear messag
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import subprocess
@@ -36,6 +35,8 @@ import warnings
 from typing import Any, Callable, Sequence
 
 import numpy as np
+
+from pi2jax.run_cli import parse_run_args, run_parser
 
 __all__ = [
     "RenderError",
@@ -414,18 +415,13 @@ Exit status: 0 done; 2 bad overrides, not a finished run, or rendering not possi
 
 def main(argv: Sequence[str] | None = None, prog: str = "pi2jax.render") -> int:
     """CLI: ``RUN_DIR [--session N] [key=value ...]``; returns the exit status."""
-    p = argparse.ArgumentParser(prog=prog, description=HELP, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("run_dir", metavar="RUN_DIR")
-    p.add_argument("overrides", nargs="*", metavar="key=value")
+    p = run_parser(prog, HELP)
     p.add_argument("--session", type=int, default=0, help="which session's final policy (default 0)")
     p.add_argument("--camera", default=None, help="a named camera of the scene (default: overview, else free)")
     p.add_argument("--shadows", action="store_true", help="draw shadows (slow with software OpenGL)")
     p.add_argument("--fps", type=float, default=30.0, help="target frames per second (default 30)")
     p.add_argument("--no-mjx", action="store_true", help="skip the MJX evaluation beside the native success")
-    a = p.parse_intermixed_args(sys.argv[1:] if argv is None else argv)
-    for o in a.overrides:
-        if "=" not in o:
-            p.error(f"expected a dotted.key=value override, got {o!r}")
+    a = parse_run_args(p, argv)
     from pi2jax.evaluate import EvaluateError  # imports no MuJoCo: the backend is chosen first
     from pi2jax.strict import ConfigError
 
