@@ -1,8 +1,8 @@
 """The command line shared by the tools that read a finished run (:mod:`pi2jax.evaluate`,
 :mod:`pi2jax.render`): ``RUN_DIR [dotted.key=value ...]`` plus each tool's own options.
 
-Imports only the standard library, so ``--help`` and argument errors come before JAX or
-MuJoCo are imported (:mod:`pi2jax.render` must choose the OpenGL backend first).
+Imports only the standard library: :mod:`pi2jax.render` parses its arguments with it before
+MuJoCo is imported (the OpenGL backend must be chosen first).
 """
 
 from __future__ import annotations
