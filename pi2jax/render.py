@@ -23,19 +23,23 @@ Offscreen OpenGL: ``MUJOCO_GL`` is used if set; otherwise ``egl`` and then ``osm
 probed (each in a short subprocess, since MuJoCo fixes its backend when it is imported) and
 the first that renders is set before MuJoCo is imported. The encoder (imageio with
 imageio-ffmpeg, the ``render`` extra) is imported only here, with a clear message if missing.
+The camera, frame grabbing, labels and the video / strip composition are
+:mod:`pi2jax.render_frames` (:class:`RenderError`, :class:`FrameGrabber` re-exported here).
 """
 
 from __future__ import annotations
 
+import importlib
 import json
 import os
 import subprocess
 import sys
-import warnings
 from typing import Any, Callable, Sequence
 
 import numpy as np
 
+from pi2jax.eval_report import eval_name
+from pi2jax.render_frames import FrameGrabber, RenderError, _label, _strip, write_video
 from pi2jax.run_cli import parse_run_args, run_parser
 
 __all__ = [
@@ -53,10 +57,6 @@ _PROBE = (
     "import mujoco; m = mujoco.MjModel.from_xml_string('<mujoco/>'); "
     "r = mujoco.Renderer(m, 16, 16); r.update_scene(mujoco.MjData(m)); r.render(); r.close()"
 )
-
-
-class RenderError(RuntimeError):
-    """Rendering is not possible here (no OpenGL backend, no encoder, no scene)."""
 
 
 def _probe(backend: str, timeout: float = 60.0) -> str | None:
@@ -126,7 +126,8 @@ def _render_in_process() -> None:  # noqa: N802
 def _encoder():
     try:
         import imageio.v2 as imageio
-        import imageio_ffmpeg  # noqa: F401
+
+        importlib.import_module("imageio_ffmpeg")  # imageio's ffmpeg plugin needs it
     except ImportError as e:
         raise RenderError(
             f"writing MP4 needs imageio and imageio-ffmpeg ({e}); install the render extra: "
@@ -135,66 +136,7 @@ def _encoder():
     return imageio
 
 
-# ---------------------------------------------------------------------------- frames
-
-
-def _camera(m, d, camera: str | None):
-    """A camera of ``m`` named ``camera`` (or the first of "overview", "side"), else a free
-    camera from the side and a little above, framing the bodies where they are in ``d``."""
-    import mujoco
-
-    names = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_CAMERA, i) for i in range(m.ncam)]
-    if camera is not None:
-        if camera not in names:
-            raise RenderError(f"camera {camera!r} is not in the scene (cameras: {names or 'none'})")
-        return camera
-    for name in ("overview", "side"):
-        if name in names:
-            return name
-    cam = mujoco.MjvCamera()
-    pos = np.asarray(d.xpos[1:]) if m.nbody > 1 else np.asarray([m.stat.center])
-    cam.lookat[:] = pos.mean(axis=0)
-    cam.distance = max(0.6, 3.0 * float(np.max(np.ptp(pos, axis=0))))
-    cam.azimuth, cam.elevation = 120.0, -20.0
-    return cam
-
-
-class FrameGrabber:
-    """``on_step(mj_model, mj_data)`` callback that renders every ``every``-th call.
-
-    The panel is at most the model's offscreen buffer (``visual/global offwidth/offheight``).
-
-    Attributes:
-        frames: list of [H, W, 3] uint8 images.
-    """
-
-    def __init__(self, every: int, width: int, height: int, camera: str | None = None, shadows: bool = False):
-        self.every, self.width, self.height, self.camera, self.shadows = every, width, height, camera, shadows
-        self.frames: list[np.ndarray] = []
-        self._renderer = None
-        self._cam = None
-        self._calls = 0
-
-    def __call__(self, m, d) -> None:
-        import mujoco
-
-        self._calls += 1
-        if (self._calls - 1) % self.every:
-            return
-        if self._renderer is None:
-            w = min(self.width, int(m.vis.global_.offwidth))
-            h = min(self.height, int(m.vis.global_.offheight))
-            self._renderer = mujoco.Renderer(m, h, w)
-            self._cam = _camera(m, d, self.camera)
-        self._renderer.update_scene(d, camera=self._cam)
-        # shadows cost ~6x the frame time with software OpenGL (Mesa llvmpipe)
-        self._renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = self.shadows
-        self.frames.append(self._renderer.render().copy())
-
-    def close(self) -> None:
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None
+# ---------------------------------------------------------------------------- replay
 
 
 def native_replay(task, policy, context, on_step: Callable | None = None) -> dict:
@@ -209,46 +151,6 @@ def native_replay(task, policy, context, on_step: Callable | None = None) -> dic
     if not callable(hook):
         raise RenderError(f"task {getattr(task, 'name', task)!r} has no native replay (task.native_replay): nothing to render")
     return hook(policy, context, on_step=on_step)
-
-
-# ---------------------------------------------------------------------------- composition
-
-
-def _label(img: np.ndarray, lines: Sequence[str]) -> np.ndarray:
-    from PIL import Image, ImageDraw, ImageFont
-
-    im = Image.fromarray(img)
-    draw = ImageDraw.Draw(im)
-    try:
-        font = ImageFont.load_default(size=max(10, img.shape[0] // 24))
-    except TypeError:  # Pillow < 10.1
-        font = ImageFont.load_default()
-    y = 4
-    for line in lines:
-        box = draw.textbbox((6, y), line, font=font)
-        draw.rectangle((box[0] - 3, box[1] - 2, box[2] + 3, box[3] + 2), fill=(0, 0, 0))
-        draw.text((6, y), line, fill=(255, 255, 255), font=font)
-        y = box[3] + 5
-    return np.asarray(im)
-
-
-def _pad(frames: list[np.ndarray], n: int) -> list[np.ndarray]:
-    return frames + [frames[-1]] * (n - len(frames))
-
-
-def _strip(initial: list[np.ndarray], learned: list[np.ndarray], n: int = 5, scale: float = 0.5) -> np.ndarray:
-    from PIL import Image
-
-    length = max(len(initial), len(learned))
-    idx = np.linspace(0, length - 1, n).round().astype(int)
-    rows = []
-    for frames in (_pad(initial, length), _pad(learned, length)):
-        tiles = []
-        for i in idx:
-            im = Image.fromarray(frames[i])
-            tiles.append(np.asarray(im.resize((int(im.width * scale), int(im.height * scale)), Image.LANCZOS)))
-        rows.append(np.concatenate(tiles, axis=1))
-    return np.concatenate(rows, axis=0)
 
 
 def _scalars(result: dict) -> dict[str, float]:
@@ -304,89 +206,104 @@ def render_run(
     from pi2jax import evaluate  # after the backend is set: this imports MuJoCo
 
     run = evaluate.load_run(run_dir, overrides)
-    exp, task = run.experiment, run.experiment.task
+    policies = (("initial", run.experiment.policy), ("learned", _session_policy(run, session)))
+    task = run.experiment.task
+    every = max(1, int(round(1.0 / (fps * task.dmp.dt))))
+    fps_out = 1.0 / (every * task.dmp.dt)
+    mjx_success = _mjx_success(run, session, say) if mjx else None
+
+    def grabber() -> FrameGrabber:
+        return FrameGrabber(every, width, height, camera, shadows)
+
+    results, videos = [], []
+    for c, ctx in enumerate(np.asarray(task.contexts)):
+        row, panels = _render_context(task, c, ctx, policies, grabber, mjx_success, session, say)
+        results.append(row)
+        videos.append(panels)
+    extra = {"session": session, "gl_backend": backend, "fps": fps_out}
+    return _write_outputs(imageio, run, extra, results, videos, say)
+
+
+def _session_policy(run, session: int):
+    """The final policy of ``session`` (numpy arrays, the policy type of the experiment)."""
     n_sessions = int(run.learned.theta.shape[0])
     if not 0 <= session < n_sessions:
         raise RenderError(f"--session {session}: the run has sessions 0..{n_sessions - 1}")
-    learned = type(exp.policy)(*(np.asarray(a[session]) for a in run.learned))
-    every = max(1, int(round(1.0 / (fps * task.dmp.dt))))
-    fps_out = 1.0 / (every * task.dmp.dt)
+    return type(run.experiment.policy)(*(np.asarray(a[session]) for a in run.learned))
 
-    mjx_success = None
-    if mjx:
-        name = evaluate.eval_name(run.overrides)
-        path = os.path.join(run.run_dir, evaluate.EVAL_DIR, name + ".json")
-        report = None
-        if os.path.isfile(path):
-            with open(path) as f:
-                report = json.load(f)
-            if report.get("final_updates") != np.asarray(run.updates).tolist():
-                report = None  # the run went on since: evaluate again
-        if report is None:
-            say("MJX evaluation (compiles on first use) ...")
-            report = evaluate.evaluate_loaded(run)
-            report["json"], report["csv"] = evaluate.write_report(report)
-        if "success" in report["quantities"]:
-            mjx_success = [
-                (c["initial"]["metrics"]["success"]["values"][0], c["learned"]["metrics"]["success"]["values"][session])
-                for c in report["contexts"]
-            ]
 
-    contexts = np.asarray(task.contexts)
-    results, videos = [], []
-    for c, ctx in enumerate(contexts):
-        label = evaluate._context_label(ctx)
-        panels, native = {}, {}
-        for kind, pol in (("initial", exp.policy), ("learned", learned)):
-            grab = FrameGrabber(every, width, height, camera, shadows)
-            try:
-                r = native_replay(task, pol, ctx, on_step=grab)
-            finally:
-                grab.close()
-            if not grab.frames:
-                raise RenderError(f"the native replay of {task.name} never called on_step: no frames")
-            native[kind] = _scalars(r)
-            panels[kind] = grab.frames
-        succ = {k: native[k].get("success") for k in native}
-        row = {"index": c, "context": ctx.tolist(), "label": label, "native": native}
-        if mjx_success is not None:
-            row["mjx_success"] = {"initial": mjx_success[c][0], "learned": mjx_success[c][1]}
-        results.append(row)
-        say(f"context {c} {label}: native success initial {_fmt(succ['initial'])}, learned {_fmt(succ['learned'])}"
-            + (f"; MJX {mjx_success[c][0]:.2f}, {mjx_success[c][1]:.2f}" if mjx_success else ""))
-        for kind in panels:
-            mj = f", MJX {row['mjx_success'][kind]:.2f}" if "mjx_success" in row else ""
-            head = "initial policy" if kind == "initial" else f"learned, session {session}"
-            text = [f"{task.name} context {c} {label}", f"{head}: success {_fmt(succ[kind])} (native{mj})"]
-            panels[kind] = [_label(f, text) for f in panels[kind]]
-        videos.append(panels)
+def _mjx_success(run, session: int, say: Callable[[str], None]) -> list[tuple] | None:
+    """Per context the MJX success (initial, learned of ``session``) from ``RUN_DIR/eval/``,
+    evaluated (and written there) first if missing or stale; None: the task has no success."""
+    from pi2jax import evaluate  # imported by render_run once the backend is set
 
+    path = os.path.join(run.run_dir, evaluate.EVAL_DIR, evaluate.eval_name(run.overrides) + ".json")
+    report = None
+    if os.path.isfile(path):
+        with open(path) as f:
+            report = json.load(f)
+        if report.get("final_updates") != np.asarray(run.updates).tolist():
+            report = None  # the run went on since: evaluate again
+    if report is None:
+        say("MJX evaluation (compiles on first use) ...")
+        report = evaluate.evaluate_loaded(run)
+        report["json"], report["csv"] = evaluate.write_report(report)
+    if "success" not in report["quantities"]:
+        return None
+    return [
+        (c["initial"]["metrics"]["success"]["values"][0], c["learned"]["metrics"]["success"]["values"][session])
+        for c in report["contexts"]
+    ]
+
+
+def _replay_frames(task, policy, ctx, grabber: Callable[[], FrameGrabber]) -> tuple[list[np.ndarray], dict]:
+    """The frames and the native result's scalars of one replay."""
+    grab = grabber()
+    try:
+        r = native_replay(task, policy, ctx, on_step=grab)
+    finally:
+        grab.close()
+    if not grab.frames:
+        raise RenderError(f"the native replay of {task.name} never called on_step: no frames")
+    return grab.frames, _scalars(r)
+
+
+def _render_context(task, c: int, ctx, policies, grabber, mjx_success, session: int, say) -> tuple[dict, dict]:
+    """Replay both policies in context ``c``; returns its JSON row and its labelled panels."""
+    from pi2jax.evaluate import _context_label  # imported by render_run once the backend is set
+
+    label = _context_label(ctx)
+    panels, native = {}, {}
+    for kind, pol in policies:
+        panels[kind], native[kind] = _replay_frames(task, pol, ctx, grabber)
+    succ = {k: native[k].get("success") for k in native}
+    row = {"index": c, "context": ctx.tolist(), "label": label, "native": native}
+    if mjx_success is not None:
+        row["mjx_success"] = {"initial": mjx_success[c][0], "learned": mjx_success[c][1]}
+    say(f"context {c} {label}: native success initial {_fmt(succ['initial'])}, learned {_fmt(succ['learned'])}"
+        + (f"; MJX {mjx_success[c][0]:.2f}, {mjx_success[c][1]:.2f}" if mjx_success else ""))
+    for kind in panels:
+        mj = f", MJX {row['mjx_success'][kind]:.2f}" if "mjx_success" in row else ""
+        head = "initial policy" if kind == "initial" else f"learned, session {session}"
+        text = [f"{task.name} context {c} {label}", f"{head}: success {_fmt(succ[kind])} (native{mj})"]
+        panels[kind] = [_label(f, text) for f in panels[kind]]
+    return row, panels
+
+
+def _write_outputs(imageio, run, extra: dict, results: list[dict], videos: list[dict], say) -> dict:
+    """Write the MP4, the PNG strip (the context where learning changed the native success
+    most) and the JSON summary into ``RUN_DIR/render/``; returns the summary."""
     out_dir = os.path.join(run.run_dir, RENDER_DIR)
     os.makedirs(out_dir, exist_ok=True)
-    stem = os.path.join(out_dir, f"{evaluate.eval_name(run.overrides)}__session{session}")
-    with warnings.catch_warnings():  # ffmpeg runs as a subprocess; JAX's fork warning does not apply
-        warnings.filterwarnings("ignore", message="os.fork", category=RuntimeWarning)
-        writer = imageio.get_writer(stem + ".mp4", fps=fps_out, codec="libx264", quality=7, macro_block_size=16,
-                                    ffmpeg_log_level="error")
-        try:
-            for panels in videos:
-                n = max(len(panels["initial"]), len(panels["learned"]))
-                pairs = zip(_pad(panels["initial"], n), _pad(panels["learned"], n))
-                frames = [np.concatenate(pair, axis=1) for pair in pairs]
-                for f in frames + [frames[-1]] * int(fps_out // 2):  # hold the end for half a second
-                    writer.append_data(f)
-        finally:
-            writer.close()
-
+    stem = os.path.join(out_dir, f"{eval_name(run.overrides)}__session{extra['session']}")
+    write_video(imageio, stem + ".mp4", videos, extra["fps"])
     gain = [(r["native"]["learned"].get("success", 0.0) - r["native"]["initial"].get("success", 0.0)) for r in results]
     best = int(np.argmax(gain))
     imageio.imwrite(stem + ".png", _strip(videos[best]["initial"], videos[best]["learned"]))
     summary = {
         "run_dir": run.run_dir,
         "overrides": list(run.overrides),
-        "session": session,
-        "gl_backend": backend,
-        "fps": fps_out,
+        **extra,
         "strip_context": best,
         "contexts": results,
         "mp4": stem + ".mp4",
@@ -396,6 +313,7 @@ def render_run(
     with open(stem + ".json", "w") as f:
         json.dump(summary, f, indent=1)
     say(f"written: {summary['mp4']}\n         {summary['png']}\n         {summary['json']}")
+    return summary
     return summary
 
 
