@@ -482,11 +482,14 @@ def _collect(args, t0: float, res: dict, timing: dict) -> int:
     """Tables and figures from every ``analysis.json`` in ``--out``; results.md / results.json."""
     all_runs = runs(args.quick)
     total = time.perf_counter() - t0
-    for name in all_runs:  # analyses of earlier invocations into the same --out
+    for name in all_runs:  # analyses of earlier invocations (or of --jobs children) in --out
         path = os.path.join(args.out, name, "analysis.json")
         if name not in res and os.path.exists(path):
             with open(path) as f:
-                res[name] = json.load(f)["result"]
+                saved = json.load(f)
+            res[name] = saved["result"]
+            for k, v in saved.get("seconds", {}).items():
+                timing.setdefault(k, v)
     if "grasp_x" in res and "grasp_y" in res:
         from pi2jax_envs.grasp.plot import plot_goals_xy
 
@@ -503,7 +506,8 @@ def _collect(args, t0: float, res: dict, timing: dict) -> int:
                                       "pick-and-place, moving up (Fig. 15)")
     md = tables(res)
     device = f"{jax.devices()[0].device_kind} x{len(jax.devices())}"
-    md += f"\nWall time {total:.0f} s on {device} (compilation included): " + ", ".join(
+    par = f", {args.jobs} runs at a time" if args.jobs > 1 and not args.analyse_only else ""
+    md += f"\nWall time {total:.0f} s on {device}{par} (compilation included); per run: " + ", ".join(
         f"{k} {v:.0f} s" for k, v in timing.items()) + "\n"
     with open(os.path.join(args.out, "results.json"), "w") as f:
         json.dump(dict(results=res, timing=timing, total_s=total, device=device,
