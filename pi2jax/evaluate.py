@@ -40,6 +40,7 @@ from pi2jax import batch
 from pi2jax.config import ConfigError, Experiment
 from pi2jax.eval_report import EVAL_DIR, eval_name, format_report, write_report
 from pi2jax.learner import LearnerConfig, Policy
+from pi2jax.run_dir import CONFIG_FILE, FINAL_POLICY_FILE  # the run directory's own names
 from pi2jax.run_cli import parse_run_args, run_parser
 
 __all__ = [
@@ -56,8 +57,6 @@ __all__ = [
     "EVAL_DIR",  # re-exported from pi2jax.eval_report, like eval_name and format_report
 ]
 
-CONFIG_FILE = "config.yaml"
-FINAL_POLICY_FILE = "final_policy.npz"
 SUCCESS_THRESHOLD = 0.9
 
 

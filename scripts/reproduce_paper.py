@@ -307,7 +307,7 @@ def tables(res: dict) -> str:
             lines.append(f"| {label} | " + " | ".join(cell(g) if g else "-" for g in (gx, gy)) + " |")
 
         rrow(f"success ≥ {SUCCESS_MIN} at all training offsets, trainer's batch", lambda g: _counts(g, "trainer", "success_all"))
-        rrow(f"... in a second batch (9 offsets)", lambda g: _counts(g, "second", "success_all"))
+        rrow("... in a second batch (9 offsets)", lambda g: _counts(g, "second", "success_all"))
         rrow(f"success ≥ {SUCCESS_MIN} at all 4 in-between offsets", lambda g: _counts(g, "between", "success_all"))
         rrow(f"lift ≥ {LIFT_MIN:.2f} m at all in-between offsets", lambda g: _counts(g, "between", "lifted_all"))
         rrow("(session, offset) pairs whose success flips between the two batches", lambda g: str(g["flips"]))
