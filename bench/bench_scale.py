@@ -3,10 +3,12 @@
 For each task and each number of sessions S (batch N = S x (K + 1) x C trials per update: the
 K new exploratory motions and the noise-free evaluation, in every context), times
 
-* train:  the trainer's two jitted calls (``pi2jax.batch.batched``): ``update`` (ask, DMP,
-          physics, costs, expected costs, tell) and ``evaluate`` (the noise-free rollout of
-          every session: the learning curve), each timed on its own, so the profile of one
-          training step (update + evaluate) is printed beside its total;
+* train:  the trainer's jitted calls (``pi2jax.batch.batched``). With ``run.evaluation=
+          separate`` (the default) a step is ``update`` (ask, DMP, physics, costs, expected
+          costs, tell) then ``evaluate`` (the noise-free rollout of every session: the
+          learning curve), each timed on its own, so the profile of one training step is
+          printed beside its total; with ``fused`` it is one ``update_evaluating`` call that
+          simulates the K motions and the noise-free policy in one batch (one scan);
 * bare:   a jitted ``lax.scan`` over the DMP steps of ``vmap`` of the task's own physics step
           (the arm's bounded wrench, the finger servos, ``substeps`` ``mjx.step``) replaying the
           commands of the same N trials (the sampled motions' DMP trajectories and lift, or for
@@ -21,7 +23,8 @@ K new exploratory motions and the noise-free evaluation, in every context), time
           same contacts,
 
 and prints physics steps/s, trials/s, updates/s, compile time, peak device memory, and the
-ratios train / bare (target >= 0.9 on a GPU) and train / native (target >= 10 on a GPU).
+ratios train / bare (target >= 0.9 on a GPU) and train / native (target >= 10 on a GPU), for
+both evaluation modes (``--modes``).
 The sweep stops early once throughput stops rising (< 5 % gain) or a step exceeds
 ``--max-seconds``.
 
@@ -33,6 +36,9 @@ Usage:
 from __future__ import annotations
 
 import argparse
+import contextlib
+import fcntl
+import json
 import os
 import sys
 import time
@@ -93,17 +99,37 @@ def replay(task, record: bool = False):
     return run
 
 
-def best(fn, *args, repeats: int) -> tuple[float, float]:
-    """(first call incl. compile, best of ``repeats`` later calls), seconds."""
+def compiled(fn, *args):
+    """(ahead-of-time compiled ``fn`` for these arguments, compile seconds)."""
     t = time.perf_counter()
+    out = fn.lower(*args).compile()
+    return out, time.perf_counter() - t
+
+
+def best(fn, *args, repeats: int) -> float:
+    """Best of ``repeats`` calls after one warm-up call, seconds."""
     jax.block_until_ready(fn(*args))
-    first = time.perf_counter() - t
     out = np.inf
     for _ in range(repeats):
         t = time.perf_counter()
         jax.block_until_ready(fn(*args))
         out = min(out, time.perf_counter() - t)
-    return first, out
+    return out
+
+
+@contextlib.contextmanager
+def timing_lock(path: str | None):
+    """Exclusive use of the device while timing: points run as parallel processes compile at
+    the same time, then take turns for the timed calls (``--lock``)."""
+    if path is None:
+        yield
+        return
+    with open(path, "a") as f:
+        fcntl.flock(f, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(f, fcntl.LOCK_UN)
 
 
 def bench_native(task, d0, ctrl: np.ndarray, xfrc: np.ndarray) -> float:
@@ -130,6 +156,75 @@ def bench_native(task, d0, ctrl: np.ndarray, xfrc: np.ndarray) -> float:
     return time.perf_counter() - t
 
 
+def measure(name: str, s: int, a) -> dict:
+    """One sweep point: compile everything (in parallel with other processes), then time it
+    holding ``--lock``."""
+    exp = config_lib.build(config_lib.load(CONFIGS[name], [f"run.n_sessions={s}", *a.set]))
+    task, cfg = exp.task, exp.learner
+    c = int(task.contexts.shape[0])
+    n = s * (cfg.n_trials + 1) * c
+    fns = batch.batched(task, cfg, exp.policy, exp.noise, s)
+    states = jax.block_until_ready(fns.init(0))
+    progs, compile_s = {}, {}
+    want = {"separate": ("update", "evaluate"), "fused": ("update_evaluating",)}
+    for mode in a.modes:
+        for fn in want[mode]:
+            progs[fn], compile_s[fn] = compiled(getattr(fns, fn), states)
+    pols = trial_policies(states, cfg)  # [S (K + 1)]
+    pols = jax.tree.map(lambda x: jnp.repeat(x, c, axis=0), pols)  # [N]: every policy in every context
+    ctx = jnp.tile(task.contexts, (s * (cfg.n_trials + 1), 1))
+    cmds_fn, compile_s["commands"] = compiled(jax.jit(jax.vmap(lambda p, x: commands(task, p, x))), pols, ctx)
+    d0 = jax.block_until_ready(jax.jit(jax.vmap(task.reset))(ctx))
+    cmd_shapes = jax.eval_shape(cmds_fn, pols, ctx)
+    bare, compile_s["bare"] = compiled(replay(task), d0, cmd_shapes)
+    rec = None if a.no_native else compiled(replay(task, record=True), d0, cmd_shapes)[0]
+    with timing_lock(a.lock):
+        t = {fn: best(prog, states, repeats=a.repeats) for fn, prog in progs.items()}
+        cmds = jax.block_until_ready(cmds_fn(pols, ctx))
+        t_bare = best(bare, d0, cmds, repeats=a.repeats)
+        mem = peak_memory_gb()
+        if rec is not None:
+            _, (ctrl, xfrc) = rec(d0, cmds)
+            ctrl, xfrc = np.asarray(ctrl, float), np.asarray(xfrc, float)
+    t_nat = np.nan if rec is None else bench_native(task, jax.device_get(d0), ctrl, xfrc)
+    n_phys = int(jax.tree.leaves(cmds)[0].shape[1]) * task.config.substeps
+    t_sep = t.get("update", np.nan) + t.get("evaluate", np.nan)
+    t_fu = t.get("update_evaluating", np.nan)
+    step_s = float(np.nanmin([t_sep, t_fu]))
+    sps = n * n_phys / step_s
+    return dict(task=name, S=s, batch=n, step_s=step_s, update_s=t.get("update", np.nan),
+                eval_s=t.get("evaluate", np.nan), fused_s=t_fu,
+                compile_s=compile_s.get("update", np.nan) + compile_s.get("evaluate", np.nan),
+                compile_fused_s=compile_s.get("update_evaluating", np.nan), compile_bare_s=compile_s["bare"],
+                steps_s=sps, trials_s=n / step_s, updates_s=1 / step_s, bare_steps_s=n * n_phys / t_bare,
+                native_steps_s=n * n_phys / t_nat, mem_gb=mem,
+                sep_ratio=t_bare / t_sep, fused_ratio=t_bare / t_fu,
+                device=jax.devices()[0].device_kind, cores=os.cpu_count())
+
+
+def print_table(rows: list[dict]) -> None:
+    """The sweep as a Markdown table. train/native uses, per task, the best native figure
+    among the rows (C MuJoCo's throughput on all cores hardly depends on the batch once it
+    fills them)."""
+    native = {}
+    for r in rows:
+        if np.isfinite(r["native_steps_s"]):
+            native[r["task"]] = max(native.get(r["task"], 0.0), r["native_steps_s"])
+    print("Best mode per point; train/bare per mode (separate | fused); native: best row of the task.")
+    print("| task | S | batch (trials) | s/step separate (update + evaluate) | s/step fused | updates/s | trials/s "
+          "| physics steps/s | bare replay steps/s | train/bare (sep \\| fused) | native steps/s (all cores) "
+          "| train/native | compile s (sep \\| fused) | peak mem GB |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    for r in sorted(rows, key=lambda r: (r["task"], r["S"])):
+        nat = native.get(r["task"], np.nan)
+        print(f"| {r['task']} | {r['S']} | {r['batch']} | {r['update_s'] + r['eval_s']:.3f} ({r['update_s']:.3f} + "
+              f"{r['eval_s']:.3f}) | {r['fused_s']:.3f} | {r['updates_s']:.2f} | "
+              f"{r['trials_s']:.0f} | {r['steps_s']:.3g} | {r['bare_steps_s']:.3g} | "
+              f"{r['sep_ratio']:.2f} \\| {r['fused_ratio']:.2f} | {nat:.3g} | "
+              f"{r['steps_s'] / nat:.2f} | {r['compile_s']:.1f} \\| {r['compile_fused_s']:.1f} | "
+              f"{r['mem_gb']:.2f} |")
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--tasks", nargs="+", default=["grasp"], choices=sorted(CONFIGS))
@@ -137,58 +232,39 @@ def main(argv=None) -> int:
     ap.add_argument("--repeats", type=int, default=2)
     ap.add_argument("--max-seconds", type=float, default=120.0, help="stop the sweep past this step time")
     ap.add_argument("--no-native", action="store_true")
+    ap.add_argument("--modes", nargs="+", default=["separate", "fused"], choices=["separate", "fused"],
+                    help="evaluation modes to time (run.evaluation)")
+    ap.add_argument("--lock", help="hold this file's lock while timing (points run as parallel processes)")
+    ap.add_argument("--json", help="append each point's figures to this file (JSON lines)")
+    ap.add_argument("--table", nargs="+", help="print the table of these --json files and exit")
     ap.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE",
                     help="config overrides for every task, e.g. env.dmp_dt=0.04 for a quick CPU check")
     a = ap.parse_args(argv)
+    if a.table:
+        rows = [json.loads(line) for path in a.table for line in open(path) if line.strip()]
+        print_table(rows)
+        return 0
     dev = jax.devices()[0]
     print(f"device: {dev.device_kind} ({dev.platform}) x{len(jax.devices())}; host cores: {os.cpu_count()}")
     rows = []
     for name in a.tasks:
         last = 0.0
         for s in a.sessions:
-            exp = config_lib.build(config_lib.load(CONFIGS[name], [f"run.n_sessions={s}", *a.set]))
-            task, cfg = exp.task, exp.learner
-            c = int(task.contexts.shape[0])
-            n = s * (cfg.n_trials + 1) * c
-            fns = batch.batched(task, cfg, exp.policy, exp.noise, s)
-            states = fns.init(0)
-            (c_up, t_up), (c_ev, t_ev) = best(fns.update, states, repeats=a.repeats), best(fns.evaluate, states, repeats=a.repeats)
-            step_s = t_up + t_ev
-            pols = trial_policies(states, cfg)  # [S (K + 1)]
-            pols = jax.tree.map(lambda x: jnp.repeat(x, c, axis=0), pols)  # [N]: every policy in every context
-            ctx = jnp.tile(task.contexts, (s * (cfg.n_trials + 1), 1))
-            cmds = jax.jit(jax.vmap(lambda p, x: commands(task, p, x)))(pols, ctx)
-            d0 = jax.jit(jax.vmap(task.reset))(ctx)
-            n_dmp = int(jax.tree.leaves(cmds)[0].shape[1])
-            n_phys = n_dmp * task.config.substeps
-            _, t_bare = best(replay(task), d0, cmds, repeats=a.repeats)
-            if a.no_native:
-                t_nat = np.nan
-            else:
-                _, (ctrl, xfrc) = replay(task, record=True)(d0, cmds)
-                t_nat = bench_native(task, jax.device_get(d0), np.asarray(ctrl, float), np.asarray(xfrc, float))
-            sps = n * n_phys / step_s
-            row = dict(task=name, S=s, batch=n, step_s=step_s, update_s=t_up, eval_s=t_ev,
-                       compile_s=c_up - t_up + c_ev - t_ev, steps_s=sps, trials_s=n / step_s,
-                       updates_s=1 / step_s, bare_steps_s=n * n_phys / t_bare,
-                       native_steps_s=n * n_phys / t_nat, mem_gb=peak_memory_gb())
+            row = measure(name, s, a)
             rows.append(row)
-            print(f"{name:>9} S={s:<5} batch={n:<7} step {step_s:8.3f} s (update {t_up:.3f} + evaluate {t_ev:.3f}; "
-                  f"compile {row['compile_s']:6.1f} s) {sps:12.0f} steps/s  bare {row['bare_steps_s']:12.0f}  "
+            if a.json:
+                with open(a.json, "a") as f:
+                    f.write(json.dumps(row) + "\n")
+            print(f"{name:>9} S={s:<5} batch={row['batch']:<7} separate {row['update_s'] + row['eval_s']:8.3f} s "
+                  f"(update {row['update_s']:.3f} + evaluate {row['eval_s']:.3f}; compile {row['compile_s']:6.1f} s)  "
+                  f"fused {row['fused_s']:8.3f} s (compile {row['compile_fused_s']:6.1f} s)  "
+                  f"best {row['steps_s']:12.0f} steps/s  bare {row['bare_steps_s']:12.0f}  "
                   f"native {row['native_steps_s']:10.0f}", flush=True)
-            if step_s > a.max_seconds or (last and sps < 1.05 * last):
+            if row["step_s"] > a.max_seconds or (last and row["steps_s"] < 1.05 * last):
                 break
-            last = sps
+            last = row["steps_s"]
     print()
-    print("| task | S | batch (trials) | s/step (update + evaluate) | updates/s | trials/s | physics steps/s "
-          "| bare replay steps/s | train/bare | native steps/s (all cores) | train/native | compile s | peak mem GB |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
-    for r in rows:
-        print(f"| {r['task']} | {r['S']} | {r['batch']} | {r['step_s']:.3f} ({r['update_s']:.3f} + {r['eval_s']:.3f}) | "
-              f"{r['updates_s']:.2f} | "
-              f"{r['trials_s']:.0f} | {r['steps_s']:.3g} | {r['bare_steps_s']:.3g} | "
-              f"{r['steps_s'] / r['bare_steps_s']:.2f} | {r['native_steps_s']:.3g} | "
-              f"{r['steps_s'] / r['native_steps_s']:.2f} | {r['compile_s']:.1f} | {r['mem_gb']:.2f} |")
+    print_table(rows)
     return 0
 
 

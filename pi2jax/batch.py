@@ -34,6 +34,7 @@ __all__ = [
     "context_rollouts",
     "evaluate_policy",
     "session_update",
+    "session_update_evaluating",
     "init_sessions",
     "session_sharding",
     "batched",
@@ -91,10 +92,20 @@ def context_rollouts(task, cfg: LearnerConfig, policy: Policy) -> tuple[jax.Arra
 def evaluate_policy(task, cfg: LearnerConfig, policy: Policy) -> Evaluation:
     """Noise-free rollout of one policy in every context, averaged over the contexts (the
     paper's learning curves). Args as :func:`context_rollouts`."""
-    per_context, control, metrics = context_rollouts(task, cfg, policy)
+    return _evaluation(*context_rollouts(task, cfg, policy))
+
+
+def _evaluation(per_context: jax.Array, control: jax.Array, metrics: dict) -> Evaluation:
+    """Evaluation from the per-context costs [C], the control cost [] and metrics {name: [C]}."""
     components = {k: jnp.mean(v) for k, v in metrics.items()}
     components["control_cost"] = control
     return Evaluation(cost=jnp.mean(per_context) + control, components=components)
+
+
+def _explore_cost(costs: Costs) -> jax.Array:
+    """[] mean total cost of K trials, trials that are not finite left out."""
+    total = jnp.sum(costs.immediate, axis=(1, 2)) + jnp.sum(costs.terminal, axis=1)  # [K]
+    return jnp.nanmean(jnp.where(jnp.isfinite(total), total, jnp.nan))
 
 
 def session_update(task, cfg: LearnerConfig, state: LearnerState) -> tuple[LearnerState, jax.Array]:
@@ -107,10 +118,32 @@ def session_update(task, cfg: LearnerConfig, state: LearnerState) -> tuple[Learn
     per_trial = jax.vmap(task.rollout, in_axes=(None, 0))  # over contexts C
     r = jax.vmap(per_trial, in_axes=(0, None))(samples.policy, task.contexts)  # immediate [K, C, P, T]
     costs = learner.expected_costs(Costs(immediate=r.immediate, terminal=r.terminal), axis=1)
-    state = learner.tell(state, samples, costs, cfg)
-    total = jnp.sum(costs.immediate, axis=(1, 2)) + jnp.sum(costs.terminal, axis=1)  # [K]
-    explore = jnp.nanmean(jnp.where(jnp.isfinite(total), total, jnp.nan))
-    return state, explore
+    return learner.tell(state, samples, costs, cfg), _explore_cost(costs)
+
+
+def session_update_evaluating(task, cfg: LearnerConfig, state: LearnerState) -> tuple[LearnerState, jax.Array, Evaluation]:
+    """One update of one session with the noise-free evaluation of its *current* policy in
+    the same batch: the K exploratory motions and the policy itself are simulated together,
+    ``vmap_{K+1}(vmap_C(task.rollout))`` (one sequential physics scan instead of two).
+
+    The evaluation is that of ``state.policy``, the policy *before* this update: the trainer
+    (``run.evaluation=fused``) records it as the learning-curve point of the previous update,
+    so each update still costs one batch of ``(K + 1) x C`` trials.
+
+    Returns:
+        (next state, [] mean total cost of the exploratory motions (as :func:`session_update`),
+        Evaluation of ``state.policy`` (as :func:`evaluate_policy`)).
+    """
+    samples, next_state = learner.ask(state, cfg)
+    both = jax.tree.map(lambda k, p: jnp.concatenate([k, p[None]]), samples.policy, state.policy)  # [K + 1]
+    per_trial = jax.vmap(task.rollout, in_axes=(None, 0))  # over contexts C
+    r = jax.vmap(per_trial, in_axes=(0, None))(both, task.contexts)  # immediate [K + 1, C, P, T]
+    costs = learner.expected_costs(Costs(immediate=r.immediate[:-1], terminal=r.terminal[:-1]), axis=1)
+    next_state = learner.tell(next_state, samples, costs, cfg)
+    per_context = jnp.sum(r.immediate[-1], axis=(1, 2)) + jnp.sum(r.terminal[-1], axis=1)  # [C]
+    control = jnp.sum(learner.policy_control_cost(state.policy, cfg))
+    evaluation = _evaluation(per_context, control, {k: v[-1] for k, v in r.metrics.items()})
+    return next_state, _explore_cost(costs), evaluation
 
 
 def init_sessions(key: jax.Array, policy: Policy, noise, cfg: LearnerConfig, n_sessions: int) -> LearnerState:
@@ -137,11 +170,17 @@ class Functions(NamedTuple):
         init: ``seed -> states`` [S, ...] (S from the config).
         evaluate: ``states -> Evaluation`` [S].
         update: ``states -> (states, explore_cost [S])``, every leaf [S, ...].
+        update_evaluating: ``states -> (next states, explore_cost [S], Evaluation [S] of the
+            given states' policies)`` (:func:`session_update_evaluating`: one batch of
+            (K + 1) x C trials per session; ``run.evaluation=fused``).
+
+    jax.jit compiles on the first call, so only the functions a run calls are compiled.
     """
 
     init: Callable[[int], LearnerState]
     evaluate: Callable[[LearnerState], Evaluation]
     update: Callable[[LearnerState], tuple[LearnerState, jax.Array]]
+    update_evaluating: Callable[[LearnerState], tuple[LearnerState, jax.Array, Evaluation]]
 
     def step(self, states: LearnerState) -> tuple[LearnerState, StepInfo]:
         """One update of every session, then the evaluation of the updated policies.
@@ -192,7 +231,8 @@ def batched(task, cfg: LearnerConfig, policy: Policy, noise, n_sessions: int, sh
     init = jax.jit(lambda seed: init_sessions(jax.random.key(seed), policy, noise, cfg, n_sessions), **shard)
     evaluate = jax.jit(jax.vmap(lambda s: evaluate_policy(task, cfg, s.policy)), **shard_io)
     update = jax.jit(jax.vmap(lambda s: session_update(task, cfg, s)), **shard_io)
-    return Functions(init=init, evaluate=evaluate, update=update)
+    update_evaluating = jax.jit(jax.vmap(lambda s: session_update_evaluating(task, cfg, s)), **shard_io)
+    return Functions(init=init, evaluate=evaluate, update=update, update_evaluating=update_evaluating)
 
 
 _COMPILED: dict[Any, Functions] = {}

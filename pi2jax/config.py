@@ -49,6 +49,7 @@ _NoiseValues = tuple[float, ...] | tuple[tuple[float, ...], ...]
 
 
 _FROM_TASK = ("dmp", "n_primitives")  # LearnerConfig fields the task fixes
+EVALUATION_MODES = ("separate", "fused")  # run.evaluation
 
 
 def _learner_post_init(self) -> None:
@@ -138,6 +139,14 @@ class RunConfig:
             ``n_sessions`` must be a multiple of it.
         distributed: call ``jax.distributed.initialize()`` first (multi-host runs; the
             coordinator is taken from the environment, e.g. SLURM or JAX_COORDINATOR_ADDRESS).
+        evaluation: how the noise-free evaluation of each update's policy (the learning
+            curve) is simulated. ``separate``: after each update, in a batch of its own (C
+            trials per session: a second compiled program and a second sequential physics
+            scan per update). ``fused``: in the batch of the next update's exploratory motions
+            ((K + 1) x C trials, one program, one scan per update), plus one batch after the
+            last update whose update is discarded. The same policies are evaluated and
+            updated; figures can differ in the last digits (another batch composition, as
+            with another device count), which can flip a borderline grasp.
     """
 
     n_updates: int = 50
@@ -150,8 +159,11 @@ class RunConfig:
     log_every: int = 1
     devices: int = 1
     distributed: bool = False
+    evaluation: str = "separate"
 
     def __post_init__(self):
+        if self.evaluation not in EVALUATION_MODES:
+            raise ConfigError(f"run.evaluation must be one of {EVALUATION_MODES}, got {self.evaluation!r}")
         for name in ("n_updates", "n_sessions", "checkpoint_every", "keep_checkpoints", "log_every"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"run.{name} must be >= 1, got {getattr(self, name)!r}")

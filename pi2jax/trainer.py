@@ -65,6 +65,13 @@ class _Run:
     states: LearnerState
     start: int
     elapsed0: float
+    # run.evaluation=fused: (states after the next update, their explore cost), computed in
+    # the batch that evaluated ``states``
+    ahead: tuple | None = None
+
+    @property
+    def fused(self) -> bool:
+        return self.exp.config.run.evaluation == "fused"
 
     @property
     def trials_per_update(self) -> int:  # simulated trials per update (motions x contexts)
@@ -153,7 +160,7 @@ def _start(exp: Experiment, rd: RunDir, sig: Signals, create: bool, overwrite: b
         fns = batch.functions(exp)
         states = fns.init(exp.config.run.seed)
         run = _Run(exp, rd, ckpts, fns, states, start=0, elapsed0=0.0)
-        row = _record(run, 0, fns.evaluate(states), None, None, time.perf_counter() - t0)
+        row = _record(run, 0, _evaluate_current(run), None, None, time.perf_counter() - t0)
         sig.stop_if_signalled(None)
         rd.append_metrics(row)
         run.save(0)
@@ -256,6 +263,28 @@ def _record(run: _Run, update: int, ev, explore, update_time, elapsed) -> dict:
     }
 
 
+def _evaluate_current(run: _Run):
+    """Evaluation of ``run.states``; fused, the next update is computed in the same batch and
+    kept in ``run.ahead``."""
+    if not run.fused:
+        return run.fns.evaluate(run.states)
+    states, explore, ev = run.fns.update_evaluating(run.states)
+    run.ahead = (states, explore)
+    return ev
+
+
+def _step(run: _Run) -> StepInfo:
+    """One update of every session and the evaluation of the updated policies
+    (``run.states`` advances by one update)."""
+    if not run.fused:
+        run.states, info = run.fns.step(run.states)
+        return info
+    if run.ahead is None:  # resumed: recompute the update the checkpoint's batch held
+        _evaluate_current(run)
+    run.states, explore = run.ahead
+    return StepInfo(evaluation=_evaluate_current(run), explore_cost=explore)
+
+
 def _loop(run: _Run, sig: Signals, progress: bool, say, progress_fn) -> None:
     """Update until ``run.n_updates`` or a signal (then save and raise :class:`Interrupted`);
     save every ``checkpoint_every``."""
@@ -271,8 +300,7 @@ def _updates(run: _Run, sig: Signals, bar, say, progress_fn) -> int:
     t_start = time.perf_counter()
     while u < rc.n_updates and sig.signum is None:
         t0 = time.perf_counter()
-        run.states, info = run.fns.step(run.states)
-        info = jax.device_get(info)
+        info = jax.device_get(_step(run))
         dt = time.perf_counter() - t0
         u += 1
         row = _record(run, u, info.evaluation, info.explore_cost, dt, run.elapsed0 + time.perf_counter() - t_start)
