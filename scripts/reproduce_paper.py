@@ -277,6 +277,26 @@ def _counts(r, part, key) -> str:
     return stats.fmt_count(((r or {}).get(part) or {}).get(key))
 
 
+def _fails_per_offset(g) -> str:
+    succ = np.asarray(g.get("success_per_session") or [])
+    if succ.ndim != 2:
+        return "-"
+    return " ".join(str(int(v)) for v in np.sum(succ < SUCCESS_MIN, axis=0))
+
+
+def _knife_edge(g) -> str:
+    """How many sessions that fail somewhere in the analysis batch had a final learning-curve
+    point (the trainer's batch) with success at every offset: a knife-edge grasp that batch
+    rounding flips, rather than a grasp that was never learned."""
+    succ = np.asarray(g.get("success_per_session") or [])
+    trainer = (g.get("trainer_final_success") or {}).get("values")
+    if succ.ndim != 2 or trainer is None:
+        return "-"
+    fail = np.any(succ < SUCCESS_MIN, axis=1)
+    edge = fail & (np.asarray(trainer) >= 0.98)
+    return f"{int(edge.sum())} of {int(fail.sum())}"
+
+
 def tables(res: dict) -> str:
     lines = ["μ ± σ (sample std over sessions) [95 % percentile-bootstrap interval of the mean]; "
              "counts: k / n sessions [95 % Wilson interval].", ""]
@@ -315,6 +335,9 @@ def tables(res: dict) -> str:
              lambda g: " ".join(f"{v:.2f}" for v in g["trainer"]["success_per_position"]))
         rrow("... second batch", lambda g: " ".join(f"{v:.2f}" for v in g["second"]["success_per_position"]))
         rrow("mean success per in-between offset", lambda g: " ".join(f"{v:.2f}" for v in g["between"]["success_per_position"]))
+        rrow(f"sessions with success < {SUCCESS_MIN} at each training offset", lambda g: _fails_per_offset(g))
+        rrow("failing sessions: of them, the trainer's own final evaluation saw success everywhere",
+             lambda g: _knife_edge(g))
         if any(g and "native" in g for g in (gx, gy)):
             rrow(f"success ≥ {SUCCESS_MIN} at all training offsets, C MuJoCo", lambda g: _counts(g, "native", "success_all"))
             rrow(f"lift ≥ {LIFT_MIN:.2f} m at all training offsets, C MuJoCo", lambda g: _counts(g, "native", "lifted_all"))
