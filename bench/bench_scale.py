@@ -173,9 +173,10 @@ def measure(name: str, s: int, a) -> dict:
     pols = trial_policies(states, cfg)  # [S (K + 1)]
     pols = jax.tree.map(lambda x: jnp.repeat(x, c, axis=0), pols)  # [N]: every policy in every context
     ctx = jnp.tile(task.contexts, (s * (cfg.n_trials + 1), 1))
-    cmds_fn, compile_s["commands"] = compiled(jax.jit(jax.vmap(lambda p, x: commands(task, p, x))), pols, ctx)
+    cmds_jit = jax.jit(jax.vmap(lambda p, x: commands(task, p, x)))
+    cmds_fn, compile_s["commands"] = compiled(cmds_jit, pols, ctx)
     d0 = jax.block_until_ready(jax.jit(jax.vmap(task.reset))(ctx))
-    cmd_shapes = jax.eval_shape(cmds_fn, pols, ctx)
+    cmd_shapes = jax.eval_shape(cmds_jit, pols, ctx)
     bare, compile_s["bare"] = compiled(replay(task), d0, cmd_shapes)
     rec = None if a.no_native else compiled(replay(task, record=True), d0, cmd_shapes)[0]
     with timing_lock(a.lock):
@@ -186,6 +187,9 @@ def measure(name: str, s: int, a) -> dict:
         if rec is not None:
             _, (ctrl, xfrc) = rec(d0, cmds)
             ctrl, xfrc = np.asarray(ctrl, float), np.asarray(xfrc, float)
+    if rec is not None and a.wait_for:  # C MuJoCo on all cores: only once the others are done
+        while not os.path.exists(a.wait_for):
+            time.sleep(1.0)
     t_nat = np.nan if rec is None else bench_native(task, jax.device_get(d0), ctrl, xfrc)
     n_phys = int(jax.tree.leaves(cmds)[0].shape[1]) * task.config.substeps
     t_sep = t.get("update", np.nan) + t.get("evaluate", np.nan)
@@ -236,6 +240,7 @@ def main(argv=None) -> int:
                     help="evaluation modes to time (run.evaluation)")
     ap.add_argument("--lock", help="hold this file's lock while timing (points run as parallel processes)")
     ap.add_argument("--json", help="append each point's figures to this file (JSON lines)")
+    ap.add_argument("--wait-for", help="time C MuJoCo only once this file exists (the other points are done)")
     ap.add_argument("--table", nargs="+", help="print the table of these --json files and exit")
     ap.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE",
                     help="config overrides for every task, e.g. env.dmp_dt=0.04 for a quick CPU check")

@@ -3,7 +3,8 @@
 #   GRASP="64 256 1024 4096" PICKPLACE="16 64 256 1024" bash scripts/device_bench.sh
 # Every (task, S) point is its own process, so their compilations (minutes each) run on the
 # host's cores at the same time; the timed calls take turns on the GPU (bench_scale --lock).
-# C MuJoCo's native throughput is measured last, alone, on all cores, at NATIVE sessions.
+# C MuJoCo's native throughput is measured last, alone, on all cores, at NATIVE sessions
+# (those processes compile beside the others and wait for them before timing C MuJoCo).
 # Logs go to $BENCH (default /tmp/bench); $OUT gets bench_table.md and bench.tar.gz (the logs
 # and JSON rows), packed every 30 s so a call that runs out of time still returns them.
 set -uo pipefail
@@ -22,7 +23,7 @@ pack() { tar czf "$OUT/bench.tar.gz.tmp" -C "$(dirname "$B")" "$(basename "$B")"
 ( while sleep 30; do pack; done ) &
 packer=$!
 t0=$(date +%s)
-pids=()
+pids=() native=()
 for task in grasp pickplace; do
   if [ "$task" = grasp ]; then points=${GRASP:-64 256 1024 4096}; else points=${PICKPLACE:-16 64 256 1024}; fi
   for s in $points; do
@@ -31,10 +32,16 @@ for task in grasp pickplace; do
     pids+=($!)
   done
 done
+rm -f "$B/points_done"
+for task in grasp pickplace; do  # compiles with the others; times C MuJoCo once they are done
+  python3 bench/bench_scale.py --tasks "$task" --sessions "${NATIVE:-16}" --modes fused --lock /tmp/bench.lock \
+    --wait-for "$B/points_done" ${SET:+--set $SET} --json "$B/native_$task.jsonl" > "$B/native_$task.log" 2>&1 &
+  native+=($!)
+done
 wait "${pids[@]}"
 echo "parallel points: $(( $(date +%s) - t0 )) s"
-python3 bench/bench_scale.py --tasks grasp pickplace --sessions "${NATIVE:-16}" --modes fused ${SET:+--set $SET} \
-  --json "$B/native.jsonl" > "$B/native.log" 2>&1
+touch "$B/points_done"
+wait "${native[@]}"
 echo "all: $(( $(date +%s) - t0 )) s"
 tail -n 2 "$B"/*.log
 python3 bench/bench_scale.py --table "$B"/*.jsonl | tee "$OUT/bench_table.md"
