@@ -27,7 +27,7 @@ pids=() native=()
 for task in grasp pickplace; do
   if [ "$task" = grasp ]; then points=${GRASP:-64 256 1024 4096}; else points=${PICKPLACE:-16 64 256 1024}; fi
   for s in $points; do
-    python3 bench/bench_scale.py --tasks "$task" --sessions "$s" --no-native --lock /tmp/bench.lock ${SET:+--set $SET} \
+    python3 bench/bench_scale.py --tasks "$task" --sessions "$s" --no-native --lock /tmp/bench.lock ${SET:+--set $SET} ${MODES:+--modes $MODES} \
       --json "$B/${task}_$s.jsonl" > "$B/${task}_$s.log" 2>&1 &
     pids+=($!)
   done
