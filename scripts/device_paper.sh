@@ -18,13 +18,8 @@ pack() { tar czf "$OUT/paper.tar.gz.tmp" --exclude=checkpoints -C "$OUT" paper 2
 ( while sleep 60; do pack; done ) &
 packer=$!
 nvidia-smi --query-gpu=name,memory.total --format=csv,noheader 2>/dev/null
-if [ -n "${GPU_CHECKPOINT:-}" ]; then
-  # A small GPU-made run whose checkpoint 3 tests/test_gpu_checkpoint.py resumes on the CPU and
-  # compares with the GPU's own updates 4 and 5 (checkpoints 3 and 5, a filled trial buffer).
-  ( g=/tmp/gpu_ckpt/gpu_viapoint && python3 train.py configs/test_viapoint.yaml run.n_sessions=2 run.n_updates=5 \
-      run.checkpoint_every=3 run.plots=false learner.reuse=best learner.n_reuse=2 --out-dir "$g" --quiet \
-      && python3 -c "import jax; d = jax.devices()[0]; print(d.platform, d.device_kind, jax.__version__)" > "$g/made_on.txt" \
-      && tar czf "$OUT/gpu_viapoint.tar.gz" -C /tmp/gpu_ckpt gpu_viapoint ) &
+if [ -n "${GPU_CHECKPOINT:-}" ]; then  # tests/test_gpu_checkpoint.py's fixture
+  OUT=$OUT bash scripts/device_checkpoint.sh > "$OUT/paper/gpu_checkpoint.log" 2>&1 &
 fi
 python3 scripts/reproduce_paper.py --out "$OUT/paper" --sessions "${SESSIONS:-50}" --jobs "${JOBS:-7}" \
   ${ONLY:+--only "$ONLY"} --cache-dir /tmp/jax_cache ${EXTRA:-} 2>&1 | tee "$OUT/paper/reproduce.log"
