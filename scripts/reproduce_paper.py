@@ -425,6 +425,8 @@ def main(argv=None) -> int:
     ap.add_argument("--only", default=None, help="comma-separated runs or groups (grasp, pickplace, strategies)")
     ap.add_argument("--analyse-only", "--analyze", dest="analyse_only", action="store_true",
                     help="no training: analyse the finished runs found in --out")
+    ap.add_argument("--tables-only", action="store_true",
+                    help="no training, no rollouts: the tables from the analysis.json files in --out")
     ap.add_argument("--native", action="store_true", help="also replay the learned grasps in C MuJoCo (native_replay)")
     ap.add_argument("--cache-dir", default="runs/jax_cache", help="persistent compilation cache ('' = off)")
     ap.add_argument("--devices", type=int, default=1, help="shard sessions over this many devices (0 = all)")
@@ -433,6 +435,8 @@ def main(argv=None) -> int:
                          "runs on the host's cores in parallel; the processes share the GPU)")
     ap.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="overrides for every run")
     args = ap.parse_args(argv)
+    if args.tables_only:
+        return _collect(args, None, {}, {})
     if args.jobs > 1 and not args.analyse_only:
         t0 = time.perf_counter()
         _run_jobs(args, argv)  # each child trains and analyses one run into --out
@@ -504,7 +508,7 @@ def _run_jobs(args, argv) -> None:
 def _collect(args, t0: float, res: dict, timing: dict) -> int:
     """Tables and figures from every ``analysis.json`` in ``--out``; results.md / results.json."""
     all_runs = runs(args.quick)
-    total = time.perf_counter() - t0
+    total = None if t0 is None else time.perf_counter() - t0  # None: --tables-only
     for name in all_runs:  # analyses of earlier invocations (or of --jobs children) in --out
         path = os.path.join(args.out, name, "analysis.json")
         if name not in res and os.path.exists(path):
@@ -529,9 +533,17 @@ def _collect(args, t0: float, res: dict, timing: dict) -> int:
                                       "pick-and-place, moving up (Fig. 15)")
     md = tables(res)
     device = f"{jax.devices()[0].device_kind} x{len(jax.devices())}"
+    old = os.path.join(args.out, "results.json")
+    if total is None and os.path.exists(old):  # --tables-only: keep what the training invocation recorded
+        with open(old) as f:
+            prev = json.load(f)
+        total, device = prev.get("total_s"), prev.get("device", device)
     par = f", {args.jobs} runs at a time" if args.jobs > 1 and not args.analyse_only else ""
-    md += f"\nWall time {total:.0f} s on {device}{par} (compilation included); per run: " + ", ".join(
-        f"{k} {v:.0f} s" for k, v in timing.items()) + "\n"
+    per_run = ", ".join(f"{k} {v:.0f} s" for k, v in timing.items())
+    if total is None:
+        md += f"\nTimes per run (from the runs' analysis.json): {per_run}\n"
+    else:
+        md += f"\nWall time {total:.0f} s on {device}{par} (compilation included); per run: {per_run}\n"
     with open(os.path.join(args.out, "results.json"), "w") as f:
         json.dump(dict(results=res, timing=timing, total_s=total, device=device,
                        statistics=dict(interval="95 % percentile bootstrap of the mean over sessions, "
