@@ -277,6 +277,33 @@ def _counts(r, part, key) -> str:
     return stats.fmt_count(((r or {}).get(part) or {}).get(key))
 
 
+def grasp_diagnosis(run_dir: str, g: dict) -> dict:
+    """Why sessions fail, from the run's files (no rollouts): per update, how many sessions
+    the trainer's evaluation saw succeed everywhere (mean success >= 0.98); the final goal's
+    shift from the initial one (x, y, z; m) of the sessions that succeed at every training
+    offset in the analysis batch and of those that fail somewhere."""
+    hist = trainer.load_history(run_dir)
+    succ_hist = hist["components"].get("success")
+    out = dict(converged_per_update=None if succ_hist is None else
+               [int(v) for v in np.sum(np.asarray(succ_hist) >= 0.98, axis=1)])
+    succ = np.asarray(g.get("success_per_session") or [])
+    if succ.ndim == 2:
+        fail = np.any(succ < SUCCESS_MIN, axis=1)
+        shift = np.asarray(hist["goal"][-1][:, 0, :3] - hist["goal"][0][:, 0, :3])  # [S, 3] primitive 0
+        for key, m in (("goal_shift_ok", ~fail), ("goal_shift_fail", fail)):
+            out[key] = dict(n=int(m.sum()), mean=shift[m].mean(0).tolist() if m.any() else None,
+                            std=shift[m].std(0, ddof=1).tolist() if m.sum() > 1 else None)
+    return out
+
+
+def _goal_shift(g, key) -> str:
+    d = (g.get("diagnosis") or {}).get(key)
+    if not d or d["mean"] is None:
+        return "-"
+    sd = d["std"] or [float("nan")] * 3
+    return f"{d['n']} sessions: " + ", ".join(f"{a}: {100 * m:+.1f} ± {100 * e:.1f}" for a, m, e in zip("xyz", d["mean"], sd))
+
+
 def _fails_per_offset(g) -> str:
     succ = np.asarray(g.get("success_per_session") or [])
     if succ.ndim != 2:
@@ -338,6 +365,10 @@ def tables(res: dict) -> str:
         rrow(f"sessions with success < {SUCCESS_MIN} at each training offset", lambda g: _fails_per_offset(g))
         rrow("failing sessions: of them, the trainer's own final evaluation saw success everywhere",
              lambda g: _knife_edge(g))
+        rrow("sessions succeeding everywhere in the trainer's evaluation, per update 0, 1, ...",
+             lambda g: " ".join(str(v) for v in ((g.get("diagnosis") or {}).get("converged_per_update") or [])) or "-")
+        rrow("final goal shift (cm), sessions succeeding at every training offset", lambda g: _goal_shift(g, "goal_shift_ok"))
+        rrow("... sessions failing somewhere", lambda g: _goal_shift(g, "goal_shift_fail"))
         if any(g and "native" in g for g in (gx, gy)):
             rrow(f"success ≥ {SUCCESS_MIN} at all training offsets, C MuJoCo", lambda g: _counts(g, "native", "success_all"))
             rrow(f"lift ≥ {LIFT_MIN:.2f} m at all training offsets, C MuJoCo", lambda g: _counts(g, "native", "lifted_all"))
@@ -517,6 +548,9 @@ def _collect(args, t0: float, res: dict, timing: dict) -> int:
             res[name] = saved["result"]
             for k, v in saved.get("seconds", {}).items():
                 timing.setdefault(k, v)
+    for name in ("grasp_x", "grasp_y"):
+        if name in res and os.path.exists(os.path.join(args.out, name, "final_policy.npz")):
+            res[name]["diagnosis"] = grasp_diagnosis(os.path.join(args.out, name), res[name])
     if "grasp_x" in res and "grasp_y" in res:
         from pi2jax_envs.grasp.plot import plot_goals_xy
 
