@@ -174,7 +174,7 @@ def measure(name: str, s: int, a) -> dict:
     pols = jax.tree.map(lambda x: jnp.repeat(x, c, axis=0), pols)  # [N]: every policy in every context
     ctx = jnp.tile(task.contexts, (s * (cfg.n_trials + 1), 1))
     cmds_jit = jax.jit(jax.vmap(lambda p, x: commands(task, p, x)))
-    cmds_fn, compile_s["commands"] = compiled(cmds_jit, pols, ctx)
+    cmds_fn, _ = compiled(cmds_jit, pols, ctx)  # not a training cost: untimed
     d0 = jax.block_until_ready(jax.jit(jax.vmap(task.reset))(ctx))
     cmd_shapes = jax.eval_shape(cmds_jit, pols, ctx)
     bare, compile_s["bare"] = compiled(replay(task), d0, cmd_shapes)
