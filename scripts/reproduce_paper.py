@@ -52,9 +52,9 @@ from pi2jax.learner import Policy  # noqa: E402
 STRATEGIES = ("shape", "goal", "greedy", "sequence")
 GROUPS = ("grasp", "pickplace", "strategies", "variants")
 # Issue-9 item 3: the pick-and-place assumptions measured, each against the defaults
-# (reach limit on, no (g - x0) factor, no reuse): PI²SEQ up and down and the four strategies up.
+# (no reach limit, no (g - x0) factor, no reuse): PI²SEQ up and down and the four strategies up.
 VARIANTS = {
-    "noreach": ["env.reach_limit=false"],
+    "reach": ["env.reach_limit=true"],
     "amplitude": ["env.amplitude_factor=true"],
     "reuse": ["learner.reuse=best", "learner.n_reuse=5"],
 }
@@ -423,7 +423,7 @@ def _variant_table(res: dict) -> list[str]:
             continue
         order = sorted(done, key=lambda s: done[s]["final"]["mean"])
         rank = " < ".join(f"{s} {done[s]['final']['mean']:.3f}" for s in order)
-        name = {"": "defaults (reach limit, no (g - x0), no reuse)", "noreach": "no reach limit",
+        name = {"": "defaults (no reach limit, no (g - x0), no reuse)", "reach": "reach limit [1.01, 2.01] m",
                 "amplitude": "with the (g - x0) factor of Eq. 2", "reuse": "reuse of the 5 best trials"}[v]
         rows.append(f"| {name} | {_f(up, 'F1', signed=True)} | {_f(up, 'F2', signed=True)} | "
                     f"{_f(up, 'F3', signed=True)} | {_f(down, 'F1', signed=True)} | {_f(down, 'F2', signed=True)} | "

@@ -36,8 +36,9 @@ class PickPlaceConfig:
         preshape_flex: finger flex during the reach (rad, < 0 opens).
         closed_flex: flex target when closed (rad; the tube stops the fingers before).
         open_flex: flex target after the release (rad).
-        reach_limit: saturate the commanded hand height to [reach_min_z, reach_max_z] (the
-            arm's assumed vertical reach); false: the arm reaches any height.
+        reach_limit: saturate the commanded hand height to [reach_min_z, reach_max_z] (an
+            assumed vertical reach, not in the paper); false (default, as the paper): the arm
+            reaches any height.
         reach_min_z: lowest hand height the arm reaches (m).
         reach_max_z: highest hand height the arm reaches (m).
         reach_softness: width (m) of the smooth saturation at the reach limits.
@@ -80,7 +81,7 @@ class PickPlaceConfig:
     preshape_flex: float = -0.6
     closed_flex: float = 1.2
     open_flex: float = -0.4
-    reach_limit: bool = True
+    reach_limit: bool = False
     reach_min_z: float = 1.01
     reach_max_z: float = 2.01
     reach_softness: float = 0.01

@@ -18,10 +18,10 @@ Closed loop: every DMP step the position dims of DMP 2 get the obstacle-avoidanc
   the arm (a bounded wrench, at most ``arm_max_force`` = 40 N, ``envs/hand.py``) is told the
   DMP position (through the vertical reach, below) and the servos the hand dims, for
   ``substeps`` physics steps.
-Reach envelope (``reach_limit``, on by default): the arm reaches hand heights in
+Reach envelope (``reach_limit``, off by default): when on, the arm reaches hand heights in
   ``[reach_min_z, reach_max_z]`` only; commanded heights are saturated smoothly (softplus,
-  ``reach_softness``). It is an assumption of this reproduction (the paper says only that
-  shelves 2 and 4 are at the edges of the workspace); switch it off to measure its effect.
+  ``reach_softness``). It is an assumption the paper does not make (it says only that
+  shelves 2 and 4 are at the edges of the workspace); switch it on to measure its effect.
 Cost (Eq. 26), per primitive, immediate costs divided by N = T:
   ``r_t = (grasp_weight G(t) + |xdd_avoid| + |xdd| / acc_divisor) / T`` where ``|xdd|`` is
   the norm of the DMP's 3-D position acceleration (coupling included), G(t) = 1 during the
