@@ -1,7 +1,6 @@
 """``pi2jax.evaluate``: a finished run evaluated per context, with overrides, without touching
-the run's own files. Toy via-point runs made with the trainer (seconds), and one grasp run of
-the CPU test mode (``configs/test_grasp.yaml``, 1 update; MJX compiles for minutes on a CPU,
-so it is one module fixture shared by the grasp tests)."""
+the run's own files. Toy via-point runs made with the trainer (seconds); the grasp (MJX) evaluation is tested in
+``test_grasp_env.py`` on the run its trainer test makes (one compilation of the trainer)."""
 
 import hashlib
 import json
@@ -17,7 +16,6 @@ from pi2jax.trainer import evaluate_policy, load_history, train
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 TOY = os.path.join(REPO, "configs", "test_viapoint.yaml")
-GRASP = os.path.join(REPO, "configs", "test_grasp.yaml")
 
 pytestmark = pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")
 
@@ -124,43 +122,3 @@ def test_eval_name():
     long = [f"env.offsets=[{','.join(['0.01'] * 60)}]"]
     other = [f"env.offsets=[{','.join(['0.01'] * 61)}]"]
     assert len(evaluate.eval_name(long)) <= 120 and evaluate.eval_name(long) != evaluate.eval_name(other)
-
-
-# ------------------------------------------------------------------------------ grasp (MJX)
-
-
-@pytest.fixture(scope="module")
-def grasp_run(tmp_path_factory):
-    out = tmp_path_factory.mktemp("grasp") / "run"
-    train(GRASP, out_dir=out, overrides=["run.n_updates=1", "run.plots=false"])
-    return str(out)
-
-
-@pytest.mark.slow
-def test_grasp_per_offset_with_other_offsets(grasp_run):
-    before = file_hashes(grasp_run)
-    offsets = [-0.05, -0.03, 0.03, 0.05]
-    rep = evaluate.evaluate_run(grasp_run, ["env.offsets=[-0.05,-0.03,0.03,0.05]"])
-    assert file_hashes(grasp_run) == before
-    assert os.path.basename(rep["json"]) == "env.offsets=-0.05,-0.03,0.03,0.05.json"
-    assert [c["context"][0] for c in rep["contexts"]] == pytest.approx(offsets)
-    assert rep["quantities"][:2] == ["cost", "success"] and "bottle_lift" in rep["quantities"]
-    for c in rep["contexts"]:
-        for kind in ("initial", "learned"):
-            e = c[kind]
-            assert 0 <= e["n_success"] <= e["n_sessions"] == (1 if kind == "initial" else 2)
-            s = np.asarray(e["metrics"]["success"]["values"])
-            assert np.all((s >= 0) & (s <= 1)) and e["n_success"] == int(np.sum(s >= 0.9))
-            # cost = 1 - success + acceleration cost + control cost (Eq. 23-24)
-            m = e["metrics"]
-            np.testing.assert_allclose(
-                e["cost"]["values"],
-                np.asarray(m["terminal"]["values"]) + m["acc_cost"]["values"] + np.asarray(m["control_cost"]["values"]),
-                rtol=1e-5)
-    # the run's own offsets reproduce the learning curve's first and last points. (The
-    # learned policies are evaluated as a batch of S, the trainer's shape: the same policy in
-    # a differently shaped batch can flip a borderline contact, a whole context's success.)
-    base = evaluate.evaluate_run(grasp_run, write=False)
-    h = load_history(grasp_run)
-    np.testing.assert_allclose(base["all_contexts"]["learned"]["cost"]["values"], h["cost"][-1], rtol=1e-5)
-    np.testing.assert_allclose(base["all_contexts"]["initial"]["cost"]["values"], h["cost"][0, :1], rtol=1e-5)

@@ -28,6 +28,7 @@ MISS = jnp.array([0.0, 0.35, 0.0])  # bottle 35 cm to the side: the hand closes 
 HEAVY = {"bottle_mass": 10.0}  # 98 N: more than the arm's 40 N
 BELOW_TABLE = {"grasp_pos": (-0.10, 0.0, -0.02)}  # palm goal 2 cm below the table top
 N = 10  # rows per batch
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
 @pytest.fixture(scope="module")
@@ -231,16 +232,61 @@ def test_make_is_strict_and_registered():
         make({"axis": "z"})
 
 
-def test_test_config_trains_two_updates(tmp_path):
-    """configs/test_grasp.yaml end to end through the trainer: 2 sessions x 2 updates of
-    2 exploratory motions x 5 bottle positions, checkpoints, metrics and plots."""
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    """configs/test_grasp.yaml through the trainer (2 sessions x 2 updates), shared by the
+    trainer and the evaluation tests: the trainer's MJX programs compile once."""
     from pi2jax import trainer
 
-    cfg = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "configs", "test_grasp.yaml")
-    states, hist = trainer.train(cfg, tmp_path / "run")
+    out = tmp_path_factory.mktemp("grasp_trained") / "run"
+    states, hist = trainer.train(os.path.join(REPO, "configs", "test_grasp.yaml"), out)
+    return states, hist, str(out)
+
+
+def test_test_config_trains_two_updates(trained):
+    """configs/test_grasp.yaml end to end through the trainer: 2 sessions x 2 updates of
+    2 exploratory motions x 5 bottle positions, checkpoints, metrics and plots."""
+    states, hist, out = trained
     assert hist["cost"].shape == (3, 2) and np.all(np.isfinite(hist["cost"]))
     assert np.all(hist["cost"] <= 1.5)
     assert int(np.asarray(states.update).min()) == 2
     assert np.all(np.isfinite(np.asarray(states.policy.theta)))
     for f in ("metrics.jsonl", "config.yaml", "final_policy.npz", "learning_curve.png", "goals_xy.png"):
-        assert (tmp_path / "run" / f).exists(), f
+        assert os.path.exists(os.path.join(out, f)), f
+
+
+def test_evaluate_per_offset_reproduces_the_learning_curve(trained):
+    """``pi2jax.evaluate`` on the grasp run, with the run's own offsets given as an override:
+    written under the override's name, the run's files untouched, the learning curve's first
+    and last points reproduced. (The learned policies are evaluated as a batch of S, the
+    trainer's shape: the same policy in a differently shaped batch can flip a borderline
+    contact, a whole context's success. Overrides that change the evaluation, and the
+    refusals, are tested on the toy in ``test_evaluate.py``.)"""
+    from test_evaluate import file_hashes
+
+    from pi2jax import evaluate
+    from pi2jax.trainer import load_history
+
+    _, _, run = trained
+    before = file_hashes(run)
+    offsets = [-0.06, -0.04, 0.0, 0.04, 0.06]
+    rep = evaluate.evaluate_run(run, ["env.offsets=[-0.06,-0.04,0.0,0.04,0.06]"])
+    assert file_hashes(run) == before
+    assert os.path.basename(rep["json"]) == "env.offsets=-0.06,-0.04,0.0,0.04,0.06.json"
+    assert [c["context"][0] for c in rep["contexts"]] == pytest.approx(offsets)
+    assert rep["quantities"][:2] == ["cost", "success"] and "bottle_lift" in rep["quantities"]
+    for c in rep["contexts"]:
+        for kind in ("initial", "learned"):
+            e = c[kind]
+            assert 0 <= e["n_success"] <= e["n_sessions"] == (1 if kind == "initial" else 2)
+            s = np.asarray(e["metrics"]["success"]["values"])
+            assert np.all((s >= 0) & (s <= 1)) and e["n_success"] == int(np.sum(s >= 0.9))
+            # cost = 1 - success + acceleration cost + control cost (Eq. 23-24)
+            m = e["metrics"]
+            np.testing.assert_allclose(
+                e["cost"]["values"],
+                np.asarray(m["terminal"]["values"]) + m["acc_cost"]["values"] + np.asarray(m["control_cost"]["values"]),
+                rtol=1e-5)
+    h = load_history(run)
+    np.testing.assert_allclose(rep["all_contexts"]["learned"]["cost"]["values"], h["cost"][-1], rtol=1e-5)
+    np.testing.assert_allclose(rep["all_contexts"]["initial"]["cost"]["values"], h["cost"][0, :1], rtol=1e-5)

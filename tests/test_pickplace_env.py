@@ -51,12 +51,14 @@ def scripted(task, rollout_k):
     return jax.tree.map(np.asarray, rollout_k(batch, task.contexts[0]))
 
 
-def test_reset_and_step_are_finite(task):
+def test_reset_is_finite_and_places_the_tube(task, scripted):
+    """MJX reset puts the tube on its shelf; the physics steps after it stay finite (the
+    scripted rollouts, whose scan holds the physics step: no second compilation of it)."""
     d = jax.jit(task.reset)()
-    x = jnp.asarray(task.x_rest)
-    d = jax.jit(task.physics_step)(d, x[:3] + jnp.array([0.0, 0.01, 0.0]), jnp.zeros(3), x[3:])
     assert np.all(np.isfinite(np.asarray(d.qpos))) and np.all(np.isfinite(np.asarray(d.qvel)))
     assert np.allclose(np.asarray(task.tube_pose(d)[:3]), task.tube_start, atol=2e-3)
+    assert np.all(np.isfinite(scripted.immediate)) and np.all(np.isfinite(scripted.terminal))
+    assert np.all(scripted.metrics["blowup"] == 0)
 
 
 def test_reach_limit_and_amplitude_factor_switches():
@@ -169,7 +171,10 @@ def test_trainer_trains_test_config(tmp_path, strategy):
     full suite trains only PI²SEQ (every strategy's update is checked on a shared rollout
     above); ``-m very_slow`` trains the test config with the other three."""
     trainer = pytest.importorskip("pi2jax.trainer")
-    _, hist = trainer.train(TEST_CONFIG, tmp_path / "run", overrides=[f"learner.strategy={strategy}"])
+    # run.evaluation=fused: one compiled program (update + evaluation in one batch) instead of
+    # two; the separate evaluation is trained through MJX by the grasp tests
+    _, hist = trainer.train(TEST_CONFIG, tmp_path / "run",
+                            overrides=[f"learner.strategy={strategy}", "run.evaluation=fused"])
     assert hist["cost"].shape == (3, 2) and np.all(np.isfinite(hist["cost"]))
     assert (tmp_path / "run" / "features.png").exists() and (tmp_path / "run" / "paths.png").exists()
 

@@ -10,6 +10,7 @@ Also a small native learning loop (:func:`learn`) with the project's PI² learne
 tuning the task before MJX training, and a CLI::
 
     python -m envs.pickplace.native --direction up --strategy sequence --sessions 2
+    python -m envs.pickplace.native --assumptions   # the demonstrated policy under each switch
 """
 
 from __future__ import annotations
@@ -29,7 +30,7 @@ from .env import HAND, HAND_QUAT, PickPlaceTask, Trace, make, tube_silhouette
 from pi2jax import dmp, exploration, learner
 from pi2jax.learner import Costs, Policy
 
-__all__ = ["NativePickPlace", "learn"]
+__all__ = ["NativePickPlace", "learn", "assumption_table"]
 
 
 class NativePickPlace:
@@ -141,6 +142,32 @@ def learn(task: PickPlaceTask, strategy: str = "sequence", n_updates: int = 12, 
     return hist
 
 
+ASSUMPTIONS = {  # README row -> env switches
+    "defaults (no reach limit, no (g - x0))": {},
+    "reach limit [1.01, 2.01] m": {"reach_limit": True},
+    "with the (g - x0) factor of Eq. 2": {"amplitude_factor": True},
+}
+
+
+def assumption_table() -> str:
+    """The demonstrated (initial) policy replayed in the twin, up and down, under each of the
+    pick-and-place assumption switches: total cost (Eq. 26), terminal cost and whether the tube
+    was placed (a Markdown table, as in the README)."""
+    rows = ["| | up: total (terminal, placed) | down: total (terminal, placed) |", "|---|---|---|"]
+    for label, switches in ASSUMPTIONS.items():
+        cells = []
+        for direction in ("up", "down"):
+            task = make({"direction": direction, **switches})
+            pol = task.initial_policy()
+            r, _ = NativePickPlace(task).rollout(pol)
+            total = float(np.sum(r.immediate) + np.sum(r.terminal))
+            term = float(np.sum(r.terminal))
+            placed = term < 0.02 and float(r.metrics["blowup"]) == 0 and float(r.metrics["dropped_frac"]) == 0
+            cells.append(f"{total:.3f} ({term:.3f}, {'placed' if placed else 'not placed'})")
+        rows.append(f"| {label} | {cells[0]} | {cells[1]} |")
+    return "\n".join(rows)
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--direction", default="up", choices=("up", "down"))
@@ -150,7 +177,12 @@ def main(argv=None):
     ap.add_argument("--shape-noise", type=float, default=1.0)
     ap.add_argument("--goal-noise", type=float, default=0.02)
     ap.add_argument("--out", default=None, help="write the histories as JSON here")
+    ap.add_argument("--assumptions", action="store_true",
+                    help="print the demonstrated policy's costs under each assumption switch and exit")
     a = ap.parse_args(argv)
+    if a.assumptions:
+        print(assumption_table())
+        return
     task = make({"direction": a.direction})
     runs = [learn(task, a.strategy, a.updates, shape_noise=a.shape_noise, goal_noise=a.goal_noise, seed=s)
             for s in range(a.sessions)]
