@@ -246,6 +246,7 @@ def grasp_analysis(run_dir: str, native: bool = False) -> dict:
 
 
 FEATURES = {"F1": ("F1",), "F2": ("F2",), "F3": ("min_y2", "F3")}
+PLACED_MAX = 0.02  # m: tube bottom above the target shelf at the release, for "placed"
 
 
 def pickplace_analysis(run_dir: str) -> dict:
@@ -263,6 +264,12 @@ def pickplace_analysis(run_dir: str) -> dict:
         delta = c[key][-1] - c[key][0]
         # F1 / F2 are logged relative to the initial goal: their first value is 0 -> std 0 is real
         out[f] = stats.summary(delta)
+    if all(k in c for k in ("terminal", "dropped_frac", "blowup")):
+        # the tube placed (as the native twin's test): held throughout the transport, no
+        # blow-up, its bottom within PLACED_MAX of the target shelf when the release starts
+        placed = (np.asarray(c["terminal"]) < PLACED_MAX) & (np.asarray(c["dropped_frac"]) == 0) \
+            & (np.asarray(c["blowup"]) == 0)  # [U + 1, S]
+        out["placed_initial"], out["placed_final"] = stats.count(placed[0]), stats.count(placed[-1])
     return out
 
 
@@ -391,14 +398,19 @@ def tables(res: dict) -> str:
                                 ("F2", "F2: z of g2 (m)", "decreases", "increases"),
                                 ("F3", "F3: min y of DMP 2 (m)", "decreases", "decreases")):
             lines.append(f"| {name} | {pu} | {_f(up, f, signed=True)} | {pd} | {_f(down, f, signed=True)} |")
+        for name, key in (("initial cost", "initial"), ("final cost", "final")):
+            lines.append(f"| {name} | | {_f(up, key)} | | {_f(down, key)} |")
+        for name, key in (("sessions placing the tube, initial", "placed_initial"),
+                          ("sessions placing the tube, final", "placed_final")):
+            lines.append(f"| {name} | | {stats.fmt_count((up or {}).get(key))} | | {stats.fmt_count((down or {}).get(key))} |")
         lines.append("")
     strat = {s: res.get(f"pickplace_up_{s}") for s in STRATEGIES}
     if any(strat.values()):
         lines += [
             "### Learning strategies, moving up (Sec. V-C2, Fig. 15)",
             "",
-            "| strategy | paper | ours: initial | ours: final | ours: F1 (m) | rank (final mean) |",
-            "|---|---|---|---|---|---|",
+            "| strategy | paper | ours: initial | ours: final | ours: F1 (m) | sessions placing the tube | rank (final mean) |",
+            "|---|---|---|---|---|---|---|",
         ]
         paper = {"shape": "higher than PI²SEQ", "goal": "higher than PI²SEQ",
                  "greedy": "> 1.0 (grasps higher)", "sequence": "lowest mean and variance"}
@@ -406,7 +418,7 @@ def tables(res: dict) -> str:
         order = sorted(done, key=lambda s: done[s]["final"]["mean"])
         for s, r in done.items():
             lines.append(f"| {s} | {paper[s]} | {_f(r, 'initial')} | {_f(r, 'final')} | "
-                         f"{_f(r, 'F1', signed=True)} | {order.index(s) + 1} |")
+                         f"{_f(r, 'F1', signed=True)} | {stats.fmt_count(r.get('placed_final'))} | {order.index(s) + 1} |")
         lines.append("")
     lines += _variant_table(res)
     return "\n".join(lines)

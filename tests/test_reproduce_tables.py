@@ -51,14 +51,19 @@ def test_tables_show_every_number_with_its_spread():
     rng = np.random.default_rng(0)
     pp = lambda: dict(initial=stats.summary(rng.normal(0.5, 0.01, 50)), final=stats.summary(rng.normal(0.2, 0.05, 50)),  # noqa: E731
                       F1=stats.summary(rng.normal(-0.04, 0.02, 50)), F2=stats.summary(rng.normal(-0.01, 0.02, 50)),
-                      F3=None)
+                      F3=None, placed_initial=stats.count(np.ones(50, bool)),
+                      placed_final=stats.count(rng.uniform(size=50) > 0.4))
     (gx, lift_x), (gy, _) = _grasp_result(rng), _grasp_result(rng)
     res = {"grasp_x": gx, "grasp_y": gy, "pickplace_up_sequence": pp(),
            "pickplace_down_sequence": pp(), "pickplace_up_goal": pp()}
     md = rp.tables(res)
     for text in ("0.32", "0.56", "paper 0.32", "in a second batch", "in-between", "/ 50 [", "F3: min y of DMP 2 (m) | decreases | - |"):
         assert text in md, text
-    # header 1 + grasp 4 rows x 2 axes + ablation 3 x 2 + F1, F2 up / down (F3 missing) + 2 strategies x 3
-    assert md.count("±") == 1 + 8 + 6 + 4 + 6
+    # header 1 + grasp 4 rows x 2 axes + ablation 3 x 2 + F1, F2 up / down (F3 missing) + initial
+    # and final cost up / down + 2 strategies x 3
+    assert md.count("±") == 1 + 8 + 6 + 4 + 4 + 6
+    up = res["pickplace_up_sequence"]
+    assert f"| sessions placing the tube, final | | {stats.fmt_count(up['placed_final'])} |" in md
+    assert "| sessions placing the tube, initial | | 50 / 50 [" in md
     assert gx["trainer"]["lifted_all"]["k"] == int(np.sum(np.all(lift_x >= rp.LIFT_MIN, axis=1)))
     assert f"| sessions lifting the bottle ≥ 0.10 m at all 5 positions | 6 / 6 | {stats.fmt_count(gx['trainer']['lifted_all'])}" in md
