@@ -506,8 +506,14 @@ def main(argv=None) -> int:
         t = time.perf_counter()
         res[name] = grasp_analysis(run_dir, args.native) if name.startswith("grasp") else pickplace_analysis(run_dir)
         timing[f"{name} (analysis)"] = time.perf_counter() - t
-        with open(os.path.join(run_dir, "analysis.json"), "w") as f:
-            json.dump(dict(result=res[name], seconds={k: v for k, v in timing.items() if k.startswith(name)}), f)
+        seconds = {k: v for k, v in timing.items() if k.startswith(name)}
+        old = os.path.join(run_dir, "analysis.json")
+        if args.analyse_only and os.path.exists(old):  # keep the training time the run recorded
+            with open(old) as f:
+                seconds = {**json.load(f).get("seconds", {}), **seconds}
+            timing.update(seconds)
+        with open(old, "w") as f:
+            json.dump(dict(result=res[name], seconds=seconds), f)
         print(f"   {name}: " + ", ".join(f"{k} {v:.1f} s" for k, v in timing.items() if k.startswith(name)), flush=True)
     return _collect(args, t0, res, timing)
 
