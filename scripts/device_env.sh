@@ -5,3 +5,17 @@ if ! python3 -c "import mujoco.mjx" 2>/dev/null; then
   export PYTHONPATH=/tmp/site:$PWD
 fi
 export PYTHONPATH=${PYTHONPATH:-$PWD} XLA_PYTHON_CLIENT_PREALLOCATE=false PYTHONUNBUFFERED=1
+
+# The paper stage's shared side jobs (scripts/device_paper.sh, device_queue.sh): pack
+# $OUT/paper (without checkpoints) into $OUT/paper.tar.gz; start_paper_side packs it every
+# minute (its PID in $packer), names the GPU and, with GPU_CHECKPOINT set, makes
+# tests/test_gpu_checkpoint.py's fixture in the background.
+pack() { tar czf "$OUT/paper.tar.gz.tmp" --exclude=checkpoints -C "$OUT" paper 2>/dev/null && mv "$OUT/paper.tar.gz.tmp" "$OUT/paper.tar.gz"; }
+start_paper_side() {
+  ( while sleep 60; do pack; done ) &
+  packer=$!
+  nvidia-smi --query-gpu=name,memory.total --format=csv,noheader 2>/dev/null
+  if [ -n "${GPU_CHECKPOINT:-}" ]; then
+    OUT=$OUT bash scripts/device_checkpoint.sh > "$OUT/paper/gpu_checkpoint.log" 2>&1 &
+  fi
+}

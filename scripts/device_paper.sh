@@ -9,13 +9,7 @@ cd "$(dirname "$0")/.."
 OUT=${OUT:-runs/device}
 mkdir -p "$OUT/paper"
 source scripts/device_env.sh
-pack() { tar czf "$OUT/paper.tar.gz.tmp" --exclude=checkpoints -C "$OUT" paper 2>/dev/null && mv "$OUT/paper.tar.gz.tmp" "$OUT/paper.tar.gz"; }
-( while sleep 60; do pack; done ) &
-packer=$!
-nvidia-smi --query-gpu=name,memory.total --format=csv,noheader 2>/dev/null
-if [ -n "${GPU_CHECKPOINT:-}" ]; then  # tests/test_gpu_checkpoint.py's fixture
-  OUT=$OUT bash scripts/device_checkpoint.sh > "$OUT/paper/gpu_checkpoint.log" 2>&1 &
-fi
+start_paper_side  # packer, GPU name, GPU_CHECKPOINT fixture (device_env.sh)
 python3 scripts/reproduce_paper.py --out "$OUT/paper" --sessions "${SESSIONS:-50}" --jobs "${JOBS:-7}" \
   ${ONLY:+--only "$ONLY"} --cache-dir /tmp/jax_cache ${EXTRA:-} 2>&1 | tee "$OUT/paper/reproduce.log"
 rc=$?

@@ -13,13 +13,7 @@ OUT=${OUT:-runs/device}
 mkdir -p "$OUT/paper"
 source scripts/device_env.sh
 export OUT SESSIONS=${SESSIONS:-50}
-pack() { tar czf "$OUT/paper.tar.gz.tmp" --exclude=checkpoints -C "$OUT" paper 2>/dev/null && mv "$OUT/paper.tar.gz.tmp" "$OUT/paper.tar.gz"; }
-( while sleep 60; do pack; done ) &
-packer=$!
-nvidia-smi --query-gpu=name,memory.total --format=csv,noheader 2>/dev/null
-if [ -n "${GPU_CHECKPOINT:-}" ]; then  # tests/test_gpu_checkpoint.py's fixture
-  bash scripts/device_checkpoint.sh > "$OUT/paper/gpu_checkpoint.log" 2>&1 &
-fi
+start_paper_side  # packer, GPU name, GPU_CHECKPOINT fixture (device_env.sh)
 one() {  # folder name [args...]: one run, its log in the folder
   local dir=$1 name=$2; shift 2
   mkdir -p "$OUT/paper/$dir"
@@ -36,7 +30,7 @@ q=$!
 killer=$!
 wait "$q"; echo "queue: exit $?"
 kill "$killer" 2>/dev/null
-wait "$packer" 2>/dev/null & kill "$packer" 2>/dev/null
+kill "$packer" 2>/dev/null
 for d in "$OUT"/paper/*/; do
   python3 scripts/reproduce_paper.py --out "$d" --tables-only > "$d/tables.log" 2>&1 || echo "tables $d failed"
 done

@@ -246,7 +246,6 @@ def grasp_analysis(run_dir: str, native: bool = False) -> dict:
 
 
 FEATURES = {"F1": ("F1",), "F2": ("F2",), "F3": ("min_y2", "F3")}
-PLACED_MAX = 0.02  # m: tube bottom above the target shelf at the release, for "placed"
 
 
 def pickplace_analysis(run_dir: str) -> dict:
@@ -265,9 +264,11 @@ def pickplace_analysis(run_dir: str) -> dict:
         # F1 / F2 are logged relative to the initial goal: their first value is 0 -> std 0 is real
         out[f] = stats.summary(delta)
     if all(k in c for k in ("terminal", "dropped_frac", "blowup")):
-        # the tube placed (as the native twin's test): held throughout the transport, no
-        # blow-up, its bottom within PLACED_MAX of the target shelf when the release starts
-        placed = (np.asarray(c["terminal"]) < PLACED_MAX) & (np.asarray(c["dropped_frac"]) == 0) \
+        # the tube placed (the native twin's test): held throughout the transport, no
+        # blow-up, its bottom within PLACED_TOL of the target shelf when the release starts
+        from pi2jax_envs.pickplace.env import PLACED_TOL
+
+        placed = (np.asarray(c["terminal"]) < PLACED_TOL) & (np.asarray(c["dropped_frac"]) == 0) \
             & (np.asarray(c["blowup"]) == 0)  # [U + 1, S]
         out["placed_initial"], out["placed_final"] = stats.count(placed[0]), stats.count(placed[-1])
     return out

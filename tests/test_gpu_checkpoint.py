@@ -1,7 +1,7 @@
 """A checkpoint written on a GPU resumes on the CPU.
 
 ``tests/fixtures/gpu_viapoint.tar.gz`` is a whole run directory made on a GPU by
-``GPU_CHECKPOINT=1 scripts/device_paper.sh`` (``configs/test_viapoint.yaml``, 2 sessions, reuse
+``scripts/device_checkpoint.sh`` (also started by ``GPU_CHECKPOINT=1`` device_paper.sh / device_queue.sh) (``configs/test_viapoint.yaml``, 2 sessions, reuse
 of the best trials so the trial buffer is filled, 5 updates, checkpoints 3 and 5;
 ``made_on.txt`` names the device). The test drops checkpoint 5, resumes from checkpoint 3 on
 this machine's CPU and compares the CPU's updates 4 and 5 with the GPU's own. Skipped (and

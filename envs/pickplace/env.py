@@ -65,6 +65,8 @@ HAND = slice(3, 7)  # spread, f1 flex, f2 flex, thumb flex
 SHELVES = ("shelf1", "shelf2", "shelf3", "shelf4")
 
 
+PLACED_TOL = 0.02  # m: "placed" = tube bottom within this of the target shelf when the release starts
+
 class Trace(NamedTuple):
     """Per-step record of one trial (MJX: jax arrays; native twin: NumPy), fields [P*T, ...].
 
@@ -310,7 +312,7 @@ class PickPlaceTask:
             self._native = NativePickPlace(self)
         r, tr = self._native.rollout(policy, on_step=on_step)
         out = {k: float(v) for k, v in r.metrics.items()}
-        out["placed"] = float(out["blowup"] == 0 and out["dropped_frac"] == 0 and out["terminal"] < 0.02)
+        out["placed"] = float(out["blowup"] == 0 and out["dropped_frac"] == 0 and out["terminal"] < PLACED_TOL)
         out["success"] = out["placed"]
         out["trace"] = tr
         return out

@@ -158,12 +158,8 @@ def assumption_table() -> str:
         cells = []
         for direction in ("up", "down"):
             task = make({"direction": direction, **switches})
-            pol = task.initial_policy()
-            r, _ = NativePickPlace(task).rollout(pol)
-            total = float(np.sum(r.immediate) + np.sum(r.terminal))
-            term = float(np.sum(r.terminal))
-            placed = term < 0.02 and float(r.metrics["blowup"]) == 0 and float(r.metrics["dropped_frac"]) == 0
-            cells.append(f"{total:.3f} ({term:.3f}, {'placed' if placed else 'not placed'})")
+            r = task.native_replay(task.initial_policy())
+            cells.append(f"{r['cost_total']:.3f} ({r['terminal']:.3f}, {'placed' if r['placed'] else 'not placed'})")
         rows.append(f"| {label} | {cells[0]} | {cells[1]} |")
     return "\n".join(rows)
 
