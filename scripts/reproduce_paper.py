@@ -308,8 +308,9 @@ def _goal_shift(g, key) -> str:
     d = (g.get("diagnosis") or {}).get(key)
     if not d or d["mean"] is None:
         return "-"
-    sd = d["std"] or [float("nan")] * 3
-    return f"{d['n']} sessions: " + ", ".join(f"{a}: {100 * m:+.1f} ± {100 * e:.1f}" for a, m, e in zip("xyz", d["mean"], sd))
+    if not d["std"]:  # one session: no spread to show
+        return f"{d['n']} session: " + ", ".join(f"{a}: {100 * m:+.1f}" for a, m in zip("xyz", d["mean"]))
+    return f"{d['n']} sessions: " + ", ".join(f"{a}: {100 * m:+.1f} ± {100 * e:.1f}" for a, m, e in zip("xyz", d["mean"], d["std"]))
 
 
 def _fails_per_offset(g) -> str:

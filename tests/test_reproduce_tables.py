@@ -67,3 +67,11 @@ def test_tables_show_every_number_with_its_spread():
     assert "| sessions placing the tube, initial | | 50 / 50 [" in md
     assert gx["trainer"]["lifted_all"]["k"] == int(np.sum(np.all(lift_x >= rp.LIFT_MIN, axis=1)))
     assert f"| sessions lifting the bottle ≥ 0.10 m at all 5 positions | 6 / 6 | {stats.fmt_count(gx['trainer']['lifted_all'])}" in md
+
+
+def test_goal_shift_of_one_session_shows_no_spread():
+    one = dict(diagnosis=dict(goal_shift_fail=dict(n=1, mean=[0.051, -0.02, 0.004], std=None)))
+    assert rp._goal_shift(one, "goal_shift_fail") == "1 session: x: +5.1, y: -2.0, z: +0.4"
+    two = dict(diagnosis=dict(goal_shift_ok=dict(n=2, mean=[0.06, 0.0, 0.0], std=[0.01, 0.02, 0.0])))
+    assert rp._goal_shift(two, "goal_shift_ok") == "2 sessions: x: +6.0 ± 1.0, y: +0.0 ± 2.0, z: +0.0 ± 0.0"
+    assert rp._goal_shift({}, "goal_shift_ok") == "-"
