@@ -439,6 +439,9 @@ def _variant_table(res: dict) -> list[str]:
         rank = " < ".join(f"{s} {done[s]['final']['mean']:.3f}" for s in order)
         name = {"": "defaults (no reach limit, no (g - x0), no reuse)", "reach": "reach limit [1.01, 2.01] m",
                 "amplitude": "with the (g - x0) factor of Eq. 2", "reuse": "reuse of the 5 best trials"}[v]
+        cut = sorted({r["unfinished_after"] for r in (up, down, *done.values()) if r and "unfinished_after" in r})
+        if cut:
+            name += f" (unfinished: after {' / '.join(map(str, cut))} updates)"
         rows.append(f"| {name} | {_f(up, 'F1', signed=True)} | {_f(up, 'F2', signed=True)} | "
                     f"{_f(up, 'F3', signed=True)} | {_f(down, 'F1', signed=True)} | {_f(down, 'F2', signed=True)} | "
                     f"{_f(down, 'F3', signed=True)} | {_f(up, 'final')} | {_f(down, 'final')} | {rank or '-'} |")
@@ -472,6 +475,9 @@ def main(argv=None) -> int:
                     help="no training: analyse the finished runs found in --out")
     ap.add_argument("--tables-only", action="store_true",
                     help="no training, no rollouts: the tables from the analysis.json files in --out")
+    ap.add_argument("--partial", action="store_true",
+                    help="with --analyse-only: also analyse pick-and-place runs cut before their last update "
+                         "(from metrics.jsonl; the tables say after how many updates)")
     ap.add_argument("--native", action="store_true", help="also replay the learned grasps in C MuJoCo (native_replay)")
     ap.add_argument("--cache-dir", default="runs/jax_cache", help="persistent compilation cache ('' = off)")
     ap.add_argument("--devices", type=int, default=1, help="shard sessions over this many devices (0 = all)")
@@ -503,10 +509,15 @@ def main(argv=None) -> int:
             pi2jax.train(cfg, out_dir=run_dir, overrides=ov, overwrite=True, log=print)
             timing[f"{name} (train)"] = time.perf_counter() - t
         elif not os.path.exists(os.path.join(run_dir, "final_policy.npz")):
-            _warn(f"{run_dir}: no finished run (final_policy.npz), skipped")
-            continue
+            if not (args.partial and name.startswith("pickplace")
+                    and os.path.exists(os.path.join(run_dir, "metrics.jsonl"))):
+                _warn(f"{run_dir}: no finished run (final_policy.npz), skipped")
+                continue
+            _warn(f"{run_dir}: unfinished (no final_policy.npz); analysed as far as it got (--partial)")
         t = time.perf_counter()
         res[name] = grasp_analysis(run_dir, args.native) if name.startswith("grasp") else pickplace_analysis(run_dir)
+        if not os.path.exists(os.path.join(run_dir, "final_policy.npz")):
+            res[name]["unfinished_after"] = len(res[name]["curve_mean"]) - 1
         timing[f"{name} (analysis)"] = time.perf_counter() - t
         seconds = {k: v for k, v in timing.items() if k.startswith(name)}
         old = os.path.join(run_dir, "analysis.json")

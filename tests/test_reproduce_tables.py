@@ -75,3 +75,21 @@ def test_goal_shift_of_one_session_shows_no_spread():
     two = dict(diagnosis=dict(goal_shift_ok=dict(n=2, mean=[0.06, 0.0, 0.0], std=[0.01, 0.02, 0.0])))
     assert rp._goal_shift(two, "goal_shift_ok") == "2 sessions: x: +6.0 ± 1.0, y: +0.0 ± 2.0, z: +0.0 ± 0.0"
     assert rp._goal_shift({}, "goal_shift_ok") == "-"
+
+
+def test_variant_table_marks_unfinished_runs():
+    rng = np.random.default_rng(3)
+
+    def pp(cut=None):
+        r = dict(sessions=50, initial=stats.summary(rng.normal(0.25, 0.01, 50)),
+                 final=stats.summary(rng.normal(0.15, 0.02, 50)), curve_mean=[0.25, 0.2, 0.15],
+                 **{f: stats.summary(rng.normal(0.0, 0.02, 50)) for f in ("F1", "F2", "F3")})
+        if cut is not None:
+            r["unfinished_after"] = cut
+        return r
+
+    res = {"pickplace_up_sequence": pp(), "pickplace_down_sequence": pp(),
+           "pickplace_up_sequence_reach": pp(10), "pickplace_down_sequence_reach": pp(10)}
+    rows = [r for r in rp._variant_table(res) if r.startswith("| ")]
+    assert any(r.startswith("| defaults") and "unfinished" not in r for r in rows)
+    assert any(r.startswith("| reach limit") and "(unfinished: after 10 updates)" in r for r in rows)
