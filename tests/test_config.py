@@ -45,6 +45,20 @@ def test_all_configs_in_repo_build():
             raise
 
 
+def test_grasp_x_k5_is_grasp_x_with_five_trials():
+    """configs/grasp_x_k5.yaml (the README's 95 % setting) differs from the paper's grasp_x
+    only in K, its name and its run directory."""
+    def read(name):
+        with open(os.path.join(REPO, "configs", name)) as f:
+            return yaml.safe_load(f)
+
+    base, k5 = read("grasp_x.yaml"), read("grasp_x_k5.yaml")
+    assert k5["learner"]["n_trials"] == 5 and base["learner"]["n_trials"] == 2
+    for d in (base, k5):
+        d["learner"].pop("n_trials"), d.pop("name"), d["run"].pop("out_dir")
+    assert k5 == base
+
+
 def test_learner_section_is_derived_from_learner_config():
     fields = lambda cls: {f.name: (f.default, f.type) for f in dataclasses.fields(cls)}  # noqa: E731
     lc = {k: v for k, v in fields(learner.LearnerConfig).items() if k not in ("dmp", "n_primitives")}
