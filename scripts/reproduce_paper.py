@@ -186,8 +186,21 @@ def _position_counts(success, lift) -> dict:
     return out
 
 
+def grasp_partial_analysis(run_dir: str) -> dict:
+    """What ``metrics.jsonl`` says of a grasp run cut before its last update (``--partial``):
+    costs and the trainer's own per-update success; no rollouts (no final policy to roll out)."""
+    hist = trainer.load_history(run_dir)
+    trainer_success = hist["components"].get("success")
+    return dict(sessions=int(hist["cost"].shape[1]), initial=stats.summary(hist["cost"][0]),
+                final=stats.summary(hist["cost"][-1]), curve_mean=hist["cost"].mean(1).tolist(),
+                goal_xy=hist["goal"][:, :, 0, :2].mean(1).tolist(),
+                trainer_final_success=None if trainer_success is None else stats.summary(trainer_success[-1]))
+
+
 def grasp_analysis(run_dir: str, native: bool = False) -> dict:
     """Costs, per-position success / lift, the ablation and robustness of a finished grasp run."""
+    if not os.path.exists(os.path.join(run_dir, "final_policy.npz")):
+        return grasp_partial_analysis(run_dir)
     exp = config_lib.build(config_lib.load(os.path.join(run_dir, "config.yaml")))
     task, cfg = exp.task, exp.learner
     hist = trainer.load_history(run_dir)
@@ -304,6 +317,16 @@ def grasp_diagnosis(run_dir: str, g: dict) -> dict:
     return out
 
 
+def _cut(r) -> str:
+    """The column mark of a run analysed before its last update (``--partial``)."""
+    return f"; unfinished: after {r['unfinished_after']} updates" if r and "unfinished_after" in r else ""
+
+
+def _per_position(g, part) -> str:
+    per = (g.get(part) or {}).get("success_per_position")
+    return " ".join(f"{v:.2f}" for v in per) if per else "-"
+
+
 def _goal_shift(g, key) -> str:
     d = (g.get("diagnosis") or {}).get(key)
     if not d or d["mean"] is None:
@@ -341,7 +364,7 @@ def tables(res: dict) -> str:
         lines += [
             "### Grasping under uncertainty (Sec. IV)",
             "",
-            "| | paper | x axis (ours) | y axis (ours) |",
+            f"| | paper | x axis (ours{_cut(gx)}) | y axis (ours{_cut(gy)}) |",
             "|---|---|---|---|",
         ]
 
@@ -366,11 +389,10 @@ def tables(res: dict) -> str:
         rrow("... in a second batch (9 offsets)", lambda g: _counts(g, "second", "success_all"))
         rrow(f"success ≥ {SUCCESS_MIN} at all 4 in-between offsets", lambda g: _counts(g, "between", "success_all"))
         rrow(f"lift ≥ {LIFT_MIN:.2f} m at all in-between offsets", lambda g: _counts(g, "between", "lifted_all"))
-        rrow("(session, offset) pairs whose success flips between the two batches", lambda g: str(g["flips"]))
-        rrow("mean success per training offset, trainer's batch",
-             lambda g: " ".join(f"{v:.2f}" for v in g["trainer"]["success_per_position"]))
-        rrow("... second batch", lambda g: " ".join(f"{v:.2f}" for v in g["second"]["success_per_position"]))
-        rrow("mean success per in-between offset", lambda g: " ".join(f"{v:.2f}" for v in g["between"]["success_per_position"]))
+        rrow("(session, offset) pairs whose success flips between the two batches", lambda g: str(g.get("flips", "-")))
+        rrow("mean success per training offset, trainer's batch", lambda g: _per_position(g, "trainer"))
+        rrow("... second batch", lambda g: _per_position(g, "second"))
+        rrow("mean success per in-between offset", lambda g: _per_position(g, "between"))
         rrow(f"sessions with success < {SUCCESS_MIN} at each training offset", lambda g: _fails_per_offset(g))
         rrow("failing sessions: of them, the trainer's own final evaluation saw success everywhere",
              lambda g: _knife_edge(g))
@@ -383,7 +405,7 @@ def tables(res: dict) -> str:
             rrow(f"lift ≥ {LIFT_MIN:.2f} m at all training offsets, C MuJoCo", lambda g: _counts(g, "native", "lifted_all"))
         lines += ["", "#### Ablation per axis (paper: learned θ + initial g 0.32, initial θ + learned g 0.56)", ""]
         for axis, g in (("x", gx), ("y", gy)):
-            if g:
+            if g and "learned_theta_initial_goal" in g:
                 a, b = g["learned_theta_initial_goal"], g["initial_theta_learned_goal"]
                 lines.append(f"- {axis}: learned θ + initial g {stats.fmt(a)} (paper 0.32); "
                              f"initial θ + learned g {stats.fmt(b)} (paper 0.56); both learned {_f(g, 'final_eval')}.")
@@ -476,8 +498,8 @@ def main(argv=None) -> int:
     ap.add_argument("--tables-only", action="store_true",
                     help="no training, no rollouts: the tables from the analysis.json files in --out")
     ap.add_argument("--partial", action="store_true",
-                    help="with --analyse-only: also analyse pick-and-place runs cut before their last update "
-                         "(from metrics.jsonl; the tables say after how many updates)")
+                    help="with --analyse-only: also analyse runs cut before their last update (from "
+                         "metrics.jsonl, no rollouts; the tables say after how many updates)")
     ap.add_argument("--native", action="store_true", help="also replay the learned grasps in C MuJoCo (native_replay)")
     ap.add_argument("--cache-dir", default="runs/jax_cache", help="persistent compilation cache ('' = off)")
     ap.add_argument("--devices", type=int, default=1, help="shard sessions over this many devices (0 = all)")
@@ -509,8 +531,7 @@ def main(argv=None) -> int:
             pi2jax.train(cfg, out_dir=run_dir, overrides=ov, overwrite=True, log=print)
             timing[f"{name} (train)"] = time.perf_counter() - t
         elif not os.path.exists(os.path.join(run_dir, "final_policy.npz")):
-            if not (args.partial and name.startswith("pickplace")
-                    and os.path.exists(os.path.join(run_dir, "metrics.jsonl"))):
+            if not (args.partial and os.path.exists(os.path.join(run_dir, "metrics.jsonl"))):
                 _warn(f"{run_dir}: no finished run (final_policy.npz), skipped")
                 continue
             _warn(f"{run_dir}: unfinished (no final_policy.npz); analysed as far as it got (--partial)")
@@ -580,7 +601,7 @@ def _collect(args, t0: float, res: dict, timing: dict) -> int:
             for k, v in saved.get("seconds", {}).items():
                 timing.setdefault(k, v)
     for name in ("grasp_x", "grasp_y"):
-        if name in res and os.path.exists(os.path.join(args.out, name, "final_policy.npz")):
+        if name in res and os.path.exists(os.path.join(args.out, name, "metrics.jsonl")):
             res[name]["diagnosis"] = grasp_diagnosis(os.path.join(args.out, name), res[name])
     if "grasp_x" in res and "grasp_y" in res:
         from pi2jax_envs.grasp.plot import plot_goals_xy

@@ -93,3 +93,32 @@ def test_variant_table_marks_unfinished_runs():
     rows = [r for r in rp._variant_table(res) if r.startswith("| ")]
     assert any(r.startswith("| defaults") and "unfinished" not in r for r in rows)
     assert any(r.startswith("| reach limit") and "(unfinished: after 10 updates)" in r for r in rows)
+
+
+def test_partial_grasp_run_is_analysed_from_its_metrics(tmp_path, capsys):
+    """``--analyse-only --partial`` on a grasp run cut before its last update: the costs and the
+    trainer's per-update success counts come from metrics.jsonl, the column says where it was
+    cut, and the cells that need the final policy stay '-'."""
+    import json
+
+    rng = np.random.default_rng(5)
+    s = 6
+    run = tmp_path / "grasp_y"
+    run.mkdir()
+    success = [np.zeros(s), (rng.uniform(size=s) > 0.5).astype(float), np.r_[np.ones(s - 1), 0.5]]
+    with open(run / "metrics.jsonl", "w") as f:
+        for u, succ in enumerate(success):
+            f.write(json.dumps(dict(
+                update=u, trials=10 * u, cost=rng.uniform(0.0, 0.4, s).tolist(), components=dict(success=succ.tolist()),
+                explore_cost=None if u == 0 else rng.uniform(size=s).tolist(), goal=rng.normal(size=(s, 1, 3)).tolist(),
+                noise_shape=[[1.0, 1.0, 1.0]], noise_goal=[[0.1, 0.1, 0.1]], update_time=None, elapsed=None)) + "\n")
+    assert rp.main(["--out", str(tmp_path), "--only", "grasp_y", "--analyse-only"]) == 0
+    assert "grasp_y" not in (json.load(open(tmp_path / "results.json"))["results"])  # skipped without --partial
+    assert rp.main(["--out", str(tmp_path), "--only", "grasp_y", "--analyse-only", "--partial"]) == 0
+    md = open(tmp_path / "results.md").read()
+    g = json.load(open(tmp_path / "results.json"))["results"]["grasp_y"]
+    assert g["unfinished_after"] == 2 and g["diagnosis"]["converged_per_update"] == [0, int(success[1].sum()), s - 1]
+    assert "y axis (ours; unfinished: after 2 updates)" in md
+    assert f"per update 0, 1, ... | - | 0 {int(success[1].sum())} {s - 1} |" in md
+    assert f"| after the last update | 0.04 | - | {stats.fmt(g['final'])} |" in md
+    assert "mean success per training offset, trainer's batch | - | - |" in md
