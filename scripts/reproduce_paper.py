@@ -187,8 +187,9 @@ def _position_counts(success, lift) -> dict:
 
 
 def grasp_partial_analysis(run_dir: str) -> dict:
-    """What ``metrics.jsonl`` says of a grasp run cut before its last update (``--partial``):
-    costs and the trainer's own per-update success; no rollouts (no final policy to roll out)."""
+    """What ``metrics.jsonl`` says of a grasp run: costs, the learning curve and the trainer's
+    own success; no rollouts. All there is for a run cut before its last update (``--partial``)
+    and the part of ``grasp_analysis`` that needs no final policy."""
     hist = trainer.load_history(run_dir)
     trainer_success = hist["components"].get("success")
     return dict(sessions=int(hist["cost"].shape[1]), initial=stats.summary(hist["cost"][0]),
@@ -203,7 +204,6 @@ def grasp_analysis(run_dir: str, native: bool = False) -> dict:
         return grasp_partial_analysis(run_dir)
     exp = config_lib.build(config_lib.load(os.path.join(run_dir, "config.yaml")))
     task, cfg = exp.task, exp.learner
-    hist = trainer.load_history(run_dir)
     final = np.load(os.path.join(run_dir, "final_policy.npz"))
     learned = Policy(theta=jnp.asarray(final["theta"]), goal=jnp.asarray(final["goal"]))
     n = learned.theta.shape[0]
@@ -225,11 +225,8 @@ def grasp_analysis(run_dir: str, native: bool = False) -> dict:
     _, metrics9 = jax.device_get(evaluate(learned, jnp.asarray(ctx9)))
     t_robust = time.perf_counter() - t0
     success9, lift9 = _success_and_lift({k: np.asarray(v) for k, v in metrics9.items()}, run_dir)
-    trainer_success = hist["components"].get("success")
     res = dict(
-        sessions=n,
-        initial=stats.summary(hist["cost"][0]),
-        final=stats.summary(hist["cost"][-1]),
+        grasp_partial_analysis(run_dir),
         final_eval=stats.summary(cost[:n]),
         learned_theta_initial_goal=stats.summary(cost[n:2 * n]),
         initial_theta_learned_goal=stats.summary(cost[2 * n:]),
@@ -241,9 +238,6 @@ def grasp_analysis(run_dir: str, native: bool = False) -> dict:
         success_per_session=success.tolist(),
         success_second_per_session=success9.tolist(),
         lift_per_session=None if lift is None else lift.tolist(),
-        trainer_final_success=None if trainer_success is None else stats.summary(trainer_success[-1]),
-        curve_mean=hist["cost"].mean(1).tolist(),
-        goal_xy=hist["goal"][:, :, 0, :2].mean(1).tolist(),
         eval_seconds=dict(training_batch=t_train, robustness_batch=t_robust),
     )
     # flip between the two evaluations, per session and training position

@@ -95,7 +95,7 @@ def test_variant_table_marks_unfinished_runs():
     assert any(r.startswith("| reach limit") and "(unfinished: after 10 updates)" in r for r in rows)
 
 
-def test_partial_grasp_run_is_analysed_from_its_metrics(tmp_path, capsys):
+def test_partial_grasp_run_is_analysed_from_its_metrics(tmp_path):
     """``--analyse-only --partial`` on a grasp run cut before its last update: the costs and the
     trainer's per-update success counts come from metrics.jsonl, the column says where it was
     cut, and the cells that need the final policy stay '-'."""
