@@ -59,6 +59,22 @@ def test_grasp_x_k5_is_grasp_x_with_five_trials():
     assert k5 == base
 
 
+def test_grasp_y_k10_is_grasp_y_with_ten_trials_and_slower_decay():
+    """configs/grasp_y_k10.yaml (the README's best y setting) differs from grasp_y only in K,
+    the decay, its name and its run directory."""
+    def read(name):
+        with open(os.path.join(REPO, "configs", name)) as f:
+            return yaml.safe_load(f)
+
+    base, k10 = read("grasp_y.yaml"), read("grasp_y_k10.yaml")
+    assert (k10["learner"]["n_trials"], k10["learner"]["decay"]) == (10, 0.95)
+    assert (base["learner"]["n_trials"], base["learner"]["decay"]) == (5, 0.85)
+    for d in (base, k10):
+        d["learner"].pop("n_trials"), d["learner"].pop("decay"), d.pop("name"), d["run"].pop("out_dir")
+    assert k10 == base
+    C.build(C.load(os.path.join(REPO, "configs", "grasp_y_k10.yaml")))
+
+
 def test_learner_section_is_derived_from_learner_config():
     fields = lambda cls: {f.name: (f.default, f.type) for f in dataclasses.fields(cls)}  # noqa: E731
     lc = {k: v for k, v in fields(learner.LearnerConfig).items() if k not in ("dmp", "n_primitives")}
