@@ -22,6 +22,12 @@ def base():
         return yaml.safe_load(f)
 
 
+def read(name):
+    """A config file of configs/ as plain YAML (no defaults, no checks)."""
+    with open(os.path.join(REPO, "configs", name)) as f:
+        return yaml.safe_load(f)
+
+
 class _BadShapeTask(toy.PointTask):
     def initial_policy(self):
         p = super().initial_policy()
@@ -48,10 +54,6 @@ def test_all_configs_in_repo_build():
 def test_grasp_x_k5_is_grasp_x_with_five_trials():
     """configs/grasp_x_k5.yaml (the README's 95 % setting) differs from the paper's grasp_x
     only in K, its name and its run directory."""
-    def read(name):
-        with open(os.path.join(REPO, "configs", name)) as f:
-            return yaml.safe_load(f)
-
     base, k5 = read("grasp_x.yaml"), read("grasp_x_k5.yaml")
     assert k5["learner"]["n_trials"] == 5 and base["learner"]["n_trials"] == 2
     for d in (base, k5):
@@ -62,17 +64,12 @@ def test_grasp_x_k5_is_grasp_x_with_five_trials():
 def test_grasp_y_k10_is_grasp_y_with_ten_trials_and_slower_decay():
     """configs/grasp_y_k10.yaml (the README's best y setting) differs from grasp_y only in K,
     the decay, its name and its run directory."""
-    def read(name):
-        with open(os.path.join(REPO, "configs", name)) as f:
-            return yaml.safe_load(f)
-
     base, k10 = read("grasp_y.yaml"), read("grasp_y_k10.yaml")
     assert (k10["learner"]["n_trials"], k10["learner"]["decay"]) == (10, 0.95)
     assert (base["learner"]["n_trials"], base["learner"]["decay"]) == (5, 0.85)
     for d in (base, k10):
         d["learner"].pop("n_trials"), d["learner"].pop("decay"), d.pop("name"), d["run"].pop("out_dir")
-    assert k10 == base
-    C.build(C.load(os.path.join(REPO, "configs", "grasp_y_k10.yaml")))
+    assert k10 == base  # it builds: test_all_configs_in_repo_build
 
 
 def test_learner_section_is_derived_from_learner_config():
