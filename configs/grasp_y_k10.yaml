@@ -1,11 +1,11 @@
 # Grasping along y (paper Sec. IV) with 10 new exploratory motions per update and a slower
-# exploration decay (0.95 instead of 0.85): the best y setting found at 50 sessions, 46 / 50
-# sessions (92 % [81-97 %]) lifting the bottle at all 5 positions after 10 updates, 45 / 50 in
-# a second batch, 47 / 50 in C MuJoCo, 49 / 50 at the 4 offsets in between (README,
-# "Grasping under uncertainty").
-# Its interval contains 95 % but its point estimate is below; no y setting tried has shown
-# >= 95 %. Everything else is configs/grasp_y.yaml: 2 best motions of the previous update
-# reused (12 motions x 5 positions = 60 trials per update), the same noise and costs.
+# exploration decay (0.95 instead of 0.85): at 50 sessions, 46 / 50 sessions (92 % [81-97 %])
+# lifting the bottle at all 5 positions after 10 updates, 45 / 50 in a second batch, 47 / 50
+# in C MuJoCo, 49 / 50 at the 4 offsets in between (README, "Grasping under uncertainty").
+# Its interval contains 95 % but its point estimate is below; K = 20 with the same decay
+# (configs/grasp_y_k20.yaml, 48 / 50) reached it at 1.8x the rollouts. Everything else is
+# configs/grasp_y.yaml: 2 best motions of the previous update reused (12 motions x 5
+# positions = 60 trials per update), the same noise and costs.
 # Why: along y the hand must learn the lateral goal and the preshape together
 # (scripts/grasp_landscape.py: most failing K = 5 sessions are not fixed by moving the goal
 # forward), so more motions per update and exploration that stays large for longer

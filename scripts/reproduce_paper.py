@@ -452,7 +452,7 @@ def _variant_table(res: dict) -> list[str]:
         if not (up or down) or (v and not any(res.get(k) for k in res if k.endswith(tag))):
             continue
         order = sorted(done, key=lambda s: done[s]["final"]["mean"])
-        rank = " < ".join(f"{s} {done[s]['final']['mean']:.3f}" for s in order)
+        rank = " < ".join(f"{s} {done[s]['final']['mean']:.3f}{_placed_k(done[s])}" for s in order)
         name = {"": "defaults (no reach limit, no (g - x0), no reuse)", "reach": "reach limit [1.01, 2.01] m",
                 "amplitude": "with the (g - x0) factor of Eq. 2", "reuse": "reuse of the 5 best trials"}[v]
         cut = sorted({r["unfinished_after"] for r in (up, down, *done.values()) if r and "unfinished_after" in r})
@@ -460,12 +460,22 @@ def _variant_table(res: dict) -> list[str]:
             name += f" (unfinished: after {' / '.join(map(str, cut))} updates)"
         rows.append(f"| {name} | {_f(up, 'F1', signed=True)} | {_f(up, 'F2', signed=True)} | "
                     f"{_f(up, 'F3', signed=True)} | {_f(down, 'F1', signed=True)} | {_f(down, 'F2', signed=True)} | "
-                    f"{_f(down, 'F3', signed=True)} | {_f(up, 'final')} | {_f(down, 'final')} | {rank or '-'} |")
+                    f"{_f(down, 'F3', signed=True)} | {_f(up, 'final')} | {_f(down, 'final')} | "
+                    f"{stats.fmt_count((up or {}).get('placed_final'))} | "
+                    f"{stats.fmt_count((down or {}).get('placed_final'))} | {rank or '-'} |")
     if len(rows) < 2:
         return []
-    return ["", "### Pick-and-place assumptions (PI²SEQ features; strategies moving up, by final mean cost)", "",
+    return ["", "### Pick-and-place assumptions (PI²SEQ features; strategies moving up, by final mean cost, "
+            "(k/n): sessions whose final policy places the tube)", "",
             "| variant | F1 up | F2 up | F3 up | F1 down | F2 down | F3 down | final cost up | final cost down "
-            "| strategies up (best first) |", "|---|---|---|---|---|---|---|---|---|---|", *rows, ""]
+            "| placing, up | placing, down | strategies up (best first) |",
+            "|---|---|---|---|---|---|---|---|---|---|---|---|", *rows, ""]
+
+
+def _placed_k(r: dict) -> str:
+    """`` (k/n)`` sessions placing the tube at the end of a run, or nothing without the count."""
+    c = r.get("placed_final")
+    return f" ({c['k']}/{c['n']})" if c else ""
 
 
 # ---------------------------------------------------------------------------- main

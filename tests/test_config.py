@@ -61,15 +61,17 @@ def test_grasp_x_k5_is_grasp_x_with_five_trials():
     assert k5 == base
 
 
-def test_grasp_y_k10_is_grasp_y_with_ten_trials_and_slower_decay():
-    """configs/grasp_y_k10.yaml (the README's best y setting) differs from grasp_y only in K,
-    the decay, its name and its run directory."""
-    base, k10 = read("grasp_y.yaml"), read("grasp_y_k10.yaml")
-    assert (k10["learner"]["n_trials"], k10["learner"]["decay"]) == (10, 0.95)
+@pytest.mark.parametrize("name, k", [("grasp_y_k10", 10), ("grasp_y_k20", 20)])
+def test_grasp_y_variants_are_grasp_y_with_more_trials_and_slower_decay(name, k):
+    """configs/grasp_y_k10.yaml and grasp_y_k20.yaml (the README's y settings beside the
+    paper's) differ from grasp_y only in K, the decay, their name and their run directory."""
+    base, var = read("grasp_y.yaml"), read(f"{name}.yaml")
+    assert (var["learner"]["n_trials"], var["learner"]["decay"]) == (k, 0.95)
     assert (base["learner"]["n_trials"], base["learner"]["decay"]) == (5, 0.85)
-    for d in (base, k10):
+    assert (var["name"], var["run"]["out_dir"]) == (name, f"runs/{name}")
+    for d in (base, var):
         d["learner"].pop("n_trials"), d["learner"].pop("decay"), d.pop("name"), d["run"].pop("out_dir")
-    assert k10 == base  # it builds: test_all_configs_in_repo_build
+    assert var == base  # it builds: test_all_configs_in_repo_build
 
 
 def test_learner_section_is_derived_from_learner_config():

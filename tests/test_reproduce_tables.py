@@ -90,9 +90,16 @@ def test_variant_table_marks_unfinished_runs():
 
     res = {"pickplace_up_sequence": pp(), "pickplace_down_sequence": pp(),
            "pickplace_up_sequence_reach": pp(10), "pickplace_down_sequence_reach": pp(10)}
+    placed = stats.count(np.arange(50) < 18)
+    res["pickplace_up_sequence"]["placed_final"] = placed
+    res["pickplace_up_shape"] = dict(pp(), placed_final=stats.count(np.ones(50, bool)))
     rows = [r for r in rp._variant_table(res) if r.startswith("| ")]
     assert any(r.startswith("| defaults") and "unfinished" not in r for r in rows)
     assert any(r.startswith("| reach limit") and "(unfinished: after 10 updates)" in r for r in rows)
+    default = next(r for r in rows if r.startswith("| defaults")).split(" | ")
+    assert default[9] == stats.fmt_count(placed) == "18 / 50 [24–50 %]"  # placing, up (Wilson: 0.241, 0.499)
+    assert default[10] == "-"  # the down run has no count
+    assert "shape " in default[11] and "(50/50)" in default[11] and "(18/50)" in default[11]
 
 
 def test_partial_grasp_run_is_analysed_from_its_metrics(tmp_path):
