@@ -6,9 +6,9 @@
 # 50 sessions cannot tell 96 % from 90 %: the interval reaches down to 87 %.
 # Everything else is configs/grasp_y.yaml: 2 best motions of the previous update reused
 # (22 motions x 5 positions = 110 trials per update, 3.1x grasp_y's 7 x 5 and 5.5x the
-# paper's 4 x 5), the same noise and costs. Why: along y the hand must learn the lateral goal and the preshape together
-# (scripts/grasp_landscape.py: most failing K = 5 sessions are not fixed by moving the goal
-# forward), so more motions per update and exploration that stays large for longer (goal
+# paper's 4 x 5), the same noise and costs. Why: along y the hand must learn the lateral
+# goal and the preshape together (scripts/grasp_landscape.py: most failing K = 5 sessions are
+# not fixed by moving the goal forward), so more motions per update and exploration that stays large for longer (goal
 # noise 3 cm x 0.95^10 = 1.8 cm at the end) both help: K = 10 with the same decay gave 46 / 50
 # (configs/grasp_y_k10.yaml, 0.55x the rollouts), K = 10 with decay 0.95 and 5 cm goal noise
 # 40 / 50.
