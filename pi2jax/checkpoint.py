@@ -32,11 +32,14 @@ class CheckpointError(RuntimeError):
     Attributes:
         detail: the underlying error in full (orbax messages run to many lines), or None;
             the message itself stays one line.
+        damaged: the files of the step are unreadable (a resume may fall back to an
+            earlier step), as opposed to a step that reads but does not fit the run.
     """
 
-    def __init__(self, message: str, detail: str | None = None):
+    def __init__(self, message: str, detail: str | None = None, damaged: bool = False):
         super().__init__(message)
         self.detail = detail
+        self.damaged = damaged
 
 
 def set_aside_incomplete(directory: str | os.PathLike) -> list[str]:
@@ -219,12 +222,9 @@ class Checkpoints:
             arrays = {k: np.asarray(v) for k, v in dict(got.state).items()}
             config = dict(got.config)
         except Exception as e:  # noqa: BLE001 - orbax raises many kinds for damaged files
-            earlier = [s for s in self.steps() if s < step]
-            todo = f"to resume from step {earlier[-1]}" if earlier else "and start the run again with --overwrite"
             raise CheckpointError(
-                f"checkpoint step {step} in {self.directory} is damaged or unreadable ({type(e).__name__}); "
-                f"delete {os.path.join(self.directory, str(step))} {todo}",
-                detail=f"{type(e).__name__}: {e}",
+                f"checkpoint step {step} in {self.directory} is damaged or unreadable ({type(e).__name__})",
+                detail=f"{type(e).__name__}: {e}", damaged=True,
             ) from e
         try:
             state = from_arrays(arrays, template)
@@ -242,10 +242,24 @@ class Checkpoints:
             return dict(self._manager.restore(step, args=ocp.args.Composite(config=ocp.args.JsonRestore())).config)
         except Exception as e:  # noqa: BLE001 - orbax raises many kinds for damaged files
             raise CheckpointError(
-                f"the config of checkpoint step {step} in {self.directory} is unreadable ({type(e).__name__}); "
-                f"delete {os.path.join(self.directory, str(step))} to resume from an earlier step",
-                detail=f"{type(e).__name__}: {e}",
+                f"the config of checkpoint step {step} in {self.directory} is unreadable ({type(e).__name__})",
+                detail=f"{type(e).__name__}: {e}", damaged=True,
             ) from e
+
+    def set_aside(self, step: int) -> str:
+        """Rename a damaged step ``<step>/`` to ``<step>.damaged`` (kept for inspection, no
+        longer a step), so that the previous complete one is the latest.
+
+        Returns:
+            The new path.
+        """
+        path = os.path.join(self.directory, str(int(step)))
+        target = f"{path}.damaged"
+        if os.path.lexists(target):
+            target = f"{target}-{os.getpid()}"
+        os.rename(path, target)  # renames a link itself, never its target
+        self._manager.reload()
+        return target
 
     def close(self) -> None:
         self._manager.close()

@@ -14,6 +14,8 @@ import os
 import re
 from typing import Sequence
 
+from pi2jax import safe_io
+
 __all__ = ["EVAL_DIR", "eval_name", "format_report", "write_report"]
 
 EVAL_DIR = "eval"
@@ -92,18 +94,11 @@ def _csv_text(report: dict) -> str:
     return buf.getvalue()
 
 
-def _write_atomic(path: str, text: str) -> None:
-    tmp = f"{path}.tmp-{os.getpid()}"
-    with open(tmp, "w") as f:
-        f.write(text)
-    os.replace(tmp, path)
-
-
 def write_report(report: dict) -> tuple[str, str]:
     """Write ``RUN_DIR/eval/<name>.json`` and ``.csv``; returns both paths."""
     out = os.path.join(report["run_dir"], EVAL_DIR)
-    os.makedirs(out, exist_ok=True)
+    safe_io.ensure_dir(out)  # never through a link: nothing is written outside the run
     stem = os.path.join(out, eval_name(report["overrides"]))
-    _write_atomic(stem + ".json", json.dumps(report, indent=1, default=float) + "\n")
-    _write_atomic(stem + ".csv", _csv_text(report))
+    safe_io.write_atomic(stem + ".json", json.dumps(report, indent=1, default=float) + "\n")
+    safe_io.write_atomic(stem + ".csv", _csv_text(report))
     return stem + ".json", stem + ".csv"

@@ -27,8 +27,12 @@ Axis letters: ``S`` sessions, ``C`` contexts, ``P`` primitives, ``D`` DMP dims, 
 
 from __future__ import annotations
 
+import argparse
+import io
+import math
 import os
 import sys
+import zipfile
 from typing import Any, Callable, NamedTuple, Sequence
 
 import jax
@@ -40,7 +44,8 @@ from pi2jax import batch
 from pi2jax.config import ConfigError, Experiment
 from pi2jax.eval_report import EVAL_DIR, eval_name, format_report, write_report
 from pi2jax.learner import LearnerConfig, Policy
-from pi2jax.run_dir import CONFIG_FILE, FINAL_POLICY_FILE  # the run directory's own names
+from pi2jax import safe_io
+from pi2jax.run_dir import CONFIG_FILE, FINAL_POLICY_FILE, RunDir, RunDirError  # the run directory's own names
 from pi2jax.run_cli import parse_run_args, run_parser
 
 __all__ = [
@@ -144,9 +149,13 @@ def load_run(run_dir: str | os.PathLike, overrides: Sequence[str] = ()) -> Loade
     pol_path = os.path.join(run_dir, FINAL_POLICY_FILE)
     if not os.path.isdir(run_dir):
         raise EvaluateError(f"cannot evaluate {run_dir}: no such directory")
-    if not os.path.isfile(cfg_path):
+    try:
+        has_config, has_policy = (safe_io.check_entry(p, "file") for p in (cfg_path, pol_path))
+    except safe_io.UnsafePath as e:
+        raise EvaluateError(f"cannot evaluate {run_dir}: {e.strerror}") from None
+    if not has_config:
         raise EvaluateError(f"cannot evaluate {run_dir}: not a run directory (no {CONFIG_FILE})")
-    if not os.path.isfile(pol_path):
+    if not has_policy:
         raise EvaluateError(
             f"cannot evaluate {run_dir}: no {FINAL_POLICY_FILE} (the run has not finished; "
             f"finish it with --resume {run_dir})"
@@ -160,10 +169,8 @@ def load_run(run_dir: str | os.PathLike, overrides: Sequence[str] = ()) -> Loade
             f"env.name: the run trained task {saved['env']['name']!r}; evaluating it as "
             f"{exp.config.env['name']!r} is not supported"
         )
-    with np.load(pol_path) as z:
-        theta, goal = np.asarray(z["theta"]), np.asarray(z["goal"])
-        updates = np.asarray(z["update"]) if "update" in z else np.full(theta.shape[0], -1)
     want = tuple(np.shape(exp.policy.theta))
+    theta, goal, updates = _read_final_policy(pol_path, exp.config.run.n_sessions * int(np.prod(want)))
     if theta.ndim != 4 or theta.shape[1:] != want or goal.shape[1:] != want[:2]:
         changed = _changed_keys(saved, overrides)
         who = ", ".join(changed) if changed else "the current task code"
@@ -175,6 +182,30 @@ def load_run(run_dir: str | os.PathLike, overrides: Sequence[str] = ()) -> Loade
     dtype = jnp.asarray(exp.policy.theta).dtype
     learned = Policy(theta=jnp.asarray(theta, dtype), goal=jnp.asarray(goal, dtype))
     return LoadedRun(run_dir=run_dir, experiment=exp, learned=learned, updates=updates, overrides=overrides)
+
+
+def _read_final_policy(path: str, n_theta: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """theta, goal and update of ``final_policy.npz``, read without following a link and
+    with a bound on its size (``n_theta``: the values a run of this config holds in theta).
+
+    Raises:
+        EvaluateError: the file is a link, too large, or not a final policy (one line).
+    """
+    limit = 64 * n_theta + (1 << 20)  # float64 theta + goal + noise, far below it
+    try:
+        data = safe_io.read_bytes(path, limit)
+        with np.load(io.BytesIO(data), allow_pickle=False) as z:
+            theta, goal = np.asarray(z["theta"]), np.asarray(z["goal"])
+            updates = np.asarray(z["update"]) if "update" in z else np.full(theta.shape[0], -1)
+    except OSError as e:
+        raise EvaluateError(f"cannot evaluate {os.path.dirname(path)}: {e.strerror or e}") from None
+    except (ValueError, KeyError, EOFError, zipfile.BadZipFile) as e:
+        raise EvaluateError(f"cannot evaluate {os.path.dirname(path)}: {FINAL_POLICY_FILE} is damaged "
+                            f"({type(e).__name__}: {' '.join(str(e).split())[:200]})") from None
+    if theta.dtype.kind != "f" or goal.dtype.kind != "f" or theta.ndim < 1 or goal.ndim < 1 or len(goal) != len(theta):
+        raise EvaluateError(f"cannot evaluate {os.path.dirname(path)}: {FINAL_POLICY_FILE} is damaged "
+                            f"(theta {theta.dtype}{list(theta.shape)}, goal {goal.dtype}{list(goal.shape)})")
+    return theta, goal, updates
 
 
 # ---------------------------------------------------------------------------- statistics
@@ -286,9 +317,16 @@ def evaluate_run(
         ``env`` (resolved), ``overrides``, ``final_updates`` [S]; plus ``json`` / ``csv``
         paths when written.
     """
-    report = evaluate_loaded(load_run(run_dir, overrides), threshold)
-    if write:
-        report["json"], report["csv"] = write_report(report)
+    if not (isinstance(threshold, (int, float)) and math.isfinite(threshold)):
+        raise EvaluateError(f"--threshold must be a finite number, got {threshold!r}")
+    try:
+        with RunDir(run_dir) as rd:
+            rd.lock_shared()  # no run writes it while it is read (nor starts to)
+            report = evaluate_loaded(load_run(run_dir, overrides), threshold)
+            if write:
+                report["json"], report["csv"] = write_report(report)
+    except (RunDirError, safe_io.UnsafePath) as e:
+        raise EvaluateError(f"cannot evaluate {run_dir}: {getattr(e, 'strerror', None) or e}") from None
     return report
 
 
@@ -306,10 +344,20 @@ Exit status: 0 done; 2 bad overrides or not a finished run directory.
 """
 
 
+def _finite(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"expected a finite number, got {text!r}")
+    return value
+
+
 def main(argv: Sequence[str] | None = None, prog: str = "pi2jax.evaluate") -> int:
     """CLI: ``RUN_DIR [key=value ...] [--threshold X] [--no-write]``; returns the exit status."""
     p = run_parser(prog, HELP)
-    p.add_argument("--threshold", type=float, default=SUCCESS_THRESHOLD, help="success level counted (default 0.9)")
+    p.add_argument("--threshold", type=_finite, default=SUCCESS_THRESHOLD, help="success level counted (default 0.9)")
     p.add_argument("--no-write", action="store_true", help="print only; write nothing into RUN_DIR/eval/")
     a = parse_run_args(p, argv)
     try:

@@ -25,6 +25,7 @@ Axis letters: ``U`` evaluation points (updates 0..n), ``S`` sessions, ``P`` prim
 
 from __future__ import annotations
 
+import io
 import os
 from typing import Any, NamedTuple, Sequence
 
@@ -33,6 +34,8 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+
+from pi2jax import safe_io  # noqa: E402
 
 __all__ = [
     "DimGroup",
@@ -68,8 +71,10 @@ class DimGroup(NamedTuple):
 def save(fig, path: str, dpi: int = 100) -> str:
     """Lay out, write as PNG and close ``fig``; returns ``path``."""
     fig.tight_layout()
-    fig.savefig(path, dpi=dpi)
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=dpi)
     plt.close(fig)
+    safe_io.write_atomic(path, buf.getvalue())  # replaces a planted link, never writes through it
     return path
 
 

@@ -11,12 +11,19 @@ import argparse
 import sys
 from typing import Sequence
 
-__all__ = ["run_parser", "parse_run_args"]
+__all__ = ["OneLineParser", "run_parser", "parse_run_args"]
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """An argument parser whose refusals are one line on stderr (exit 2), not the usage."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {' '.join(message.split())} (see --help)\n")
 
 
 def run_parser(prog: str, description: str) -> argparse.ArgumentParser:
     """A parser with the positionals ``RUN_DIR`` and ``key=value ...``; add the options."""
-    p = argparse.ArgumentParser(prog=prog, description=description, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = OneLineParser(prog=prog, description=description, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("run_dir", metavar="RUN_DIR")
     p.add_argument("overrides", nargs="*", metavar="key=value")
     return p

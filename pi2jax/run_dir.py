@@ -9,6 +9,13 @@ directory appears atomically: it is filled in a temporary sibling and renamed in
 it is never seen without its ``config.yaml`` and ``checkpoints/``.
 
 Metrics rows are appended and flushed one per update; reading them is :mod:`pi2jax.metrics`.
+
+Nothing in a run directory is trusted to point where its name says (:mod:`pi2jax.safe_io`):
+its files and folders are used only if they are what they are named for (a regular file, a
+real directory), never through a symlink, so nothing outside the directory is read,
+written, truncated, renamed or removed. Leftovers of a creation or an ``--overwrite`` that
+was killed (``.NAME.tmp-*``, ``.NAME.old-*`` beside the directory, ``*.tmp-PID`` inside)
+are removed by the next run that owns the name.
 """
 
 from __future__ import annotations
@@ -25,12 +32,15 @@ import time
 import numpy as np
 
 from pi2jax import config as config_lib
+from pi2jax import safe_io
 from pi2jax.config import ExperimentConfig
-from pi2jax.metrics import METRICS_FILE, MetricsRead, RunDirError, load_history, read_metrics, write_csv
+from pi2jax.metrics import METRICS_FILE, MetricsRead, MetricsShape, RunDirError, load_history, read_metrics, write_csv
+from pi2jax.safe_io import UnsafePath, write_atomic
 
 __all__ = [
     "RunDirError",
     "MetricsRead",
+    "MetricsShape",
     "CONFIG_FILE",
     "METRICS_FILE",
     "CHECKPOINT_DIR",
@@ -46,17 +56,11 @@ CONFIG_FILE = "config.yaml"
 CHECKPOINT_DIR = "checkpoints"
 FINAL_POLICY_FILE = "final_policy.npz"
 LOCK_FILE = ".lock"
-
-
-def write_atomic(path: str | os.PathLike, data: str | bytes) -> None:
-    """Write a file so that it is either the old or the complete new one, even after a kill."""
-    path = os.fspath(path)
-    tmp = f"{path}.tmp-{os.getpid()}"
-    with open(tmp, "wb" if isinstance(data, bytes) else "w") as f:
-        f.write(data)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
+CSV_FILE = "metrics.csv"
+# entries the tools write into a run directory: each must be what it is named for, never a link
+FILES = (CONFIG_FILE, METRICS_FILE, CSV_FILE, FINAL_POLICY_FILE, LOCK_FILE)
+DIRS = (CHECKPOINT_DIR, "eval", "render")
+LEFTOVER_AGE_S = 60.0  # a leftover without its lock is removed only when older than this
 
 
 def _why_not_creatable(path: str) -> str | None:
@@ -97,8 +101,50 @@ class RunDir:
     # ------------------------------------------------------------------ state and checks
 
     def is_run(self) -> bool:
-        """Whether the directory holds a pi2jax run (``config.yaml`` and ``checkpoints/``)."""
-        return os.path.isfile(self.config_path) and os.path.isdir(self.checkpoint_dir)
+        """Whether the directory holds a pi2jax run (``config.yaml`` and ``checkpoints/``,
+        neither of them a symlink)."""
+        return _lexists(self.config_path) and _lexists(self.checkpoint_dir)
+
+    def check_entries(self) -> None:
+        """Refuse a run directory whose known entries are links or of the wrong kind (a
+        directory where ``metrics.csv`` belongs, a symlinked ``checkpoints/`` or ``.lock``,
+        a link inside ``checkpoints/``), before anything is compiled or written.
+
+        Raises:
+            RunDirError: naming the entry.
+        """
+        try:
+            for name in FILES:
+                safe_io.check_entry(os.path.join(self.path, name), "file")
+            for name in DIRS:
+                safe_io.check_entry(os.path.join(self.path, name), "dir")
+            for name in sorted(os.listdir(self.path)):
+                if name.endswith(".png"):
+                    safe_io.check_entry(os.path.join(self.path, name), "file")
+            if os.path.isdir(self.checkpoint_dir):
+                for name in sorted(os.listdir(self.checkpoint_dir)):
+                    if os.path.islink(os.path.join(self.checkpoint_dir, name)):
+                        raise UnsafePath(0, f"{os.path.join(self.checkpoint_dir, name)} is a symbolic link; "
+                                            "refusing to use it")
+        except UnsafePath as e:
+            raise RunDirError(f"{self.path}: {e.strerror}") from None
+
+    def check_writable(self) -> None:
+        """Check, by trying, that the directory and its metrics take writes (a read-only or
+        immutable directory or file is found here, not after the first update).
+
+        Raises:
+            RunDirError: naming the path and the reason.
+        """
+        probe = os.path.join(self.path, f".write-probe.tmp-{os.getpid()}")
+        try:
+            os.close(safe_io.open_file(probe, os.O_WRONLY | os.O_CREAT | os.O_EXCL))
+            os.unlink(probe)
+            if _lexists(self.metrics_path):
+                os.close(safe_io.open_file(self.metrics_path, os.O_WRONLY | os.O_APPEND))
+        except OSError as e:
+            where = e.filename if isinstance(e.filename, str) else self.path
+            raise RunDirError(f"cannot write in the run directory {self.path}: {e.strerror or e} ({where})") from None
 
     def check_new(self, overwrite: bool) -> None:
         """Check that a new run can be created here, before anything is compiled or written.
@@ -111,6 +157,8 @@ class RunDir:
         if os.path.exists(p) and not os.path.isdir(p):
             raise RunDirError(f"{p} is a file, not a run directory")
         if os.path.isdir(p) and os.listdir(p):
+            if overwrite:
+                self.check_entries()  # the lock of the run replaced is taken: never through a link
             if self.is_run():
                 self._raise_if_locked()
             if not overwrite:
@@ -124,9 +172,13 @@ class RunDir:
     def check_existing(self) -> None:
         """Check that the directory holds a run that can be resumed (does not lock it)."""
         if not os.path.exists(self.path):
-            raise RunDirError(f"cannot resume {self.path}: no such directory")
+            left = _previous_runs(self.path)
+            hint = (f" (an --overwrite that was stopped left the run it replaced in {left[0]}; move it back to "
+                    "resume it)") if left else ""
+            raise RunDirError(f"cannot resume {self.path}: no such directory{hint}")
         if not os.path.isdir(self.path):
             raise RunDirError(f"cannot resume {self.path}: it is a file, not a run directory")
+        self.check_entries()
         if not self.is_run():
             raise RunDirError(f"cannot resume {self.path}: not a run directory (no {CONFIG_FILE} and {CHECKPOINT_DIR}/)")
 
@@ -139,11 +191,16 @@ class RunDir:
 
     def _try_lock(self, lock_path: str, create: bool = True) -> int | None:
         try:
-            fd = os.open(lock_path, os.O_RDWR | (os.O_CREAT if create else 0), 0o644)
+            fd = safe_io.open_file(lock_path, os.O_RDWR | (os.O_CREAT if create else 0))
         except FileNotFoundError:
             return None
+        except UnsafePath as e:
+            raise RunDirError(f"cannot lock {self.path}: {e.strerror}") from None
         except OSError as e:
             raise RunDirError(f"cannot lock {self.path}: {e.strerror} ({lock_path})") from None
+        if os.fstat(fd).st_nlink > 1:  # a hard link: its other name may lie outside the run
+            os.close(fd)
+            raise RunDirError(f"cannot lock {self.path}: {lock_path} has other hard links; refusing to write it")
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
@@ -166,13 +223,38 @@ class RunDir:
         lock_path = os.path.join(self.path, LOCK_FILE)
         fd = self._try_lock(lock_path)
         try:
-            same = os.fstat(fd).st_ino == os.stat(lock_path).st_ino
+            same = os.fstat(fd).st_ino == os.lstat(lock_path).st_ino
         except OSError:
             same = False
         if not same:  # replaced by an --overwrite between open and lock
             os.close(fd)
             raise RunDirError(f"{self.path} was replaced by another run while locking it; try again")
         self._hold(fd)
+
+    def lock_shared(self) -> None:
+        """A shared lock for a reader (``--evaluate``): refused while a run writes the
+        directory, and it keeps a run from starting to write it meanwhile. A run without a
+        ``.lock`` is read as it is. Nothing is written into ``.lock``.
+
+        Raises:
+            RunDirError: a run is writing the directory (its PID named), or ``.lock`` is a link.
+        """
+        if self._lock_fd is not None:
+            return
+        lock_path = os.path.join(self.path, LOCK_FILE)
+        try:
+            fd = safe_io.open_file(lock_path, os.O_RDONLY)
+        except FileNotFoundError:
+            return
+        except OSError as e:
+            raise RunDirError(f"cannot read {self.path}: {e.strerror} ({lock_path})") from None
+        try:
+            fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.pread(fd, 32, 0).decode(errors="replace").strip() or "unknown"
+            os.close(fd)
+            raise RunDirError(f"{self.path} is being written by a run (PID {holder}); evaluate it when that run ends") from None
+        self._lock_fd = fd
 
     def _hold(self, fd: int) -> None:
         os.ftruncate(fd, 0)
@@ -209,14 +291,15 @@ class RunDir:
         parent, name = os.path.split(self.path)
         try:
             os.makedirs(parent, exist_ok=True)
+            remove_leftovers(self.path)
             tmp = tempfile.mkdtemp(prefix=f".{name}.tmp-", dir=parent)
         except OSError as e:
             raise RunDirError(f"cannot create the run directory {self.path}: {e.strerror}") from None
         try:
+            fd = self._try_lock(os.path.join(tmp, LOCK_FILE))  # first: a locked leftover is never removed
+            self._hold(fd)
             write_atomic(os.path.join(tmp, CONFIG_FILE), config_lib.dump(cfg))
             os.mkdir(os.path.join(tmp, CHECKPOINT_DIR))
-            fd = self._try_lock(os.path.join(tmp, LOCK_FILE))
-            self._hold(fd)
             self._move_into_place(tmp, overwrite)
         except BaseException:
             self.close()
@@ -257,27 +340,58 @@ class RunDir:
     def write_config(self, cfg: ExperimentConfig) -> None:
         write_atomic(self.config_path, config_lib.dump(cfg))
 
-    def metrics(self) -> MetricsRead:
-        return read_metrics(self.metrics_path)
+    def metrics(self, shape: MetricsShape | None = None) -> MetricsRead:
+        try:
+            return read_metrics(self.metrics_path, shape)
+        except RunDirError as e:
+            raise RunDirError(f"{e}") from None
 
-    def keep_metrics_until(self, step: int) -> tuple[list[dict], list[str]]:
+    def keep_metrics_until(self, step: int, shape: MetricsShape | None = None,
+                           checkpoint_goal: np.ndarray | None = None) -> tuple[list[dict], list[str]]:
         """Cut the metrics back to updates ``<= step`` (a resume redoes the later ones).
 
-        Damaged lines are skipped, duplicates dropped. The file is rewritten only if that
-        changes it; if any line is dropped other than rows the resume recomputes, the
-        original is kept beside it as ``metrics.jsonl.<time>.bak``.
+        Damaged lines are skipped. With ``shape``, a row that does not fit the run (wrong
+        number of sessions, missing field, NaN cost) at an update the resume keeps is
+        refused, naming its line. An update held by lines that differ is resolved by the
+        checkpoint: at ``step``, the copy whose ``goal`` is the checkpoint's
+        (``checkpoint_goal`` [S, P, D]) is kept; a conflict nothing can decide is refused.
+        The file is rewritten only if that changes it; if any line is dropped other than
+        rows the resume recomputes, the original is kept beside it as
+        ``metrics.jsonl.<time>.bak``.
 
         Returns:
             (rows kept, one message per thing to report).
+
+        Raises:
+            RunDirError: a row that does not fit, or an undecidable conflict (lines named).
         """
-        read = self.metrics()
-        kept = [r for r in read.rows if r["update"] <= step]
-        notes = [f"{METRICS_FILE} {p}: skipped" for p in read.problems]
-        if len(kept) == read.n_lines:
+        read = self.metrics(shape)
+        invalid = read.invalid_at_or_below(step)
+        if invalid:
+            more = f" (and {len(invalid) - 1} more)" if len(invalid) > 1 else ""
+            raise RunDirError(f"cannot resume {self.path}: {METRICS_FILE} {invalid[0]}{more}; "
+                              "remove or repair the line (a backup of the file first)")
+        by_update = {r["update"]: r for r in read.rows}
+        notes = [f"{METRICS_FILE} {p}" for p in read.problems if "with different values" not in p]
+        notes += [f"{METRICS_FILE} {m}: dropped (after the checkpoint)" for m in read.invalid if m not in invalid]
+        for u, held in sorted(read.conflicts.items()):
+            if u > step:
+                continue
+            match = [(n, r) for n, r in held if checkpoint_goal is not None and u == step
+                     and np.array_equal(np.asarray(r["goal"], np.float32), np.asarray(checkpoint_goal, np.float32))]
+            if len(match) != 1:
+                lines = ", ".join(str(n) for n, _ in held)
+                raise RunDirError(f"cannot resume {self.path}: {METRICS_FILE} lines {lines} hold update {u} with "
+                                  "different values and the checkpoint does not tell which is right; remove the wrong one")
+            by_update[u] = match[0][1]
+            notes.append(f"{METRICS_FILE} update {u} repeated on lines {', '.join(str(n) for n, _ in held)}: "
+                         f"kept line {match[0][0]}, the one the checkpoint of update {step} agrees with")
+        kept = [by_update[u] for u in sorted(by_update) if u <= step]
+        if len(kept) == read.n_lines and not read.conflicts:
             return kept, notes
-        if read.problems:
+        if read.problems or read.invalid:
             backup = f"{self.metrics_path}.{time.strftime('%Y%m%dT%H%M%S')}.bak"
-            shutil.copy2(self.metrics_path, backup)
+            write_atomic(backup, safe_io.read_bytes(self.metrics_path, max(read.n_bytes, 1)))
             notes.append(f"the original {METRICS_FILE} is kept as {backup}")
         write_atomic(self.metrics_path, "".join(json.dumps(r) + "\n" for r in kept))
         return kept, notes
@@ -285,13 +399,17 @@ class RunDir:
     def append_metrics(self, row: dict) -> None:
         """Append one row and flush it (a kill loses at most the row being written)."""
         if self._metrics_file is None:
-            self._metrics_file = open(self.metrics_path, "a")
+            try:
+                fd = safe_io.open_file(self.metrics_path, os.O_WRONLY | os.O_APPEND | os.O_CREAT)
+            except UnsafePath as e:
+                raise RunDirError(f"{self.path}: {e.strerror}") from None
+            self._metrics_file = os.fdopen(fd, "a")
         self._metrics_file.write(json.dumps(row) + "\n")
         self._metrics_file.flush()
 
     def write_metrics_csv(self) -> str:
         """``metrics.csv`` in long format from ``metrics.jsonl``; returns its path."""
-        path = os.path.join(self.path, "metrics.csv")
+        path = os.path.join(self.path, CSV_FILE)
         write_csv(load_history(self.path), path)
         return path
 
@@ -307,3 +425,76 @@ class RunDir:
             update=np.asarray(states.update),
         )
         write_atomic(self.final_policy_path, buf.getvalue())
+
+
+def _lexists(path: str) -> bool:
+    """Whether ``path`` exists as itself: a symlink counts as absent (never used)."""
+    try:
+        return not os.path.islink(path) and os.path.exists(path)
+    except (OSError, ValueError):
+        return False
+
+
+def _previous_runs(path: str) -> list[str]:
+    """Runs set aside by an ``--overwrite`` of ``path`` that was stopped midway."""
+    parent, name = os.path.split(path)
+    try:
+        names = sorted(os.listdir(parent))
+    except OSError:
+        return []
+    return [os.path.join(parent, n, "run") for n in names
+            if n.startswith(f".{name}.old-") and os.path.isdir(os.path.join(parent, n, "run"))]
+
+
+def _abandoned(directory: str, lock_rel: str) -> bool:
+    """Whether nobody holds the lock of a leftover directory (its writer has ended)."""
+    try:
+        fd = safe_io.open_file(os.path.join(directory, lock_rel), os.O_RDONLY)
+    except FileNotFoundError:  # not locked yet: abandoned only if nobody touched it lately
+        try:
+            return time.time() - os.lstat(directory).st_mtime > LEFTOVER_AGE_S
+        except OSError:
+            return False
+    except OSError:
+        return False
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        return True
+    except BlockingIOError:
+        return False
+    finally:
+        os.close(fd)
+
+
+def remove_leftovers(path: str | os.PathLike) -> list[str]:
+    """Remove what a killed creation or ``--overwrite`` of run directory ``path`` left
+    beside it (``.NAME.tmp-*``, ``.NAME.old-*``) and inside it (``*.tmp-PID`` files),
+    when no live process holds their lock. Only entries named after ``path`` are touched;
+    ``shutil.rmtree`` never follows a link.
+
+    Returns:
+        The paths removed.
+    """
+    path = os.path.abspath(os.fspath(path))
+    parent, name = os.path.split(path)
+    removed = []
+    try:
+        names = sorted(os.listdir(parent))
+    except OSError:
+        return removed
+    for n in names:
+        full = os.path.join(parent, n)
+        if os.path.islink(full) or not os.path.isdir(full):
+            continue
+        if n.startswith(f".{name}.tmp-"):
+            lock_rel = LOCK_FILE
+        elif n.startswith(f".{name}.old-"):
+            lock_rel = os.path.join("run", LOCK_FILE)
+        else:
+            continue
+        if _abandoned(full, lock_rel):
+            shutil.rmtree(full, ignore_errors=True)
+            removed.append(full)
+    if os.path.isdir(path) and not os.path.islink(path):
+        removed += [os.path.join(path, n) for n in safe_io.remove_stale_temporaries(path)]
+    return removed

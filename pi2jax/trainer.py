@@ -36,7 +36,8 @@ from pi2jax.batch import (  # noqa: F401  (re-exported: bench/ and scripts/ use 
 from pi2jax.checkpoint import CheckpointError, Checkpoints, set_aside_incomplete
 from pi2jax.config import ConfigError, Experiment, ExperimentConfig
 from pi2jax.learner import LearnerState
-from pi2jax.run_dir import RunDir, RunDirError, load_history
+from pi2jax.run_dir import CHECKPOINT_DIR as CHECKPOINT_DIR_NAME
+from pi2jax.run_dir import MetricsShape, RunDir, RunDirError, load_history, remove_leftovers
 from pi2jax.signals import Interrupted, Signals
 
 __all__ = [
@@ -175,30 +176,41 @@ def _start(exp: Experiment, rd: RunDir, sig: Signals, create: bool, overwrite: b
 
 
 def _resume(config, overrides: Sequence[str], rd: RunDir, sig: Signals, say) -> _Run:
-    """Lock the run directory, check the resumed config, restore the latest checkpoint."""
+    """Check the resumed config, then lock the run directory and restore its latest
+    readable checkpoint (a damaged newest one is set aside and the previous one used)."""
     rd.check_existing()
-    rd.lock()
     yaml_cfg = rd.read_config()
     cfg = _as_config(yaml_cfg if config is None else config, overrides)
+    exp = _build(cfg, rd.path)  # the config is accepted before the lock is taken
+    rd.lock()
+    if rd.read_config() != yaml_cfg:
+        raise RunDirError(f"{rd.path}: its config.yaml changed while the resume was being checked; try again")
+    rd.check_entries()
+    rd.check_writable()
+    for name in remove_leftovers(rd.path):
+        say(f"removed {name} (left by a writer that was stopped)")
     for msg in set_aside_incomplete(rd.checkpoint_dir):
         say(msg)
     ckpts = Checkpoints(rd.checkpoint_dir, keep=cfg.run.keep_checkpoints, create=False)
     try:
-        step = ckpts.latest()
-        exp = _build(cfg, rd.path)
-        if step is None:
+        if ckpts.latest() is None:
             ckpts.close()
             return _resume_without_checkpoint(exp, rd, sig, say)
-        return _restore(exp, rd, ckpts, step, yaml_cfg if config is None else None, overrides, say)
+        return _restore(exp, rd, ckpts, yaml_cfg if config is None else None, overrides, say)
     except BaseException:
         ckpts.close()
         raise
 
 
+def _metrics_shape(exp: Experiment, *n_updates: int) -> MetricsShape:
+    return MetricsShape(exp.config.run.n_sessions, exp.task.n_primitives, exp.task.dmp.n_dims,
+                        max((exp.config.run.n_updates, *n_updates)))
+
+
 def _resume_without_checkpoint(exp: Experiment, rd: RunDir, sig: Signals, say) -> _Run:
     """A run stopped before its first checkpoint: start it again, unless it has metrics of
     updates after 0 (update 0 itself is recomputed the same)."""
-    if any(r["update"] > 0 for r in rd.metrics().rows):
+    if any(r["update"] > 0 for r in rd.metrics(_metrics_shape(exp)).rows):
         raise RunDirError(f"cannot resume {rd.path}: it has metrics but no complete checkpoint "
                           "(start it afresh with --overwrite)")
     rd.keep_metrics_until(-1)
@@ -206,26 +218,59 @@ def _resume_without_checkpoint(exp: Experiment, rd: RunDir, sig: Signals, say) -
     return _start(exp, rd, sig, create=False, overwrite=False)
 
 
-def _restore(exp, rd, ckpts, step, yaml_cfg, overrides, say) -> _Run:
-    """Check the config against checkpoint ``step`` and restore it (metrics cut back to it)."""
-    rc = exp.config.run
-    ckpt_cfg = ckpts.saved_config(step)
+def _check_against(exp, rd, step, ckpt_cfg, yaml_cfg, overrides) -> dict:
+    """Refuse a config that cannot continue checkpoint ``step``; return the changes it makes."""
     changes = resume_lib.check_resume_config(rd.path, step, ckpt_cfg, yaml_cfg, exp, overrides)
     shaping = resume_lib.state_shaping_changes(resume_lib.saved_experiment(ckpt_cfg, step), exp)
     if shaping:
         raise ConfigError(f"cannot resume {rd.path}: the config changes the shape of the learner state: "
                           + "; ".join(shaping))
-    if step > rc.n_updates:
-        raise ConfigError(f"run.n_updates={rc.n_updates} is below the update of the latest checkpoint ({step})")
+    if step > exp.config.run.n_updates:
+        raise ConfigError(f"run.n_updates={exp.config.run.n_updates} is below the update of the latest checkpoint ({step})")
+    return changes
+
+
+def _restore_readable(exp, rd, ckpts, yaml_cfg, overrides, say):
+    """The newest checkpoint that reads, checked against the config: a damaged step is
+    renamed ``<step>.damaged`` and the previous one tried (said through ``say``).
+
+    Returns:
+        (step, states, changes, config saved with the step).
+    """
+    template = None
+    for step in reversed(ckpts.steps()):
+        try:
+            ckpt_cfg = ckpts.saved_config(step)
+            changes = _check_against(exp, rd, step, ckpt_cfg, yaml_cfg, overrides)
+            if template is None:
+                template = batch.functions(exp).init(exp.config.run.seed)  # concrete: keys are rewrapped with its impl
+            states, _ = ckpts.restore(step, template)
+        except CheckpointError as e:
+            if not e.damaged:
+                raise
+            aside = ckpts.set_aside(step)
+            earlier = ckpts.steps()
+            say(f"warning: {e}; moved it to {aside}"
+                + (f" and resume from step {earlier[-1]}" if earlier else ""))
+            continue
+        return step, states, changes, ckpt_cfg
+    raise CheckpointError(f"{rd.path} has no readable checkpoint left (the damaged ones are kept as "
+                          f"{CHECKPOINT_DIR_NAME}/<step>.damaged); start the run again with --overwrite")
+
+
+def _restore(exp, rd, ckpts, yaml_cfg, overrides, say) -> _Run:
+    """Check the config against the latest readable checkpoint and restore it (metrics cut back to it)."""
+    rc = exp.config.run
+    step, states, changes, ckpt_cfg = _restore_readable(exp, rd, ckpts, yaml_cfg, overrides, say)
     fns = batch.functions(exp)
-    template = fns.init(rc.seed)  # concrete: restoring rewraps keys with its key implementation
-    states, _ = ckpts.restore(step, template)
+    template = fns.init(rc.seed)
     counts = np.unique(np.asarray(states.update))
     if counts.tolist() != [step]:
         raise CheckpointError(f"checkpoint step {step} in {ckpts.directory} holds update counts {counts.tolist()}, "
                               f"not {step}; delete it to resume from an earlier step")
     states = jax.device_put(states, jax.tree.map(lambda x: x.sharding, template))  # same layout as a fresh run
-    rows, notes = rd.keep_metrics_until(step)
+    shape = _metrics_shape(exp, int(ckpt_cfg.get("run", {}).get("n_updates", 0)), step)
+    rows, notes = rd.keep_metrics_until(step, shape, np.asarray(states.policy.goal))
     for msg in notes:
         say(f"warning: {msg}")
     if [r["update"] for r in rows] != list(range(step + 1)):

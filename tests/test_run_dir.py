@@ -290,14 +290,13 @@ def test_bad_out_dirs_exit_2(tmp_path, capsys):
         train(config(), out_dir="")
 
 
-def test_damaged_checkpoint_one_line_detail_with_verbose(copy, capsys):
-    os.remove(copy / "checkpoints" / str(N) / "state" / "manifest.ocdbt")
-    shutil.rmtree(copy / "checkpoints" / str(N) / "state" / "ocdbt.process_0")
+def test_every_checkpoint_damaged_is_one_line_and_both_are_kept_aside(copy, capsys):
+    for step in (3, N):
+        os.remove(copy / "checkpoints" / str(step) / "state" / "manifest.ocdbt")
     err = cli_refusal(capsys, "--resume", copy, status=1)
-    assert f"step {N}" in err and "delete" in err and "resume from step 3" in err and "--verbose" in err
+    assert "no readable checkpoint left" in err and "--overwrite" in err, err
     assert len(err) < 400, err
-    assert cli.main(["--resume", str(copy), "--quiet", "--verbose"]) == 1
-    assert len(capsys.readouterr().err.strip().splitlines()) > 1  # the detail follows
+    assert sorted(os.listdir(copy / "checkpoints")) == ["3.damaged", f"{N}.damaged"]
 
 
 def test_progress_lines_callback_and_long_csv(tmp_path):

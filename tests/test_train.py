@@ -161,13 +161,15 @@ def test_existing_run_needs_resume_or_overwrite(reference, tmp_path):
     assert_same_run(states, history, *reference[:2])
 
 
-def test_damaged_checkpoint_names_the_step(reference, tmp_path):
+def test_damaged_checkpoint_named_and_the_previous_one_resumed_bitwise(reference, tmp_path):
     out = tmp_path / "run"
     shutil.copytree(reference[2], out)
     os.remove(out / "checkpoints" / "8" / "state" / "manifest.ocdbt")
     shutil.rmtree(out / "checkpoints" / "8" / "state" / "ocdbt.process_0")
-    with pytest.raises(CheckpointError, match="step 8"):
-        run(out, resume=True)
+    messages = []
+    states, history = run(out, resume=True, log=messages.append)
+    assert any("checkpoint step 8" in m and "damaged" in m and "resume from step 4" in m for m in messages), messages
+    assert_same_run(states, history, *reference[:2])  # updates 5-8 redone from step 4, bitwise
 
 
 def test_task_plot_hook(reference, tmp_path):
