@@ -96,7 +96,9 @@ def _check_noise(name: str, values: _NoiseValues) -> None:
     flat = [v for row in values for v in (row if isinstance(row, tuple) else (row,))]
     for v in flat:
         if not np.isfinite(v) or v < 0:
-            raise ConfigError(f"exploration.{name}: noise magnitudes must be finite and >= 0, got {v!r}")
+            raise ConfigError(
+                f"exploration.{name}: noise magnitudes must be finite and >= 0, got {strict.short_repr(v)}"
+            )
 
 
 @dataclasses.dataclass(frozen=True)
@@ -163,16 +165,18 @@ class RunConfig:
 
     def __post_init__(self):
         if self.evaluation not in EVALUATION_MODES:
-            raise ConfigError(f"run.evaluation must be one of {EVALUATION_MODES}, got {self.evaluation!r}")
+            raise ConfigError(
+                f"run.evaluation must be one of {EVALUATION_MODES}, got {strict.short_repr(self.evaluation)}"
+            )
         for name in ("n_updates", "n_sessions", "checkpoint_every", "keep_checkpoints", "log_every"):
             if getattr(self, name) < 1:
-                raise ConfigError(f"run.{name} must be >= 1, got {getattr(self, name)!r}")
+                raise ConfigError(f"run.{name} must be >= 1, got {strict.short_repr(getattr(self, name))}")
         if not 0 <= self.seed < strict.INT_LIMIT:
-            raise ConfigError(f"run.seed must be an integer in [0, 2**31), got {self.seed!r}")
+            raise ConfigError(f"run.seed must be an integer in [0, 2**31), got {strict.short_repr(self.seed)}")
         if self.out_dir is not None and not self.out_dir.strip():
             raise ConfigError("run.out_dir must not be empty (null: no default run directory)")
         if self.devices < 0:
-            raise ConfigError(f"run.devices must be >= 0 (0 = all devices), got {self.devices!r}")
+            raise ConfigError(f"run.devices must be >= 0 (0 = all devices), got {strict.short_repr(self.devices)}")
         if self.devices > 1 and self.n_sessions % self.devices:
             raise ConfigError(
                 f"run.n_sessions={self.n_sessions} must be a multiple of run.devices={self.devices}"
@@ -199,7 +203,7 @@ class ExperimentConfig:
 
     def __post_init__(self):
         if not isinstance(self.env.get("name"), str):
-            raise ConfigError(f"env.name must name a registered task, got {self.env.get('name')!r}")
+            raise ConfigError(f"env.name must name a registered task, got {strict.short_repr(self.env.get('name'))}")
 
 
 _REQUIRED = {"": ("name", "env", "exploration"), "exploration": ("shape_noise",)}
@@ -221,7 +225,7 @@ def from_mapping(data: Mapping[str, Any]) -> ExperimentConfig:
         raise ConfigError(f"a config must be a mapping, got {type(data).__name__}")
     _require(data)
     if not isinstance(data["env"], Mapping):
-        raise ConfigError(f"env: expected a mapping, got {data['env']!r}")
+        raise ConfigError(f"env: expected a mapping, got {strict.short_repr(data['env'])}")
     return strict.from_dict(ExperimentConfig, data)
 
 
@@ -231,11 +235,14 @@ def parse_overrides(items: Sequence[str]) -> list[tuple[str, Any]]:
     for item in items:
         key, sep, value = item.partition("=")
         if not sep or not key or any(not part for part in key.split(".")):
-            raise ConfigError(f"override {item!r} is not of the form dotted.key=value")
+            raise ConfigError(f"override {strict.short_repr(item)} is not of the form dotted.key=value")
         try:
             out.append((key, strict.parse_yaml(value) if value != "" else None))
         except yaml.YAMLError as e:
-            raise ConfigError(f"override {key}: cannot parse {value!r} as YAML ({strict.yaml_problem(e)})") from None
+            raise ConfigError(
+                f"override {strict.clip(key)}: cannot parse {strict.short_repr(value)} as YAML "
+                f"({strict.yaml_problem(e)})"
+            ) from None
     return out
 
 
@@ -256,7 +263,8 @@ def apply_overrides(data: Mapping[str, Any], overrides: Sequence[str] | Sequence
             if sub is None:
                 sub = node[part] = {}
             if not isinstance(sub, dict):
-                raise ConfigError(f"override {key}: {'.'.join(parts[: i + 1])} is not a section")
+                section = strict.clip(".".join(parts[: i + 1]))
+                raise ConfigError(f"override {strict.clip(key)}: {section} is not a section")
             node = sub
         node[parts[-1]] = value
     return data
@@ -267,13 +275,13 @@ def _read_text(path: str) -> str:
         with open(path, encoding="utf-8") as f:
             return f.read()
     except FileNotFoundError:
-        raise ConfigError(f"config file {path!r} does not exist") from None
+        raise ConfigError(f"config file {strict.short_repr(path)} does not exist") from None
     except IsADirectoryError:
-        raise ConfigError(f"config file {path!r} is a directory, not a YAML file") from None
+        raise ConfigError(f"config file {strict.short_repr(path)} is a directory, not a YAML file") from None
     except UnicodeDecodeError as e:
-        raise ConfigError(f"config file {path!r} is not UTF-8 text (byte {e.start})") from None
+        raise ConfigError(f"config file {strict.short_repr(path)} is not UTF-8 text (byte {e.start})") from None
     except OSError as e:
-        raise ConfigError(f"config file {path!r} cannot be read: {e.strerror}") from None
+        raise ConfigError(f"config file {strict.short_repr(path)} cannot be read: {e.strerror}") from None
 
 
 def load(path: str | os.PathLike, overrides: Sequence[str] = ()) -> ExperimentConfig:
@@ -282,11 +290,13 @@ def load(path: str | os.PathLike, overrides: Sequence[str] = ()) -> ExperimentCo
     try:
         data = strict.parse_yaml(_read_text(path))
     except yaml.YAMLError as e:
-        raise ConfigError(f"{path}: not valid YAML: {strict.yaml_problem(e)}") from None
+        raise ConfigError(f"{strict.clip(path)}: not valid YAML: {strict.yaml_problem(e)}") from None
     if data is None:
         data = {}
     if not isinstance(data, Mapping):
-        raise ConfigError(f"{path}: a config must be a mapping of sections (name, env, ...), got a {type(data).__name__}")
+        raise ConfigError(
+            f"{strict.clip(path)}: a config must be a mapping of sections (name, env, ...), got a {type(data).__name__}"
+        )
     return from_mapping(apply_overrides(data, overrides))
 
 
@@ -328,7 +338,7 @@ def _noise_matrix(name: str, values: _NoiseValues | None, groups: Sequence[int],
         return np.zeros((p, d))
     nested = len(values) > 0 and isinstance(values[0], tuple)
     if nested and not all(isinstance(v, tuple) for v in values):
-        raise ConfigError(f"exploration.{name}: mix of numbers and lists in {list(values)!r}")
+        raise ConfigError(f"exploration.{name}: mix of numbers and lists in {strict.short_repr(list(values))}")
     rows = list(values) if nested else [values] * p
     if len(rows) != p:
         raise ConfigError(
@@ -371,14 +381,14 @@ def build(cfg: ExperimentConfig) -> Experiment:
     if name not in known:
         close = difflib.get_close_matches(name, known, n=1)
         hint = f"; did you mean {close[0]!r}?" if close else ""
-        raise ConfigError(f"env.name: unknown task {name!r}{hint} (known: {', '.join(known)})")
+        raise ConfigError(f"env.name: unknown task {strict.short_repr(name)}{hint} (known: {', '.join(known)})")
     try:
         task = tasks.make(name, env)
     except ConfigError as e:
-        msg = str(e)
-        raise ConfigError(msg if msg.startswith("env") or "'env." in msg else f"env: {msg}") from None
+        msg = str(e) if str(e).startswith("env") or "'env." in str(e) else f"env: {e}"
+        raise ConfigError(strict.clip(msg, 2 * strict.REPR_LIMIT)) from None  # a task's text may quote values
     except (ValueError, TypeError) as e:
-        raise ConfigError(f"env ({name}): {e}") from None
+        raise ConfigError(f"env ({name}): {strict.clip(str(e), 2 * strict.REPR_LIMIT)}") from None
 
     p, groups = task.n_primitives, tuple(task.noise_groups)
     d, b, t = task.dmp.n_dims, task.dmp.n_basis, task.dmp.n_steps

@@ -131,7 +131,8 @@ class LearnerConfig:
             raise ValueError(f"eliteness (h) must be > 0, got {self.eliteness!r}")
         if self.temperature is not None and not self.temperature > 0:
             raise ValueError(f"temperature (lambda) must be > 0, got {self.temperature!r}")
-        if not callable(self.decay) and not (isinstance(self.decay, numbers.Real) and 0 < self.decay <= 1):
+        gamma = isinstance(self.decay, numbers.Real) and not isinstance(self.decay, bool)  # True is a Real: gamma = 1
+        if not callable(self.decay) and not (gamma and 0 < self.decay <= 1):
             raise ValueError(f"decay must be gamma in (0, 1] or a schedule (update -> multiplier), got {self.decay!r}")
         if not self.control_cost >= 0:
             raise ValueError(f"control_cost must be >= 0, got {self.control_cost!r}")
