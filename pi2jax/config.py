@@ -149,6 +149,11 @@ class RunConfig:
             last update whose update is discarded. The same policies are evaluated and
             updated; figures can differ in the last digits (another batch composition, as
             with another device count), which can flip a borderline grasp.
+        cache_dir: JAX's persistent compilation cache, so that a second run of the same
+            programs compiles nothing: ``auto`` (the default) is
+            ``$XDG_CACHE_HOME/pi2jax/xla`` (``~/.cache/pi2jax/xla``), a path is used as
+            given, ``null`` turns it off (``--no-cache``). A cache already chosen in the
+            process (``JAX_COMPILATION_CACHE_DIR``, ``jax.config``) is left as it is.
     """
 
     n_updates: int = 50
@@ -162,6 +167,7 @@ class RunConfig:
     devices: int = 1
     distributed: bool = False
     evaluation: str = "separate"
+    cache_dir: str | None = "auto"
 
     def __post_init__(self):
         if self.evaluation not in EVALUATION_MODES:
@@ -175,6 +181,8 @@ class RunConfig:
             raise ConfigError(f"run.seed must be an integer in [0, 2**31), got {strict.short_repr(self.seed)}")
         if self.out_dir is not None and not self.out_dir.strip():
             raise ConfigError("run.out_dir must not be empty (null: no default run directory)")
+        if self.cache_dir is not None and (not self.cache_dir.strip() or "\0" in self.cache_dir):
+            raise ConfigError(f"run.cache_dir must be a path, 'auto' or null, got {strict.short_repr(self.cache_dir)}")
         if self.devices < 0:
             raise ConfigError(f"run.devices must be >= 0 (0 = all devices), got {strict.short_repr(self.devices)}")
         if self.devices > 1 and self.n_sessions % self.devices:

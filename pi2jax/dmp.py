@@ -32,6 +32,7 @@ Axis letters: ``T`` time steps, ``D`` DMP dimensions, ``B`` basis functions.
 from __future__ import annotations
 
 import dataclasses
+import functools
 from typing import NamedTuple
 
 import jax
@@ -291,6 +292,7 @@ def integrate(
     return Trajectory(x=out.x, xd=out.v, xdd=out.a, s=out.s, w=out.w, forcing=out.forcing)
 
 
+@functools.partial(jax.jit, static_argnums=0, static_argnames=("ridge",))
 def fit(
     cfg: DmpConfig,
     x_demo: jax.Array,
@@ -298,7 +300,8 @@ def fit(
     xdd_demo: jax.Array | None = None,
     ridge: float = 1e-8,
 ) -> jax.Array:
-    """Supervised learning of theta from a demonstration (paper ref. [10]).
+    """Supervised learning of theta from a demonstration (paper ref. [10]); jitted (one
+    program per DMP config, kept by the compilation cache, instead of dozens of eager ops).
 
     The target forcing term ``f* = tau^2 xdd - alpha (beta (g - x) - tau xd)`` is
     regressed on the basis of Eq. 2 by ridge-regularised least squares, per dimension.
@@ -336,6 +339,7 @@ def fit(
     return jnp.where(ok[:, None], theta, 0.0)
 
 
+@functools.partial(jax.jit, static_argnums=2)
 def minimum_jerk(x_start: jax.Array, x_end: jax.Array, n_steps: int) -> jax.Array:
     """Minimum-jerk trajectory ``x_start + (x_end - x_start)(10 u^3 - 15 u^4 + 6 u^5)``.
 

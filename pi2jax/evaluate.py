@@ -40,7 +40,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from pi2jax import config as config_lib
-from pi2jax import batch
+from pi2jax import batch, compile_cache
 from pi2jax.config import ConfigError, Experiment
 from pi2jax.eval_report import EVAL_DIR, eval_name, format_report, write_report
 from pi2jax.learner import LearnerConfig, Policy
@@ -163,7 +163,9 @@ def load_run(run_dir: str | os.PathLike, overrides: Sequence[str] = ()) -> Loade
     overrides = tuple(overrides)
     saved = config_lib.to_dict(config_lib.load(cfg_path))
     data = config_lib.apply_overrides(saved, overrides)
-    exp = config_lib.build(config_lib.from_mapping(data))
+    cfg = config_lib.from_mapping(data)
+    compile_cache.enable(cfg.run.cache_dir)
+    exp = config_lib.build(cfg)
     if exp.config.env["name"] != saved["env"]["name"]:
         raise ConfigError(
             f"env.name: the run trained task {saved['env']['name']!r}; evaluating it as "

@@ -25,7 +25,7 @@ from pi2jax.config import ConfigError, Experiment, ExperimentConfig
 __all__ = ["FREE", "NO_EFFECT", "diff", "listed", "check_resume_config", "saved_experiment", "state_shaping_changes"]
 
 FREE = ("name", "run.n_updates", "run.checkpoint_every", "run.keep_checkpoints", "run.out_dir",
-        "run.plots", "run.devices", "run.distributed", "run.log_every", "run.evaluation")
+        "run.plots", "run.devices", "run.distributed", "run.log_every", "run.evaluation", "run.cache_dir")
 NO_EFFECT = ("run.seed", "exploration.")
 
 

@@ -21,7 +21,7 @@ from typing import Any, Callable, Mapping, Sequence
 import jax
 import numpy as np
 
-from pi2jax import batch, plots, resume as resume_lib
+from pi2jax import batch, compile_cache, plots, resume as resume_lib
 from pi2jax import config as config_lib
 from pi2jax.batch import (  # noqa: F401  (re-exported: bench/ and scripts/ use them from here)
     Evaluation,
@@ -113,6 +113,7 @@ _DISTRIBUTED = False
 def _build(cfg: ExperimentConfig, run_dir: str) -> Experiment:
     """Build the experiment and check all that can be checked before compiling."""
     _maybe_distributed(cfg)
+    compile_cache.enable(cfg.run.cache_dir)  # before anything compiles (the task's own set-up too)
     exp = config_lib.build(cfg)
     exp = exp._replace(config=dataclasses.replace(exp.config, run=dataclasses.replace(exp.config.run, out_dir=run_dir)))
     batch.session_sharding(cfg.run.devices, cfg.run.n_sessions)
@@ -150,7 +151,7 @@ def validate(config, out_dir=None, *, overrides: Sequence[str] = (), overwrite: 
 
 def _start(exp: Experiment, rd: RunDir, sig: Signals, create: bool, overwrite: bool) -> _Run:
     """Create the run directory (atomically, locked), evaluate update 0, save checkpoint 0."""
-    sig.stop_if_signalled(None)
+    sig.stop_if_signalled(None, created=not create)
     if create:
         rd.create(exp.config, overwrite=overwrite)
     else:
@@ -375,7 +376,7 @@ def _finish(run: _Run, sig: Signals, say) -> dict[str, Any]:
         sig.stop_if_signalled(update)
         for msg in plots.write_all(run.rd.path, history, run.exp.task, title=run.exp.config.name):
             say(msg)
-    sig.stop_if_signalled(update)
+    sig.stop_if_signalled(update, complete=True)
     say(f"done: {run.rd.path} (update {update}, cost {history['cost'][-1].mean():.5g})")
     return history
 
@@ -417,8 +418,9 @@ def train(
         progress: show a tqdm progress bar.
         log: where to send one-line progress messages (None: silent).
         handle_signals: on SIGINT / SIGTERM (at any moment of the run) stop at the next
-            step, save a checkpoint if the loop had begun, and raise :class:`Interrupted`
-            (main thread only).
+            step, save a checkpoint if the loop had begun, and raise :class:`Interrupted`,
+            which says what exists on disk (main thread only; inside the command line's
+            regime, :mod:`pi2jax.signals`, it joins that one).
         progress_fn: called as ``progress_fn(update, row)`` after each update with its
             metrics row.
 
@@ -434,6 +436,7 @@ def train(
     say = log or (lambda msg: None)
     with Signals(handle_signals) as sig:
         cfg, rd = _run_dir_of(config, overrides, out_dir, resume)
+        sig.runs_in(rd.path, resume)  # what a stop names
         with rd:
             if resume:
                 run = _resume(config, overrides, rd, sig, say)

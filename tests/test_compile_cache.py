@@ -1,0 +1,56 @@
+"""The persistent compilation cache is on by default (``run.cache_dir: auto``), never
+replaces a cache the process already chose, and makes a second run of the same config
+compile nothing."""
+
+import os
+import subprocess
+import sys
+
+import jax
+import pytest
+
+from pi2jax import compile_cache, config as config_lib
+from pi2jax.strict import ConfigError
+
+from toyrun import REPO, TEST_CONFIG, TRAIN
+
+
+def test_auto_is_under_the_users_cache_directory(monkeypatch, tmp_path):
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    assert compile_cache.resolve("auto") == str(tmp_path / "pi2jax" / "xla")
+    monkeypatch.delenv("XDG_CACHE_HOME")
+    assert compile_cache.resolve("auto") == os.path.join(os.path.expanduser("~"), ".cache", "pi2jax", "xla")
+    assert compile_cache.resolve(None) is None
+    assert compile_cache.resolve("~/x") == os.path.join(os.path.expanduser("~"), "x")
+
+
+def test_on_by_default_and_refusing_empty_paths():
+    assert config_lib.load(TEST_CONFIG).run.cache_dir == "auto"
+    assert config_lib.load(TEST_CONFIG, ["run.cache_dir=null"]).run.cache_dir is None
+    for bad in ("''", "' '"):
+        with pytest.raises(ConfigError, match="run.cache_dir"):
+            config_lib.load(TEST_CONFIG, [f"run.cache_dir={bad}"])
+
+
+def test_a_cache_chosen_before_is_kept(tmp_path):
+    chosen = compile_cache.active_dir()
+    if chosen is None:  # pytest ran with -p no:cacheprovider: choose one, as a harness would
+        jax.config.update("jax_compilation_cache_dir", str(tmp_path / "chosen"))
+        chosen = str(tmp_path / "chosen")
+    assert compile_cache.enable(str(tmp_path / "other")) == chosen
+    assert jax.config.jax_compilation_cache_dir == chosen and not (tmp_path / "other").exists()
+
+
+@pytest.mark.slow  # two train.py processes
+def test_a_second_run_of_the_same_config_compiles_nothing(tmp_path):
+    cache = tmp_path / "xla"
+    env = {k: v for k, v in os.environ.items() if k != "JAX_COMPILATION_CACHE_DIR"}
+
+    def run(name):
+        subprocess.run([sys.executable, TRAIN, TEST_CONFIG, "--out-dir", str(tmp_path / name), "--quiet",
+                        f"run.cache_dir={cache}"], cwd=REPO, env=env, check=True, capture_output=True)
+        return sorted(n for n in os.listdir(cache) if n.endswith("-cache"))
+
+    first = run("a")
+    assert first  # the programs of the run are kept
+    assert run("b") == first  # and the second run adds none: it compiled nothing
