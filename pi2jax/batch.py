@@ -39,6 +39,8 @@ __all__ = [
     "session_sharding",
     "batched",
     "functions",
+    "resolve_backend",
+    "backend_task",
     "memory_estimate",
     "check_memory",
 ]
@@ -235,12 +237,47 @@ def batched(task, cfg: LearnerConfig, policy: Policy, noise, n_sessions: int, sh
     return Functions(init=init, evaluate=evaluate, update=update, update_evaluating=update_evaluating)
 
 
+class _NativeView:
+    """A task whose ``rollout`` is its C MuJoCo one (``run.backend=native``); every other
+    attribute is the task's."""
+
+    def __init__(self, task):
+        self._task = task
+        self.rollout = task.native_rollout
+
+    def __getattr__(self, name):
+        return getattr(self._task, name)
+
+
+def resolve_backend(task, backend: str) -> str:
+    """``mjx`` or ``native`` for ``run.backend`` (``auto``: native on a CPU where the task
+    has a C MuJoCo rollout).
+
+    Raises:
+        ConfigError: ``native`` for a task without one.
+    """
+    has_native = callable(getattr(task, "native_rollout", None))
+    if backend == "auto":
+        return "native" if has_native and jax.default_backend() == "cpu" else "mjx"
+    if backend == "native" and not has_native:
+        raise ConfigError(f"run.backend=native: task {getattr(task, 'name', task)!r} has no C MuJoCo rollout "
+                          "(native_rollout); use run.backend=mjx")
+    return backend
+
+
+def backend_task(task, backend: str):
+    """The task as the simulator ``backend`` runs it (:func:`resolve_backend`)."""
+    return _NativeView(task) if resolve_backend(task, backend) == "native" else task
+
+
 _COMPILED: dict[Any, Functions] = {}
 
 
 def functions(exp: Experiment) -> Functions:
     """Compiled functions of an experiment, shared by its runs in one process."""
+    backend = resolve_backend(exp.task, exp.config.run.backend)
     key = (
+        backend,
         json.dumps(config_lib.to_dict(exp.config)["env"], sort_keys=True, default=str),
         exp.learner,
         exp.config.run.n_sessions,
@@ -251,7 +288,8 @@ def functions(exp: Experiment) -> Functions:
     if key not in _COMPILED:
         rc = exp.config.run
         sharding = session_sharding(rc.devices, rc.n_sessions)
-        _COMPILED[key] = batched(exp.task, exp.learner, exp.policy, exp.noise, rc.n_sessions, sharding)
+        task = backend_task(exp.task, backend)
+        _COMPILED[key] = batched(task, exp.learner, exp.policy, exp.noise, rc.n_sessions, sharding)
     return _COMPILED[key]
 
 

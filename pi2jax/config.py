@@ -50,6 +50,7 @@ _NoiseValues = tuple[float, ...] | tuple[tuple[float, ...], ...]
 
 _FROM_TASK = ("dmp", "n_primitives")  # LearnerConfig fields the task fixes
 EVALUATION_MODES = ("separate", "fused")  # run.evaluation
+BACKENDS = ("auto", "mjx", "native")  # run.backend
 
 
 def _learner_post_init(self) -> None:
@@ -149,6 +150,11 @@ class RunConfig:
             last update whose update is discarded. The same policies are evaluated and
             updated; figures can differ in the last digits (another batch composition, as
             with another device count), which can flip a borderline grasp.
+        backend: the simulator of the trials. ``mjx``: the task's JAX rollout (MJX for the
+            physics tasks), on any device. ``native``: C MuJoCo on the host's cores, for
+            tasks that offer it (``native_rollout``: the grasp); the DMPs, costs and
+            learner stay the same jitted JAX. ``auto``: native on a CPU where the task
+            offers it, else mjx.
         cache_dir: JAX's persistent compilation cache, so that a second run of the same
             programs compiles nothing: ``auto`` (the default) is
             ``$XDG_CACHE_HOME/pi2jax/xla`` (``~/.cache/pi2jax/xla``), a path is used as
@@ -167,9 +173,12 @@ class RunConfig:
     devices: int = 1
     distributed: bool = False
     evaluation: str = "separate"
+    backend: str = "mjx"
     cache_dir: str | None = "auto"
 
     def __post_init__(self):
+        if self.backend not in BACKENDS:
+            raise ConfigError(f"run.backend must be one of {BACKENDS}, got {strict.short_repr(self.backend)}")
         if self.evaluation not in EVALUATION_MODES:
             raise ConfigError(
                 f"run.evaluation must be one of {EVALUATION_MODES}, got {strict.short_repr(self.evaluation)}"

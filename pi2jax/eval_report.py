@@ -69,6 +69,7 @@ def format_report(report: dict) -> str:
     """The printed table: one block per context, then the mean over all contexts."""
     lines = [
         f"evaluation of {report['run_dir']} ({report['task']}, {report['n_sessions']} sessions, "
+        + (f"{report['backend']} physics, " if "backend" in report else "") +
         f"final updates {sorted(set(report['final_updates']))})"
         + (f" with {' '.join(report['overrides'])}" if report["overrides"] else " with the run's config"),
     ]

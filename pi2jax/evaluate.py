@@ -250,7 +250,7 @@ def evaluate_loaded(run: LoadedRun, threshold: float = SUCCESS_THRESHOLD) -> dic
     # The learned policies are one batch of S, the shape of the trainer's evaluation: MJX
     # contacts of a borderline grasp can flip with the rounding of a differently shaped
     # program. The initial policy goes through the same compiled program, repeated S times.
-    fn = batched_per_context(task, exp.learner)
+    fn = batched_per_context(batch.backend_task(task, exp.config.run.backend), exp.learner)
     s = int(run.learned.theta.shape[0])
     learned = jax.device_get(fn(run.learned))  # cost [S, C]
     init = jax.device_get(fn(jax.tree.map(lambda a: jnp.broadcast_to(jnp.asarray(a), (s, *np.shape(a))), exp.policy)))
@@ -276,6 +276,7 @@ def evaluate_loaded(run: LoadedRun, threshold: float = SUCCESS_THRESHOLD) -> dic
         "overrides": list(run.overrides),
         "name": exp.config.name,
         "task": task.name,
+        "backend": batch.resolve_backend(task, exp.config.run.backend),
         "env": exp.config.env,
         "n_sessions": int(cost.shape[0] - 1),
         "final_updates": np.asarray(run.updates).tolist(),

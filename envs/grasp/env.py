@@ -51,6 +51,7 @@ from mujoco import mjx
 
 from .. import hand
 from .config import DURATION, ROBUST_GRASP, GraspConfig, quat_pitch
+from .native import NativeGrasp, Outcome
 from pi2jax import dmp, strict
 from pi2jax.types import Policy, Rollout
 
@@ -230,14 +231,54 @@ class GraspTask:
         end = self.bottle_pos(d)
         ok = ok & (jnp.linalg.norm(jnp.nan_to_num(end - start, nan=1e6)) < self.config.blowup_dist)
         rise = jnp.asarray(self.lift_rise, touch.dtype)
-        per_finger = lift_success(jnp, self.config, touch, brise, up, rise)
-        r = self._costs(traj, ok, per_finger, end[2] - start[2], up[-1])
-        r.metrics["lowest_hand_z"] = jnp.nan_to_num(low)
-        return r
+        outcome = Outcome(ok=ok, per_finger=self.lift_score(jnp, touch, brise, up, rise),
+                          lift=jnp.nan_to_num(end[2] - start[2]), upright_cos=up[-1], lowest_z=jnp.nan_to_num(low))
+        return self.costs_from_outcome(traj, outcome)
 
-    def _costs(self, traj, ok, per_finger, lift, upright_cos) -> Rollout:
-        """Rollout from the trial's outcome: Eq. 23 immediate, Eq. 24 terminal, metrics."""
+    def lift_score(self, xp, contacts, bottle_rise, upright_cos, rise):
+        """Eq. 24 per finger (:func:`lift_success` with this task's config); both engines."""
+        return lift_success(xp, self.config, contacts, bottle_rise, upright_cos, rise)
+
+    def native_rollout(self, policy: Policy, context: jax.Array) -> Rollout:
+        """:meth:`rollout` with the physics in C MuJoCo (``run.backend=native``).
+
+        The DMP trajectory and the costs are the same JAX code as :meth:`rollout`; the trial
+        itself runs on the host (``jax.pure_callback``), where every trial of a batch
+        (vmapped over contexts, trials and sessions) is one call of
+        :meth:`NativeGrasp.outcomes` that steps them in lockstep on all cores.
+        """
+        traj = self.trajectory(policy)
+        f = traj.x.dtype
+        shapes = Outcome(ok=jax.ShapeDtypeStruct((), jnp.bool_), per_finger=jax.ShapeDtypeStruct((3,), f),
+                         lift=jax.ShapeDtypeStruct((), f), upright_cos=jax.ShapeDtypeStruct((), f),
+                         lowest_z=jax.ShapeDtypeStruct((), f))
+        context = jnp.asarray(context, f)
+        outcome = jax.pure_callback(self._native_outcomes, shapes, traj.x, traj.xd, context,
+                                    vmap_method="broadcast_all")
+        return self.costs_from_outcome(traj, outcome)
+
+    def _native_outcomes(self, x, xd, context) -> Outcome:
+        """Host side of :meth:`native_rollout`: x, xd [..., T, D], context [..., 3]."""
+        lead = np.shape(x)[:-2]
+        n = int(np.prod(lead, dtype=int))
+        flat = lambda a: np.reshape(np.asarray(a), (n,) + np.shape(a)[len(lead):])  # noqa: E731
+        o = self.native.outcomes(flat(x), flat(xd), flat(context))
+        dtype = np.asarray(x).dtype
+        cast = lambda a: np.reshape(a, lead + a.shape[1:]).astype(bool if a.dtype == bool else dtype)  # noqa: E731
+        return Outcome(*(cast(a) for a in o))
+
+    @property
+    def native(self):
+        """The C MuJoCo twin (:class:`envs.grasp.native.NativeGrasp`), made on first use."""
+        if self._native is None:
+            self._native = NativeGrasp(self)
+        return self._native
+
+    def costs_from_outcome(self, traj, outcome) -> Rollout:
+        """Rollout from the trial's physics outcome (either engine): Eq. 23 immediate, Eq. 24
+        terminal, metrics."""
         cfg = self.config
+        ok, per_finger, lift, upright_cos = outcome.ok, outcome.per_finger, outcome.lift, outcome.upright_cos
         success = jnp.where(ok, jnp.mean(per_finger), 0.0)
         terminal = 1.0 - success
         acc = jnp.sum(traj.xdd**2, axis=-1) * (cfg.acc_weight * cfg.dmp_dt)  # [T]
@@ -257,6 +298,7 @@ class GraspTask:
             "bottle_lift": lift,
             "lifted": lifted.astype(terminal.dtype),
             "blowup": 1.0 - ok.astype(terminal.dtype),
+            "lowest_hand_z": outcome.lowest_z,
         }
         return Rollout(immediate=immediate[None], terminal=terminal[None], metrics=metrics)
 
@@ -272,13 +314,8 @@ class GraspTask:
             the twin's result: success, per_finger [3], bottle_lift, lifted, bottle_end [3],
             blowup, lowest_hand_z (lowest point of the hand's collision geoms over the trial).
         """
-        from .native import NativeGrasp
-
-        if self._native is None:
-            self._native = NativeGrasp(self)
-        x = np.asarray(self.trajectory(policy).x)
-        xd = np.asarray(self.trajectory(policy).xd)
-        return self._native.rollout(x, context, xd=xd, on_step=on_step)
+        traj = self.trajectory(policy)
+        return self.native.rollout(np.asarray(traj.x), context, xd=np.asarray(traj.xd), on_step=on_step)
 
     def plot(self, run_dir: str, history: dict) -> list[str]:
         """Task plot hook of the trainer: goal positions over updates (Fig. 10)."""

@@ -1,95 +1,244 @@
-"""The grasp trial in C MuJoCo (``mujoco.mj_step``): a fast reference for tuning and tests.
+"""The grasp trial in C MuJoCo: many trials stepped in lockstep on all cores.
 
-Same scene, arm law, time steps, commands, lift and success test (:func:`lift_success`) as
-:meth:`GraspTask.rollout`, for one trajectory in one context, in NumPy; about 60x faster
-than MJX on a CPU. Contact geometry differs slightly between C MuJoCo and MJX (different
-cylinder-capsule routines), so borderline grasps may score differently.
+The same scene (``mj_model``), arm law (:func:`envs.hand.wrench`), servos, time steps,
+commands, contact reading, blow-up test and lift score (:func:`lift_success`) as the MJX
+rollout (:meth:`GraspTask.rollout`); what both engines return is one :class:`Outcome` per
+trial, from which :meth:`GraspTask.costs_from_outcome` computes the costs in JAX. So the
+two engines differ only in the simulator: C MuJoCo in float64 with its own collision
+routines, MJX in float32 (``tests/test_native_backend.py`` counts where they disagree).
+
+Speed: the arm's wrench is computed for all N trials of a batch with one set of NumPy
+operations per physics step instead of one per trial, so Python's share of the work shrinks
+with N; ``mujoco.mj_step`` releases the GIL, so worker threads (one per core) step their
+share of the trials in parallel.
+
+Axis letters: ``N`` trials, ``T`` DMP steps, ``L`` lift steps, ``D`` = 11 DMP dims.
 """
 
 from __future__ import annotations
 
-from typing import Callable
+import os
+from concurrent.futures import ThreadPoolExecutor
+from typing import Callable, NamedTuple
 
 import mujoco
 import numpy as np
 
 from .. import hand
-from .env import GraspTask, lift_success, tilt_cos
 
-__all__ = ["NativeGrasp"]
+__all__ = ["Outcome", "NativeGrasp", "native_threads"]
+
+BAD = (mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADQVEL, mujoco.mjtWarning.mjWARN_BADQACC)
+
+
+class Outcome(NamedTuple):
+    """What the physics of one grasp trial yields (either engine; [N] leading when batched).
+
+    Attributes:
+        ok: [] bool, False once the physics blew up (non-finite or huge state, C MuJoCo's
+            own instability warning, or the bottle farther than ``blowup_dist`` from its
+            start).
+        per_finger: [3] fraction of the evaluated lift steps each finger held the bottle.
+        lift: [] bottle centre, end minus start height (m).
+        upright_cos: [] cosine of the bottle's tilt at the end.
+        lowest_z: [] lowest point of the hand's capsules over the trial (m).
+    """
+
+    ok: np.ndarray
+    per_finger: np.ndarray
+    lift: np.ndarray
+    upright_cos: np.ndarray
+    lowest_z: np.ndarray
+
+
+def native_threads() -> int:
+    """Worker threads for C MuJoCo batches: the cores this process may run on."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):
+        return max(1, os.cpu_count() or 1)
+
+
+def _tilt_cos(quat):
+    return 1.0 - 2.0 * (quat[..., 1] ** 2 + quat[..., 2] ** 2)
+
+
+def _normalize_quats(q):
+    """[N, 4] unit quaternions (the identity where degenerate), as :func:`hand.normalize_quat`."""
+    n = np.sqrt(np.sum(q * q, axis=-1, keepdims=True))
+    ok = np.isfinite(n) & (n > 1e-6)
+    return np.where(ok, q / np.where(ok, n, 1.0), np.asarray(hand.IDENTITY_QUAT, float))
+
+
+def _wrenches(arm, pos_cmd, quat_cmd, vel_cmd, qpos7, qvel6, com):
+    """[N, 6] :func:`hand.wrench` of N hands at once (every argument [N, ...])."""
+    pos, q = qpos7[:, :3], qpos7[:, 3:7]
+    force = _clip_rows(arm.kp * (pos_cmd - pos) + arm.kd * (vel_cmd - qvel6[:, :3]), arm.max_force)
+    w, u = quat_cmd[:, :1], quat_cmd[:, 1:]
+    cw, cu = q[:, :1], -q[:, 1:]
+    ew = w * cw - np.sum(u * cu, axis=1, keepdims=True)
+    eu = w * cu + cw * u + np.cross(u, cu)
+    rot = 2.0 * np.where(ew < 0, -eu, eu)
+    omega = _rotate_rows(q, qvel6[:, 3:6])
+    torque = _clip_rows(arm.kr * rot - arm.dr * omega, arm.max_torque)
+    torque = torque + np.cross(pos - com, force)
+    return np.concatenate([force, torque], axis=1)
+
+
+def _rotate_rows(q, v):
+    w, u = q[:, :1], q[:, 1:]
+    t = 2.0 * np.cross(u, v)
+    return v + w * t + np.cross(u, t)
+
+
+def _clip_rows(v, bound):
+    n = np.linalg.norm(v, axis=1, keepdims=True)
+    return v * np.minimum(1.0, bound / np.maximum(n, 1e-12))
+
+
+class _Lockstep:
+    """N MjData stepped together: the state gathered into arrays, the wrench vectorised."""
+
+    def __init__(self, task, n: int):
+        self.task, self.m, self.ids, self.cfg = task, task.mj_model, task.ids, task.config
+        self.datas = [mujoco.MjData(self.m) for _ in range(n)]
+        ids = self.ids
+        self._h, self._v, self._b = ids.hand_qadr, ids.hand_dadr, ids.hand_body
+        self._g = ids.hand_geoms
+        self._half = self.m.geom_size[self._g, 1]
+        self._radius = self.m.geom_size[self._g, 0]
+
+    def reset(self, x0, bottle_starts) -> None:
+        for d, start in zip(self.datas, bottle_starts):
+            hand.reset_native(self.m, d, self.ids, x0[0:3], x0[3:7], x0[7:11], start)
+
+    def gather(self, attr: str, sl) -> np.ndarray:
+        return np.stack([getattr(d, attr)[sl] for d in self.datas])
+
+    def step(self, pos, quat, vel, fingers, on_step: Callable | None = None) -> None:
+        """One DMP step of every trial: ``substeps`` physics steps with the arm's wrench."""
+        m, h, v, b, arm = self.m, self._h, self._v, self._b, self.task.arm
+        for d, f in zip(self.datas, fingers):
+            d.ctrl[:] = f
+        for _ in range(self.cfg.substeps):
+            w = _wrenches(arm, pos, quat, vel, self.gather("qpos", slice(h, h + 7)),
+                          self.gather("qvel", slice(v, v + 6)), self.gather("xipos", b))
+            for d, wi in zip(self.datas, w):
+                d.xfrc_applied[b] = wi
+                mujoco.mj_step(m, d)
+        if on_step is not None:
+            on_step(m, self.datas[0])
+
+    def healthy(self) -> np.ndarray:
+        """[N] the MJX rollout's test (finite, |qpos| < 1e3, |qvel| < max_speed), and no
+        instability warning of C MuJoCo (which resets the data by itself)."""
+        out = np.empty(len(self.datas), bool)
+        for i, d in enumerate(self.datas):
+            out[i] = (np.all(np.isfinite(d.qpos)) and np.all(np.abs(d.qpos) < 1e3)
+                      and np.all(np.abs(d.qvel) < self.cfg.max_speed)
+                      and not any(d.warning[w].number for w in BAD))
+        return out
+
+    def lowest_z(self) -> np.ndarray:
+        """[N] lowest point of the hand's capsules (:func:`hand.lowest_z`, vectorised)."""
+        g = self._g
+        z = self.gather("geom_xpos", (g, 2))
+        axis_z = self.gather("geom_xmat", g).reshape(len(self.datas), len(g), 9)[:, :, 8]
+        return np.min(z - np.abs(axis_z) * self._half - self._radius, axis=1)
+
+    def finger_contacts(self) -> np.ndarray:
+        """[N, 3] :func:`hand.finger_contacts_native` of every trial."""
+        ids, dist = self.ids, self.cfg.contact_dist
+        out = np.zeros((len(self.datas), 3))
+        for i, d in enumerate(self.datas):
+            n = d.ncon
+            if n == 0:
+                continue
+            geom = d.contact.geom[:n]
+            near = d.contact.dist[:n] < dist
+            is0, is1 = geom[:, 0] == ids.obj_geom, geom[:, 1] == ids.obj_geom
+            other = np.where(is0, geom[:, 1], geom[:, 0])
+            finger = np.where((is0 | is1) & near, ids.finger_of_geom[other], -1)
+            out[i, finger[finger >= 0]] = 1.0
+        return out
 
 
 class NativeGrasp:
-    """C MuJoCo twin of a :class:`GraspTask` (shares its config, model and arm)."""
+    """C MuJoCo twin of a :class:`GraspTask`: batches of trials on ``threads`` workers.
 
-    def __init__(self, task: GraspTask):
+    Args:
+        task: the grasp task (its config, model, arm, lift profile).
+        threads: worker threads (default: :func:`native_threads`).
+    """
+
+    def __init__(self, task, threads: int | None = None):
         self.task = task
-        self.m = task.mj_model
-        self.d = mujoco.MjData(self.m)
+        self.threads = threads or native_threads()
+        self._pool = ThreadPoolExecutor(self.threads) if self.threads > 1 else None
 
-    def _step(self, x, vel):
-        cmd = hand.native_command(x[0:3], x[3:7], vel, x[7:11])
-        hand.step_native(self.m, self.d, self.task.ids, self.task.arm, cmd, self.task.config.substeps)
-
-    def finger_contacts(self) -> np.ndarray:
-        """[3] 1.0 where finger 1, finger 2, the thumb touch the bottle."""
-        return hand.finger_contacts_native(self.d, self.task.ids, self.task.config.contact_dist)
-
-    def lowest_hand_z(self) -> float:
-        """Lowest point of the hand's collision capsules now (m)."""
-        d = self.d
-        return float(hand.lowest_z(np, d.geom_xpos, d.geom_xmat, self.m.geom_size, self.task.ids))
-
-    def rollout(self, x_traj: np.ndarray, context, xd: np.ndarray | None = None,
-                on_step: Callable | None = None) -> dict:
-        """Run one trial.
+    def outcomes(self, x: np.ndarray, xd: np.ndarray, contexts: np.ndarray) -> Outcome:
+        """Simulate N trials.
 
         Args:
-            x_traj: [T, D] DMP positions (e.g. ``task.trajectory(policy).x``).
-            context: [3] bottle displacement.
-            xd: [T, D] DMP velocities (the arm's feed-forward); finite differences of
-                ``x_traj`` if None.
-            on_step: called as ``on_step(mj_model, mj_data)`` after every DMP and lift step.
+            x: [N, T, D] DMP positions; xd: [N, T, D] velocities (the arm's feed-forward).
+            contexts: [N, 3] bottle displacements (m).
 
         Returns:
-            dict with success, per_finger [3], bottle_lift, lifted, bottle_end [3], blowup,
-            lowest_hand_z.
+            :class:`Outcome` with [N] leading.
         """
-        t, cfg, m, d = self.task, self.task.config, self.m, self.d
-        x_traj = np.asarray(x_traj, float)
-        if xd is None:
-            xd = np.gradient(x_traj, cfg.dmp_dt, axis=0)
+        x, xd, contexts = (np.asarray(a, float) for a in (x, xd, contexts))
+        n = x.shape[0]
+        if self._pool is None or n < 2:
+            return self._simulate(x, xd, contexts)
+        chunks = np.array_split(np.arange(n), min(self.threads, n))
+        parts = list(self._pool.map(lambda idx: self._simulate(x[idx], xd[idx], contexts[idx]), chunks))
+        return Outcome(*(np.concatenate(f) for f in zip(*parts)))
+
+    def _simulate(self, x, xd, contexts, on_step: Callable | None = None) -> Outcome:
+        t, cfg = self.task, self.task.config
+        n = x.shape[0]
+        sim = _Lockstep(t, n)
         b = t.ids.obj_qadr
-        x0 = np.asarray(t.x0, float)
-        start = np.asarray(t.bottle_rest, float) + np.asarray(context, float)
-        hand.reset_native(m, d, t.ids, x0[0:3], x0[3:7], x0[7:11], start)
-        low = self.lowest_hand_z()
-        for x, v in zip(x_traj, np.asarray(xd, float)):
-            self._step(x, v[0:3])
-            low = min(low, self.lowest_hand_z())
-            if on_step is not None:
-                on_step(m, d)
-        ok = bool(np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel)))
-        rise, rate = t.lift_rise, t.lift_rate
-        lift_start = d.qpos[b + 2]
+        starts = np.asarray(t.bottle_rest, float)[None] + contexts
+        sim.reset(np.asarray(t.x0, float), starts)
+        ok = np.ones(n, bool)
+        low = sim.lowest_z()
+        for i in range(x.shape[1]):
+            sim.step(x[:, i, 0:3], _normalize_quats(x[:, i, 3:7]), xd[:, i, 0:3], x[:, i, 7:11], on_step)
+            ok &= sim.healthy()
+            low = np.minimum(low, sim.lowest_z())
+        lift_start = sim.gather("qpos", b + 2)
+        last = x[:, -1]
+        quat = _normalize_quats(last[:, 3:7])
         touch, brise, up = [], [], []
-        for dz, vz in zip(rise, rate):
-            x = x_traj[-1].copy()
-            x[2] += dz
-            self._step(x, np.array([0.0, 0.0, vz]))
-            low = min(low, self.lowest_hand_z())
-            touch.append(self.finger_contacts())
-            brise.append(d.qpos[b + 2] - lift_start)
-            up.append(tilt_cos(np, d.qpos[b + 3:b + 7]))
-            ok &= bool(np.all(np.isfinite(d.qpos)) and np.all(np.abs(d.qpos) < 1e3)
-                       and np.all(np.abs(d.qvel) < cfg.max_speed))
-            if on_step is not None:
-                on_step(m, d)
-        end = d.qpos[b:b + 3].copy()
-        ok &= bool(np.linalg.norm(end - start) < cfg.blowup_dist)
-        per_finger = lift_success(np, cfg, np.asarray(touch), np.asarray(brise), np.asarray(up), rise)
-        lift = float(end[2] - start[2])
-        lifted = ok and lift >= cfg.lifted_height and up[-1] >= np.cos(np.deg2rad(cfg.max_tilt))
-        return {"success": float(per_finger.mean()) if ok else 0.0, "per_finger": per_finger,
-                "bottle_lift": lift, "lifted": float(lifted), "bottle_end": end, "blowup": not ok,
-                "lowest_hand_z": low}
+        for dz, vz in zip(t.lift_rise, t.lift_rate):
+            pos = last[:, 0:3] + np.array([0.0, 0.0, dz])
+            sim.step(pos, quat, np.broadcast_to([0.0, 0.0, vz], (n, 3)), last[:, 7:11], on_step)
+            ok &= sim.healthy()
+            low = np.minimum(low, sim.lowest_z())
+            touch.append(sim.finger_contacts())
+            brise.append(sim.gather("qpos", b + 2) - lift_start)
+            up.append(_tilt_cos(sim.gather("qpos", slice(b + 3, b + 7))))
+        end = sim.gather("qpos", slice(b, b + 3))
+        ok &= np.linalg.norm(np.nan_to_num(end - starts, nan=1e6), axis=1) < cfg.blowup_dist
+        touch, brise, up = np.stack(touch, 1), np.stack(brise, 1), np.stack(up, 1)  # [N, L, ...]
+        rise = np.asarray(t.lift_rise, float)
+        per_finger = np.stack([t.lift_score(np, touch[i], brise[i], up[i], rise) for i in range(n)])
+        return Outcome(ok=ok, per_finger=per_finger, lift=np.nan_to_num(end[:, 2] - starts[:, 2]),
+                       upright_cos=up[:, -1], lowest_z=np.nan_to_num(low))
+
+    def rollout(self, x_traj: np.ndarray, context, xd: np.ndarray, on_step: Callable | None = None) -> dict:
+        """Replay one trial (``on_step(mj_model, mj_data)`` after every DMP and lift step).
+
+        Returns:
+            dict with success, per_finger [3], bottle_lift, lifted, blowup, lowest_hand_z.
+        """
+        o = self._simulate(np.asarray(x_traj, float)[None], np.asarray(xd, float)[None],
+                           np.asarray(context, float)[None], on_step)
+        cfg = self.task.config
+        ok = bool(o.ok[0])
+        lift = float(o.lift[0])
+        lifted = ok and lift >= cfg.lifted_height and o.upright_cos[0] >= np.cos(np.deg2rad(cfg.max_tilt))
+        return {"success": float(o.per_finger[0].mean()) if ok else 0.0, "per_finger": o.per_finger[0],
+                "bottle_lift": lift, "lifted": float(lifted), "blowup": not ok,
+                "lowest_hand_z": float(o.lowest_z[0])}

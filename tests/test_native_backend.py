@@ -1,0 +1,120 @@
+"""``run.backend=native``: the grasp trials in C MuJoCo, stepped in lockstep on all cores.
+
+Checked: the batched lockstep equals trial-by-trial replay bitwise (1 and 2 threads); the
+two engines agree on the initial policy and on most random policies (test-mode grasp, the
+disagreements counted against a stated tolerance); blow-ups become a finite worst cost; the
+backend is resolved and refused as documented; the trainer learns, resumes bitwise and
+evaluates with it.
+"""
+
+import numpy as np
+import pytest
+
+import jax
+import jax.numpy as jnp
+
+from pi2jax import batch, config as config_lib, evaluate
+from pi2jax.config import ConfigError
+from pi2jax.trainer import train
+from pi2jax.types import Policy
+from pi2jax_envs.grasp.native import NativeGrasp
+
+from toyrun import REPO
+
+GRASP = f"{REPO}/configs/test_grasp.yaml"
+# engines disagree (|success difference| > 0.1) on borderline random grasps: C MuJoCo and MJX
+# use different cylinder-capsule collision routines and float64 / float32; at most this share
+PARITY_TOLERANCE = 0.3
+
+
+@pytest.fixture(scope="module")
+def exp():
+    return config_lib.build(config_lib.load(GRASP))
+
+
+@pytest.fixture(scope="module")
+def policies(exp):
+    """The initial policy and 8 perturbations with the config's exploration noise [9, ...]."""
+    pol, noise = exp.policy, exp.noise
+    k1, k2 = jax.random.split(jax.random.key(20261216))
+    theta = pol.theta[None] + jax.random.normal(k1, (8, *pol.theta.shape)) * noise.shape[None, :, :, None]
+    goal = pol.goal[None] + jax.random.normal(k2, (8, *pol.goal.shape)) * noise.goal[None]
+    return Policy(theta=jnp.concatenate([pol.theta[None], theta]), goal=jnp.concatenate([pol.goal[None], goal]))
+
+
+def per_trial(task, rollout, policies):
+    return jax.jit(jax.vmap(jax.vmap(rollout, in_axes=(None, 0)), in_axes=(0, None)))(policies, task.contexts)
+
+
+@pytest.fixture(scope="module")
+def native(exp, policies):
+    return per_trial(exp.task, exp.task.native_rollout, policies)
+
+
+def test_lockstep_batch_is_trial_by_trial_replay_bitwise(exp, policies):
+    task = exp.task
+    traj = jax.vmap(task.trajectory)(jax.tree.map(lambda a: a[:3], policies))
+    x, xd = np.asarray(traj.x, float), np.asarray(traj.xd, float)
+    ctx = np.asarray(task.contexts, float)
+    xs, xds = np.repeat(x, len(ctx), 0), np.repeat(xd, len(ctx), 0)
+    cs = np.tile(ctx, (x.shape[0], 1))
+    one, two = NativeGrasp(task, threads=1).outcomes(xs, xds, cs), NativeGrasp(task, threads=2).outcomes(xs, xds, cs)
+    for a, b in zip(one, two):
+        np.testing.assert_array_equal(a, b)
+    twin = NativeGrasp(task, threads=1)
+    for i in range(xs.shape[0]):
+        r = twin.rollout(xs[i], cs[i], xd=xds[i])
+        assert r["success"] == (one.per_finger[i].mean() if one.ok[i] else 0.0)
+        assert r["bottle_lift"] == one.lift[i] and r["lowest_hand_z"] == one.lowest_z[i]
+
+
+@pytest.mark.slow  # compiles the MJX grasp rollout
+def test_the_engines_agree_on_the_initial_policy_and_most_random_ones(exp, policies, native):
+    mjx = per_trial(exp.task, exp.task.rollout, policies)
+    sm, sn = np.asarray(mjx.metrics["success"]), np.asarray(native.metrics["success"])
+    np.testing.assert_array_equal(sm[0], sn[0])  # the demonstration, in every context
+    ok = (np.asarray(mjx.metrics["blowup"]) == 0) & (np.asarray(native.metrics["blowup"]) == 0)
+    # the costs share their JAX part (DMP accelerations) exactly
+    np.testing.assert_allclose(np.asarray(mjx.immediate)[ok], np.asarray(native.immediate)[ok], rtol=1e-5)
+    disagree = np.abs(sm - sn) > 0.1
+    print(f"engines disagree on {disagree.sum()} of {disagree.size} trials")
+    assert disagree.mean() <= PARITY_TOLERANCE, (sm, sn)
+    assert abs(sm.mean() - sn.mean()) <= 0.15
+
+
+def test_a_blowup_is_a_finite_worst_cost(exp, policies):
+    task = exp.task
+    bad = jax.tree.map(lambda a: a[:1], policies)._replace(goal=policies.goal[:1].at[:, :, 0].set(jnp.nan))
+    r = per_trial(task, task.native_rollout, bad)
+    assert np.all(np.asarray(r.metrics["blowup"]) == 1.0)
+    total = np.asarray(r.immediate).sum(axis=(-1, -2)) + np.asarray(r.terminal).sum(-1)
+    assert np.all(np.isfinite(total)) and np.all(total >= task.config.blowup_cost)
+
+
+def test_backend_is_resolved_and_refused_as_documented(exp):
+    toy = config_lib.build(config_lib.load(f"{REPO}/configs/test_viapoint.yaml"))
+    assert batch.resolve_backend(exp.task, "auto") == ("native" if jax.default_backend() == "cpu" else "mjx")
+    assert batch.resolve_backend(exp.task, "mjx") == "mjx"
+    assert batch.resolve_backend(toy.task, "auto") == "mjx"
+    with pytest.raises(ConfigError, match="run.backend=native: task 'viapoint' has no C MuJoCo rollout"):
+        batch.resolve_backend(toy.task, "native")
+    with pytest.raises(ConfigError, match="run.backend must be one of"):
+        config_lib.load(GRASP, ["run.backend=warp"])
+
+
+@pytest.mark.slow  # three training runs
+def test_trainer_learns_resumes_bitwise_and_evaluates_with_it(tmp_path):
+    over = ["run.backend=native", "run.plots=false"]
+    straight, h_straight = train(GRASP, out_dir=tmp_path / "a", overrides=over)
+    train(GRASP, out_dir=tmp_path / "b", overrides=[*over, "run.n_updates=1"])
+    resumed, h_resumed = train(None, out_dir=tmp_path / "b", resume=True, overrides=["run.n_updates=2"])
+    for a, b in zip(jax.tree.leaves(straight), jax.tree.leaves(resumed)):
+        np.testing.assert_array_equal(np.asarray(jax.random.key_data(a) if jnp.issubdtype(a.dtype, jax.dtypes.prng_key)
+                                                 else a), np.asarray(jax.random.key_data(b) if jnp.issubdtype(
+                                                     b.dtype, jax.dtypes.prng_key) else b))
+    np.testing.assert_array_equal(h_straight["cost"], h_resumed["cost"])
+    assert np.all(np.isfinite(h_straight["cost"]))
+    report = evaluate.evaluate_run(tmp_path / "a", write=False)
+    assert report["backend"] == "native"
+    learned = np.asarray(report["all_contexts"]["learned"]["cost"]["values"])
+    np.testing.assert_allclose(learned, h_straight["cost"][-1], rtol=1e-5)  # the trainer's last evaluation
