@@ -73,28 +73,32 @@ class StepInfo(NamedTuple):
     explore_cost: jax.Array
 
 
-def context_rollouts(task, cfg: LearnerConfig, policy: Policy) -> tuple[jax.Array, jax.Array, dict]:
+def context_rollouts(task, cfg: LearnerConfig, policy: Policy, contexts=None) -> tuple[jax.Array, jax.Array, dict]:
     """Noise-free rollout of one policy in every context, keeping the C axis.
 
     Args:
         task: the task (``rollout(policy, context)``, ``contexts`` [C, ...]).
         cfg: learner settings (control cost r and T).
         policy: theta [P, D, B], goal [P, D].
+        contexts: [C, ...] the contexts to use (default ``task.contexts``); passing them
+            as an argument keeps them out of the compiled program, so experiments that
+            differ only in their contexts share it.
 
     Returns:
         (cost [C] of each context without the control cost, control cost [] summed over P,
         metrics {name: [C]}).
     """
-    r = jax.vmap(task.rollout, in_axes=(None, 0))(policy, task.contexts)  # immediate [C, P, T]
+    contexts = task.contexts if contexts is None else contexts
+    r = jax.vmap(task.rollout, in_axes=(None, 0))(policy, contexts)  # immediate [C, P, T]
     per_context = jnp.sum(r.immediate, axis=(1, 2)) + jnp.sum(r.terminal, axis=1)  # [C]
     control = jnp.sum(learner.policy_control_cost(policy, cfg))
     return per_context, control, dict(r.metrics)
 
 
-def evaluate_policy(task, cfg: LearnerConfig, policy: Policy) -> Evaluation:
+def evaluate_policy(task, cfg: LearnerConfig, policy: Policy, contexts=None) -> Evaluation:
     """Noise-free rollout of one policy in every context, averaged over the contexts (the
     paper's learning curves). Args as :func:`context_rollouts`."""
-    return _evaluation(*context_rollouts(task, cfg, policy))
+    return _evaluation(*context_rollouts(task, cfg, policy, contexts))
 
 
 def _evaluation(per_context: jax.Array, control: jax.Array, metrics: dict) -> Evaluation:
@@ -110,20 +114,24 @@ def _explore_cost(costs: Costs) -> jax.Array:
     return jnp.nanmean(jnp.where(jnp.isfinite(total), total, jnp.nan))
 
 
-def session_update(task, cfg: LearnerConfig, state: LearnerState) -> tuple[LearnerState, jax.Array]:
+def session_update(task, cfg: LearnerConfig, state: LearnerState, contexts=None) -> tuple[LearnerState, jax.Array]:
     """One PI² update of one session: ask, K x C rollouts, expected costs over C, tell.
+
+    ``contexts`` [C, ...]: as in :func:`context_rollouts` (default ``task.contexts``).
 
     Returns:
         (next state, [] mean total cost of the exploratory motions).
     """
     samples, state = learner.ask(state, cfg)
+    contexts = task.contexts if contexts is None else contexts
     per_trial = jax.vmap(task.rollout, in_axes=(None, 0))  # over contexts C
-    r = jax.vmap(per_trial, in_axes=(0, None))(samples.policy, task.contexts)  # immediate [K, C, P, T]
+    r = jax.vmap(per_trial, in_axes=(0, None))(samples.policy, contexts)  # immediate [K, C, P, T]
     costs = learner.expected_costs(Costs(immediate=r.immediate, terminal=r.terminal), axis=1)
     return learner.tell(state, samples, costs, cfg), _explore_cost(costs)
 
 
-def session_update_evaluating(task, cfg: LearnerConfig, state: LearnerState) -> tuple[LearnerState, jax.Array, Evaluation]:
+def session_update_evaluating(task, cfg: LearnerConfig, state: LearnerState,
+                              contexts=None) -> tuple[LearnerState, jax.Array, Evaluation]:
     """One update of one session with the noise-free evaluation of its *current* policy in
     the same batch: the K exploratory motions and the policy itself are simulated together,
     ``vmap_{K+1}(vmap_C(task.rollout))`` (one sequential physics scan instead of two).
@@ -137,9 +145,10 @@ def session_update_evaluating(task, cfg: LearnerConfig, state: LearnerState) -> 
         Evaluation of ``state.policy`` (as :func:`evaluate_policy`)).
     """
     samples, next_state = learner.ask(state, cfg)
+    contexts = task.contexts if contexts is None else contexts
     both = jax.tree.map(lambda k, p: jnp.concatenate([k, p[None]]), samples.policy, state.policy)  # [K + 1]
     per_trial = jax.vmap(task.rollout, in_axes=(None, 0))  # over contexts C
-    r = jax.vmap(per_trial, in_axes=(0, None))(both, task.contexts)  # immediate [K + 1, C, P, T]
+    r = jax.vmap(per_trial, in_axes=(0, None))(both, contexts)  # immediate [K + 1, C, P, T]
     costs = learner.expected_costs(Costs(immediate=r.immediate[:-1], terminal=r.terminal[:-1]), axis=1)
     next_state = learner.tell(next_state, samples, costs, cfg)
     per_context = jnp.sum(r.immediate[-1], axis=(1, 2)) + jnp.sum(r.terminal[-1], axis=1)  # [C]
@@ -177,12 +186,16 @@ class Functions(NamedTuple):
             (K + 1) x C trials per session; ``run.evaluation=fused``).
 
     jax.jit compiles on the first call, so only the functions a run calls are compiled.
+    ``programs`` holds the jitted functions of ``(states, contexts)`` behind ``evaluate``,
+    ``update`` and ``update_evaluating`` (the contexts [C, ...] are ``contexts``).
     """
 
     init: Callable[[int], LearnerState]
     evaluate: Callable[[LearnerState], Evaluation]
     update: Callable[[LearnerState], tuple[LearnerState, jax.Array]]
     update_evaluating: Callable[[LearnerState], tuple[LearnerState, jax.Array, Evaluation]]
+    programs: dict | None = None  # the jitted (states, contexts) -> ... behind the three
+    contexts: jax.Array | None = None
 
     def step(self, states: LearnerState) -> tuple[LearnerState, StepInfo]:
         """One update of every session, then the evaluation of the updated policies.
@@ -229,12 +242,22 @@ def batched(task, cfg: LearnerConfig, policy: Policy, noise, n_sessions: int, sh
         sharding: from :func:`session_sharding`; None keeps everything on one device.
     """
     shard = {} if sharding is None else dict(out_shardings=sharding)
-    shard_io = {} if sharding is None else dict(in_shardings=sharding, out_shardings=sharding)
+    # the contexts are an argument (replicated), not constants of the program: experiments
+    # that differ only in them (grasp along x or y, other offsets) compile one program,
+    # which the persistent compilation cache then serves to both
+    replicated = None if sharding is None else jax.sharding.NamedSharding(sharding.mesh, jax.sharding.PartitionSpec())
+    shard_io = {} if sharding is None else dict(in_shardings=(sharding, replicated), out_shardings=sharding)
+    contexts = jnp.asarray(task.contexts)
     init = jax.jit(lambda seed: init_sessions(jax.random.key(seed), policy, noise, cfg, n_sessions), **shard)
-    evaluate = jax.jit(jax.vmap(lambda s: evaluate_policy(task, cfg, s.policy)), **shard_io)
-    update = jax.jit(jax.vmap(lambda s: session_update(task, cfg, s)), **shard_io)
-    update_evaluating = jax.jit(jax.vmap(lambda s: session_update_evaluating(task, cfg, s)), **shard_io)
-    return Functions(init=init, evaluate=evaluate, update=update, update_evaluating=update_evaluating)
+    over_s = lambda f: jax.vmap(f, in_axes=(0, None))  # noqa: E731
+    evaluate = jax.jit(over_s(lambda s, c: evaluate_policy(task, cfg, s.policy, c)), **shard_io)
+    update = jax.jit(over_s(lambda s, c: session_update(task, cfg, s, c)), **shard_io)
+    update_evaluating = jax.jit(over_s(lambda s, c: session_update_evaluating(task, cfg, s, c)), **shard_io)
+    return Functions(init=init, evaluate=lambda states: evaluate(states, contexts),
+                     update=lambda states: update(states, contexts),
+                     update_evaluating=lambda states: update_evaluating(states, contexts),
+                     programs={"evaluate": evaluate, "update": update, "update_evaluating": update_evaluating},
+                     contexts=contexts)
 
 
 class _NativeView:

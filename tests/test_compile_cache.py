@@ -54,3 +54,17 @@ def test_a_second_run_of_the_same_config_compiles_nothing(tmp_path):
     first = run("a")
     assert first  # the programs of the run are kept
     assert run("b") == first  # and the second run adds none: it compiled nothing
+
+
+@pytest.mark.parametrize("backend", ["native", pytest.param("mjx", marks=pytest.mark.slow)])  # MJX: a long trace
+def test_grasp_along_x_and_y_is_one_program(backend):
+    """The axis and offsets are data (the contexts argument), not constants of the program."""
+    from pi2jax import batch
+
+    texts = []
+    for over in (["env.axis=x"], ["env.axis=y", "env.offsets=[-0.05,0.0,0.05,0.01,0.02]"]):
+        exp = config_lib.build(config_lib.load(f"{REPO}/configs/test_grasp.yaml", [*over, f"run.backend={backend}"]))
+        fns = batch.batched(batch.backend_task(exp.task, backend), exp.learner, exp.policy, exp.noise, 2)
+        states = jax.eval_shape(fns.init, 0)
+        texts.append(fns.programs["update"].lower(states, fns.contexts).as_text())
+    assert texts[0] == texts[1]
