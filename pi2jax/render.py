@@ -29,6 +29,7 @@ The camera, frame grabbing, labels and the video / strip composition are
 
 from __future__ import annotations
 
+import contextlib
 import importlib
 import json
 import os
@@ -147,10 +148,15 @@ def native_replay(task, policy, context, on_step: Callable | None = None) -> dic
     Returns:
         The native result; ``success`` where the task defines one.
     """
+    return _replay_hook(task)(policy, context, on_step=on_step)
+
+
+def _replay_hook(task) -> Callable:
+    """The task's ``native_replay`` hook (its scene in C MuJoCo), or a RenderError."""
     hook = getattr(task, "native_replay", None)
     if not callable(hook):
         raise RenderError(f"task {getattr(task, 'name', task)!r} has no native replay (task.native_replay): nothing to render")
-    return hook(policy, context, on_step=on_step)
+    return hook
 
 
 def _scalars(result: dict) -> dict[str, float]:
@@ -201,13 +207,24 @@ def render_run(
         {initial, learned}.
     """
     say = log or (lambda msg: None)
-    backend = select_gl_backend()
-    imageio = _encoder()
-    from pi2jax import evaluate  # after the backend is set: this imports MuJoCo
+    # Checks in the order a user can act on: the run and what its task can do (a native replay,
+    # a scene), then the encoder (pip), then the OpenGL backend (system libraries). The backend
+    # is chosen first all the same, since MuJoCo fixes it at import; its failure is kept until
+    # the checks before it have passed, and MuJoCo is then imported without OpenGL.
+    try:
+        backend, no_gl = select_gl_backend(), None
+    except RenderError as e:
+        backend, no_gl = None, e
+    with _gl_disabled(no_gl is not None):
+        from pi2jax import evaluate
 
-    run = evaluate.load_run(run_dir, overrides)
-    policies = (("initial", run.experiment.policy), ("learned", _session_policy(run, session)))
+        run = evaluate.load_run(run_dir, overrides)  # after the backend is set: imports MuJoCo
     task = run.experiment.task
+    _replay_hook(task)
+    policies = (("initial", run.experiment.policy), ("learned", _session_policy(run, session)))
+    imageio = _encoder()
+    if no_gl is not None:
+        raise no_gl
     every = max(1, int(round(1.0 / (fps * task.dmp.dt))))
     fps_out = 1.0 / (every * task.dmp.dt)
     mjx_success = _mjx_success(run, session, say) if mjx else None
@@ -222,6 +239,24 @@ def render_run(
         videos.append(panels)
     extra = {"session": session, "gl_backend": backend, "fps": fps_out}
     return _write_outputs(imageio, run, extra, results, videos, say)
+
+
+@contextlib.contextmanager
+def _gl_disabled(disable: bool):
+    """``MUJOCO_GL=disable`` while MuJoCo is first imported, if no backend works (an unusable
+    user value would otherwise fail the import before the run is checked)."""
+    if not disable or "mujoco" in sys.modules:
+        yield
+        return
+    user = os.environ.get("MUJOCO_GL")
+    os.environ["MUJOCO_GL"] = "disable"
+    try:
+        yield
+    finally:
+        if user is None:
+            os.environ.pop("MUJOCO_GL", None)
+        else:
+            os.environ["MUJOCO_GL"] = user
 
 
 def _session_policy(run, session: int):

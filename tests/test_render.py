@@ -1,7 +1,9 @@
 """``pi2jax.render``: the native replay of a grasp run drawn offscreen into an MP4, a PNG strip
-and a JSON. Runs only where an offscreen OpenGL backend (EGL or OSMesa) and the encoder
-(imageio + imageio-ffmpeg) exist; skipped with the reason otherwise. The renders run in a
-subprocess, since MuJoCo fixes its OpenGL backend when it is first imported.
+and a JSON. The render runs only where an offscreen OpenGL backend (EGL or OSMesa) exists;
+skipped with the reason otherwise. The encoder (imageio + imageio-ffmpeg, the render extra)
+comes with the test extra. The renders run in a subprocess, since MuJoCo fixes its OpenGL
+backend when it is first imported. The refusals (a task without a scene, no encoder, no
+OpenGL) come in the order a user can act on, whatever is missing here.
 
 The grasp run directory is written in the trainer's format (resolved ``config.yaml`` and
 ``final_policy.npz``) from the test-mode config, with the initial policy and a moved goal as
@@ -75,8 +77,8 @@ def grasp_run(tmp_path_factory):
 @pytest.mark.slow
 @needs_gl
 def test_render_grasp_writes_video_strip_and_native_success(grasp_run):
-    imageio = pytest.importorskip("imageio.v2")
-    pytest.importorskip("imageio_ffmpeg")
+    import imageio.v2 as imageio  # the render extra, in the test extra
+
     exp, run_dir = grasp_run
     before = hashes(run_dir)
     res = run_cli(run_dir, "--session", "1", "--no-mjx", "env.offsets=[0.0,0.06]")
@@ -114,18 +116,52 @@ def test_render_grasp_writes_video_strip_and_native_success(grasp_run):
     assert strip.shape[:2] == (2 * 176, 5 * 240)
 
 
+# ``python3 -m pi2jax.render`` as if neither the encoder nor an OpenGL backend were installed:
+# imageio cannot be imported and MUJOCO_GL names no backend.
+_WITHOUT_ENCODER = (
+    "import sys; sys.modules.update(dict.fromkeys(['imageio', 'imageio.v2', 'imageio_ffmpeg']));"
+    "from pi2jax.render import main; sys.exit(main(sys.argv[1:]))"
+)
+
+
 @pytest.mark.slow
 def test_render_refuses_a_task_without_a_scene(tmp_path):
     from pi2jax.trainer import train
 
     out = tmp_path / "toy"
     train(TOY, out_dir=out, overrides=["run.n_updates=1", "run.plots=false"])
+    # the task is checked first: the same refusal with or without the encoder and OpenGL
     res = run_cli(str(out), "--no-mjx")
-    if BACKEND is None or res.returncode == 2 and "OpenGL" in res.stderr:
-        assert res.returncode == 2 and "OpenGL" in res.stderr
-        return
     assert res.returncode == 2 and "no native replay" in res.stderr, res.stderr
+    env = dict(os.environ, MUJOCO_GL="no_such_gl")
+    res = subprocess.run([sys.executable, "-c", _WITHOUT_ENCODER, str(out), "--no-mjx"], cwd=REPO,
+                         capture_output=True, text=True, env=env, timeout=900)
+    assert res.returncode == 2 and "no native replay" in res.stderr, res.stderr
+    assert "imageio" not in res.stderr and "MUJOCO_GL" not in res.stderr, res.stderr
     assert not os.path.exists(out / "render")
+
+
+@pytest.mark.slow
+def test_render_checks_in_the_order_a_user_can_act_on(grasp_run, monkeypatch, capsys):
+    """The run (--session), then the encoder (pip install), then OpenGL (system libraries)."""
+    _, run_dir = grasp_run
+
+    def no_gl(*_):
+        raise render.RenderError("no offscreen OpenGL backend works here (test)")
+
+    def no_encoder():
+        raise render.RenderError("writing MP4 needs imageio and imageio-ffmpeg (test)")
+
+    monkeypatch.setattr(render, "select_gl_backend", no_gl)
+    monkeypatch.setattr(render, "_encoder", no_encoder)
+    for args, want in (((run_dir, "--session", "5"), "--session 5"),
+                       ((run_dir, "--session", "1"), "writing MP4 needs imageio")):
+        assert render.main([*args, "--no-mjx"]) == 2
+        err = capsys.readouterr().err
+        assert want in err and err.count("error:") == 1, err
+    monkeypatch.setattr(render, "_encoder", lambda: object())
+    assert render.main([run_dir, "--no-mjx"]) == 2
+    assert "no offscreen OpenGL backend" in capsys.readouterr().err
 
 
 def test_no_backend_is_a_clear_error():
