@@ -1,15 +1,29 @@
 """The command line of :func:`pi2jax.trainer.train` (``train.py``, ``pi2jax-train``).
 
 Every refusal is one line on stderr and exit status 2, raised before anything is compiled or
-written; ``--verbose`` adds the underlying detail of a checkpoint error.
+written; ``--verbose`` adds the underlying detail of a checkpoint error (and lets absl,
+orbax and XLA log). SIGINT / SIGTERM are handled from the first line of :func:`main` to the
+exit by one regime (:mod:`pi2jax.signals`): a signal sets a flag, checked after the
+imports, between the steps of the run and at the end; the process then exits with
+128 + signum and one line that says what exists on disk.
+
+Imports only the standard library (``pi2jax.signals`` and ``pi2jax.run_cli`` included):
+``train.py`` loads it before the package ``pi2jax`` (which imports JAX), so arguments are
+checked and signals handled before anything heavy is imported.
 """
 
 from __future__ import annotations
 
 import argparse
+import errno
 import os
-import signal
 import sys
+import traceback
+
+from pi2jax.run_cli import OneLineParser
+from pi2jax.signals import Interrupted, Signals, printable
+
+__all__ = ["EPILOG", "main", "parse_args", "console_main", "path_problem"]
 
 EPILOG = """\
 overrides:
@@ -42,9 +56,14 @@ tasks (env.name), found through the "pi2jax.tasks" entry points:
   is an error that names the closest valid one.
 
 exit status:
-  0 done; 1 a checkpoint could not be saved or restored; 2 bad config, arguments or
-  run directory; 130 / 143 stopped by Ctrl-C / SIGTERM (after saving a checkpoint
-  once the first one exists).
+  0 done; 1 a failure once the run directory exists: a checkpoint could not be saved or
+  restored, or a file of the run could not be written (full disk, file-size limit,
+  read-only file system, ...); 2 bad config, arguments, paths or run directory, found
+  before anything is written; 130 / 143 stopped by Ctrl-C / SIGTERM, at any moment from
+  start-up to the exit, with one line that says what was written and which command
+  continues (a checkpoint is saved first once the first one exists; a second signal
+  stops at once). Every refusal and failure is one line on stderr (--verbose: the
+  detail of a checkpoint error, and the log lines of absl / orbax / XLA).
 """
 
 
@@ -58,11 +77,80 @@ def _epilog() -> str:
     return EPILOG.replace("{tasks}", listed)
 
 
+def _one_line(e: BaseException | str) -> str:
+    return " ".join(str(e).split())
+
+
+class _Parser(OneLineParser):
+    """The one-line parser of :mod:`pi2jax.run_cli` (``prog: error: message (see --help)``,
+    exit 2), with control characters of the message escaped, and an epilog made only when
+    the help is printed (the task list imports the package, i.e. JAX)."""
+
+    def error(self, message):
+        super().error(printable(message))
+
+    def format_help(self):
+        if callable(self.epilog):
+            self.epilog = self.epilog()
+        return super().format_help()
+
+
+# ---------------------------------------------------------------------------- paths
+
+_NAME_MAX, _PATH_MAX = 255, 4096
+# bytes kept for what a run writes inside its directory (checkpoints/N.orbax-checkpoint-tmp-*/...)
+_ROOM_INSIDE = 256
+# ".NAME.tmp-XXXXXXXX": the sibling a new run directory is filled in before it is renamed
+_ROOM_SIBLING = len("..tmp-") + 8
+
+
+def _limit(path: str, name: str, default: int) -> int:
+    ancestor = path
+    while ancestor and not os.path.isdir(ancestor):
+        parent = os.path.dirname(ancestor)
+        if parent == ancestor:
+            break
+        ancestor = parent
+    try:
+        return int(os.pathconf(ancestor or "/", name))
+    except (OSError, ValueError, TypeError):
+        return default
+
+
+def path_problem(value: str, new: bool) -> str | None:
+    """Why ``value`` cannot be a run directory (``new``: one that is created), or None:
+    a NUL byte, not encodable (file-system encoding; UTF-8 for the checkpoints), a name
+    longer than NAME_MAX, a path longer than PATH_MAX (less room for the files inside)."""
+    if "\0" in value:
+        return "contains a NUL byte"
+    try:
+        os.fsencode(value)
+    except UnicodeEncodeError:
+        return f"cannot be encoded in the file-system encoding ({sys.getfilesystemencoding()})"
+    try:
+        value.encode("utf-8")
+    except UnicodeEncodeError:
+        return "is not valid UTF-8 (checkpoints need UTF-8 paths)"
+    path = os.path.abspath(value)
+    name_max = _limit(path, "PC_NAME_MAX", _NAME_MAX)
+    parts = [c for c in path.split(os.sep) if c]
+    for i, part in enumerate(parts):
+        room = _ROOM_SIBLING if new and i == len(parts) - 1 else 0
+        if len(os.fsencode(part)) + room > name_max:
+            extra = f", less {room} for the temporary sibling it is created in" if room else ""
+            return f"has a name of {len(os.fsencode(part))} bytes; at most {name_max - room} (NAME_MAX {name_max}{extra})"
+    path_max = _limit(path, "PC_PATH_MAX", _PATH_MAX)
+    if len(os.fsencode(path)) + _ROOM_INSIDE > path_max:
+        return (f"is {len(os.fsencode(path))} bytes long; at most {path_max - _ROOM_INSIDE} "
+                f"(PATH_MAX {path_max} less {_ROOM_INSIDE} for the files inside)")
+    return None
+
+
 def parse_args(argv, prog: str = "train.py"):
-    p = argparse.ArgumentParser(
+    p = _Parser(
         prog=prog,
         description="Run PI² learning sessions (all S sessions batched) from a YAML config.",
-        epilog=_epilog(),
+        epilog=_epilog,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("args", nargs="*", metavar="CONFIG [key=value ...]",
@@ -71,7 +159,8 @@ def parse_args(argv, prog: str = "train.py"):
     p.add_argument("--out-dir", metavar="DIR", help="run directory (default: run.out_dir of the config)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing run directory")
     p.add_argument("--quiet", action="store_true", help="no progress bar or log lines")
-    p.add_argument("--verbose", action="store_true", help="the full detail of checkpoint errors")
+    p.add_argument("--verbose", action="store_true",
+                   help="the full detail of checkpoint errors; absl / orbax / XLA log lines")
     p.add_argument("--check", action="store_true",
                    help="only validate the config and the run directory (exit 0 or 2); compile and write nothing")
     a = p.parse_intermixed_args(argv)  # options and key=value overrides in any order
@@ -82,8 +171,15 @@ def parse_args(argv, prog: str = "train.py"):
         if "=" not in o:
             p.error(f"expected a dotted.key=value override, got {o!r} (only one config file is allowed)")
     for name in ("resume", "out_dir"):
-        if getattr(a, name) is not None and not getattr(a, name).strip():
-            p.error(f"--{name.replace('_', '-')} must not be empty")
+        value = getattr(a, name)
+        if value is None:
+            continue
+        flag = f"--{name.replace('_', '-')}"
+        if not value.strip():
+            p.error(f"{flag} must not be empty")
+        why = path_problem(value, new=name == "out_dir" and a.resume is None)
+        if why:
+            p.error(f"{flag} {why} ({printable(value, 120)})")
     if config is None and a.resume is None:
         p.error("a config file is needed (or --resume RUNDIR)")
     if a.check and a.resume is not None:
@@ -95,46 +191,98 @@ def parse_args(argv, prog: str = "train.py"):
     return a, config, overrides
 
 
-class _Stopped(Exception):
-    def __init__(self, signum: int):
-        super().__init__(f"stopped by {signal.Signals(signum).name} before the run started (nothing written)")
-        self.signum = signum
+# ---------------------------------------------------------------------------- main
 
 
-def _stop(signum, frame):
-    raise _Stopped(signum)
+def main(argv=None, prog: str = "train.py", *, caught=(), previous=None, until_exit: bool = False) -> int:
+    """Run the command line; returns the exit status (see ``--help``).
+
+    SIGINT / SIGTERM only set a flag from here on (:meth:`Signals.for_command`), acted on
+    at the next safe point: exit 128 + signum with one line.
+
+    Args:
+        caught: signals that came before (``train.py`` records them while importing this).
+        previous: the handlers to restore when ``main`` returns (default: those found).
+        until_exit: the caller exits right after (``train.py``, ``pi2jax-train``): a
+            signal that comes after ``main`` has returned still ends the process with
+            128 + signum and one line (else the handlers found are restored).
+    """
+    sig = Signals.for_command(prog, caught=caught, previous=previous)  # first: from here a signal sets a flag
+    try:
+        try:
+            status = _main(argv, prog, sig)
+        except SystemExit as e:  # argparse: --help (0) or a refusal (2, its line printed)
+            status = e.code if isinstance(e.code, int) else (0 if e.code is None else 2)
+        except Interrupted as e:
+            sig.report(e.message(prog))
+            status = 128 + e.signum
+    except BaseException:
+        sig.restore()
+        raise
+    return sig.exit_status(status, until_exit=until_exit)
 
 
-def _one_line(e: BaseException) -> str:
-    return " ".join(str(e).split())
-
-
-def main(argv=None, prog: str = "train.py") -> int:
-    """Run the command line; returns the exit status (see ``--help``)."""
+def _main(argv, prog: str, sig: Signals) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     for flag, module in (("--evaluate", "pi2jax.evaluate"), ("--render", "pi2jax.render")):
         if flag in argv:  # a finished run's evaluation / rendering: their own argument parsers
             import importlib
 
+            sig.stop_if_signalled(None, created=False)
+            sig.restore()  # they handle signals their own way
             argv.remove(flag)
             return importlib.import_module(module).main(argv, prog=f"{prog} {flag}")
     a, config, overrides = parse_args(argv, prog)
-    # until the trainer takes over the signals (imports take seconds): stop with a message
-    old = signal.getsignal(signal.SIGTERM)
-    if old is not signal.SIG_IGN:
-        signal.signal(signal.SIGTERM, _stop)
+    if a.resume is not None:
+        sig.runs_in(a.resume, resume=True)
+    elif a.out_dir is not None:
+        sig.runs_in(a.out_dir)
+    sig.stop_if_signalled(None, created=False)
+    _quiet_libraries(a.verbose)
+    return _run(a, config, overrides, prog, sig)
+
+
+def _quiet_libraries(verbose: bool) -> None:
+    """Unless ``--verbose``: no log lines of absl / orbax (a failure is reported in one
+    line of ours; --verbose shows the detail) nor XLA's C++ INFO / WARNING lines."""
+    if verbose:
+        return
+    import logging
+
+    os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")
     try:
-        return _run(a, config, overrides, prog)
-    finally:
-        signal.signal(signal.SIGTERM, old)
+        from absl import logging as absl_logging
+    except ImportError:
+        pass
+    else:
+        absl_logging.set_verbosity(absl_logging.FATAL)
+    for name in ("absl", "orbax"):
+        logging.getLogger(name).setLevel(logging.CRITICAL)
+    import warnings
+
+    # JAX warns for each program it cannot keep in its compilation cache (full disk, file-size
+    # limit): compiling again next time is the only cost
+    warnings.filterwarnings("ignore", message="Error writing persistent compilation cache entry")
 
 
-def _run(a, config, overrides, prog: str) -> int:
+def _bind_early_modules() -> None:
+    """``train.py`` loads this module, pi2jax.signals and pi2jax.run_cli before the package:
+    make them its attributes too, as an ordinary import would have."""
+    package = sys.modules.get("pi2jax")
+    for name in ("cli", "signals", "run_cli"):
+        module = sys.modules.get(f"pi2jax.{name}")
+        if package is not None and module is not None and name not in vars(package):
+            setattr(package, name, module)
+
+
+def _run(a, config, overrides, prog: str, sig: Signals) -> int:
     try:
         from pi2jax.checkpoint import CheckpointError
         from pi2jax.strict import ConfigError
-        from pi2jax.trainer import Interrupted, RunDirError, train, validate
+        from pi2jax.trainer import RunDirError, train, validate
 
+        _bind_early_modules()
+        sig.stop_if_signalled(None, created=False)  # a safe point: after the imports (seconds)
         log = None if a.quiet else (lambda msg: print(msg, file=sys.stderr, flush=True))
         try:
             if a.check:
@@ -151,25 +299,48 @@ def _run(a, config, overrides, prog: str) -> int:
                 handle_signals=True,
             )
         except (ConfigError, RunDirError) as e:
-            print(f"{prog}: error: {_one_line(e)}", file=sys.stderr)
+            print(f"{prog}: error: {printable(_one_line(e))}", file=sys.stderr)
             return 2
         except CheckpointError as e:
             detail = f"\n{e.detail}" if a.verbose and getattr(e, "detail", None) else ""
             hint = " (--verbose for the detail)" if not a.verbose and getattr(e, "detail", None) else ""
-            print(f"{prog}: checkpoint error: {_one_line(e)}{hint}{detail}", file=sys.stderr)
+            print(f"{prog}: checkpoint error: {printable(_one_line(e))}{hint}{detail}", file=sys.stderr)
             return 1
-        except Interrupted as e:
-            print(f"{prog}: {e}", file=sys.stderr)
-            return 128 + e.signum
-    except _Stopped as e:
-        print(f"{prog}: {e}", file=sys.stderr)
-        return 128 + e.signum
-    except KeyboardInterrupt:
-        print(f"{prog}: stopped by SIGINT before the run started (nothing written)", file=sys.stderr)
-        return 128 + signal.SIGINT
+    except OSError as e:
+        return _failure(prog, sig, _os_error(e), e.filename, e.filename2)
+    except UnicodeError as e:  # before ValueError: a path that cannot be encoded
+        return _failure(prog, sig, f"a path cannot be encoded ({e.reason})", None)
+    except ValueError as e:
+        if "null byte" not in str(e):
+            raise
+        return _failure(prog, sig, "a path contains a NUL byte", None)
+    except RecursionError as e:
+        frames = {f.name for f in traceback.extract_tb(e.__traceback__)}
+        what = ("too many nested directories to create" if frames & {"makedirs", "mkdir"}
+                else "maximum recursion depth exceeded")
+        return _failure(prog, sig, what, None)
     return 0
+
+
+def _os_error(e: OSError) -> str:
+    what = e.strerror or _one_line(e) or type(e).__name__
+    if e.errno == errno.EFBIG:
+        what += " (the file-size limit: ulimit -f)"
+    return what
+
+
+def _failure(prog: str, sig: Signals, what: str, path, path2=None) -> int:
+    """One line ``prog: error: <what> (<path>)``; exit 1 once the run directory exists (an
+    I/O failure of the run), else 2 (nothing written)."""
+    stage = sig.stage
+    paths = [os.fsdecode(p) if isinstance(p, bytes) else str(p) for p in (path, path2) if p is not None]
+    if not paths and stage.target:
+        paths = [stage.target]
+    where = f" ({' -> '.join(printable(p, 200) for p in paths)})" if paths else ""
+    print(f"{prog}: error: {printable(what)}{where}", file=sys.stderr, flush=True)
+    return 1 if stage.exists or stage.resume else 2
 
 
 def console_main() -> None:
     """Entry point of the ``pi2jax-train`` console script."""
-    sys.exit(main(prog="pi2jax-train"))
+    sys.exit(main(prog="pi2jax-train", until_exit=True))

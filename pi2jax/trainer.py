@@ -117,6 +117,7 @@ def _build(cfg: ExperimentConfig, run_dir: str) -> Experiment:
     exp = config_lib.build(cfg)
     exp = exp._replace(config=dataclasses.replace(exp.config, run=dataclasses.replace(exp.config.run, out_dir=run_dir)))
     batch.session_sharding(cfg.run.devices, cfg.run.n_sessions)
+    batch.resolve_backend(exp.task, cfg.run.backend)
     batch.check_memory(exp)
     return exp
 
