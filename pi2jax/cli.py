@@ -158,7 +158,7 @@ def parse_args(argv, prog: str = "train.py"):
     p.add_argument("--resume", metavar="RUNDIR", help="continue the run in RUNDIR from its latest checkpoint")
     p.add_argument("--out-dir", metavar="DIR", help="run directory (default: run.out_dir of the config)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing run directory")
-    p.add_argument("--quiet", action="store_true", help="no progress bar or log lines")
+    p.add_argument("--quiet", action="store_true", help="no progress bar or log lines (warnings still shown)")
     p.add_argument("--verbose", action="store_true",
                    help="the full detail of checkpoint errors; absl / orbax / XLA log lines")
     p.add_argument("--check", action="store_true",
@@ -256,13 +256,29 @@ def _quiet_libraries(verbose: bool) -> None:
         pass
     else:
         absl_logging.set_verbosity(absl_logging.FATAL)
-    for name in ("absl", "orbax"):
+    for name in ("absl", "orbax", "asyncio"):  # asyncio: orbax's unretrieved read errors
         logging.getLogger(name).setLevel(logging.CRITICAL)
     import warnings
 
     # JAX warns for each program it cannot keep in its compilation cache (full disk, file-size
     # limit): compiling again next time is the only cost
     warnings.filterwarnings("ignore", message="Error writing persistent compilation cache entry")
+    sys.unraisablehook = _without_closed_loop_noise(sys.unraisablehook)
+
+
+def _without_closed_loop_noise(hook):
+    """``sys.unraisablehook`` minus tensorstore's late callbacks after a failed orbax read:
+    they call ``call_soon_threadsafe`` on the already closed event loop of the read, and
+    each prints a "RuntimeError: Event loop is closed" traceback (dozens of lines under our
+    one line that says the checkpoint is damaged and which one is resumed instead)."""
+
+    def hook_(unraisable):
+        value = unraisable.exc_value
+        if isinstance(value, RuntimeError) and str(value) == "Event loop is closed":
+            return
+        hook(unraisable)
+
+    return hook_
 
 
 def _bind_early_modules() -> None:
@@ -283,7 +299,10 @@ def _run(a, config, overrides, prog: str, sig: Signals) -> int:
 
         _bind_early_modules()
         sig.stop_if_signalled(None, created=False)  # a safe point: after the imports (seconds)
-        log = None if a.quiet else (lambda msg: print(msg, file=sys.stderr, flush=True))
+        def log(msg: str) -> None:  # --quiet keeps the warnings (a checkpoint set aside, rows dropped)
+            if not a.quiet or msg.startswith("warning:"):
+                print(msg, file=sys.stderr, flush=True)
+
         try:
             if a.check:
                 validate(config, a.out_dir, overrides=overrides, overwrite=a.overwrite)

@@ -293,3 +293,23 @@ def test_evaluate_refuses_a_run_being_written(copy):
         reader.lock_shared()
         with pytest.raises(RunDirError, match="in use by another run"):
             resume(copy, [f"run.n_updates={N + 1}"])
+
+
+@pytest.mark.slow  # train.py subprocesses
+def test_the_fallback_is_said_in_one_line_without_library_noise(finished, tmp_path):
+    """orbax's failed read leaves tensorstore callbacks on a closed event loop and an
+    unretrieved asyncio task: each used to print a traceback (intermittently) under our line."""
+    import subprocess
+    import sys
+
+    from toyrun import REPO, TRAIN
+
+    for i in range(3):
+        out = tmp_path / f"run{i}"
+        shutil.copytree(finished, out)
+        os.remove(out / "checkpoints" / str(N) / "state" / "manifest.ocdbt")
+        proc = subprocess.run([sys.executable, TRAIN, "--resume", str(out), f"run.n_updates={N + 1}", "--quiet"],
+                              cwd=REPO, capture_output=True, text=True, timeout=300)
+        assert proc.returncode == 0, proc.stderr
+        lines = proc.stderr.strip().splitlines()
+        assert len(lines) == 1 and "damaged" in lines[0] and "resume from step 3" in lines[0], proc.stderr
