@@ -1,6 +1,6 @@
 # Grasping along x (paper Sec. IV) with 5 new exploratory motions per update instead of the
 # paper's 2: the documented setting that reaches >= 95 % of 50 sessions lifting the bottle at
-# all 5 positions after 10 updates (README, "Grasping under uncertainty"). Everything else is
+# all 5 positions after 10 updates (docs/results.md, "Grasping under uncertainty"). Everything else is
 # configs/grasp_x.yaml (the paper's settings): 2 best motions of the previous update reused
 # (K = 7 x 5 positions = 35 trials per update), decay 0.85, the same noise and costs.
 # Why K: with K = 2 the failing sessions stop short of a goal that works (the expected cost is

@@ -6,8 +6,9 @@
 # Along y our hand must learn a wider preshape (shape) and a closer, lower grasp (goal) at
 # once; with 2 new motions per update the sessions did not all get there in 10 updates
 # (measured on CPU, 2 sessions: 0.42 -> 0.43 and 0.23 after 8 updates), with 5 they did
-# (0.023 and 0.023 after 8 updates); both measured with the earlier physics (hand on an
-# unbounded mocap weld, no table collision, Eq. 24 without a lift test), not yet re-measured.
+# (0.023 and 0.023 after 8 updates); both measured with a simpler hand model (hand on an
+# unbounded mocap weld, no table collision, Eq. 24 without a lift test). With the current
+# physics, K = 5 lifts at all 5 positions in 26 / 50 sessions (docs/results.md).
 # Shape noise: the paper's 3 / 15 / 30 (position / quaternion / fingers) times 10 / 3 / 3.
 # With our DMP (tau = 4 s) the paper's values move the palm path by ~1 mm and the fingers by
 # ~0.07 rad; the factors give ~1 cm and ~0.2 rad, comparable to the goal noise (3 cm).

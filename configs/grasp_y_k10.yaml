@@ -1,7 +1,7 @@
 # Grasping along y (paper Sec. IV) with 10 new exploratory motions per update and a slower
 # exploration decay (0.95 instead of 0.85): at 50 sessions, 46 / 50 sessions (92 % [81-97 %])
 # lifting the bottle at all 5 positions after 10 updates, 45 / 50 in a second batch, 47 / 50
-# in C MuJoCo, 49 / 50 at the 4 offsets in between (README, "Grasping under uncertainty").
+# in C MuJoCo, 49 / 50 at the 4 offsets in between (docs/results.md, "Grasping under uncertainty").
 # Its interval contains 95 % but its point estimate is below; K = 20 with the same decay
 # (configs/grasp_y_k20.yaml, 48 / 50) reached it at 1.8x the rollouts. Everything else is
 # configs/grasp_y.yaml: 2 best motions of the previous update reused (12 motions x 5

@@ -2,7 +2,7 @@
 # exploration decay (0.95 instead of 0.85): the y setting that reached 95 % at 50 sessions,
 # 48 / 50 sessions (96 % [87-99 %]) lifting the bottle at all 5 positions after 10 updates in
 # the trainer's batch (one H100), 48 / 50 in a second batch, 48 / 50 replayed in C MuJoCo,
-# 49 / 50 at the 4 offsets in between (README, "Grasping under uncertainty").
+# 49 / 50 at the 4 offsets in between (docs/results.md, "Grasping under uncertainty").
 # 50 sessions cannot tell 96 % from 90 %: the interval reaches down to 87 %.
 # Everything else is configs/grasp_y.yaml: 2 best motions of the previous update reused
 # (22 motions x 5 positions = 110 trials per update, 3.1x grasp_y's 7 x 5 and 5.5x the

@@ -5,7 +5,7 @@
 # unscaled forcing term here, envs/pickplace/env.py); 10.0 gives ~9 mm rms (max ~4.5 cm), about
 # half the goal noise, so the shape (F3) can adapt within 12 updates. Factor 10, documented.
 name: pickplace_down_sequence
-# Assumption switches (issue 9): env.reach_limit=true limits the arm's vertical reach to
+# Assumption switches (docs/physics.md): env.reach_limit=true limits the arm's vertical reach to
 # [1.01, 2.01] m (not in the paper); env.amplitude_factor=true uses Eq. 2's (g - x0) factor as the paper writes it.
 env: {name: pickplace, direction: down, reach_limit: false, amplitude_factor: false}
 learner: {n_trials: 5, strategy: sequence, reuse: none, n_reuse: 0, eliteness: 10.0, temperature: null, decay: 0.9, control_cost: 0.0}

@@ -1,4 +1,4 @@
-"""Why shape-only PI² drifts back up on the physics-free toys (issue 9, item 7).
+"""Why shape-only PI² drifts back up on the physics-free toys (docs/formulation.md).
 
     python scripts/drift_study.py                         # all variants, both toys
     python scripts/drift_study.py --updates 60 --sessions 8

@@ -1,4 +1,4 @@
-"""The shape-only drift of the physics-free toys (issue 9, item 7), shown as a mechanism.
+"""The shape-only drift of the physics-free toys (docs/formulation.md), shown as a mechanism.
 
 On ``configs/two_primitives_shape.yaml`` the noise-free cost falls to ~0.82 of its start
 within ~8 updates and then climbs back above the start. Cause: Eq. 8 is evaluated per time

@@ -113,7 +113,7 @@ def test_success_means_lifted(batch):
 
 
 def test_heavy_bottle_is_not_lifted_mjx(batch, heavy):
-    """Issue 9: a 10 kg bottle scores mean success < 0.1 with a grasp that lifts the nominal one."""
+    """A 10 kg bottle scores mean success < 0.1 with a grasp that lifts the nominal one."""
     assert batch.metrics["success"][5:].mean() > 0.9
     assert heavy.metrics["success"].mean() < 0.1
     assert np.all(heavy.metrics["bottle_lift"] < 0.02) and np.all(heavy.metrics["lifted"] == 0)
@@ -134,7 +134,7 @@ def test_blowup_gives_finite_worst_cost(task, batch, special):
 
 
 def test_hand_stays_on_the_table_mjx(special, batch):
-    """Issue 9: with the palm's goal 2 cm below the table top, no hand geom goes more than
+    """With the palm's goal 2 cm below the table top, no hand geom goes more than
     5 mm below the table surface at any time of the trial."""
     assert special.metrics["lowest_hand_z"][3] > -0.005
     assert np.all(batch.metrics["lowest_hand_z"] > -0.005)

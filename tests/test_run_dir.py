@@ -1,4 +1,4 @@
-"""Reliability of a run directory (issue 13): one writer at a time, atomic creation, metrics
+"""Reliability of a run directory: one writer at a time, atomic creation, metrics
 that survive damaged lines, resumes that run the config they record, signals at any moment,
 and refusals (exit 2, one line) before anything is compiled or written. Toy via-point task;
 in-process runs share their compiled functions."""

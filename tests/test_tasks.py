@@ -33,7 +33,7 @@ def test_names_list_every_task_without_importing_one(tmp_path, repo_root):
 
 
 def test_toy_task_needs_no_physics(tmp_path, repo_root):
-    """A toy run imports neither MuJoCo nor MJX (issue 11's acceptance line)."""
+    """A toy run imports neither MuJoCo nor MJX."""
     _python(
         "import pi2jax, sys; from pi2jax import tasks; tasks.make('viapoint'); "
         "assert 'mujoco' not in sys.modules and 'pi2jax_envs' not in sys.modules",
