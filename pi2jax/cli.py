@@ -163,6 +163,8 @@ def parse_args(argv, prog: str = "train.py"):
                    help="the full detail of checkpoint errors; absl / orbax / XLA log lines")
     p.add_argument("--check", action="store_true",
                    help="only validate the config and the run directory (exit 0 or 2); compile and write nothing")
+    p.add_argument("--no-cache", action="store_true",
+                   help="no persistent compilation cache (run.cache_dir=null; default: under ~/.cache/pi2jax)")
     a = p.parse_intermixed_args(argv)  # options and key=value overrides in any order
     config, overrides = None, list(a.args)
     if overrides and "=" not in overrides[0]:
@@ -188,6 +190,8 @@ def parse_args(argv, prog: str = "train.py"):
         p.error("--resume and --overwrite exclude each other (--resume continues a run, --overwrite replaces it)")
     if a.resume is not None and a.out_dir is not None and os.path.abspath(a.resume) != os.path.abspath(a.out_dir):
         p.error("--resume RUNDIR and --out-dir disagree")
+    if a.no_cache:
+        overrides.append("run.cache_dir=null")
     return a, config, overrides
 
 

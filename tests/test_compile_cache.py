@@ -68,3 +68,11 @@ def test_grasp_along_x_and_y_is_one_program(backend):
         states = jax.eval_shape(fns.init, 0)
         texts.append(fns.programs["update"].lower(states, fns.contexts).as_text())
     assert texts[0] == texts[1]
+
+
+def test_no_cache_flag_is_the_null_override():
+    from pi2jax import cli
+
+    _, config, overrides = cli.parse_args([TEST_CONFIG, "run.n_updates=2", "--no-cache"])
+    assert config == TEST_CONFIG and overrides == ["run.n_updates=2", "run.cache_dir=null"]
+    assert config_lib.load(config, overrides).run.cache_dir is None
