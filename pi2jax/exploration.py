@@ -1,5 +1,7 @@
 """Exploration: noise per group of DMP dimensions, its decay, reuse of the best trials and
-importance mixing (paper Sections IV-B1 and IV-D).
+importance mixing (paper Sections IV-B1 and IV-D), and, beyond the paper, an exploration
+covariance adapted on-line (PI²-CMA, Stulp & Sigaud 2012; the remedy the paper's Sec. IV-D
+names for the choice of gamma).
 
 Noise magnitudes are standard deviations of a zero-mean Gaussian, constant over a trial
 (one draw per trial, as in the reference PI² implementations). They decay as
@@ -26,7 +28,17 @@ __all__ = [
     "best_indices",
     "log_density",
     "importance_mixing",
+    "COVARIANCE_MODES",
+    "Covariance",
+    "initial_covariance",
+    "covariance_noise",
+    "sample_covariance",
+    "adapted_covariance",
 ]
+
+COVARIANCE_MODES = ("decay", "diagonal", "full")
+"""How the exploration magnitude evolves: ``decay`` (the paper, ``gamma^u Sigma_init``),
+``diagonal`` or ``full`` (re-estimated from the weighted trials every update, PI²-CMA)."""
 
 
 class Noise(NamedTuple):
@@ -165,3 +177,113 @@ def importance_mixing(
     rank = jnp.argsort(jnp.argsort(order))
     take_new = rank < (k - jnp.sum(keep_old))
     return keep_old, take_new
+
+
+class Covariance(NamedTuple):
+    """Adapted exploration covariance, block-diagonal: one block per primitive and DMP
+    dimension (the B shape weights of that dimension, and its goal).
+
+    Without adaptation (``covariance='decay'``) both fields are empty (B = 0, D = 0 in the
+    shapes below): the state has no covariance to store or checkpoint.
+
+    Attributes:
+        shape: [P, D, B, B] covariance of the shape noise of each dimension (diagonal in
+            ``diagonal`` mode).
+        goal: [P, D] variance of the goal noise.
+    """
+
+    shape: jax.Array
+    goal: jax.Array
+
+
+def initial_covariance(noise: Noise, n_basis: int, adapt: bool) -> Covariance:
+    """``Sigma_init``: ``diag(sigma^2)`` per block from the magnitudes ``noise`` ([P, D]), or
+    empty fields (``adapt`` False)."""
+    p, d = noise.shape.shape
+    dtype = noise.shape.dtype
+    if not adapt:
+        return Covariance(shape=jnp.zeros((p, d, 0, 0), dtype), goal=jnp.zeros((p, 0), dtype))
+    eye = jnp.eye(n_basis, dtype=dtype)
+    return Covariance(shape=noise.shape[..., None, None] ** 2 * eye, goal=noise.goal**2)
+
+
+def covariance_noise(covar: Covariance) -> Noise:
+    """Magnitudes [P, D] of an adapted covariance (for logs): the root of the mean variance
+    of the B shape weights of each dimension, and the goal's standard deviation."""
+    diag = jnp.diagonal(covar.shape, axis1=-2, axis2=-1)  # [P, D, B]
+    return Noise(shape=jnp.sqrt(jnp.mean(diag, axis=-1)), goal=jnp.sqrt(covar.goal))
+
+
+def sample_covariance(key: jax.Array, covar: Covariance, n: int) -> tuple[jax.Array, jax.Array]:
+    """Draw exploration for ``n`` trials from an adapted covariance.
+
+    ``eps = C^(1/2) z`` with the symmetric root ``C^(1/2) = V sqrt(Lambda) V^T`` of each block:
+    unlike a Cholesky factor it exists for a singular block (a dimension that is not
+    explored samples zeros), and unlike ``V sqrt(Lambda)`` it does not depend on the signs
+    or the basis the eigensolver picks, so jit, vmap and eager runs draw the same samples.
+
+    Args:
+        key: PRNG key. covar: shape [P, D, B, B], goal [P, D]. n: number of trials K.
+
+    Returns:
+        (eps_theta [K, P, D, B], eps_goal [K, P, D]).
+    """
+    k_theta, k_goal = jax.random.split(key)
+    p, d, b, _ = covar.shape.shape
+    dtype = covar.shape.dtype
+    lam, vec = jnp.linalg.eigh(covar.shape)  # [P, D, B], [P, D, B, B]
+    factor = jnp.einsum("...bi,...i,...ci->...bc", vec, jnp.sqrt(jnp.maximum(lam, 0.0)), vec)
+    z = jax.random.normal(k_theta, (n, p, d, b), dtype)
+    eps_theta = jnp.einsum("pdbc,kpdc->kpdb", factor, z)
+    eps_goal = jax.random.normal(k_goal, (n, p, d), dtype) * jnp.sqrt(covar.goal)[None]
+    return eps_theta, eps_goal
+
+
+def _bounded(c: jax.Array, var_init: jax.Array, low: float, high: float | None) -> jax.Array:
+    """Bound the diagonal of covariance blocks ``c`` [..., B, B] to ``[low^2, high^2] var_init``
+    ([..., B]): below, the diagonal is raised (stays positive semi-definite); above, row and
+    column are scaled down together (``S C S``, S diagonal: the correlations are kept)."""
+    eye = jnp.eye(c.shape[-1], dtype=c.dtype)
+    diag = jnp.diagonal(c, axis1=-2, axis2=-1)
+    c = c + eye * jnp.maximum(low**2 * var_init - diag, 0.0)[..., None, :]
+    if high is None:
+        return c
+    diag = jnp.diagonal(c, axis1=-2, axis2=-1)
+    cap = high**2 * var_init
+    scale = jnp.where(diag > cap, jnp.sqrt(cap / jnp.where(diag > 0, diag, 1.0)), 1.0)
+    return c * scale[..., :, None] * scale[..., None, :]
+
+
+def adapted_covariance(
+    covar: Covariance,
+    estimate: Covariance,
+    covar_init: Covariance,
+    rate: float = 1.0,
+    diagonal: bool = False,
+    low: float = 0.0,
+    high: float | None = None,
+) -> Covariance:
+    """The covariance after one update, from the weighted estimate of this update's trials
+    (dmpbbo's ``UpdaterCovarAdaptation``; PI²-CMA, Stulp & Sigaud 2012):
+
+    * ``diagonal``: off-diagonal entries of the estimate are dropped;
+    * low-pass filter ``C = (1 - rate) C_old + rate C_new``;
+    * the diagonal is kept in ``[low^2, high^2] Sigma_init`` (see :func:`_bounded`), so that
+      exploration neither vanishes before ``low Sigma_init`` nor grows past ``high Sigma_init``.
+
+    Args:
+        covar: current covariance. estimate: ``sum_k P_k eps_k eps_k^T`` of this update
+            (:func:`pi2jax.pi2.covariance_estimate`). covar_init: ``Sigma_init``.
+        rate: learning rate in (0, 1]. diagonal: drop the correlations.
+        low: lower bound relative to the initial standard deviation (0: none).
+        high: upper bound relative to it, or None.
+    """
+    shape = estimate.shape
+    if diagonal:
+        shape = shape * jnp.eye(shape.shape[-1], dtype=shape.dtype)
+    shape = (1.0 - rate) * covar.shape + rate * shape
+    goal = (1.0 - rate) * covar.goal + rate * estimate.goal
+    var_init = jnp.diagonal(covar_init.shape, axis1=-2, axis2=-1)
+    shape = _bounded(shape, var_init, low, high)
+    goal = _bounded(goal[..., None, None], covar_init.goal[..., None], low, high)[..., 0, 0]
+    return Covariance(shape=shape, goal=goal)

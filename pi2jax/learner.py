@@ -11,7 +11,10 @@ All functions are jit-able and vmap-able over a leading session axis ``S``::
     state = jax.vmap(lambda s, x, c: tell(s, x, c, cfg))(state, samples, costs)
 
 or, with a function from the K simulated parameter sets to their costs, ``step(state,
-cost_fn, cfg)``. ``tell`` is an outline of named steps: :func:`check_costs`,
+cost_fn, cfg)``. Beyond the paper (all off by default): ``cfg.weighting='pibb'`` weighs the
+shape update by each trial's total cost (PI^BB), ``cfg.covariance='diagonal'|'full'``
+adapts the exploration covariance every update (PI²-CMA, :func:`covariance_step`), and
+``cfg.optimizer='cma_es'`` hands the whole update to CMA-ES (:mod:`pi2jax.baselines`). ``tell`` is an outline of named steps: :func:`check_costs`,
 :func:`gather_trials` (by reuse mode), :func:`evaluate_costs` (costs-to-go),
 :func:`shape_step`, :func:`goal_step` and :func:`refill_buffer`.
 
@@ -27,8 +30,17 @@ import jax
 import jax.numpy as jnp
 
 from pi2jax import dmp, exploration, pi2
-from pi2jax.exploration import Noise
-from pi2jax.learner_types import REUSE_MODES, Buffer, Costs, LearnerConfig, LearnerState, Samples
+from pi2jax.exploration import Covariance, Noise
+from pi2jax.learner_types import (
+    COVARIANCE_MODES,
+    OPTIMIZERS,
+    REUSE_MODES,
+    Buffer,
+    Costs,
+    LearnerConfig,
+    LearnerState,
+    Samples,
+)
 from pi2jax.types import Policy  # re-exported: pi2jax.learner.Policy
 
 __all__ = [
@@ -41,6 +53,9 @@ __all__ = [
     "LearnerState",
     "LearnerConfig",
     "REUSE_MODES",
+    "COVARIANCE_MODES",
+    "OPTIMIZERS",
+    "Covariance",
     "expected_costs",
     "init",
     "ask",
@@ -51,6 +66,9 @@ __all__ = [
     "evaluate_costs",
     "shape_step",
     "goal_step",
+    "shape_probabilities",
+    "goal_probabilities",
+    "covariance_step",
     "refill_buffer",
     "policy_control_cost",
 ]
@@ -106,9 +124,20 @@ def init(key: jax.Array, policy: Policy, noise: Noise, cfg: LearnerConfig) -> Le
         mean=policy,
         noise=noise,
     )
-    return LearnerState(
-        policy=policy, noise=noise, noise_init=noise, update=jnp.zeros((), jnp.int32), key=key, buffer=buffer
+    state = LearnerState(
+        policy=policy,
+        noise=noise,
+        noise_init=noise,
+        update=jnp.zeros((), jnp.int32),
+        key=key,
+        buffer=buffer,
+        covar=exploration.initial_covariance(noise, cfg.dmp.n_basis, cfg.adapts_covariance),
     )
+    if cfg.optimizer != "pi2":
+        from pi2jax import baselines
+
+        state = baselines.init(state, cfg)
+    return state
 
 
 def ask(state: LearnerState, cfg: LearnerConfig) -> tuple[Samples, LearnerState]:
@@ -117,8 +146,15 @@ def ask(state: LearnerState, cfg: LearnerConfig) -> tuple[Samples, LearnerState]
     Returns:
         (samples with a leading K axis, state with its key advanced).
     """
+    if cfg.optimizer != "pi2":
+        from pi2jax import baselines
+
+        return baselines.ask(state, cfg)
     key, k_noise = jax.random.split(state.key)
-    eps_theta, eps_goal = exploration.sample_noise(k_noise, state.noise, cfg.n_trials, cfg.dmp.n_basis)
+    if cfg.adapts_covariance:
+        eps_theta, eps_goal = exploration.sample_covariance(k_noise, state.covar, cfg.n_trials)
+    else:
+        eps_theta, eps_goal = exploration.sample_noise(k_noise, state.noise, cfg.n_trials, cfg.dmp.n_basis)
     if not cfg.explores_shape:
         eps_theta = jnp.zeros_like(eps_theta)
     if not cfg.explores_goal:
@@ -271,8 +307,27 @@ def evaluate_costs(policy: Policy, trials: Policy, costs: Costs, cfg: LearnerCon
     return CostsToGo(eps=eps, coeff=coeff, u=u, kernel_w=w, per_step=per_step, sequence=sequence, valid=valid)
 
 
+def shape_probabilities(ctg: CostsToGo, valid: jax.Array, cfg: LearnerConfig) -> jax.Array:
+    """Probabilities of the trials for the shape of each primitive.
+
+    ``weighting='pi2'``: per time step from the cost-to-go of each primitive (Eq. 8),
+    [P, M, T]. ``pibb``: from each primitive's total cost (its cost-to-go at t = 0), [P, M, 1].
+    """
+    per_step = ctg.per_step if cfg.weighting == "pi2" else ctg.per_step[:, :, :1]
+    return jax.vmap(lambda c: pi2.probabilities(c, valid, cfg.eliteness, cfg.temperature))(per_step)
+
+
+def goal_probabilities(ctg: CostsToGo, valid: jax.Array, cfg: LearnerConfig) -> jax.Array:
+    """[M, P] probabilities of the trials for the goal of each primitive (Eq. 14 / 20):
+    ``greedy`` from each primitive's own total cost, else from the rest of the sequence."""
+    goal_ctg = ctg.per_step[:, :, 0].T if cfg.strategy == "greedy" else ctg.sequence  # [M, P]
+    return pi2.probabilities(goal_ctg, valid, cfg.eliteness, cfg.temperature)
+
+
 def shape_step(theta: jax.Array, ctg: CostsToGo, valid: jax.Array, cfg: LearnerConfig) -> jax.Array:
-    """Shapes after one update (Eq. 8-11), each primitive from its own per-step cost-to-go.
+    """Shapes after one update, each primitive from its own cost-to-go: Eq. 8-11
+    (``weighting='pi2'``), or ``theta + sum_k P_k eps_k`` with ``P`` from each trial's total
+    cost (``pibb``, :func:`pi2.episode_update`).
 
     Args:
         theta: [P, D, B] current shapes. ctg: costs-to-go of the trials.
@@ -281,9 +336,48 @@ def shape_step(theta: jax.Array, ctg: CostsToGo, valid: jax.Array, cfg: LearnerC
     Returns:
         [P, D, B] ``theta + delta theta``.
     """
-    probs = jax.vmap(lambda c: pi2.probabilities(c, valid, cfg.eliteness, cfg.temperature))(ctg.per_step)  # [P, M, T]
+    probs = shape_probabilities(ctg, valid, cfg)  # [P, M, T] or [P, M, 1]
+    if cfg.weighting == "pibb":
+        d_theta = jax.vmap(pi2.episode_update, in_axes=(0, 1))(probs[:, :, 0], ctg.eps.theta)
+        return theta + d_theta
     d_theta = jax.vmap(pi2.shape_update, in_axes=(0, None, 0, None))(probs, ctg.u, ctg.coeff, ctg.kernel_w)
     return theta + d_theta  # Eq. 11
+
+
+def covariance_step(state: LearnerState, ctg: CostsToGo, valid: jax.Array, cfg: LearnerConfig) -> Covariance:
+    """The exploration covariance after one update (PI²-CMA, Stulp & Sigaud 2012).
+
+    Each block is re-estimated from the trials around the mean they were drawn from, with
+    the probabilities of the update (:func:`pi2.covariance_estimate`: per time step and
+    averaged over time for ``weighting='pi2'``, per trial for ``pibb``; goals from the
+    goal probabilities), then filtered and bounded (:func:`exploration.adapted_covariance`).
+    A dimension that is not explored (Sigma_init = 0, or its strategy does not learn it)
+    keeps its covariance; with no valid trial the covariance is unchanged.
+
+    Args:
+        state: learner state before the update. ctg: costs-to-go of the trials.
+        valid: [M] bool. cfg: learner settings.
+    """
+    cov = state.covar
+    probs = shape_probabilities(ctg, valid, cfg)  # [P, M, T']
+    shape_est = jax.vmap(pi2.covariance_estimate, in_axes=(0, 1))(probs, ctg.eps.theta)  # [P, D, B, B]
+    goal_probs = goal_probabilities(ctg, valid, cfg)  # [M, P]
+    goal_est = jnp.einsum("mp,mpd->pd", goal_probs, ctg.eps.goal**2)
+    covar_init = exploration.initial_covariance(state.noise_init, cfg.dmp.n_basis, True)
+    new = exploration.adapted_covariance(
+        cov,
+        Covariance(shape=shape_est, goal=goal_est),
+        covar_init,
+        cfg.covariance_rate,
+        cfg.covariance == "diagonal",
+        cfg.covariance_min,
+        cfg.covariance_max,
+    )
+    new = Covariance(
+        shape=new.shape if cfg.explores_shape else cov.shape,
+        goal=new.goal if cfg.explores_goal else cov.goal,
+    )
+    return jax.tree.map(lambda n, o: jnp.where(jnp.any(valid), n, o), new, cov)
 
 
 def goal_step(goal: jax.Array, ctg: CostsToGo, valid: jax.Array, cfg: LearnerConfig) -> jax.Array:
@@ -297,8 +391,7 @@ def goal_step(goal: jax.Array, ctg: CostsToGo, valid: jax.Array, cfg: LearnerCon
     Returns:
         [P, D] ``g + delta g``.
     """
-    goal_ctg = ctg.per_step[:, :, 0].T if cfg.strategy == "greedy" else ctg.sequence  # [M, P]
-    probs = pi2.probabilities(goal_ctg, valid, cfg.eliteness, cfg.temperature)  # [M, P], Eq. 14 / 20
+    probs = goal_probabilities(ctg, valid, cfg)  # [M, P], Eq. 14 / 20
     d_goal = jax.vmap(pi2.goal_update, in_axes=(1, 1))(probs, ctg.eps.goal)  # [P, D], Eq. 15 / 21
     return goal + d_goal  # Eq. 16 / 22
 
@@ -331,13 +424,23 @@ def tell(state: LearnerState, samples: Samples, costs: Costs, cfg: LearnerConfig
         costs: their costs (immediate [K, P, T], terminal [K, P]), contexts averaged.
         cfg: learner settings.
 
+    With ``cfg.weighting='pibb'`` the shapes are updated from each trial's total cost
+    instead (:func:`shape_step`); with ``cfg.covariance`` ``diagonal`` / ``full`` the
+    exploration covariance is re-estimated (:func:`covariance_step`) instead of decayed;
+    with ``cfg.optimizer`` other than ``pi2`` the update is the baseline's
+    (:func:`pi2jax.baselines.tell`).
+
     Returns:
-        The next state (update count + 1, noise decayed, buffer refilled).
+        The next state (update count + 1, noise decayed or covariance adapted, buffer refilled).
 
     Raises:
         ValueError: if the costs do not have the shapes above.
     """
     check_costs(samples, costs, cfg)
+    if cfg.optimizer != "pi2":
+        from pi2jax import baselines
+
+        return baselines.tell(state, samples, costs, cfg)
     key, k_mix = jax.random.split(state.key)
     trials = gather_trials(k_mix, state, samples, costs, cfg)
     ctg = evaluate_costs(state.policy, trials.policy, trials.costs, cfg)
@@ -348,13 +451,21 @@ def tell(state: LearnerState, samples: Samples, costs: Costs, cfg: LearnerConfig
     if cfg.explores_goal:
         policy = policy._replace(goal=goal_step(policy.goal, ctg, valid, cfg))
     update = state.update + 1
+    covar, noise = state.covar, None
+    if cfg.adapts_covariance:
+        covar = covariance_step(state, ctg, valid, cfg)
+        noise = exploration.covariance_noise(covar)
+    else:
+        noise = exploration.decayed(state.noise_init, cfg.decay, update)
     return LearnerState(
         policy=policy,
-        noise=exploration.decayed(state.noise_init, cfg.decay, update),
+        noise=noise,
         noise_init=state.noise_init,
         update=update,
         key=key,
         buffer=refill_buffer(state, trials, ctg, valid, cfg),
+        covar=covar,
+        baseline=state.baseline,
     )
 
 

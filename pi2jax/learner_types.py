@@ -10,17 +10,21 @@ from __future__ import annotations
 
 import dataclasses
 import numbers
-from typing import Callable, NamedTuple
+from typing import Any, Callable, NamedTuple
 
 import jax
 
 from pi2jax import dmp, pi2
-from pi2jax.exploration import Noise
+from pi2jax.exploration import COVARIANCE_MODES, Covariance, Noise
 from pi2jax.types import Policy
 
-__all__ = ["REUSE_MODES", "Samples", "Costs", "Buffer", "LearnerState", "LearnerConfig"]
+__all__ = ["REUSE_MODES", "COVARIANCE_MODES", "OPTIMIZERS", "Samples", "Costs", "Buffer", "LearnerState", "LearnerConfig"]
 
 REUSE_MODES = ("none", "best", "importance")
+OPTIMIZERS = ("pi2", "cma_es", "sep_cma_es", "simple_es")
+"""``pi2``: the PI² family of this module; ``cma_es`` / ``sep_cma_es`` / ``simple_es``: evosax
+(the ``baselines``
+extra) CMA_ES / Sep_CMA_ES / SimpleES over the same parameters, as baselines (:mod:`pi2jax.baselines`)."""
 
 
 class Samples(NamedTuple):
@@ -75,6 +79,11 @@ class LearnerState(NamedTuple):
         update: [] int32, number of updates so far (u).
         key: PRNG key.
         buffer: trials kept for the next update.
+        covar: the adapted exploration covariance (``cfg.covariance`` ``diagonal`` or
+            ``full``; ``noise`` then holds its magnitudes, for logs); empty fields with
+            ``decay``. None only in states built by hand.
+        baseline: the state of a baseline optimiser (``cfg.optimizer`` other than ``pi2``),
+            else None.
     """
 
     policy: Policy
@@ -83,6 +92,8 @@ class LearnerState(NamedTuple):
     update: jax.Array
     key: jax.Array
     buffer: Buffer
+    covar: Covariance | None = None
+    baseline: Any = None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -104,6 +115,21 @@ class LearnerConfig:
             as optax takes a number or a schedule for a learning rate.
         control_cost: r with ``R = r I`` (Eq. 7).
         min_refresh: minimal refresh rate of importance mixing.
+        weighting: how the shape update weighs the trials (``pi2.WEIGHTINGS``): ``pi2``
+            per time step (Eq. 7-11, the paper) or ``pibb`` from each trial's total cost
+            (PI^BB, Stulp & Sigaud 2013). Goals use total costs either way.
+        covariance: how exploration evolves (``exploration.COVARIANCE_MODES``): ``decay``
+            (``gamma^u Sigma_init``, the paper) or ``diagonal`` / ``full``: re-estimated
+            every update from the weighted trials (PI²-CMA, Stulp & Sigaud 2012), one
+            block per primitive and DMP dimension (``full``: over its B shape weights;
+            goals have one variance per dimension). ``decay`` is not applied then.
+        covariance_rate: learning rate of the covariance, in (0, 1]: ``C = (1 - rate) C +
+            rate C_new`` (dmpbbo's ``learning_rate``).
+        covariance_min: lower bound of the adapted standard deviations, relative to
+            Sigma_init (0: none).
+        covariance_max: upper bound relative to Sigma_init, or None.
+        optimizer: ``pi2`` (this learner) or ``cma_es`` (evosax CMA-ES over the explored
+            parameters, scaled by Sigma_init; needs ``pip install pi2jax[baselines]``).
     """
 
     dmp: dmp.DmpConfig
@@ -117,6 +143,12 @@ class LearnerConfig:
     decay: float | Callable[[jax.Array], jax.Array] = 0.9
     control_cost: float = 0.0
     min_refresh: float = 0.01
+    weighting: str = "pi2"
+    covariance: str = "decay"
+    covariance_rate: float = 1.0
+    covariance_min: float = 0.0
+    covariance_max: float | None = None
+    optimizer: str = "pi2"
 
     def __post_init__(self):
         if self.strategy not in pi2.STRATEGIES:
@@ -138,6 +170,25 @@ class LearnerConfig:
             raise ValueError(f"control_cost must be >= 0, got {self.control_cost!r}")
         if not 0 < self.min_refresh <= 1:
             raise ValueError(f"min_refresh must be in (0, 1], got {self.min_refresh!r}")
+        if self.weighting not in pi2.WEIGHTINGS:
+            raise ValueError(f"weighting must be one of {pi2.WEIGHTINGS}, got {self.weighting!r}")
+        if self.covariance not in COVARIANCE_MODES:
+            raise ValueError(f"covariance must be one of {COVARIANCE_MODES}, got {self.covariance!r}")
+        if self.optimizer not in OPTIMIZERS:
+            raise ValueError(f"optimizer must be one of {OPTIMIZERS}, got {self.optimizer!r}")
+        if not 0 < self.covariance_rate <= 1:
+            raise ValueError(f"covariance_rate must be in (0, 1], got {self.covariance_rate!r}")
+        if not self.covariance_min >= 0:
+            raise ValueError(f"covariance_min must be >= 0, got {self.covariance_min!r}")
+        if self.covariance_max is not None and not self.covariance_max >= max(self.covariance_min, 1e-300):
+            raise ValueError(f"covariance_max must be > 0 and >= covariance_min, got {self.covariance_max!r}")
+        if self.adapts_covariance and self.reuse == "importance":
+            raise ValueError("reuse='importance' needs covariance='decay' (its densities are diagonal Gaussians)")
+        if self.optimizer != "pi2" and (self.reuse != "none" or self.adapts_covariance or self.weighting != "pi2"):
+            raise ValueError(
+                f"optimizer={self.optimizer!r} adapts its own search distribution: it needs reuse='none', "
+                "covariance='decay' and weighting='pi2' (the defaults)"
+            )
 
     def _require_int(self, name: str, low: int) -> None:
         """An integer >= ``low`` (NumPy integers too, stored as ``int`` to stay static)."""
@@ -154,6 +205,10 @@ class LearnerConfig:
     @property
     def explores_goal(self) -> bool:
         return self.strategy in ("goal", "greedy", "sequence")
+
+    @property
+    def adapts_covariance(self) -> bool:
+        return self.covariance != "decay"
 
     @property
     def buffer_size(self) -> int:

@@ -31,7 +31,21 @@ __all__ = [
     "shape_update",
     "goal_update",
     "sequence_cost_to_go",
+    "WEIGHTINGS",
+    "episode_update",
+    "covariance_estimate",
 ]
+
+WEIGHTINGS: tuple[str, ...] = ("pi2", "pibb")
+"""How the shape update weighs the trials:
+
+* ``pi2``: per time step, from the cost-to-go of each step, projected and averaged over
+  time (Eq. 7-11, the paper);
+* ``pibb``: per trial, from its total cost (the cost-to-go at t = 0): PI^BB, Stulp & Sigaud
+  2013, "Robot skill learning: from reinforcement learning to evolution strategies",
+  ``delta theta = sum_k P_k eps_k`` with ``P`` of Eq. 8 on the total costs.
+Goal updates use total costs in both (Eq. 14-16, 17-22 are already episode-based).
+"""
 
 Strategy = Literal["shape", "goal", "greedy", "sequence"]
 STRATEGIES: tuple[str, ...] = ("shape", "goal", "greedy", "sequence")
@@ -235,3 +249,39 @@ def sequence_cost_to_go(total_costs: jax.Array) -> jax.Array:
         [K, P].
     """
     return jnp.flip(jnp.cumsum(jnp.flip(total_costs, -1), -1), -1)
+
+
+def episode_update(probs0: jax.Array, eps: jax.Array) -> jax.Array:
+    """PI^BB parameter update ``delta theta = sum_k P_k eps_k`` (Stulp & Sigaud 2013), with
+    ``P`` from the total cost of each trial (Eq. 8 on the cost-to-go at t = 0).
+
+    Args:
+        probs0: [K] probabilities of the trials. eps: [K, ...] their exploration, e.g.
+            [K, D, B] shape noise of one primitive.
+
+    Returns:
+        [...] delta theta (no projection, no averaging over time).
+    """
+    return jnp.tensordot(probs0, eps, axes=1)
+
+
+def covariance_estimate(probs: jax.Array, eps: jax.Array) -> jax.Array:
+    """Reward-weighted exploration covariance of the trials (PI²-CMA, Stulp & Sigaud 2012):
+
+    ``Sigma_ti = sum_k P_k,ti eps_k eps_k^T`` per time step, then averaged over time with
+    weights ``(N - i)``: ``Sigma = sum_i (N - i) Sigma_ti / sum_l (N - l)``. With a single
+    column (``T = 1``, the probabilities of total costs) this is the PI^BB / CMA-ES rank-mu
+    estimate ``sum_k P_k eps_k eps_k^T``. ``eps`` is taken around the mean the trials were
+    drawn from (not the updated one), as in CMA-ES.
+
+    Args:
+        probs: [K, T] probabilities per time step (Eq. 8), or [K, 1] per trial.
+        eps: [K, D, B] exploration of each trial, constant over time.
+
+    Returns:
+        [D, B, B] one covariance block per DMP dimension.
+    """
+    n = probs.shape[1]
+    time_w = (n - jnp.arange(n)).astype(probs.dtype)
+    omega = probs @ time_w / jnp.sum(time_w)  # [K], the time-averaged weight of each trial
+    return jnp.einsum("k,kdb,kdc->dbc", omega, eps, eps)

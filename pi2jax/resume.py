@@ -116,5 +116,7 @@ def state_shaping_changes(old: Experiment, new: Experiment) -> list[str]:
         "learner.n_reuse (buffer size)": (old.learner.buffer_size, new.learner.buffer_size),
         "run.n_sessions": (old.config.run.n_sessions, new.config.run.n_sessions),
         "noise groups": (tuple(old.task.noise_groups), tuple(new.task.noise_groups)),
+        "learner.covariance": (old.config.learner.covariance, new.config.learner.covariance),
+        "learner.optimizer": (old.config.learner.optimizer, new.config.learner.optimizer),
     }
     return [f"{k}: {a!r} -> {b!r}" for k, (a, b) in pairs.items() if a != b]

@@ -144,3 +144,95 @@ def pi2seq_update(theta, goal, x0, eps_theta, eps_goal, r, phi, c, h, s, R, stra
         for p in range(P):
             new_goal[p] = goal[p] + goal_update(Pg[:, p], eps_goal[:, p])
     return new_theta, new_goal
+
+
+# ---------------------------------------------------------------------------------------------
+# Beyond the paper: PI^BB (Stulp & Sigaud 2013) and covariance matrix adaptation (PI²-CMA,
+# Stulp & Sigaud 2012; dmpbbo's UpdaterCovarAdaptation), transcribed loop by loop.
+
+
+def pibb_update(P0, eps):
+    """PI^BB: delta theta = sum_k P_k eps_k; P0 [K], eps [K, ...]."""
+    out = np.zeros(eps.shape[1:])
+    for k in range(len(P0)):
+        out = out + P0[k] * eps[k]
+    return out
+
+
+def pi2_cma_covariance(P, eps):
+    """PI²-CMA: Sigma_ti = sum_k P_k,ti eps_k eps_k^T, Sigma = sum_i (N - i) Sigma_ti / sum_l (N - l).
+
+    P [K, T] (T = 1: per-trial weights), eps [K, B] for one DMP dimension. Returns [B, B].
+    """
+    K, N = P.shape
+    B = eps.shape[1]
+    num, den = np.zeros((B, B)), 0.0
+    for i in range(N):
+        sigma_i = np.zeros((B, B))
+        for k in range(K):
+            for a in range(B):
+                for b in range(B):
+                    sigma_i[a, b] += P[k, i] * eps[k, a] * eps[k, b]
+        num += (N - i) * sigma_i
+        den += N - i
+    return num / den
+
+
+def covariance_adaptation(C_old, C_new, C_init, rate, diag_only, low, high):
+    """dmpbbo's UpdaterCovarAdaptation after the estimate: diagonal only, low-pass filter,
+    diagonal bounded to [low^2, high^2] C_init (raised below; above, the row and column
+    scaled by sqrt(cap / C_ii) so that the matrix stays positive semi-definite)."""
+    C = np.array(C_new, dtype=float)
+    B = C.shape[0]
+    if diag_only:
+        C = np.diag(np.diag(C))
+    C = (1 - rate) * C_old + rate * C
+    for i in range(B):
+        if C[i, i] < low**2 * C_init[i, i]:
+            C[i, i] = low**2 * C_init[i, i]
+    if high is not None:
+        s = np.ones(B)
+        for i in range(B):
+            cap = high**2 * C_init[i, i]
+            if C[i, i] > cap:
+                s[i] = np.sqrt(cap / C[i, i])
+        for i in range(B):
+            for j in range(B):
+                C[i, j] *= s[i] * s[j]
+    return C
+
+
+def pibb_seq_update(theta, goal, x0, eps_theta, eps_goal, r, phi, c, h, s, R, strategy, elite=10.0):
+    """A whole PI^BB update for P primitives: each primitive's shape from the probabilities of
+    its own total cost S(tau_0) (Eq. 7 at t = 0, Eq. 8), theta + sum_k P_k eps_k; goals as
+    in PI² (Eq. 14-16 / 17-22). Also returns the probabilities (shape [K, P], goal [K, P])."""
+    K, P, N = r.shape
+    D, B = theta.shape[1:]
+    starts = [x0] + [goal[p] for p in range(P - 1)]
+    new_theta, new_goal = theta.copy(), goal.copy()
+    S0 = np.zeros((K, P))
+    for p in range(P):
+        G = np.array([[basis_vector(s[i], c, h, starts[p][d], goal[p, d]) for d in range(D)] for i in range(N)])
+        S0[:, p] = cost_to_go(r[:, p], phi[:, p], theta[p], eps_theta[:, p], G, R)[:, 0]
+    Ps = probabilities(S0, elite)
+    if strategy in ("shape", "greedy", "sequence"):
+        for p in range(P):
+            new_theta[p] = theta[p] + pibb_update(Ps[:, p], eps_theta[:, p])
+    Sg = S0 if strategy == "greedy" else sequence_cost_to_go(S0)
+    Pg = probabilities(Sg, elite)
+    if strategy in ("goal", "greedy", "sequence"):
+        for p in range(P):
+            new_goal[p] = goal[p] + goal_update(Pg[:, p], eps_goal[:, p])
+    return new_theta, new_goal, Ps, Pg
+
+
+def per_step_probabilities(theta, goal, x0, eps_theta, r, phi, c, h, s, R, elite=10.0):
+    """Eq. 7-8 per primitive: P(tau_i) [P, K, T] of the shape update of each primitive."""
+    K, P, N = r.shape
+    D = theta.shape[1]
+    starts = [x0] + [goal[p] for p in range(P - 1)]
+    out = np.zeros((P, K, N))
+    for p in range(P):
+        G = np.array([[basis_vector(s[i], c, h, starts[p][d], goal[p, d]) for d in range(D)] for i in range(N)])
+        out[p] = probabilities(cost_to_go(r[:, p], phi[:, p], theta[p], eps_theta[:, p], G, R), elite)
+    return out

@@ -1,0 +1,277 @@
+"""pi2jax's learners against black-box optimisers on one task, at the same rollouts.
+
+Every method gets the same K trials per update and the same number of updates; its initial
+exploration sigma_0 is chosen from a grid on separate tuning seeds (by the mean noise-free
+cost of the policy after the last update), then it runs on N evaluation seeds. The table
+gives the noise-free cost of the mean policy after some updates (mean +- sd over the seeds
+and a 95% bootstrap interval of the mean) and the wall time per update (the N sessions
+batched with vmap for the JAX methods; one after the other for pycma)::
+
+    python bench/peers.py                       # via-point task of configs/viapoint.yaml
+    python bench/peers.py --seeds 5 --tune-seeds 3 --updates 30 --at 10,30   # quick look
+    python bench/peers.py --config configs/grasp_y.yaml --methods pi2,pibb-cma
+
+The task, its DMP, the initial policy and the learner settings come from ``--config``
+(any task: the costs are the expected costs over the task's contexts); ``--task`` replaces
+its ``env.name``. Methods: the pi2jax learners of :data:`METHODS`, ``evosax:<Class>`` for
+any evosax strategy (when evosax is installed) and ``pycma`` (when ``cma`` is installed).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import os
+import sys
+import time
+from typing import Any, Callable
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+from pi2jax import batch, config as config_lib, learner  # noqa: E402
+from pi2jax.learner import Costs, LearnerConfig  # noqa: E402
+
+# name -> (label, LearnerConfig fields); None: the config's own learner and sigma (not tuned)
+METHODS: dict[str, tuple[str, dict[str, Any] | None]] = {
+    "pi2-config": ("PI² (config settings)", None),
+    "pi2": ("PI²", {}),
+    "pibb": ("PI^BB", dict(weighting="pibb")),
+    "pi2-cma": ("PI²-CMA (diagonal)", dict(covariance="diagonal", covariance_rate=0.3)),
+    "pibb-cma": ("PI^BB-CMA (diagonal)", dict(weighting="pibb", covariance="diagonal", covariance_rate=0.3)),
+    "pibb-cma-full": ("PI^BB-CMA (full)", dict(weighting="pibb", covariance="full", covariance_rate=0.3)),
+    "pibb-cma-reuse": ("PI^BB-CMA (diagonal) + reuse 3 best",
+                       dict(weighting="pibb", covariance="diagonal", covariance_rate=0.3, reuse="best", n_reuse=3)),
+    "cma_es": ("pi2jax optimizer=cma_es (evosax CMA_ES)", dict(optimizer="cma_es")),
+}
+DEFAULT_METHODS = ",".join(list(METHODS) + ["evosax:CMA_ES", "evosax:Sep_CMA_ES", "evosax:SimpleES", "pycma"])
+
+
+@dataclasses.dataclass
+class Result:
+    label: str
+    sigma: float
+    costs: np.ndarray  # [N, U] noise-free cost after each update
+    seconds_per_update: float
+    tuning: dict[float, float]  # sigma -> mean final cost on the tuning seeds
+
+
+# ----------------------------------------------------------------------------- runners
+
+
+def _scaled_noise(exp, sigma: float | None):
+    """The experiment's noise with the shape magnitudes set to ``sigma`` (relative layout of
+    the noise groups kept: scaled so that the largest group is ``sigma``), or as configured."""
+    if sigma is None:
+        return exp.noise
+    shape = np.asarray(exp.noise.shape, float)
+    top = shape.max()
+    return exp.noise._replace(shape=jnp.asarray(shape * (sigma / top if top > 0 else 1.0)))
+
+
+def run_pi2jax(exp, cfg: LearnerConfig, noise, seeds: np.ndarray, n_updates: int) -> tuple[np.ndarray, float]:
+    """Noise-free cost [N, U] of the mean after each update, and seconds per update (N batched)."""
+    run = _pi2jax_program(exp.task, exp.policy, cfg, n_updates)
+    keys = jax.vmap(jax.random.key)(jnp.asarray(seeds))
+    jax.block_until_ready(run(keys, noise))  # compile (once per program and seed count)
+    t = time.perf_counter()
+    costs = jax.block_until_ready(run(keys, noise))
+    return np.asarray(costs, float), (time.perf_counter() - t) / n_updates
+
+
+_PROGRAMS: dict = {}
+
+
+def _pi2jax_program(task, policy0, cfg: LearnerConfig, n_updates: int):
+    """jit(vmap(session)) over keys [N], the noise an argument (one compilation per sigma grid)."""
+    key = (id(task), cfg, n_updates)
+    if key not in _PROGRAMS:
+
+        def session(key, noise):
+            state = learner.init(key, policy0, noise, cfg)
+
+            def body(state, _):
+                state, _ = batch.session_update(task, cfg, state)
+                return state, batch.evaluate_policy(task, cfg, state.policy).cost
+
+            return jax.lax.scan(body, state, None, n_updates)[1]
+
+        _PROGRAMS[key] = jax.jit(jax.vmap(session, in_axes=(0, None)))
+    return _PROGRAMS[key]
+
+
+def _total_cost_fn(exp, cfg: LearnerConfig) -> Callable:
+    """x [K, N] flat searched parameters -> [K] total costs (contexts averaged, control cost
+    included), and the flat initial parameters [N], for optimisers outside the learner."""
+    from pi2jax import baselines
+
+    task, policy0 = exp.task, exp.policy
+    scfg = dataclasses.replace(cfg, optimizer="pi2")
+
+    @jax.jit
+    def costs(x):
+        pol = baselines._unflat(x, policy0, scfg)
+        per_trial = jax.vmap(task.rollout, in_axes=(None, 0))
+        r = jax.vmap(per_trial, in_axes=(0, None))(pol, task.contexts)
+        c = learner.expected_costs(Costs(immediate=r.immediate, terminal=r.terminal), axis=1)
+        samples = learner.Samples(policy=pol, eps=pol)
+        return baselines.total_costs(samples, c, scfg)
+
+    @jax.jit
+    def mean_cost(x):
+        return batch.evaluate_policy(task, cfg, baselines._unflat(x, policy0, scfg)).cost
+
+    return costs, mean_cost, np.asarray(baselines._flat(policy0, scfg), float)
+
+
+def run_evosax(exp, cfg: LearnerConfig, name: str, sigma: float, seeds: np.ndarray, n_updates: int):
+    """evosax strategy ``name`` straight on the raw flat parameters, std_init = sigma."""
+    import evosax.algorithms as algorithms
+
+    costs_fn, mean_cost, x0 = _total_cost_fn(exp, cfg)
+    x0 = jnp.asarray(x0)
+    es = getattr(algorithms, name)(population_size=cfg.n_trials, solution=x0)
+    params = es.default_params.replace(std_init=jnp.asarray(sigma, x0.dtype))
+
+    def session(key):
+        k0, key = jax.random.split(key)
+        state = es.init(k0, x0, params)
+
+        def body(carry, _):
+            state, key = carry
+            key, ka, kt = jax.random.split(key, 3)
+            x, state = es.ask(ka, state, params)
+            state, _ = es.tell(kt, x, costs_fn(x), state, params)
+            return (state, key), mean_cost(state.mean)
+
+        return jax.lax.scan(body, (state, key), None, n_updates)[1]
+
+    run = jax.jit(jax.vmap(session))
+    keys = jax.vmap(jax.random.key)(jnp.asarray(seeds))
+    jax.block_until_ready(run(keys))
+    t = time.perf_counter()
+    costs = jax.block_until_ready(run(keys))
+    return np.asarray(costs, float), (time.perf_counter() - t) / n_updates
+
+
+def run_pycma(exp, cfg: LearnerConfig, sigma: float, seeds: np.ndarray, n_updates: int):
+    """pycma's CMAEvolutionStrategy (default settings, popsize K), one session at a time."""
+    import cma
+
+    costs_fn, mean_cost, x0 = _total_cost_fn(exp, cfg)
+    dtype = exp.policy.theta.dtype
+    out = np.zeros((len(seeds), n_updates))
+    t = time.perf_counter()
+    for i, seed in enumerate(seeds):
+        es = cma.CMAEvolutionStrategy(x0, sigma, {"popsize": cfg.n_trials, "seed": int(seed) + 1, "verbose": -9,
+                                                  "tolfun": 0, "tolx": 0, "tolfunhist": 0, "tolstagnation": 10**9})
+        for u in range(n_updates):
+            x = np.asarray(es.ask())
+            es.tell(list(x), np.asarray(costs_fn(jnp.asarray(x, dtype)), float).tolist())
+            out[i, u] = float(mean_cost(jnp.asarray(es.mean, dtype)))
+    return out, (time.perf_counter() - t) / n_updates
+
+
+# ----------------------------------------------------------------------------- protocol
+
+
+def run_method(method: str, exp, sigmas, tune_seeds, seeds, n_updates) -> Result:
+    """Tune sigma_0 on ``tune_seeds`` (final mean cost), then run on ``seeds``."""
+    if method == "pycma":
+        label, fn = "pycma CMA-ES", lambda s, seeds: run_pycma(exp, exp.learner, s, seeds, n_updates)
+    elif method.startswith("evosax:"):
+        name = method.split(":", 1)[1]
+        label, fn = f"evosax {name}", lambda s, seeds: run_evosax(exp, exp.learner, name, s, seeds, n_updates)
+    else:
+        label, fields = METHODS[method]
+        if fields is None:
+            costs, spu = run_pi2jax(exp, exp.learner, exp.noise, seeds, n_updates)
+            return Result(label, float(np.max(exp.noise.shape)), costs, spu, {})
+        cfg = dataclasses.replace(exp.learner, **fields)
+        label = f"{label}"
+        fn = lambda s, seeds: run_pi2jax(exp, cfg, _scaled_noise(exp, s), seeds, n_updates)  # noqa: E731
+    tuning = {}
+    for s in sigmas:
+        c, _ = fn(s, tune_seeds)
+        final = c[:, -1]
+        tuning[s] = float(np.mean(np.where(np.isfinite(final), final, np.inf)))
+    best = min(tuning, key=tuning.get)
+    costs, spu = fn(best, seeds)
+    return Result(label, best, costs, spu, tuning)
+
+
+def bootstrap_interval(x: np.ndarray, level: float = 0.95, n: int = 10000, seed: int = 0) -> tuple[float, float]:
+    """Percentile bootstrap interval of the mean of ``x``."""
+    rng = np.random.default_rng(seed)
+    means = rng.choice(x, size=(n, len(x)), replace=True).mean(axis=1)
+    lo, hi = np.quantile(means, [(1 - level) / 2, (1 + level) / 2])
+    return float(lo), float(hi)
+
+
+def table(results: list[Result], at: list[int]) -> str:
+    head = ["method", "sigma_0"] + [f"u={u}: mean ± sd [95% CI]" for u in at] + ["ms/update"]
+    rows = []
+    for r in results:
+        cells = [r.label, f"{r.sigma:g}"]
+        for u in at:
+            x = r.costs[:, u - 1]
+            lo, hi = bootstrap_interval(x)
+            cells.append(f"{np.mean(x):.4f} ± {np.std(x, ddof=1):.4f} [{lo:.4f}, {hi:.4f}]")
+        cells.append(f"{1e3 * r.seconds_per_update:.2f}")
+        rows.append(cells)
+    lines = ["| " + " | ".join(head) + " |", "|" + "|".join("---" for _ in head) + "|"]
+    lines += ["| " + " | ".join(c) + " |" for c in rows]
+    return "\n".join(lines)
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--config", default="configs/viapoint.yaml", help="experiment config (task, learner, noise)")
+    ap.add_argument("--task", default=None, help="task name replacing env.name of the config")
+    ap.add_argument("--methods", default=DEFAULT_METHODS, help="comma-separated; see METHODS, evosax:<Class>, pycma")
+    ap.add_argument("--seeds", type=int, default=20, help="N evaluation seeds")
+    ap.add_argument("--tune-seeds", type=int, default=10, help="separate seeds for choosing sigma_0")
+    ap.add_argument("--sigmas", default="5,20,80,320", help="grid of sigma_0 (largest shape noise group)")
+    ap.add_argument("--updates", type=int, default=100)
+    ap.add_argument("--trials", type=int, default=None, help="K per update (default: the config's)")
+    ap.add_argument("--at", default="10,30,100", help="updates at which costs are reported")
+    ap.add_argument("--x64", action="store_true", help="float64")
+    ap.add_argument("overrides", nargs="*", help="dotted config overrides, e.g. env.n_basis=5")
+    a = ap.parse_args(argv)
+    if a.x64:
+        jax.config.update("jax_enable_x64", True)
+    overrides = list(a.overrides) + ([f"env.name={a.task}"] if a.task else [])
+    overrides += [f"learner.n_trials={a.trials}"] if a.trials else []
+    exp = config_lib.build(config_lib.load(a.config, overrides))
+    at = [int(u) for u in a.at.split(",")]
+    if max(at) > a.updates:
+        raise SystemExit(f"--at {a.at} goes past --updates {a.updates}")
+    sigmas = [float(s) for s in a.sigmas.split(",")]
+    seeds = np.arange(a.seeds)
+    tune_seeds = 10_000 + np.arange(a.tune_seeds)
+    results = []
+    for m in a.methods.split(","):
+        if m == "pycma" or m.startswith("evosax:"):
+            try:
+                __import__("cma" if m == "pycma" else "evosax")
+            except ImportError:
+                print(f"skipping {m}: not installed (pip install -e '.[baselines]')", file=sys.stderr)
+                continue
+        t = time.perf_counter()
+        r = run_method(m, exp, sigmas, tune_seeds, seeds, a.updates)
+        tuned = ", ".join(f"{s:g}: {v:.4g}" for s, v in r.tuning.items())
+        print(f"{m}: sigma_0 = {r.sigma:g} (tuning final costs {tuned or 'not tuned'}) in {time.perf_counter() - t:.0f} s",
+              file=sys.stderr, flush=True)
+        results.append(r)
+    K = exp.learner.n_trials
+    print(f"task {exp.config.env['name']} ({a.config}), K = {K} rollouts per update x {a.updates} updates = "
+          f"{K * a.updates} rollouts, {a.seeds} seeds, sigma_0 from {{{a.sigmas}}} on {a.tune_seeds} other seeds; "
+          f"noise-free cost of the mean; {jax.devices()[0].platform}, float{'64' if a.x64 else '32'}")
+    print(table(results, at))
+
+
+if __name__ == "__main__":
+    main()
