@@ -1,6 +1,6 @@
 """``run.backend=native``: the grasp trials in C MuJoCo, stepped in lockstep on all cores.
 
-Checked: the batched lockstep equals trial-by-trial replay bitwise (1 and 2 threads); the
+Checked: the batched lockstep equals trial-by-trial replay bitwise (in-process and over 2 worker processes); the
 two engines agree on the initial policy and on most random policies (test-mode grasp, the
 disagreements counted against a stated tolerance); blow-ups become a finite worst cost; the
 backend is resolved and refused as documented; the trainer learns, resumes bitwise and
@@ -58,10 +58,10 @@ def test_lockstep_batch_is_trial_by_trial_replay_bitwise(exp, policies):
     ctx = np.asarray(task.contexts, float)
     xs, xds = np.repeat(x, len(ctx), 0), np.repeat(xd, len(ctx), 0)
     cs = np.tile(ctx, (x.shape[0], 1))
-    one, two = NativeGrasp(task, threads=1).outcomes(xs, xds, cs), NativeGrasp(task, threads=2).outcomes(xs, xds, cs)
+    one, two = NativeGrasp(task, workers=1).outcomes(xs, xds, cs), NativeGrasp(task, workers=2).outcomes(xs, xds, cs)
     for a, b in zip(one, two):
         np.testing.assert_array_equal(a, b)
-    twin = NativeGrasp(task, threads=1)
+    twin = NativeGrasp(task, workers=1)
     for i in range(xs.shape[0]):
         r = twin.rollout(xs[i], cs[i], xd=xds[i])
         assert r["success"] == (one.per_finger[i].mean() if one.ok[i] else 0.0)

@@ -9,16 +9,19 @@ routines, MJX in float32 (``tests/test_native_backend.py`` counts where they dis
 
 Speed: the arm's wrench is computed for all N trials of a batch with one set of NumPy
 operations per physics step instead of one per trial, so Python's share of the work shrinks
-with N; ``mujoco.mj_step`` releases the GIL, so worker threads (one per core) step their
-share of the trials in parallel.
+with N; worker processes (one per core) step their share of the trials in parallel.
 
 Axis letters: ``N`` trials, ``T`` DMP steps, ``L`` lift steps, ``D`` = 11 DMP dims.
 """
 
 from __future__ import annotations
 
+import atexit
 import os
-from concurrent.futures import ThreadPoolExecutor
+import pickle
+import signal
+import subprocess
+import sys
 from typing import Callable, NamedTuple
 
 import mujoco
@@ -26,9 +29,10 @@ import numpy as np
 
 from .. import hand
 
-__all__ = ["Outcome", "NativeGrasp", "native_threads"]
+__all__ = ["Outcome", "NativeGrasp", "native_workers"]
 
-BAD = (mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADQVEL, mujoco.mjtWarning.mjWARN_BADQACC)
+BAD = np.array([mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADQVEL, mujoco.mjtWarning.mjWARN_BADQACC],
+               dtype=int)
 
 
 class Outcome(NamedTuple):
@@ -51,8 +55,8 @@ class Outcome(NamedTuple):
     lowest_z: np.ndarray
 
 
-def native_threads() -> int:
-    """Worker threads for C MuJoCo batches: the cores this process may run on."""
+def native_workers() -> int:
+    """Workers for C MuJoCo batches: the cores this process may run on."""
     try:
         return max(1, len(os.sched_getaffinity(0)))
     except (AttributeError, OSError):
@@ -70,6 +74,14 @@ def _normalize_quats(q):
     return np.where(ok, q / np.where(ok, n, 1.0), np.asarray(hand.IDENTITY_QUAT, float))
 
 
+def _cross(a, b):
+    """Row-wise cross product of [N, 3] arrays (``np.cross`` costs more than the product
+    itself at these sizes)."""
+    a0, a1, a2 = a[:, 0], a[:, 1], a[:, 2]
+    b0, b1, b2 = b[:, 0], b[:, 1], b[:, 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=1)
+
+
 def _wrenches(arm, pos_cmd, quat_cmd, vel_cmd, qpos7, qvel6, com):
     """[N, 6] :func:`hand.wrench` of N hands at once (every argument [N, ...])."""
     pos, q = qpos7[:, :3], qpos7[:, 3:7]
@@ -77,18 +89,18 @@ def _wrenches(arm, pos_cmd, quat_cmd, vel_cmd, qpos7, qvel6, com):
     w, u = quat_cmd[:, :1], quat_cmd[:, 1:]
     cw, cu = q[:, :1], -q[:, 1:]
     ew = w * cw - np.sum(u * cu, axis=1, keepdims=True)
-    eu = w * cu + cw * u + np.cross(u, cu)
+    eu = w * cu + cw * u + _cross(u, cu)
     rot = 2.0 * np.where(ew < 0, -eu, eu)
     omega = _rotate_rows(q, qvel6[:, 3:6])
     torque = _clip_rows(arm.kr * rot - arm.dr * omega, arm.max_torque)
-    torque = torque + np.cross(pos - com, force)
+    torque = torque + _cross(pos - com, force)
     return np.concatenate([force, torque], axis=1)
 
 
 def _rotate_rows(q, v):
     w, u = q[:, :1], q[:, 1:]
-    t = 2.0 * np.cross(u, v)
-    return v + w * t + np.cross(u, t)
+    t = 2.0 * _cross(u, v)
+    return v + w * t + _cross(u, t)
 
 
 def _clip_rows(v, bound):
@@ -102,6 +114,10 @@ class _Lockstep:
     def __init__(self, task, n: int):
         self.task, self.m, self.ids, self.cfg = task, task.mj_model, task.ids, task.config
         self.datas = [mujoco.MjData(self.m) for _ in range(n)]
+        # views of each data's arrays (they stay valid while the data lives): gathering
+        # stacks them without an attribute lookup per trial
+        self._views = {a: [getattr(d, a) for d in self.datas]
+                       for a in ("qpos", "qvel", "xipos", "geom_xpos", "geom_xmat", "xfrc_applied", "ctrl")}
         ids = self.ids
         self._h, self._v, self._b = ids.hand_qadr, ids.hand_dadr, ids.hand_body
         self._g = ids.hand_geoms
@@ -112,38 +128,39 @@ class _Lockstep:
         for d, start in zip(self.datas, bottle_starts):
             hand.reset_native(self.m, d, self.ids, x0[0:3], x0[3:7], x0[7:11], start)
 
-    def gather(self, attr: str, sl) -> np.ndarray:
-        return np.stack([getattr(d, attr)[sl] for d in self.datas])
+    def gather(self, attr: str, sl=slice(None)) -> np.ndarray:
+        """[N, ...] ``data.<attr>[sl]`` of every trial."""
+        return np.stack(self._views[attr])[(slice(None),) + (sl if isinstance(sl, tuple) else (sl,))]
 
     def step(self, pos, quat, vel, fingers, on_step: Callable | None = None) -> None:
         """One DMP step of every trial: ``substeps`` physics steps with the arm's wrench."""
         m, h, v, b, arm = self.m, self._h, self._v, self._b, self.task.arm
-        for d, f in zip(self.datas, fingers):
-            d.ctrl[:] = f
+        for c, f in zip(self._views["ctrl"], fingers):
+            c[:] = f
+        step = mujoco.mj_step
         for _ in range(self.cfg.substeps):
             w = _wrenches(arm, pos, quat, vel, self.gather("qpos", slice(h, h + 7)),
                           self.gather("qvel", slice(v, v + 6)), self.gather("xipos", b))
-            for d, wi in zip(self.datas, w):
-                d.xfrc_applied[b] = wi
-                mujoco.mj_step(m, d)
+            for d, x, wi in zip(self.datas, self._views["xfrc_applied"], w):
+                x[b] = wi
+                step(m, d)
         if on_step is not None:
             on_step(m, self.datas[0])
 
     def healthy(self) -> np.ndarray:
         """[N] the MJX rollout's test (finite, |qpos| < 1e3, |qvel| < max_speed), and no
         instability warning of C MuJoCo (which resets the data by itself)."""
-        out = np.empty(len(self.datas), bool)
-        for i, d in enumerate(self.datas):
-            out[i] = (np.all(np.isfinite(d.qpos)) and np.all(np.abs(d.qpos) < 1e3)
-                      and np.all(np.abs(d.qvel) < self.cfg.max_speed)
-                      and not any(d.warning[w].number for w in BAD))
-        return out
+        q, v = self.gather("qpos"), self.gather("qvel")
+        warned = np.array([d.warning.number[BAD].any() for d in self.datas])
+        with np.errstate(invalid="ignore"):
+            return (np.all(np.isfinite(q), axis=1) & np.all(np.abs(q) < 1e3, axis=1)
+                    & np.all(np.abs(v) < self.cfg.max_speed, axis=1) & ~warned)
 
     def lowest_z(self) -> np.ndarray:
         """[N] lowest point of the hand's capsules (:func:`hand.lowest_z`, vectorised)."""
         g = self._g
         z = self.gather("geom_xpos", (g, 2))
-        axis_z = self.gather("geom_xmat", g).reshape(len(self.datas), len(g), 9)[:, :, 8]
+        axis_z = self.gather("geom_xmat", (g, 8))  # the z component of each capsule's axis
         return np.min(z - np.abs(axis_z) * self._half - self._radius, axis=1)
 
     def finger_contacts(self) -> np.ndarray:
@@ -163,18 +180,76 @@ class _Lockstep:
         return out
 
 
+class _Worker:
+    """A worker process (:mod:`envs.grasp._worker`) simulating chunks of trials.
+
+    Requests and results are pickled over its stdin / stdout. It builds its own task from
+    the config, ignores SIGINT / SIGTERM (the trainer stops between updates, after the batch
+    in flight) and ends when its stdin closes, also when the parent is killed.
+    """
+
+    def __init__(self, config):
+        env = dict(os.environ, JAX_PLATFORMS="cpu")  # the worker never takes an accelerator
+        # stdout is the results stream: it is moved aside before anything is imported (MJX
+        # prints while the package imports), and stdout itself then goes to stderr
+        boot = (f"import os; fd = os.dup(1); os.dup2(2, 1); from {__package__} import _worker; "
+                "_worker.main(fd)")
+        self.proc = subprocess.Popen([sys.executable, "-c", boot], stdin=subprocess.PIPE,
+                                     stdout=subprocess.PIPE, env=env)
+        pickle.dump(config, self.proc.stdin)
+        self.proc.stdin.flush()
+
+    def submit(self, *arrays) -> None:
+        pickle.dump(arrays, self.proc.stdin, protocol=pickle.HIGHEST_PROTOCOL)
+        self.proc.stdin.flush()
+
+    def result(self) -> Outcome:
+        try:
+            out = pickle.load(self.proc.stdout)
+        except EOFError:
+            raise RuntimeError(f"a C MuJoCo worker ended (exit status {self.proc.wait()})") from None
+        if isinstance(out, BaseException):
+            raise out
+        return Outcome(*out)
+
+    def close(self) -> None:
+        try:
+            self.proc.stdin.close()
+            self.proc.wait(timeout=10)
+        except (OSError, subprocess.TimeoutExpired):
+            self.proc.kill()
+
+
 class NativeGrasp:
-    """C MuJoCo twin of a :class:`GraspTask`: batches of trials on ``threads`` workers.
+    """C MuJoCo twin of a :class:`GraspTask`: batches of trials shared out over processes.
+
+    ``mj_step`` releases the GIL, but the NumPy work between steps does not, so threads
+    scale poorly; worker processes (one per core, started on the first batch that is worth
+    splitting) each step their chunk of the trials in lockstep.
 
     Args:
         task: the grasp task (its config, model, arm, lift profile).
-        threads: worker threads (default: :func:`native_threads`).
+        workers: worker processes (default: :func:`native_workers`); 1 simulates in-process.
     """
 
-    def __init__(self, task, threads: int | None = None):
+    MIN_PER_WORKER = 4  # smaller batches are simulated in-process
+
+    def __init__(self, task, workers: int | None = None):
         self.task = task
-        self.threads = threads or native_threads()
-        self._pool = ThreadPoolExecutor(self.threads) if self.threads > 1 else None
+        self.workers = workers or native_workers()
+        self._pool: list[_Worker] = []
+
+    def _start(self) -> list[_Worker]:
+        if not self._pool:
+            self._pool = [_Worker(self.task.config) for _ in range(self.workers)]
+            atexit.register(self.close)
+        return self._pool
+
+    def close(self) -> None:
+        """End the worker processes (they are started again when needed)."""
+        pool, self._pool = self._pool, []
+        for w in pool:
+            w.close()
 
     def outcomes(self, x: np.ndarray, xd: np.ndarray, contexts: np.ndarray) -> Outcome:
         """Simulate N trials.
@@ -188,10 +263,14 @@ class NativeGrasp:
         """
         x, xd, contexts = (np.asarray(a, float) for a in (x, xd, contexts))
         n = x.shape[0]
-        if self._pool is None or n < 2:
+        k = min(self.workers, n // self.MIN_PER_WORKER)
+        if k < 2:
             return self._simulate(x, xd, contexts)
-        chunks = np.array_split(np.arange(n), min(self.threads, n))
-        parts = list(self._pool.map(lambda idx: self._simulate(x[idx], xd[idx], contexts[idx]), chunks))
+        chunks = np.array_split(np.arange(n), k)
+        pool = self._start()
+        for w, idx in zip(pool, chunks):
+            w.submit(x[idx], xd[idx], contexts[idx])
+        parts = [w.result() for w, _ in zip(pool, chunks)]
         return Outcome(*(np.concatenate(f) for f in zip(*parts)))
 
     def _simulate(self, x, xd, contexts, on_step: Callable | None = None) -> Outcome:
