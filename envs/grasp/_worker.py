@@ -8,8 +8,8 @@ import sys
 
 
 def main(fd: int) -> None:
-    """Serve requests; results go to ``fd`` (stdout was moved to stderr before any import,
-    so nothing a library prints lands in the results stream)."""
+    """Serve requests; results go to ``fd`` (stdout was pointed at /dev/null before any
+    import, so nothing a library prints lands in the results stream)."""
     out = os.fdopen(fd, "wb")
     for s in (signal.SIGINT, signal.SIGTERM):  # the parent stops between updates
         signal.signal(s, signal.SIG_IGN)

@@ -190,10 +190,10 @@ class _Worker:
 
     def __init__(self, config):
         env = dict(os.environ, JAX_PLATFORMS="cpu")  # the worker never takes an accelerator
-        # stdout is the results stream: it is moved aside before anything is imported (MJX
-        # prints while the package imports), and stdout itself then goes to stderr
-        boot = (f"import os; fd = os.dup(1); os.dup2(2, 1); from {__package__} import _worker; "
-                "_worker.main(fd)")
+        # stdout is the results stream: it is moved aside before anything is imported, and
+        # what libraries print there (MJX's "Failed to import warp") is dropped
+        boot = (f"import os; fd = os.dup(1); os.dup2(os.open(os.devnull, os.O_WRONLY), 1); "
+                f"from {__package__} import _worker; _worker.main(fd)")
         self.proc = subprocess.Popen([sys.executable, "-c", boot], stdin=subprocess.PIPE,
                                      stdout=subprocess.PIPE, env=env)
         pickle.dump(config, self.proc.stdin)
