@@ -51,7 +51,7 @@ from pi2jax.learner import Policy  # noqa: E402
 
 STRATEGIES = ("shape", "goal", "greedy", "sequence")
 GROUPS = ("grasp", "pickplace", "strategies", "variants")
-# Issue-9 item 3: the pick-and-place assumptions measured, each against the defaults
+# The pick-and-place assumptions measured, each against the defaults
 # (no reach limit, no (g - x0) factor, no reuse): PI²SEQ up and down and the four strategies up.
 VARIANTS = {
     "reach": ["env.reach_limit=true"],

@@ -1,10 +1,9 @@
 """A checkpoint written on a GPU resumes on the CPU.
 
-``tests/fixtures/gpu_viapoint.tar.gz`` is a whole run directory made on a GPU by
-``scripts/device_checkpoint.sh`` (also started by ``GPU_CHECKPOINT=1`` device_paper.sh /
-device_queue.sh) (``configs/test_viapoint.yaml``, 2 sessions, reuse of the best trials so the
-trial buffer is filled, 5 updates, checkpoints 3 and 5; ``made_on.txt`` names the device: an
-NVIDIA H100 with JAX 0.11.2, made on 2026-12-15). The test drops checkpoint 5, resumes from
+``tests/fixtures/gpu_viapoint.tar.gz`` is a whole run directory made on a GPU as
+``docs/gpu.md`` (Checkpoints across devices) describes (``configs/test_viapoint.yaml``, 2
+sessions, reuse of the best trials so the trial buffer is filled, 5 updates, checkpoints 3
+and 5; ``made_on.txt`` names the device: an NVIDIA H100 with JAX 0.11.2). The test drops checkpoint 5, resumes from
 checkpoint 3 on this machine's CPU and compares the CPU's updates 4 and 5 with the GPU's own.
 Skipped (and said so in the summary) where the fixture is missing.
 """
@@ -31,8 +30,8 @@ def _rows(path):
         return [json.loads(line) for line in f]
 
 
-@pytest.mark.skipif(not os.path.exists(FIXTURE), reason="no GPU-made fixture yet: run scripts/device_checkpoint.sh "
-                    "on a GPU and copy its gpu_viapoint.tar.gz to tests/fixtures/")
+@pytest.mark.skipif(not os.path.exists(FIXTURE), reason="no GPU-made fixture: make one on a GPU as docs/gpu.md "
+                    "(Checkpoints across devices) says and copy it to tests/fixtures/")
 def test_gpu_checkpoint_resumes_on_cpu(tmp_path):
     with tarfile.open(FIXTURE) as tar:
         tar.extractall(tmp_path, filter="data")
