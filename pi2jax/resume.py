@@ -67,6 +67,7 @@ def check_resume_config(run_dir: str, step: int, ckpt_cfg: dict, yaml_cfg: Exper
             name the fields).
     """
     keys = [o.partition("=")[0] for o in overrides]
+    ckpt_cfg = _with_defaults(ckpt_cfg)  # a field the checkpoint predates counts at its default
 
     def covered(k):
         return any(k == o or k.startswith(o + ".") for o in keys)
@@ -88,6 +89,15 @@ def check_resume_config(run_dir: str, step: int, ckpt_cfg: dict, yaml_cfg: Exper
         )
     saved = _flat(ckpt_cfg)  # a field the checkpoint predates takes its default: not a change
     return {k: v for k, v in changes.items() if k != "run.out_dir" and k in saved}
+
+
+def _with_defaults(ckpt_cfg: dict) -> dict:
+    """A checkpoint's config with the fields it predates at their defaults (as is, if it
+    no longer loads: the comparison then names the fields that differ)."""
+    try:
+        return config_lib.to_dict(config_lib.from_mapping(ckpt_cfg))
+    except ConfigError:
+        return ckpt_cfg
 
 
 def saved_experiment(ckpt_cfg: dict, step: int) -> Experiment:

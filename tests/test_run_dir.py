@@ -293,7 +293,9 @@ def test_bad_out_dirs_exit_2(tmp_path, capsys):
 def test_every_checkpoint_damaged_is_one_line_and_both_are_kept_aside(copy, capsys):
     for step in (3, N):
         os.remove(copy / "checkpoints" / str(step) / "state" / "manifest.ocdbt")
-    err = cli_refusal(capsys, "--resume", copy, status=1)
+    assert cli.main(["--resume", str(copy), "--quiet"]) == 1
+    *warnings, err = capsys.readouterr().err.strip().splitlines()  # --quiet keeps the warnings
+    assert [f"checkpoint step {s} " in w and "damaged" in w for s, w in zip((N, 3), warnings)] == [True, True]
     assert "no readable checkpoint left" in err and "--overwrite" in err, err
     assert len(err) < 400, err
     assert sorted(os.listdir(copy / "checkpoints")) == ["3.damaged", f"{N}.damaged"]

@@ -121,6 +121,21 @@ def start(env, *args, **kw):
                             stderr=subprocess.PIPE, text=True, env=env, **kw)
 
 
+def handlers_installed(proc, signum, timeout=60.0):
+    """Wait until ``proc`` catches ``signum`` (train.py's first line installs the handler;
+    before it, the interpreter itself is starting and no Python code can run)."""
+    t = time.time()
+    while time.time() - t < timeout and proc.poll() is None:
+        try:
+            with open(f"/proc/{proc.pid}/status") as f:
+                caught = int(next(line for line in f if line.startswith("SigCgt:")).split()[1], 16)
+        except (OSError, StopIteration):
+            return  # no /proc: fall back on the delays alone
+        if caught >> (signum - 1) & 1:
+            return
+        time.sleep(0.002)
+
+
 def ended(proc, timeout=120):
     _, err = proc.communicate(timeout=timeout)
     assert "Traceback" not in err, err
@@ -174,6 +189,7 @@ def test_a_signal_at_any_moment_of_start_up(tmp_path, env, signum):
     for i, delay in enumerate(sorted(rng.uniform(0.05, 3.0) for _ in range(4))):
         run = str(tmp_path / f"run{i}")
         proc = start(env, TEST_CONFIG, *FOREVER, "--out-dir", run, "--quiet")
+        handlers_installed(proc, signum)  # the delay counts from train.py's first line
         time.sleep(delay)
         proc.send_signal(signum)
         status, line = ended(proc)
