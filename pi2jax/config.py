@@ -173,7 +173,7 @@ class RunConfig:
     devices: int = 1
     distributed: bool = False
     evaluation: str = "separate"
-    backend: str = "mjx"
+    backend: str = "auto"
     cache_dir: str | None = "auto"
 
     def __post_init__(self):

@@ -115,9 +115,10 @@ def _build(cfg: ExperimentConfig, run_dir: str) -> Experiment:
     _maybe_distributed(cfg)
     compile_cache.enable(cfg.run.cache_dir)  # before anything compiles (the task's own set-up too)
     exp = config_lib.build(cfg)
-    exp = exp._replace(config=dataclasses.replace(exp.config, run=dataclasses.replace(exp.config.run, out_dir=run_dir)))
+    backend = batch.resolve_backend(exp.task, cfg.run.backend)  # recorded as resolved: what ran
+    run = dataclasses.replace(exp.config.run, out_dir=run_dir, backend=backend)
+    exp = exp._replace(config=dataclasses.replace(exp.config, run=run))
     batch.session_sharding(cfg.run.devices, cfg.run.n_sessions)
-    batch.resolve_backend(exp.task, cfg.run.backend)
     batch.check_memory(exp)
     return exp
 

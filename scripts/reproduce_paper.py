@@ -527,7 +527,10 @@ def main(argv=None) -> int:
         cfg, overrides = all_runs[name]
         run_dir = os.path.join(args.out, name)
         if not args.analyse_only:
-            ov = list(overrides) + list(args.set) + [f"run.devices={args.devices}", f"name={name}"]
+            # MJX unless asked otherwise: the analysis below rolls the policies out in MJX, and
+            # the published tables were made so (run.backend=native for C MuJoCo training)
+            ov = (["run.backend=mjx"] + list(overrides) + list(args.set)
+                  + [f"run.devices={args.devices}", f"name={name}"])
             if args.sessions:
                 ov.append(f"run.n_sessions={args.sessions}")
             print(f"== {name}: {cfg} {' '.join(ov)}", flush=True)

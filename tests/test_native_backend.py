@@ -118,3 +118,11 @@ def test_trainer_learns_resumes_bitwise_and_evaluates_with_it(tmp_path):
     assert report["backend"] == "native"
     learned = np.asarray(report["all_contexts"]["learned"]["cost"]["values"])
     np.testing.assert_allclose(learned, h_straight["cost"][-1], rtol=1e-5)  # the trainer's last evaluation
+
+
+def test_the_run_records_the_backend_it_resolved(tmp_path):
+    import yaml
+
+    train(f"{REPO}/configs/test_viapoint.yaml", out_dir=tmp_path / "toy", overrides=["run.n_updates=1", "run.plots=false"])
+    assert config_lib.load(f"{REPO}/configs/test_viapoint.yaml").run.backend == "auto"  # the default
+    assert yaml.safe_load((tmp_path / "toy" / "config.yaml").read_text())["run"]["backend"] == "mjx"
