@@ -267,6 +267,9 @@ def _quiet_libraries(verbose: bool) -> None:
     # JAX warns for each program it cannot keep in its compilation cache (full disk, file-size
     # limit): compiling again next time is the only cost
     warnings.filterwarnings("ignore", message="Error writing persistent compilation cache entry")
+    # nor for an entry it cannot read (cut short by a process killed while writing it): it
+    # compiles the program again and writes the entry anew
+    warnings.filterwarnings("ignore", message="Error reading persistent compilation cache entry")
     sys.unraisablehook = _without_closed_loop_noise(sys.unraisablehook)
 
 
