@@ -95,7 +95,7 @@ def shape_update(P, eps, G, R, w):
     for d in range(D):
         for j in range(B):
             num = sum((N - i) * w[i, j] * dtheta_t[i, d, j] for i in range(N))
-            den = sum(w[l, j] * (N - l) for l in range(N))
+            den = sum(w[m, j] * (N - m) for m in range(N))  # Eq. 10: l in the paper
             out[d, j] = num / den
     return out
 

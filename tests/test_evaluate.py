@@ -23,7 +23,7 @@ pytestmark = pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptio
 def file_hashes(run_dir, skip=(evaluate.EVAL_DIR,)):
     """sha256 of every file under run_dir (relative path -> digest), ``eval/`` left out."""
     out = {}
-    for root, dirs, files in os.walk(run_dir):
+    for root, _dirs, files in os.walk(run_dir):
         rel = os.path.relpath(root, run_dir)
         if rel.split(os.sep)[0] in skip:
             continue

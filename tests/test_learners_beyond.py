@@ -2,7 +2,6 @@
 loop transcriptions of their published equations (tests/reference.py), in float64, with and
 without jit, vmap against a Python loop; and the default learner left as it was."""
 
-import dataclasses
 
 import jax
 import jax.numpy as jnp

@@ -3,7 +3,6 @@
 import jax
 import jax.numpy as jnp
 import numpy as np
-import pytest
 
 from pi2jax import learner, tasks
 from pi2jax.exploration import Noise

@@ -64,7 +64,7 @@ def outside(tmp_path):
 
 def digest(path):
     out = {}
-    for root, dirs, files in os.walk(path):
+    for root, _dirs, files in os.walk(path):
         for f in sorted(files):
             p = os.path.join(root, f)
             with open(p, "rb") as fh:

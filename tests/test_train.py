@@ -15,7 +15,7 @@ import pytest
 import yaml
 
 from pi2jax import plots
-from pi2jax.checkpoint import CheckpointError, Checkpoints, to_arrays
+from pi2jax.checkpoint import Checkpoints, to_arrays
 from pi2jax.strict import ConfigError
 from pi2jax.trainer import Interrupted, RunDirError, load_history, train
 

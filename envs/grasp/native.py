@@ -19,7 +19,6 @@ from __future__ import annotations
 import atexit
 import os
 import pickle
-import signal
 import subprocess
 import sys
 from typing import Callable, NamedTuple
