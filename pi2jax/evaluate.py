@@ -40,7 +40,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from pi2jax import config as config_lib
-from pi2jax import batch, compile_cache
+from pi2jax import batch, compile_cache, stats
 from pi2jax.config import ConfigError, Experiment
 from pi2jax.eval_report import EVAL_DIR, eval_name, format_report, write_report
 from pi2jax.learner import LearnerConfig, Policy
@@ -217,7 +217,7 @@ def _stats(values: np.ndarray) -> dict:
     v = np.asarray(values, dtype=float)
     return {
         "mean": float(np.mean(v)),
-        "std": float(np.std(v)),
+        "std": float(stats.sample_std(v)),
         "min": float(np.min(v)),
         "max": float(np.max(v)),
         "values": v.tolist(),

@@ -35,7 +35,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from pi2jax import safe_io  # noqa: E402
+from pi2jax import safe_io, stats  # noqa: E402
 
 __all__ = [
     "DimGroup",
@@ -81,7 +81,7 @@ def save(fig, path: str, dpi: int = 100) -> str:
 def mean_std(ax, x, y, label=None, color=None, alpha: float = 0.25):
     """mu (line) +- sigma (band) over the last axis of ``y`` [U, S] (NaNs ignored)."""
     y = np.asarray(y, dtype=float)
-    m, s = np.nanmean(y, axis=1), np.nanstd(y, axis=1)
+    m, s = np.nanmean(y, axis=1), stats.sample_std(y, axis=1)
     (line,) = ax.plot(x, m, color=color, lw=2, label=label)
     ax.fill_between(x, m - s, m + s, color=line.get_color(), alpha=alpha, lw=0)
     return line

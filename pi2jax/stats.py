@@ -17,7 +17,22 @@ from typing import Sequence
 
 import numpy as np
 
-__all__ = ["bootstrap_interval", "t_interval", "wilson_interval", "summary", "count", "fmt", "fmt_count"]
+__all__ = ["sample_std", "bootstrap_interval", "t_interval", "wilson_interval", "summary", "count", "fmt",
+           "fmt_count"]
+
+
+def sample_std(x, axis=None) -> np.ndarray:
+    """The sample standard deviation over sessions (ddof = 1), 0 where there is one value;
+    NaNs are left out. The one sigma of every table, log line and plot band.
+
+    Args:
+        x: values, e.g. [S] or [U, S]; axis: the session axis (None: all values).
+    """
+    a = np.asarray(x, dtype=float)
+    n = np.sum(~np.isnan(a), axis=axis)
+    centred = a - np.nanmean(a, axis=axis, keepdims=axis is not None)
+    ss = np.nansum(centred**2, axis=axis)
+    return np.sqrt(np.where(n > 1, ss / np.maximum(n - 1, 1), 0.0))
 
 
 def _values(x) -> np.ndarray:

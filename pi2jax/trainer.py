@@ -21,7 +21,7 @@ from typing import Any, Callable, Mapping, Sequence
 import jax
 import numpy as np
 
-from pi2jax import batch, compile_cache, plots, resume as resume_lib
+from pi2jax import batch, compile_cache, plots, stats, resume as resume_lib
 from pi2jax import config as config_lib
 from pi2jax.batch import (  # noqa: F401  (re-exported: bench/ and scripts/ use them from here)
     Evaluation,
@@ -300,7 +300,7 @@ def _record(run: _Run, update: int, ev, explore, update_time, elapsed) -> dict:
         "trials": update * run.trials_per_update,
         "cost": cost.tolist(),
         "cost_mean": float(np.mean(cost)),
-        "cost_std": float(np.std(cost)),
+        "cost_std": float(stats.sample_std(cost)),
         "components": {name: as_list(v) for name, v in ev.components.items()},
         "explore_cost": None if explore is None else as_list(explore),
         "noise_shape": as_list(states.noise.shape[0]),  # same in every session

@@ -70,3 +70,13 @@ def test_errors_name_the_problem():
         stats.summary([1.0, 2.0], method="z")
     with pytest.raises(ValueError, match="k <= n"):
         stats.wilson_interval(5, 3)
+
+
+def test_sample_std_is_the_one_sigma_everywhere():
+    rng = np.random.default_rng()
+    x = rng.normal(size=(7, 5))
+    np.testing.assert_allclose(stats.sample_std(x, axis=1), np.std(x, axis=1, ddof=1))
+    np.testing.assert_allclose(stats.sample_std(x[0]), np.std(x[0], ddof=1))
+    assert stats.sample_std([3.0]) == 0.0  # one session: no spread, not NaN
+    x[0, 1] = np.nan  # a missing value is left out
+    np.testing.assert_allclose(stats.sample_std(x, axis=1)[0], np.std(np.delete(x[0], 1), ddof=1))
