@@ -247,6 +247,7 @@ class GraspTask:
         (vmapped over contexts, trials and sessions) is one call of
         :meth:`NativeGrasp.outcomes` that steps them in lockstep on all cores.
         """
+        self.native.start()  # at trace time: the workers boot while the program compiles
         traj = self.trajectory(policy)
         f = traj.x.dtype
         shapes = Outcome(ok=jax.ShapeDtypeStruct((), jnp.bool_), per_finger=jax.ShapeDtypeStruct((3,), f),

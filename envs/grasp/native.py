@@ -238,8 +238,9 @@ class NativeGrasp:
         self.workers = workers or native_workers()
         self._pool: list[_Worker] = []
 
-    def _start(self) -> list[_Worker]:
-        if not self._pool:
+    def start(self) -> list[_Worker]:
+        """Start the worker processes (once; each boots in the background)."""
+        if not self._pool and self.workers > 1:
             self._pool = [_Worker(self.task.config) for _ in range(self.workers)]
             atexit.register(self.close)
         return self._pool
@@ -266,7 +267,7 @@ class NativeGrasp:
         if k < 2:
             return self._simulate(x, xd, contexts)
         chunks = np.array_split(np.arange(n), k)
-        pool = self._start()
+        pool = self.start()
         for w, idx in zip(pool, chunks):
             w.submit(x[idx], xd[idx], contexts[idx])
         parts = [w.result() for w, _ in zip(pool, chunks)]
