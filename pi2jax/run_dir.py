@@ -341,10 +341,8 @@ class RunDir:
         write_atomic(self.config_path, config_lib.dump(cfg))
 
     def metrics(self, shape: MetricsShape | None = None) -> MetricsRead:
-        try:
-            return read_metrics(self.metrics_path, shape)
-        except RunDirError as e:
-            raise RunDirError(f"{e}") from None
+        """The run's metrics rows (checked against ``shape`` when given; :func:`read_metrics`)."""
+        return read_metrics(self.metrics_path, shape)
 
     def keep_metrics_until(self, step: int, shape: MetricsShape | None = None,
                            checkpoint_goal: np.ndarray | None = None) -> tuple[list[dict], list[str]]:
