@@ -307,3 +307,20 @@ def test_a_file_size_limit_is_one_line_exit_1(tmp_path, env):
                      preexec_fn=lambda: resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit)))
         status, line = ended(proc)
         assert status == 1 and line.startswith(needle) and "File too large" in line, line
+
+
+@pytest.mark.slow  # console-script subprocesses
+@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT])
+def test_the_console_script_handles_a_signal_during_its_imports_too(tmp_path, env, signum):
+    """pi2jax-train starts in pi2jax_cli (standard library only), not in the package whose
+    __init__ imports JAX: a signal in those seconds is one line and 128 + signum."""
+    script = os.path.join(os.path.dirname(sys.executable), "pi2jax-train")
+    if not os.path.exists(script):
+        pytest.skip("pi2jax-train is not installed beside this Python")
+    proc = subprocess.Popen([script, TEST_CONFIG, *FOREVER, "--out-dir", str(tmp_path / "run"), "--quiet"], cwd=REPO,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, env=env)
+    handlers_installed(proc, signum)
+    time.sleep(0.2)  # inside the imports of JAX
+    proc.send_signal(signum)
+    status, line = ended(proc)
+    assert status == 128 + signum and line.startswith(f"pi2jax-train: stopped by {signal.Signals(signum).name} "), line
