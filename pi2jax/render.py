@@ -349,7 +349,6 @@ def _write_outputs(imageio, run, extra: dict, results: list[dict], videos: list[
         json.dump(summary, f, indent=1)
     say(f"written: {summary['mp4']}\n         {summary['png']}\n         {summary['json']}")
     return summary
-    return summary
 
 
 HELP = """\

@@ -238,7 +238,7 @@ def _restore_readable(exp, rd, ckpts, yaml_cfg, overrides, say):
     renamed ``<step>.damaged`` and the previous one tried (said through ``say``).
 
     Returns:
-        (step, states, changes, config saved with the step).
+        (step, states, changes, config saved with the step, the fresh state used as template).
     """
     template = None
     for step in reversed(ckpts.steps()):
@@ -256,17 +256,15 @@ def _restore_readable(exp, rd, ckpts, yaml_cfg, overrides, say):
             say(f"warning: {e}; moved it to {aside}"
                 + (f" and resume from step {earlier[-1]}" if earlier else ""))
             continue
-        return step, states, changes, ckpt_cfg
+        return step, states, changes, ckpt_cfg, template
     raise CheckpointError(f"{rd.path} has no readable checkpoint left (the damaged ones are kept as "
                           f"{CHECKPOINT_DIR_NAME}/<step>.damaged); start the run again with --overwrite")
 
 
 def _restore(exp, rd, ckpts, yaml_cfg, overrides, say) -> _Run:
     """Check the config against the latest readable checkpoint and restore it (metrics cut back to it)."""
-    rc = exp.config.run
-    step, states, changes, ckpt_cfg = _restore_readable(exp, rd, ckpts, yaml_cfg, overrides, say)
+    step, states, changes, ckpt_cfg, template = _restore_readable(exp, rd, ckpts, yaml_cfg, overrides, say)
     fns = batch.functions(exp)
-    template = fns.init(rc.seed)
     counts = np.unique(np.asarray(states.update))
     if counts.tolist() != [step]:
         raise CheckpointError(f"checkpoint step {step} in {ckpts.directory} holds update counts {counts.tolist()}, "
