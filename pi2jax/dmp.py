@@ -26,6 +26,13 @@ spaced evenly in time over ``[0, tau]`` (``c_j = exp(-alpha_s j / (B-1))``) and 
 kernels cross at ``exp(-1 / (8 overlap**2)) = exp(-0.5)``), the last width repeating
 the previous one.
 
+Amplitude scaling (``DmpConfig.scaling``): ``"amplitude"`` (the default) keeps Eq. 2's
+factor ``(g - x0)``, so a shape learned for one reach stretches with the reach; ``"none"``
+drops it (``[G_t]_j = w_j s / sum_k w_k``), as dmpbbo's DMP does by default. Under
+``"amplitude"`` a dimension whose start equals its goal has no forcing term whatever theta
+is: shape noise drawn there explores nothing. :func:`zero_amplitude_dims` finds such
+dimensions and :func:`amplitude_warning` says so in one line.
+
 Axis letters: ``T`` time steps, ``D`` DMP dimensions, ``B`` basis functions.
 """
 
@@ -33,12 +40,17 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-from typing import NamedTuple
+import warnings
+from typing import Literal, NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 __all__ = [
+    "Scaling",
+    "SCALINGS",
+    "AMPLITUDE_TOL",
     "DmpConfig",
     "DmpState",
     "StepOutput",
@@ -53,7 +65,12 @@ __all__ = [
     "fit",
     "minimum_jerk",
     "integrate_sequence",
+    "zero_amplitude_dims",
+    "amplitude_warning",
 ]
+
+Scaling = Literal["amplitude", "none"]
+SCALINGS: tuple[str, ...] = ("amplitude", "none")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -71,7 +88,12 @@ class DmpConfig:
         alpha_g: gain of the goal system, Eq. 12; ``None`` means the goal state is the
             (explored) goal at once, the paper's assumption.
         overlap: kernel width as a fraction of the spacing between centres.
-        scale_by_amplitude: multiply the forcing term by ``(g - x0)`` as in Eq. 2.
+        scaling: ``"amplitude"`` multiplies the forcing term by ``(g - x0)`` as in Eq. 2
+            (the paper); ``"none"`` leaves it out (dmpbbo's default), so a dimension whose
+            start equals its goal can still be shaped.
+        scale_by_amplitude: deprecated alias of ``scaling`` (True: ``"amplitude"``, False:
+            ``"none"``), accepted by the constructor only; after construction the attribute
+            reads ``scaling == "amplitude"``.
     """
 
     n_dims: int
@@ -83,9 +105,25 @@ class DmpConfig:
     alpha_s: float = 4.0
     alpha_g: float | None = None
     overlap: float = 0.5
-    scale_by_amplitude: bool = True
+    scaling: Scaling = "amplitude"
+    # an init-only argument, not a field: equality, hashing and dataclasses.replace see
+    # ``scaling`` alone, so ``scale_by_amplitude=False`` and ``scaling="none"`` are one config
+    scale_by_amplitude: dataclasses.InitVar[bool | None] = None
 
-    def __post_init__(self):
+    def __post_init__(self, scale_by_amplitude: bool | None = None):
+        if self.scaling not in SCALINGS:
+            raise ValueError(f"DmpConfig.scaling must be one of {list(SCALINGS)}, got {self.scaling!r}")
+        if scale_by_amplitude is not None:
+            if not isinstance(scale_by_amplitude, (bool, np.bool_)):
+                raise ValueError(f"DmpConfig.scale_by_amplitude must be true or false, got {scale_by_amplitude!r}")
+            implied = "amplitude" if scale_by_amplitude else "none"
+            if self.scaling != "amplitude" and self.scaling != implied:
+                raise ValueError(f"DmpConfig.scale_by_amplitude={scale_by_amplitude!r} contradicts "
+                                 f"scaling={self.scaling!r}; give scaling alone")
+            warnings.warn("DmpConfig(scale_by_amplitude=...) is deprecated: use scaling='amplitude' or 'none'",
+                          DeprecationWarning, stacklevel=3)
+            object.__setattr__(self, "scaling", implied)
+        object.__setattr__(self, "scale_by_amplitude", self.scaling == "amplitude")
         for name in ("n_dims", "n_basis"):
             v = getattr(self, name)
             if not isinstance(v, int) or v < 1:
@@ -192,6 +230,11 @@ def kernels(cfg: DmpConfig, s: jax.Array) -> jax.Array:
     return jnp.exp(-0.5 * h * (s - c) ** 2)
 
 
+def _amplitude(cfg: DmpConfig, x0: jax.Array, goal: jax.Array) -> jax.Array:
+    """[D] factor of the forcing term: ``g - x0`` (Eq. 2) or ones (``scaling="none"``)."""
+    return (goal - x0) if cfg.scaling == "amplitude" else jnp.ones_like(goal - x0)
+
+
 def _normalized_basis(cfg: DmpConfig, s: jax.Array) -> tuple[jax.Array, jax.Array]:
     w = kernels(cfg, s)
     return w, w * s[..., None] / jnp.sum(w, axis=-1, keepdims=True)
@@ -206,10 +249,11 @@ def basis_vector(cfg: DmpConfig, s: jax.Array, x0: jax.Array, goal: jax.Array) -
         x0: [D] start. goal: [D] goal.
 
     Returns:
-        [D, B] (or [T, D, B]) with ``[g_t]_{d,j} = w_j s / sum_k w_k * (g_d - x0_d)``.
+        [D, B] (or [T, D, B]) with ``[g_t]_{d,j} = w_j s / sum_k w_k * (g_d - x0_d)``
+        (without the last factor under ``scaling="none"``).
     """
     _, phi = _normalized_basis(cfg, jnp.asarray(s))
-    amp = (goal - x0) if cfg.scale_by_amplitude else jnp.ones_like(goal)
+    amp = _amplitude(cfg, x0, goal)
     return phi[..., None, :] * amp[:, None]
 
 
@@ -244,7 +288,7 @@ def step(
     """
     tau = cfg.duration
     w, phi = _normalized_basis(cfg, state.s)
-    amp = (goal - x0) if cfg.scale_by_amplitude else jnp.ones_like(goal)
+    amp = _amplitude(cfg, x0, goal)
     forcing = amp * (theta @ phi)
     a = (cfg.alpha * (cfg.beta_ * (state.g - state.x) - tau * state.v) + forcing) / tau**2
     if coupling is not None:
@@ -306,7 +350,8 @@ def fit(
     The target forcing term ``f* = tau^2 xdd - alpha (beta (g - x) - tau xd)`` is
     regressed on the basis of Eq. 2 by ridge-regularised least squares, per dimension.
     Start and goal are the first and last demonstrated positions. Dimensions whose
-    amplitude ``|g - x0|`` is below 1e-9 cannot be shaped (Eq. 2) and get theta = 0.
+    amplitude ``|g - x0|`` is below 1e-9 cannot be shaped (Eq. 2) and get theta = 0 (under
+    ``scaling="none"`` every dimension is fitted).
 
     Args:
         cfg: DMP settings; the demonstration must have ``cfg.n_steps`` samples at ``cfg.dt``.
@@ -329,7 +374,7 @@ def fit(
     x0, g = x_demo[0], x_demo[-1]
     f_target = tau**2 * xdd_demo - cfg.alpha * (cfg.beta_ * (g - x_demo) - tau * xd_demo)  # [T, D]
     _, phi = _normalized_basis(cfg, phase(cfg))  # [T, B]
-    amp = (g - x0) if cfg.scale_by_amplitude else jnp.ones_like(g)
+    amp = _amplitude(cfg, x0, g)
     ok = jnp.abs(amp) > 1e-9
     safe_amp = jnp.where(ok, amp, 1.0)
     y = f_target / safe_amp  # [T, D]
@@ -369,3 +414,89 @@ def integrate_sequence(cfg: DmpConfig, x0: jax.Array, goals: jax.Array, thetas: 
     """
     starts = jnp.concatenate([jnp.asarray(x0)[None], goals[:-1]], axis=0)
     return jax.vmap(lambda s, g, th: integrate(cfg, s, g, th))(starts, goals, thetas)
+
+
+AMPLITUDE_TOL = 1e-3  # |g - x0| at most this fraction of the dimension's scale counts as zero
+
+
+def _starts_goals_noise(x0, goal, shape_noise) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    goal = np.atleast_2d(np.asarray(goal, dtype=float))  # [P, D]
+    x0 = np.asarray(x0, dtype=float)
+    if x0.ndim == 1:  # the start of the first primitive; the others start at the previous goal
+        x0 = np.concatenate([x0[None], goal[:-1]], axis=0)
+    noise = np.broadcast_to(np.asarray(shape_noise, dtype=float), goal.shape)
+    if x0.shape != goal.shape:
+        raise ValueError(f"x0 has shape {x0.shape}, expected (D,) or (P, D) = {goal.shape}")
+    return x0, goal, noise
+
+
+def zero_amplitude_dims(
+    cfg: DmpConfig, x0, goal, shape_noise, tol: float = AMPLITUDE_TOL
+) -> list[tuple[int, int]]:
+    """The (primitive, dimension) pairs whose shape noise explores nothing (Eq. 2).
+
+    Under ``scaling="amplitude"`` the forcing term of dimension d is ``(g_d - x0_d) theta_d^T
+    phi``: where the start equals the goal, theta has no effect and shape noise drawn there is
+    wasted, silently. A pair is listed when its shape noise is > 0 and
+    ``|g - x0| <= tol * scale_d``, where ``scale_d`` is the dimension's own size, the largest
+    ``|x0|``, ``|g|`` of dimension d over the primitives; for a dimension that is 0 throughout,
+    the largest ``|g - x0|`` of the whole sequence (or 1 if nothing moves). Under
+    ``scaling="none"`` nothing is listed.
+
+    Args:
+        cfg: DMP settings (its ``scaling``).
+        x0: [D] start of the first primitive (the others start at the previous goal, as in
+            :func:`integrate_sequence`), or [P, D] the start of each primitive.
+        goal: [P, D] (or [D]) goals.
+        shape_noise: [P, D] (or [D], or a scalar) std of the shape noise.
+        tol: relative tolerance (default :data:`AMPLITUDE_TOL` = 1e-3).
+
+    Returns:
+        Sorted list of ``(primitive, dimension)`` indices, 0-based.
+    """
+    if not tol >= 0:
+        raise ValueError(f"tol must be >= 0, got {tol!r}")
+    if cfg.scaling != "amplitude":
+        return []
+    starts, goals, noise = _starts_goals_noise(x0, goal, shape_noise)
+    amp = np.abs(goals - starts)  # [P, D]
+    scale = np.max(np.maximum(np.abs(starts), np.abs(goals)), axis=0)  # [D]
+    whole = float(amp.max()) if amp.size and amp.max() > 0 else 1.0
+    scale = np.where(scale > 0, scale, whole)
+    flat = (amp <= tol * scale[None]) & (noise > 0)
+    return [(int(p), int(d)) for p, d in zip(*np.nonzero(flat))]
+
+
+def amplitude_warning(
+    cfg: DmpConfig,
+    x0,
+    goal,
+    shape_noise,
+    tol: float = AMPLITUDE_TOL,
+    dim_names: tuple[str, ...] | None = None,
+    field: str = "scaling",
+) -> str | None:
+    """One ``warning: ...`` line about :func:`zero_amplitude_dims`, or None if there are none.
+
+    The line names every such dimension with its start, goal and shape noise, and the fix:
+    ``scaling: none`` (or no shape noise on those dimensions).
+
+    Args:
+        cfg, x0, goal, shape_noise, tol: as for :func:`zero_amplitude_dims`.
+        dim_names: D names for the dimensions (default ``d0, d1, ...``).
+        field: the config key that sets the scaling, e.g. ``"env.scaling"``.
+    """
+    found = zero_amplitude_dims(cfg, x0, goal, shape_noise, tol)
+    if not found:
+        return None
+    starts, goals, noise = _starts_goals_noise(x0, goal, shape_noise)
+    names = tuple(dim_names) if dim_names is not None else tuple(f"d{d}" for d in range(goals.shape[1]))
+    several = goals.shape[0] > 1
+    parts = []
+    for p, d in found:
+        where = f"primitive {p} {names[d]}" if several else names[d]
+        parts.append(f"{where} (x0 = {starts[p, d]:.6g}, g = {goals[p, d]:.6g}, shape noise {noise[p, d]:.3g})")
+    shown = "; ".join(parts[:8]) + (f"; and {len(parts) - 8} more" if len(parts) > 8 else "")
+    return (f"warning: the DMP forcing term is scaled by (g - x0) (scaling 'amplitude', Eq. 2), which is "
+            f"~0 for {shown}: shape noise there explores nothing and those dimensions cannot be "
+            f"shaped; set {field}: none to drop the factor, or give them no shape noise")

@@ -13,6 +13,14 @@ One configurable task, :class:`PointTask`, covers three registered set-ups:
   primitive's own cost pulls g1 towards the start; the second's cost pulls it towards the
   target, so ``greedy`` subgoal learning ends with a higher total cost than ``sequence``
   (PI²SEQ), as in the paper's Fig. 15.
+* ``reach_obstacle`` - one primitive from (0, 0) to (1, 0) past a disc obstacle centred on
+  the straight line: immediate cost ``acc_weight |xdd|^2`` plus ``obstacle_weight`` times the
+  depth inside the disc; ``success`` = 1 when the path never enters it deeper than 1 % of
+  the radius. The start equals the
+  goal in y, so under ``scaling: amplitude`` (Eq. 2's ``(g - x0)`` factor) y cannot be
+  shaped and the path cannot leave the line; under ``scaling: none`` it can.
+
+Every task's DMP takes ``scaling`` from its config (``"amplitude"``, Eq. 2, or ``"none"``).
 
 Axis letters: ``P`` primitives, ``T`` time steps, ``D`` = 2 dimensions, ``B`` kernels.
 """
@@ -20,7 +28,7 @@ Axis letters: ``P`` primitives, ``T`` time steps, ``D`` = 2 dimensions, ``B`` ke
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, Mapping
+from typing import Any, Literal, Mapping
 
 import jax
 import jax.numpy as jnp
@@ -28,7 +36,8 @@ import jax.numpy as jnp
 from pi2jax import dmp, strict
 from pi2jax.types import Policy, Rollout
 
-__all__ = ["PointConfig", "PointTask", "PRESETS", "make", "viapoint", "goal_target", "two_primitives"]
+__all__ = ["PointConfig", "PointTask", "PRESETS", "make", "viapoint", "goal_target", "two_primitives",
+           "reach_obstacle"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -49,6 +58,11 @@ class PointConfig:
         via_weight: weight of ``|x - via|^2`` at the via time.
         target: [2] where the last primitive should end, or None.
         target_weight: weight of ``|x_T - target|^2`` (terminal cost of the last primitive).
+        obstacle: [2] centre of a disc obstacle, or None.
+        obstacle_radius: its radius.
+        obstacle_weight: weight per step of the depth inside the disc, ``max(0, r - |x - c|)``.
+        scaling: the DMP's amplitude scaling, ``"amplitude"`` (Eq. 2's ``(g - x0)``) or
+            ``"none"`` (see :class:`pi2jax.dmp.DmpConfig`).
     """
 
     duration: float = 1.0
@@ -63,15 +77,23 @@ class PointConfig:
     via_weight: float = 1.0
     target: tuple[float, float] | None = None
     target_weight: float = 1.0
+    obstacle: tuple[float, float] | None = None
+    obstacle_radius: float = 0.2
+    obstacle_weight: float = 10.0
+    scaling: Literal["amplitude", "none"] = "amplitude"
 
     def __post_init__(self):
+        if self.scaling not in dmp.SCALINGS:
+            raise ValueError(f"scaling must be one of {list(dmp.SCALINGS)}, got {self.scaling!r}")
+        if not self.obstacle_radius > 0:
+            raise ValueError(f"obstacle_radius must be > 0, got {self.obstacle_radius!r}")
         if len(self.goals) < 1:
             raise ValueError("goals must list at least one primitive goal")
         if self.via is not None and not 0 <= self.via_time < self.duration:
             raise ValueError(f"via_time must be in [0, duration), got {self.via_time!r}")
         if not 0 <= self.via_primitive < len(self.goals):
             raise ValueError(f"via_primitive must index goals, got {self.via_primitive!r}")
-        for name in ("acc_weight", "via_weight", "target_weight"):
+        for name in ("acc_weight", "via_weight", "target_weight", "obstacle_weight"):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)!r}")
 
@@ -82,6 +104,8 @@ PRESETS: dict[str, dict[str, Any]] = {
     "two_primitives": dict(
         via=None, goals=((1.0, 0.0), (2.0, 0.0)), target=(2.0, 0.0), target_weight=10.0, acc_weight=1e-3
     ),
+    "reach_obstacle": dict(via=None, goals=((1.0, 0.0),), obstacle=(0.5, 0.0), obstacle_radius=0.2,
+                           obstacle_weight=10.0, acc_weight=1e-4),
 }
 
 
@@ -89,13 +113,19 @@ class PointTask:
     """A 2-D point moved by a sequence of DMPs, costs without physics (see module doc)."""
 
     noise_groups = (2,)
+    dim_groups = (("point position", "", ("x", "y")),)
+    position_dims = (0, 1)  # the two DMP dimensions are a point in the plane
 
     def __init__(self, config: PointConfig, name: str = "viapoint"):
         self.config = config
         self.name = name
         self.n_primitives = len(config.goals)
-        self.dmp = dmp.DmpConfig(n_dims=2, n_basis=config.n_basis, duration=config.duration, dt=config.dt)
+        self.dmp = dmp.DmpConfig(n_dims=2, n_basis=config.n_basis, duration=config.duration, dt=config.dt,
+                                 scaling=config.scaling)
         self.contexts = jnp.zeros((1, 1))  # a single context, no uncertainty
+        self.x0 = jnp.asarray(config.start)  # [D] start of the first primitive
+        terms = ("acc", "via", "target") + (("obstacle",) if config.obstacle is not None else ())
+        self.cost_terms = terms
 
     def initial_policy(self) -> Policy:
         """Minimum-jerk segments between start and goals, fitted with ``dmp.fit``."""
@@ -126,6 +156,13 @@ class PointTask:
             target_cost = c.target_weight * jnp.sum((traj.x[-1, -1] - jnp.asarray(c.target)) ** 2)
             terminal = terminal.at[-1].set(target_cost)
         metrics = dict(acc=jnp.sum(acc), via=via_cost, target=target_cost)
+        if c.obstacle is not None:
+            dist = jnp.linalg.norm(traj.x - jnp.asarray(c.obstacle), axis=-1)  # [P, T]
+            depth = jnp.maximum(c.obstacle_radius - dist, 0.0)
+            immediate = immediate + c.obstacle_weight * depth
+            metrics["obstacle"] = c.obstacle_weight * jnp.sum(depth)
+            # grazing counts: the learned path runs along the rim (depth ~1e-7 in float32)
+            metrics["success"] = (jnp.max(depth) <= 0.01 * c.obstacle_radius).astype(acc.dtype)
         return Rollout(immediate=immediate, terminal=terminal, metrics=metrics)
 
 
@@ -148,3 +185,7 @@ def goal_target(overrides: Mapping[str, Any]) -> PointTask:
 
 def two_primitives(overrides: Mapping[str, Any]) -> PointTask:
     return make("two_primitives", overrides)
+
+
+def reach_obstacle(overrides: Mapping[str, Any]) -> PointTask:
+    return make("reach_obstacle", overrides)
