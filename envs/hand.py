@@ -1,13 +1,15 @@
 """The hand both scenes share (``envs/assets/hand.xml``) and the bounded-force arm that moves it.
 
 One module for what the grasp and the pick-and-place scene have in common, in MJX and in C
-MuJoCo alike: model loading with a config's time step and solver settings (:func:`load_model`),
-id / qpos addresses of the hand and of the one free object (:class:`Ids`), the reset of the
-hand and the object (:func:`reset_mjx`, :func:`reset_native`), the arm's command and wrench
-(:class:`Command`, :func:`wrench`, :func:`step_mjx`, :func:`step_native`), finger contacts
-(:func:`finger_contacts_mjx`, :func:`finger_contacts_native`) and the lowest point of the hand
-(:func:`lowest_z`). Numerical helpers take the array module ``xp`` (``numpy`` or
-``jax.numpy``), so the C MuJoCo twins run the same formulas as the MJX rollouts.
+MuJoCo alike, without MJX itself (its twins are in :mod:`envs.hand_mjx`): model loading with a
+config's time step and solver settings (:func:`load_model`), id / qpos addresses of the hand
+and of the one free object (:class:`Ids`), the reset values of the hand and the object
+(:func:`reset_values`, :func:`reset_native`), the arm's command and wrench (:class:`Command`,
+:func:`wrench`, :func:`step_native`), which fingers touch the object (:func:`contact_fingers`),
+the blow-up test (:func:`healthy`) and the lowest point of the hand (:func:`lowest_z`).
+Numerical helpers take the array module ``xp`` (``numpy`` or ``jax.numpy``) and any leading
+axes (``[..., 3]``), so the MJX rollout (one trial, vmapped) and the C MuJoCo engine (N trials
+in lockstep, one NumPy call for all of them) run the same formulas.
 
 The arm (bounded force). The hand is a free body; every physics step the arm applies a wrench
 at the palm centre (the "hand" body origin), a Cartesian PD law towards the commanded pose with
@@ -32,15 +34,14 @@ from __future__ import annotations
 import dataclasses
 from typing import Any, Mapping, NamedTuple
 
-import jax
-import jax.numpy as jnp
+from .scene_config import ARM_MAX_FORCE, ARM_MAX_TORQUE
+
 import mujoco
 import numpy as np
-from mujoco import mjx
 
 __all__ = ["FINGER_GEOMS", "HAND_GEOMS", "FINGER_JOINTS", "Arm", "Command", "Ids", "load_model",
-           "normalize_quat", "wrench", "reset_mjx", "reset_native", "step_mjx", "step_native",
-           "finger_contacts_mjx", "finger_contacts_native", "lowest_z"]
+           "normalize_quat", "reset_values", "wrench", "reset_native", "step_native", "native_command",
+           "contact_fingers", "finger_contacts_native", "healthy", "stayed", "arm_of", "lowest_z", "tilt_cos"]
 
 # collision geoms of each finger: finger 1, finger 2, thumb
 FINGER_GEOMS = (("f1_prox_col", "f1_dist_col"), ("f2_prox_col", "f2_dist_col"), ("th_prox_col", "th_dist_col"))
@@ -49,6 +50,7 @@ FINGER_JOINTS = ("spread1", "spread2", "f1_flex", "f2_flex", "th_flex")
 # which of the 4 hand DOF [spread, f1 flex, f2 flex, thumb flex] sets each of FINGER_JOINTS
 FINGER_DOF = np.array([0, 0, 1, 2, 3])
 IDENTITY_QUAT = (1.0, 0.0, 0.0, 0.0)
+QUAT_EPS = 1e-6  # a DMP quaternion shorter than this is degenerate (the identity is used)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -62,8 +64,8 @@ class Arm:
         kr, dr: orientation stiffness (N m/rad) and damping (N m s/rad).
     """
 
-    max_force: float = 40.0
-    max_torque: float = 5.0
+    max_force: float = ARM_MAX_FORCE
+    max_torque: float = ARM_MAX_TORQUE
     kp: float = 2000.0
     kd: float = 90.0
     kr: float = 20.0
@@ -79,10 +81,10 @@ class Command(NamedTuple):
         position servos [spread, f1 flex, f2 flex, thumb flex] (rad).
     """
 
-    pos: jax.Array
-    quat: jax.Array
-    vel: jax.Array
-    fingers: jax.Array
+    pos: Any
+    quat: Any
+    vel: Any
+    fingers: Any
 
 
 def load_model(xml_path: str, timestep: float, iterations: int, ls_iterations: int,
@@ -163,9 +165,10 @@ def _id(m, kind, name: str) -> int:
 
 
 def normalize_quat(xp, q):
-    """Unit quaternion from 4 DMP dims (the identity if degenerate or non-finite)."""
-    n = xp.sqrt(xp.sum(q * q))
-    ok = xp.isfinite(n) & (n > 1e-6)
+    """Unit quaternions [..., 4] from 4 DMP dims each (the identity where degenerate or
+    non-finite)."""
+    n = xp.sqrt(xp.sum(q * q, axis=-1, keepdims=True))
+    ok = xp.isfinite(n) & (n > QUAT_EPS)
     return xp.where(ok, q / xp.where(ok, n, 1.0), xp.asarray(IDENTITY_QUAT, dtype=q.dtype))
 
 
@@ -179,15 +182,8 @@ def reset_values(xp, hand_pos, hand_quat, fingers, obj_pos):
                            xp.asarray(obj_pos, q.dtype), up])
 
 
-def reset_mjx(mm: mjx.Model, d0: mjx.Data, ids: Ids, hand_pos, hand_quat, fingers, obj_pos) -> mjx.Data:
-    """MJX data at rest: the hand at ``hand_pos`` / ``hand_quat`` with ``fingers`` [4], the
-    object upright at ``obj_pos`` [3], servo targets = ``fingers``; forward kinematics run."""
-    q = d0.qpos.at[ids.reset_index()].set(reset_values(jnp, hand_pos, hand_quat, fingers, obj_pos))
-    return mjx.forward(mm, d0.replace(qpos=q, ctrl=jnp.asarray(fingers, q.dtype)))
-
-
 def reset_native(m: mujoco.MjModel, d: mujoco.MjData, ids: Ids, hand_pos, hand_quat, fingers, obj_pos) -> None:
-    """:func:`reset_mjx` for C MuJoCo (in place)."""
+    """:func:`envs.hand_mjx.reset_mjx` for C MuJoCo (in place)."""
     mujoco.mj_resetData(m, d)
     d.qpos[ids.reset_index()] = reset_values(np, np.asarray(hand_pos, float), np.asarray(hand_quat, float),
                                              np.asarray(fingers, float), np.asarray(obj_pos, float))
@@ -195,56 +191,52 @@ def reset_native(m: mujoco.MjModel, d: mujoco.MjData, ids: Ids, hand_pos, hand_q
     mujoco.mj_forward(m, d)
 
 
+def _cross(xp, a, b):
+    """Cross product over the last axis of [..., 3] arrays (``np.cross`` costs more than
+    the product itself at the sizes of a lockstep batch)."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return xp.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
+
+
 def _rotate(xp, q, v):
-    """Vector ``v`` [3] rotated by unit quaternion ``q`` [4]."""
-    w, u = q[0], q[1:]
-    t = 2.0 * xp.cross(u, v)
-    return v + w * t + xp.cross(u, t)
+    """Vectors ``v`` [..., 3] rotated by unit quaternions ``q`` [..., 4]."""
+    w, u = q[..., :1], q[..., 1:]
+    t = 2.0 * _cross(xp, u, v)
+    return v + w * t + _cross(xp, u, t)
 
 
 def _clip_norm(xp, v, bound):
-    n = xp.sqrt(xp.sum(v * v))
+    n = xp.sqrt(xp.sum(v * v, axis=-1, keepdims=True))
     return v * xp.minimum(1.0, bound / xp.maximum(n, 1e-12))
 
 
 def wrench(xp, arm: Arm, cmd: Command, qpos7, qvel6, com):
-    """[6] world force and torque about the hand's centre of mass (``xfrc_applied`` layout)
-    of the arm's bounded PD law at the palm centre (module docstring).
+    """[..., 6] world force and torque about the hand's centre of mass (``xfrc_applied``
+    layout) of the arm's bounded PD law at the palm centre (module docstring).
 
     Args:
         xp: numpy or jax.numpy.
-        arm: gains and limits. cmd: the commanded pose, velocity (and fingers, unused here).
-        qpos7: [7] the hand's free-joint qpos. qvel6: [6] its qvel (linear world, angular local).
-        com: [3] the hand body's centre of mass (``xipos``).
+        arm: gains and limits. cmd: the commanded pose, velocity (and fingers, unused here),
+            each [..., 3] / [..., 4].
+        qpos7: [..., 7] the hand's free-joint qpos. qvel6: [..., 6] its qvel (linear world,
+            angular local). com: [..., 3] the hand body's centre of mass (``xipos``).
     """
-    pos, q = qpos7[:3], qpos7[3:7]
-    force = _clip_norm(xp, arm.kp * (cmd.pos - pos) + arm.kd * (cmd.vel - qvel6[:3]), arm.max_force)
-    w, u = cmd.quat[0], cmd.quat[1:]  # error e = q* conj(q), its vector part times sign(e_w)
-    cw, cu = q[0], -q[1:]
-    ew = w * cw - xp.sum(u * cu)
-    eu = w * cu + cw * u + xp.cross(u, cu)
+    pos, q = qpos7[..., :3], qpos7[..., 3:7]
+    force = _clip_norm(xp, arm.kp * (cmd.pos - pos) + arm.kd * (cmd.vel - qvel6[..., :3]), arm.max_force)
+    w, u = cmd.quat[..., :1], cmd.quat[..., 1:]  # error e = q* conj(q), its vector part times sign(e_w)
+    cw, cu = q[..., :1], -q[..., 1:]
+    ew = w * cw - xp.sum(u * cu, axis=-1, keepdims=True)
+    eu = w * cu + cw * u + _cross(xp, u, cu)
     rot = 2.0 * xp.where(ew < 0, -eu, eu)
-    omega = _rotate(xp, q, qvel6[3:6])
+    omega = _rotate(xp, q, qvel6[..., 3:6])
     torque = _clip_norm(xp, arm.kr * rot - arm.dr * omega, arm.max_torque)
-    torque = torque + xp.cross(pos - com, force)  # the force acts at the palm centre
-    return xp.concatenate([force, torque])
-
-
-def step_mjx(mm: mjx.Model, d: mjx.Data, ids: Ids, arm: Arm, cmd: Command, n: int) -> mjx.Data:
-    """Command the hand and run ``n`` MJX steps (one DMP step), the arm's wrench renewed
-    every step."""
-    h, v, b = ids.hand_qadr, ids.hand_dadr, ids.hand_body
-    d = d.replace(ctrl=cmd.fingers.astype(d.ctrl.dtype))
-
-    def one(_, dd):
-        f = wrench(jnp, arm, cmd, dd.qpos[h:h + 7], dd.qvel[v:v + 6], dd.xipos[b])
-        return mjx.step(mm, dd.replace(xfrc_applied=dd.xfrc_applied.at[b].set(f.astype(dd.qpos.dtype))))
-
-    return jax.lax.fori_loop(0, n, one, d)
+    torque = torque + _cross(xp, pos - com, force)  # the force acts at the palm centre
+    return xp.concatenate([force, torque], axis=-1)
 
 
 def step_native(m: mujoco.MjModel, d: mujoco.MjData, ids: Ids, arm: Arm, cmd: Command, n: int) -> None:
-    """:func:`step_mjx` in C MuJoCo (in place); ``cmd`` holds NumPy arrays."""
+    """:func:`envs.hand_mjx.step_mjx` in C MuJoCo (in place); ``cmd`` holds NumPy arrays."""
     h, v, b = ids.hand_qadr, ids.hand_dadr, ids.hand_body
     d.ctrl[:] = cmd.fingers
     for _ in range(n):
@@ -258,38 +250,63 @@ def native_command(pos, quat, vel, fingers) -> Command:
     return Command(f(pos), normalize_quat(np, f(quat)), f(vel), f(fingers))
 
 
-def finger_contacts_mjx(d: mjx.Data, ids: Ids, contact_dist: float) -> jax.Array:
-    """[3] 1.0 where finger 1, finger 2, the thumb touch the object (a contact of either of
-    its links with distance below ``contact_dist``, m), else 0.0."""
-    con = d._impl.contact
-    g0, g1 = con.geom[:, 0], con.geom[:, 1]
+def contact_fingers(xp, geom, dist, ids: Ids, contact_dist: float):
+    """[3] 1.0 where finger 1, finger 2, the thumb touch the object, else 0.0: a contact of
+    either of a finger's links with the object, at a distance below ``contact_dist`` (m).
+
+    Args:
+        geom: [NC, 2] the geom pairs of the contacts; dist: [NC] their distances (MJX's
+            contact slots or C MuJoCo's ``d.contact[:d.ncon]``).
+    """
+    g0, g1 = geom[:, 0], geom[:, 1]
     is0, is1 = g0 == ids.obj_geom, g1 == ids.obj_geom
-    other = jnp.where(is0, g1, g0)
-    finger = jnp.where(is0 | is1, jnp.asarray(ids.finger_of_geom)[jnp.maximum(other, 0)], -1)
-    hit = (finger[None, :] == jnp.arange(3)[:, None]) & (con.dist < contact_dist)[None, :]
-    return jnp.any(hit, axis=1).astype(d.qpos.dtype)
+    other = xp.where(is0, g1, g0)
+    finger = xp.where(is0 | is1, xp.asarray(ids.finger_of_geom)[xp.maximum(other, 0)], -1)
+    hit = (finger[None, :] == xp.arange(3)[:, None]) & (dist < contact_dist)[None, :]
+    return xp.any(hit, axis=1).astype(float)
 
 
 def finger_contacts_native(d: mujoco.MjData, ids: Ids, contact_dist: float) -> np.ndarray:
-    """:func:`finger_contacts_mjx` in C MuJoCo."""
-    out = np.zeros(3)
-    for c in d.contact[: d.ncon]:
-        g1, g2 = int(c.geom[0]), int(c.geom[1])
-        if c.dist >= contact_dist or ids.obj_geom not in (g1, g2):
-            continue
-        f = ids.finger_of_geom[g2 if g1 == ids.obj_geom else g1]
-        if f >= 0:
-            out[f] = 1.0
-    return out
+    """:func:`contact_fingers` of a C MuJoCo data."""
+    n = d.ncon
+    return contact_fingers(np, d.contact.geom[:n], d.contact.dist[:n], ids, contact_dist)
+
+
+def healthy(xp, qpos, qvel, max_qpos: float, max_speed: float):
+    """[...] False once the physics blew up: a non-finite qpos or qvel [..., nq / nv], a
+    |qpos| of at least ``max_qpos`` or a |qvel| of at least ``max_speed``."""
+    with np.errstate(invalid="ignore"):
+        return (xp.all(xp.isfinite(qpos), axis=-1) & xp.all(xp.abs(qpos) < max_qpos, axis=-1)
+                & xp.all(xp.isfinite(qvel), axis=-1) & xp.all(xp.abs(qvel) < max_speed, axis=-1))
+
+
+def stayed(xp, start, end, blowup_dist: float):
+    """[...] the object ended finitely within ``blowup_dist`` (m) of its start ([..., 3] each)."""
+    dist = xp.sqrt(xp.sum((end - start) ** 2, axis=-1))
+    return xp.isfinite(dist) & (dist < blowup_dist)
+
+
+def arm_of(config) -> Arm:
+    """The arm of a scene config (:class:`envs.scene_config.SceneConfig`): its force and
+    torque bounds, the default gains."""
+    return Arm(max_force=config.arm_max_force, max_torque=config.arm_max_torque)
+
+
+def tilt_cos(xp, quat):
+    """[...] cosine of the angle between an object's axis (its local z) and the vertical,
+    from its quaternions [..., 4]."""
+    return 1.0 - 2.0 * (quat[..., 1] ** 2 + quat[..., 2] ** 2)
 
 
 def lowest_z(xp, geom_xpos, geom_xmat, geom_size, ids: Ids):
-    """[] the lowest point (m) of the hand's collision capsules.
+    """[...] the lowest point (m) of the hand's collision capsules.
 
     Args:
-        geom_xpos: [ngeom, 3]; geom_xmat: [ngeom, 3, 3] or [ngeom, 9]; geom_size: [ngeom, 3].
+        geom_xpos: [..., ngeom, 3]; geom_xmat: [..., ngeom, 3, 3] or [..., ngeom, 9];
+        geom_size: [ngeom, 3].
     """
     g = ids.hand_geoms
-    axis_z = xp.reshape(geom_xmat[g], (len(g), 9))[:, 8]  # z component of each capsule's axis
+    # the z component of each capsule's axis: row 2, column 2 of its rotation matrix
+    axis_z = geom_xmat[..., g, 2, 2] if geom_xmat.ndim == geom_xpos.ndim + 1 else geom_xmat[..., g, 8]
     half, radius = geom_size[g, 1], geom_size[g, 0]
-    return xp.min(geom_xpos[g, 2] - xp.abs(axis_z) * half - radius)
+    return xp.min(geom_xpos[..., g, 2] - xp.abs(axis_z) * half - radius, axis=-1)

@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import dataclasses
+from typing import Literal
 
 import jax
 import numpy as np
 
+from ..scene_config import SceneConfig
 from pi2jax import dmp, strict
 
 __all__ = ["GraspConfig", "ROBUST_GRASP", "DURATION", "quat_pitch"]
@@ -25,20 +27,16 @@ def quat_pitch(deg: float) -> np.ndarray:
 
 
 @dataclasses.dataclass(frozen=True)
-class GraspConfig:
-    """Settings of the grasping task (strict: unknown keys are errors).
+class GraspConfig(SceneConfig):
+    """Settings of the grasping task (strict: unknown keys are errors); the physics, DMP,
+    arm and blow-up fields are :class:`envs.scene_config.SceneConfig`'s.
 
     Attributes:
-        axis: 'x' (along the approach direction) or 'y' (lateral): the axis along which the
+        axis: ``x`` (along the approach direction) or ``y`` (lateral): the axis along which the
             bottle is displaced by each of ``offsets`` when they are numbers; ignored when
             ``offsets`` are [dx, dy] pairs.
         offsets: one context each (C = len(offsets)): displacements in metres along ``axis``,
             or [dx, dy] pairs (a 2-D grid of bottle positions).
-        dmp_dt: DMP time step in seconds (T = 4 s / dmp_dt); one control update per step.
-        n_basis: B, kernels per DMP dimension.
-        substeps: physics steps per DMP step (physics timestep = dmp_dt / substeps).
-        solver_iterations: Newton iterations of the constraint solver.
-        ls_iterations: line-search iterations of the constraint solver.
         reach_duration: seconds of the demonstrated reach (minimum jerk, initial pose ->
             grasp pose with the preshaped hand); the closing takes the rest of the 4 s.
         lift_duration: seconds of the scripted lift after the DMP.
@@ -57,14 +55,11 @@ class GraspConfig:
         bottle_mass: mass of the bottle (kg; 0.4 as in the scene), set in the model at build.
         bottle_friction: sliding friction of the bottle's geom (MuJoCo uses the larger of the
             two geoms' coefficients: hand 1.0, table 0.4).
-        arm_max_force: bound on the arm's force on the hand (N), see ``envs/hand.py``.
-        arm_max_torque: bound on the arm's torque on the hand (N m).
         acc_weight: weight of the integral of the squared DMP acceleration (summed over the
             D dims): immediate cost ``acc_weight * |xdd_t|**2 * dmp_dt`` per step (Eq. 23).
             The paper's 1e-9 was chosen so that accelerations make at most 5% of the initial
             cost; the initial movement has sum_t |xdd_t|^2 dt = 213, so 7e-5 gives 0.015.
         acc_cost_cap: cap on one step's acceleration cost (also the value of a non-finite one).
-        contact_dist: a finger touches the bottle when a contact distance is below this (m).
         lift_min: Eq. 24 is evaluated over the lift steps in which the commanded rise is at
             least this (m): before that, lifting and not lifting the bottle look alike.
         lift_ratio, lift_tol: in such a step a finger's contact counts only while the bottle is
@@ -73,19 +68,11 @@ class GraspConfig:
         max_tilt: the bottle is upright while its axis is within this many degrees of vertical.
         lifted_height: the ``lifted`` metric is 1 when the bottle ends at least this much
             (m) above its start, upright.
-        blowup_dist: the trial blew up if the bottle ends up further than this from where it
-            started (m), or any qpos is non-finite or above 1e3.
-        max_speed: ... or any |qvel| exceeds this (m/s, rad/s); normal trials stay below ~20.
         blowup_cost: minimum sum of the immediate costs of a blown-up trial.
     """
 
-    axis: str = "x"
+    axis: Literal["x", "y"] = "x"
     offsets: tuple[float, ...] | tuple[tuple[float, float], ...] = (-0.06, -0.04, 0.0, 0.04, 0.06)
-    dmp_dt: float = 0.01
-    n_basis: int = 20
-    substeps: int = 2
-    solver_iterations: int = 4
-    ls_iterations: int = 8
     reach_duration: float = 3.0
     lift_duration: float = 1.0
     lift_height: float = 0.15
@@ -99,21 +86,17 @@ class GraspConfig:
     grasp_flex: float = 1.4
     bottle_mass: float = 0.4
     bottle_friction: float = 0.4
-    arm_max_force: float = 40.0
-    arm_max_torque: float = 5.0
     acc_weight: float = 7e-5
     acc_cost_cap: float = 1.0
-    contact_dist: float = 1e-3
     lift_min: float = 0.01
     lift_ratio: float = 0.5
     lift_tol: float = 0.005
     max_tilt: float = 30.0
     lifted_height: float = 0.10
-    blowup_dist: float = 1.0
-    max_speed: float = 100.0
     blowup_cost: float = 1.0
 
     def __post_init__(self):
+        super().__post_init__()
         if self.axis not in ("x", "y"):
             raise strict.ConfigError(f"env.axis must be 'x' or 'y', got {self.axis!r}")
         if not self.offsets:
@@ -121,22 +104,13 @@ class GraspConfig:
         pairs = [isinstance(o, tuple) for o in self.offsets]
         if any(pairs) and not all(pairs):
             raise strict.ConfigError(f"env.offsets: all numbers or all [dx, dy] pairs, got {self.offsets!r}")
-        for name in ("dmp_dt", "lift_duration", "reach_duration", "bottle_mass", "bottle_friction",
-                     "arm_max_force", "arm_max_torque", "lift_height"):
+        for name in ("lift_duration", "reach_duration", "bottle_mass", "bottle_friction", "lift_height"):
             if not getattr(self, name) > 0:
                 raise strict.ConfigError(f"env.{name} must be > 0, got {getattr(self, name)!r}")
         if not 0 < self.reach_duration < DURATION:
             raise strict.ConfigError(f"env.reach_duration must lie in (0, 4) s, got {self.reach_duration!r}")
         if not 0 <= self.lift_min < self.lift_height:
             raise strict.ConfigError(f"env.lift_min must lie in [0, lift_height), got {self.lift_min!r}")
-        for name in ("substeps", "n_basis", "solver_iterations", "ls_iterations"):
-            if not (isinstance(getattr(self, name), int) and getattr(self, name) >= 1):
-                raise strict.ConfigError(f"env.{name} must be a positive int, got {getattr(self, name)!r}")
-
-    @property
-    def timestep(self) -> float:
-        """Physics time step in seconds."""
-        return self.dmp_dt / self.substeps
 
     @property
     def n_lift(self) -> int:

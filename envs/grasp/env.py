@@ -40,60 +40,23 @@ Axis letters: ``C`` contexts, ``P`` primitives (1), ``T`` DMP steps, ``L`` lift 
 
 from __future__ import annotations
 
-import os
 from typing import Any, Callable, Mapping
 
 import jax
 import jax.numpy as jnp
-import mujoco
 import numpy as np
 from mujoco import mjx
 
-from .. import hand
-from .config import DURATION, ROBUST_GRASP, GraspConfig, quat_pitch
-from .native import NativeGrasp, Outcome
+from .. import hand, hand_mjx
+from .config import ROBUST_GRASP, GraspConfig, quat_pitch
+from .native import NativeGrasp
+from .scene import (COST_TERMS, DIM_GROUPS, HAND, POS, QUAT, XML_PATH, GraspScene, Outcome, lift_success,
+                    load_model, tilt_cos)
 from pi2jax import dmp, strict
 from pi2jax.types import Policy, Rollout
 
 __all__ = ["GraspConfig", "GraspTask", "make", "ROBUST_GRASP", "XML_PATH", "quat_pitch",
            "load_model", "lift_success", "tilt_cos"]
-
-XML_PATH = os.path.join(os.path.dirname(__file__), "grasp.xml")
-
-# DMP dimensions (D = 11).
-POS = slice(0, 3)
-QUAT = slice(3, 7)
-HAND = slice(7, 11)  # spread, finger 1 flex, finger 2 flex, thumb flex
-
-
-def load_model(config: GraspConfig) -> mujoco.MjModel:
-    """The C MuJoCo model with the config's time step, solver, bottle mass and friction."""
-    bottle = {"mass": config.bottle_mass, "friction": config.bottle_friction}
-    return hand.load_model(XML_PATH, config.timestep, config.solver_iterations, config.ls_iterations,
-                           geoms={"bottle": bottle})
-
-
-def tilt_cos(xp, quat):
-    """[] cosine of the angle between the bottle's axis (its local z) and the vertical."""
-    return 1.0 - 2.0 * (quat[1] ** 2 + quat[2] ** 2)
-
-
-def lift_success(xp, cfg: GraspConfig, contacts, bottle_rise, upright_cos, rise):
-    """Eq. 24 on a real lift (module docstring), for MJX (``xp = jnp``) and the native twin.
-
-    Args:
-        contacts: [L, 3] finger contacts per lift step. bottle_rise: [L] rise of the bottle
-            centre since the lift began (m). upright_cos: [L] :func:`tilt_cos` of the bottle.
-        rise: [L] commanded rise of the palm (m).
-
-    Returns:
-        per_finger [3]: fraction of the evaluated lift steps with a counted contact.
-    """
-    held = (bottle_rise >= cfg.lift_ratio * rise - cfg.lift_tol) & (
-        upright_cos >= np.cos(np.deg2rad(cfg.max_tilt)))
-    counted = (rise >= cfg.lift_min).astype(contacts.dtype)
-    w = counted * held.astype(contacts.dtype)
-    return xp.sum(contacts * w[:, None], axis=0) / xp.sum(counted)
 
 
 class GraspTask:
@@ -105,46 +68,41 @@ class GraspTask:
         dmp: DMP settings (D = 11, T = 4 s / dmp_dt).
         n_primitives: P = 1.
         noise_groups: (3, 4, 4): position, quaternion, hand joints.
+        dim_groups: names and units of the dims of each noise group (plots).
+        cost_terms: the metrics that are additive terms of the cost (plots).
+        scene: the scene without MJX (:class:`envs.grasp.scene.GraspScene`), shared with
+            the C MuJoCo engine.
         x0: [D] initial state of the DMP.
         contexts: [C, 3] bottle displacement from its perceived position (m).
         ids: addresses of hand and bottle (``envs/hand.Ids``). arm: the arm's gains and limits.
-        mj_model: the C MuJoCo model; mjx_model: the same on device.
+        mj_model: the C MuJoCo model; mjx_model: the same on device (``env.impl``).
         lift_rise, lift_rate: [L] commanded rise (m) and its rate (m/s) per lift step.
     """
 
     name = "grasp"
     n_primitives = 1
     noise_groups = (3, 4, 4)
+    dim_groups = DIM_GROUPS
+    cost_terms = COST_TERMS
 
     def __init__(self, config: GraspConfig):
         self.config = config
-        self.dmp = dmp.DmpConfig(n_dims=11, n_basis=config.n_basis, duration=DURATION,
-                                 dt=config.dmp_dt)
-        self.mj_model = load_model(config)
-        self.mjx_model = mjx.put_model(self.mj_model)
-        self.contexts = jnp.asarray(config.context_array())
-        self.arm = hand.Arm(max_force=config.arm_max_force, max_torque=config.arm_max_torque)
-        self.ids = hand.Ids(self.mj_model, "bottle")
-        self.x0 = jnp.asarray(np.r_[config.init_pos, quat_pitch(config.init_pitch),
-                                    config.init_hand])
-        grasp = np.r_[config.grasp_pos, quat_pitch(config.grasp_pitch), config.grasp_spread,
-                      [config.grasp_flex] * 3]
-        self.preshape = jnp.asarray(np.r_[grasp[:8], [config.preshape_flex] * 3])
-        self.grasp_goal = jnp.asarray(grasp)
-        self.bottle_rest = jnp.asarray(self.ids.obj_rest)  # perceived position, resting height
+        self.scene = s = GraspScene(config)
+        self.dmp, self.mj_model, self.ids, self.arm = s.dmp, s.mj_model, s.ids, s.arm
+        self.mjx_model = hand_mjx.put_model(self.mj_model, config.impl)
+        self.contexts = jnp.asarray(s.contexts)
+        self.x0 = jnp.asarray(s.x0)
+        self.preshape = jnp.asarray(s.preshape)
+        self.grasp_goal = jnp.asarray(s.grasp_goal)
+        self.bottle_rest = jnp.asarray(s.bottle_rest)  # perceived position, resting height
         self._data0 = mjx.make_data(self.mjx_model)
-        self.lift_rise, self.lift_rate = config.lift_profile()  # [L] each, NumPy (not traced)
+        self.lift_rise, self.lift_rate = s.lift_rise, s.lift_rate  # [L] each, NumPy (not traced)
         self._native = None
 
     # ------------------------------------------------------------------ policy
     def demonstration(self) -> jax.Array:
-        """The demonstrated movement [T, D]: minimum-jerk reach to the preshaped grasp pose
-        (``reach_duration``), then minimum-jerk closing of the fingers (paper Sec. IV-A)."""
-        n = self.dmp.n_steps
-        n_reach = int(round(self.config.reach_duration / self.config.dmp_dt))
-        reach = dmp.minimum_jerk(self.x0, self.preshape, n_reach)
-        close = dmp.minimum_jerk(self.preshape, self.grasp_goal, n - n_reach)
-        return jnp.concatenate([reach, close], axis=0)
+        """The demonstrated movement [T, D] (:meth:`GraspScene.demonstration`)."""
+        return self.scene.demonstration()
 
     def initial_policy(self) -> Policy:
         """theta [1, D, B] fitted to :meth:`demonstration`; goal [1, D] = the grasp posture."""
@@ -166,18 +124,18 @@ class GraspTask:
     def reset(self, context: jax.Array) -> mjx.Data:
         """Initial physics state: hand at the DMP start, bottle at perceived + ``context`` [3]."""
         x0 = self.x0
-        return hand.reset_mjx(self.mjx_model, self._data0, self.ids, x0[POS], x0[QUAT], x0[HAND],
+        return hand_mjx.reset_mjx(self.mjx_model, self._data0, self.ids, x0[POS], x0[QUAT], x0[HAND],
                               self.bottle_rest + context)
 
     def physics_step(self, d: mjx.Data, x: jax.Array, vel: jax.Array) -> mjx.Data:
         """One DMP step: the arm towards palm pose ``x[0:7]`` with velocity ``vel`` [3], the
         servos towards ``x[7:11]``, ``substeps`` MJX steps."""
         cmd = hand.Command(x[POS], hand.normalize_quat(jnp, x[QUAT]), vel, x[HAND])
-        return hand.step_mjx(self.mjx_model, d, self.ids, self.arm, cmd, self.config.substeps)
+        return hand_mjx.step_mjx(self.mjx_model, d, self.ids, self.arm, cmd, self.config.substeps)
 
     def finger_contacts(self, d: mjx.Data) -> jax.Array:
         """[3] 1.0 where finger 1, finger 2, the thumb touch the bottle, else 0.0."""
-        return hand.finger_contacts_mjx(d, self.ids, self.config.contact_dist)
+        return hand_mjx.finger_contacts_mjx(d, self.ids, self.config.contact_dist)
 
     def bottle_pos(self, d: mjx.Data) -> jax.Array:
         """[3] bottle centre."""
@@ -191,9 +149,8 @@ class GraspTask:
         return d.qpos[self.ids.obj_qadr + 3:self.ids.obj_qadr + 7]
 
     def _finite(self, d) -> jax.Array:
-        """False once the physics blew up."""
-        return (jnp.all(jnp.isfinite(d.qpos)) & jnp.all(jnp.abs(d.qpos) < 1e3)
-                & jnp.all(jnp.abs(d.qvel) < self.config.max_speed))
+        """False once the physics blew up (:meth:`GraspScene.healthy`)."""
+        return self.scene.healthy(jnp, d.qpos, d.qvel)
 
     def rollout(self, policy: Policy, context: jax.Array) -> Rollout:
         """Simulate one trial (DMP, then the scripted lift) in one context.
@@ -229,15 +186,15 @@ class GraspTask:
 
         (d, ok, low), (touch, brise, up) = jax.lax.scan(lift_step, carry, (pos, vel))
         end = self.bottle_pos(d)
-        ok = ok & (jnp.linalg.norm(jnp.nan_to_num(end - start, nan=1e6)) < self.config.blowup_dist)
+        ok = ok & self.scene.moved_ok(jnp, start, end)
         rise = jnp.asarray(self.lift_rise, touch.dtype)
         outcome = Outcome(ok=ok, per_finger=self.lift_score(jnp, touch, brise, up, rise),
                           lift=jnp.nan_to_num(end[2] - start[2]), upright_cos=up[-1], lowest_z=jnp.nan_to_num(low))
         return self.costs_from_outcome(traj, outcome)
 
     def lift_score(self, xp, contacts, bottle_rise, upright_cos, rise):
-        """Eq. 24 per finger (:func:`lift_success` with this task's config); both engines."""
-        return lift_success(xp, self.config, contacts, bottle_rise, upright_cos, rise)
+        """Eq. 24 per finger (:meth:`GraspScene.lift_score`); both engines."""
+        return self.scene.lift_score(xp, contacts, bottle_rise, upright_cos, rise)
 
     def native_rollout(self, policy: Policy, context: jax.Array) -> Rollout:
         """:meth:`rollout` with the physics in C MuJoCo (``run.backend=native``).
@@ -245,7 +202,8 @@ class GraspTask:
         The DMP trajectory and the costs are the same JAX code as :meth:`rollout`; the trial
         itself runs on the host (``jax.pure_callback``), where every trial of a batch
         (vmapped over contexts, trials and sessions) is one call of
-        :meth:`NativeGrasp.outcomes` that steps them in lockstep on all cores.
+        :meth:`NativeGrasp.outcomes` that steps them in lockstep on all cores. The callback
+        runs in the trainer's process, so this rollout is for CPU programs (``run.backend``).
         """
         self.native.start()  # at trace time: the workers boot while the program compiles
         traj = self.trajectory(policy)
@@ -270,41 +228,19 @@ class GraspTask:
 
     @property
     def native(self):
-        """The C MuJoCo twin (:class:`envs.grasp.native.NativeGrasp`), made on first use."""
+        """The C MuJoCo engine (:class:`envs.grasp.native.NativeGrasp`), made on first use."""
         if self._native is None:
-            self._native = NativeGrasp(self)
+            self._native = NativeGrasp(self.scene)
         return self._native
 
-    def costs_from_outcome(self, traj, outcome) -> Rollout:
-        """Rollout from the trial's physics outcome (either engine): Eq. 23 immediate, Eq. 24
-        terminal, metrics."""
-        cfg = self.config
-        ok, per_finger, lift, upright_cos = outcome.ok, outcome.per_finger, outcome.lift, outcome.upright_cos
-        success = jnp.where(ok, jnp.mean(per_finger), 0.0)
-        terminal = 1.0 - success
-        acc = jnp.sum(traj.xdd**2, axis=-1) * (cfg.acc_weight * cfg.dmp_dt)  # [T]
-        acc = jnp.minimum(jnp.nan_to_num(acc, nan=cfg.acc_cost_cap, posinf=cfg.acc_cost_cap),
-                          cfg.acc_cost_cap)
-        n = acc.shape[0]
-        immediate = jnp.where(ok, acc, jnp.maximum(acc, cfg.blowup_cost / n))
-        lift = jnp.nan_to_num(lift)
-        lifted = ok & (lift >= cfg.lifted_height) & (upright_cos >= np.cos(np.deg2rad(cfg.max_tilt)))
-        metrics = {
-            "success": success,
-            "terminal": terminal,
-            "acc_cost": jnp.sum(immediate),
-            "contact_f1": per_finger[0],
-            "contact_f2": per_finger[1],
-            "contact_thumb": per_finger[2],
-            "bottle_lift": lift,
-            "lifted": lifted.astype(terminal.dtype),
-            "blowup": 1.0 - ok.astype(terminal.dtype),
-            "lowest_hand_z": outcome.lowest_z,
-        }
-        return Rollout(immediate=immediate[None], terminal=terminal[None], metrics=metrics)
+    def costs_from_outcome(self, traj, outcome: Outcome) -> Rollout:
+        """Rollout from the trial's physics outcome (either engine):
+        :meth:`GraspScene.costs_from_outcome`."""
+        return self.scene.costs_from_outcome(traj, outcome)
 
     def native_replay(self, policy: Policy, context, on_step: Callable | None = None) -> dict:
-        """The trial in C MuJoCo (the native twin, ``envs/grasp/native.py``).
+        """The trial in C MuJoCo (the engine of ``envs/grasp/native.py``), for rendering and
+        evaluation.
 
         Args:
             policy: theta [1, D, B], goal [1, D].

@@ -16,19 +16,17 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from pi2jax.learner import Policy  # noqa: E402
+from . import scene  # noqa: E402
 from pi2jax.plots import DimGroup, goals_changed, save  # noqa: E402
+from pi2jax.types import Policy  # noqa: E402
 
 __all__ = ["DIM_GROUPS", "BOTTLE_RADIUS", "plot_goals_xy", "plot_paths", "plot_run"]
 
 BOTTLE_RADIUS = 0.05  # perceived bottle (grasp.xml); plot_paths reads the model's own size
 
-# Names and units of the grasp DMP's 11 dimensions, by noise group (for pi2jax.plots.goals).
-DIM_GROUPS = (
-    DimGroup("palm position", "m", ("x", "y", "z")),
-    DimGroup("palm quaternion", "", ("w", "x", "y", "z")),
-    DimGroup("hand joints", "rad", ("spread", "finger 1", "finger 2", "thumb")),
-)
+# Names and units of the grasp DMP's 11 dimensions, by noise group (for pi2jax.plots.goals;
+# the task carries them as ``task.dim_groups``).
+DIM_GROUPS = tuple(DimGroup(*g) for g in scene.DIM_GROUPS)
 
 
 def plot_goals_xy(histories: Mapping[str, dict[str, Any]], path: str) -> str:

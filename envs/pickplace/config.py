@@ -3,23 +3,23 @@
 from __future__ import annotations
 
 import dataclasses
+from typing import Literal
 
+from ..scene_config import SceneConfig
 from pi2jax import strict
 
 __all__ = ["PickPlaceConfig"]
 
 
 @dataclasses.dataclass(frozen=True)
-class PickPlaceConfig:
-    """Settings of the pick-and-place task (strict: unknown keys are errors).
+class PickPlaceConfig(SceneConfig):
+    """Settings of the pick-and-place task (strict: unknown keys are errors); the physics,
+    DMP, arm and blow-up fields are :class:`envs.scene_config.SceneConfig`'s, with two
+    defaults of this task: ``dmp_scaling = none`` and ``blowup_dist = 3.0`` m.
 
     Attributes:
         direction: ``up`` (to shelf4) or ``down`` (to shelf2).
         duration: seconds per primitive (both DMPs share one DmpConfig).
-        dmp_dt: DMP time step (s); T = duration / dmp_dt; one control update per step.
-        n_basis: B, kernels per dimension.
-        substeps: physics steps per DMP step (timestep = dmp_dt / substeps).
-        solver_iterations: Newton iterations. ls_iterations: line-search iterations.
         rest_pos: [3] hand position at rest (start of DMP 1).
         grasp_height: demonstrated grasp height of the palm centre above the tube's bottom.
         palm_gap: demonstrated gap between palm face and tube surface (m).
@@ -42,11 +42,10 @@ class PickPlaceConfig:
         reach_min_z: lowest hand height the arm reaches (m).
         reach_max_z: highest hand height the arm reaches (m).
         reach_softness: width (m) of the smooth saturation at the reach limits.
-        amplitude_factor: multiply the DMP forcing term by (g - x0) as Eq. 2 of the paper
-            writes it; false (default): unscaled forcing term, so that a dimension that
-            starts and ends at the same value (DMP 2's y and x) can still be shaped.
-        arm_max_force: bound on the arm's force on the hand (N), see ``envs/hand.py``.
-        arm_max_torque: bound on the arm's torque on the hand (N m).
+        amplitude_factor: true is ``dmp_scaling = amplitude`` (Eq. 2's (g - x0) factor);
+            the two fields always agree after construction (either one switches the factor
+            on). Default: unscaled, so that a dimension that starts and ends at the same value
+            (DMP 2's y and x) can still be shaped.
         avoid_range: no avoidance beyond this tube-shelf distance (0.15 m in the paper).
         avoid_gain: F = avoid_gain (avoid_range - |p|) (30 in the paper).
         avoid_z_scale: the field's z component is multiplied by this (1/3, footnote 4).
@@ -56,17 +55,10 @@ class PickPlaceConfig:
         acc_divisor: |xdd| is divided by this (250 in Eq. 26).
         acc_cap: cap on |xdd| (m/s^2) in the cost (also the value of a non-finite one).
         terminal_cap: cap on the terminal cost (m); a blown-up trial gets it.
-        contact_dist: a finger touches the tube when a contact distance is below this (m).
-        blowup_dist: a trial blew up when the tube ends further than this from its start (m).
     """
 
-    direction: str = "up"
+    direction: Literal["up", "down"] = "up"
     duration: float = 2.5
-    dmp_dt: float = 0.01
-    n_basis: int = 20
-    substeps: int = 2
-    solver_iterations: int = 4
-    ls_iterations: int = 8
     rest_pos: tuple[float, float, float] = (0.0, -0.30, 1.70)
     grasp_height: float = 0.15
     palm_gap: float = 0.005
@@ -86,8 +78,8 @@ class PickPlaceConfig:
     reach_max_z: float = 2.01
     reach_softness: float = 0.01
     amplitude_factor: bool = False
-    arm_max_force: float = 40.0
-    arm_max_torque: float = 5.0
+    dmp_scaling: Literal["amplitude", "none"] = "none"
+    blowup_dist: float = 3.0
     avoid_range: float = 0.15
     avoid_gain: float = 30.0
     avoid_z_scale: float = 1.0 / 3.0
@@ -96,20 +88,19 @@ class PickPlaceConfig:
     acc_divisor: float = 250.0
     acc_cap: float = 100.0
     terminal_cap: float = 1.0
-    contact_dist: float = 1e-3
-    blowup_dist: float = 3.0
 
     def __post_init__(self):
+        super().__post_init__()
+        if not isinstance(self.amplitude_factor, bool):
+            raise strict.ConfigError(f"env.amplitude_factor must be true or false, got {self.amplitude_factor!r}")
+        if self.amplitude_factor or self.dmp_scaling == "amplitude":
+            object.__setattr__(self, "amplitude_factor", True)
+            object.__setattr__(self, "dmp_scaling", "amplitude")
         if self.direction not in ("up", "down"):
             raise strict.ConfigError(f"env.direction must be 'up' or 'down', got {self.direction!r}")
-        for name in ("duration", "dmp_dt", "reach_softness", "avoid_range", "acc_divisor",
-                     "arm_max_force", "arm_max_torque"):
+        for name in ("duration", "reach_softness", "avoid_range", "acc_divisor"):
             if not getattr(self, name) > 0:
                 raise strict.ConfigError(f"env.{name} must be > 0, got {getattr(self, name)!r}")
-        for name in ("substeps", "n_basis", "solver_iterations", "ls_iterations"):
-            v = getattr(self, name)
-            if not (isinstance(v, int) and v >= 1):
-                raise strict.ConfigError(f"env.{name} must be a positive int, got {v!r}")
         fr = (self.reach_end, self.close_end)
         if not 0 < fr[0] < fr[1] <= 1:
             raise strict.ConfigError("env: need 0 < reach_end < close_end <= 1")
@@ -118,8 +109,3 @@ class PickPlaceConfig:
             raise strict.ConfigError("env: need 0 < via_times < release_start < release_end <= 1")
         if not self.reach_min_z < self.reach_max_z:
             raise strict.ConfigError("env: need reach_min_z < reach_max_z")
-
-    @property
-    def timestep(self) -> float:
-        """Physics time step in seconds."""
-        return self.dmp_dt / self.substeps

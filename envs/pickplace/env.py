@@ -45,7 +45,7 @@ import mujoco
 import numpy as np
 from mujoco import mjx
 
-from .. import hand
+from .. import hand, hand_mjx
 from .config import PickPlaceConfig
 from .demonstration import demonstration
 from .geometry import TUBE_HALF, TUBE_RADIUS, avoidance, soft_reach, tube_silhouette
@@ -112,14 +112,13 @@ class PickPlaceTask:
 
     def __init__(self, config: PickPlaceConfig):
         self.config = c = config
-        self.dmp = dmp.DmpConfig(n_dims=7, n_basis=c.n_basis, duration=c.duration, dt=c.dmp_dt,
-                                 scale_by_amplitude=c.amplitude_factor)
+        self.dmp = c.dmp_config(7, c.duration)
         # the hand collides with the source and the target board only (the third is out of
         # its way): 28 hand-shelf contact slots in MJX instead of 42
         away = {"shelf2" if c.direction == "up" else "shelf4": {"conaffinity": 0}}
         self.mj_model = m = hand.load_model(XML_PATH, c.timestep, c.solver_iterations, c.ls_iterations,
                                             geoms=away)
-        self.mjx_model = mjx.put_model(m)
+        self.mjx_model = hand_mjx.put_model(m, c.impl)
         self.contexts = jnp.zeros((1, 1))
         self.ids = hand.Ids(m, "tube")
         self.arm = hand.Arm(max_force=c.arm_max_force, max_torque=c.arm_max_torque)
@@ -211,18 +210,18 @@ class PickPlaceTask:
         """Initial physics state: the hand at rest, the tube on the centre shelf."""
         del context
         x = jnp.asarray(self.x_rest)
-        return hand.reset_mjx(self.mjx_model, self._data0, self.ids, x[POS], jnp.asarray(HAND_QUAT),
+        return hand_mjx.reset_mjx(self.mjx_model, self._data0, self.ids, x[POS], jnp.asarray(HAND_QUAT),
                               x[HAND], jnp.asarray(self.tube_start))
 
     def physics_step(self, d: mjx.Data, target: jax.Array, vel: jax.Array, ctrl: jax.Array) -> mjx.Data:
         """The arm towards palm position ``target`` [3] (velocity ``vel`` [3]) at the fixed
         orientation, the servos towards ``ctrl`` [4]; ``substeps`` MJX steps (one DMP step)."""
         cmd = hand.Command(target, jnp.asarray(HAND_QUAT, target.dtype), vel, ctrl)
-        return hand.step_mjx(self.mjx_model, d, self.ids, self.arm, cmd, self.config.substeps)
+        return hand_mjx.step_mjx(self.mjx_model, d, self.ids, self.arm, cmd, self.config.substeps)
 
     def finger_contacts(self, d: mjx.Data) -> jax.Array:
         """[3] 1.0 where finger 1, finger 2, the thumb touch the tube, else 0.0."""
-        return hand.finger_contacts_mjx(d, self.ids, self.config.contact_dist)
+        return hand_mjx.finger_contacts_mjx(d, self.ids, self.config.contact_dist)
 
     def tube_pose(self, d) -> jax.Array:
         """[7] the tube's qpos (MJX or C MuJoCo data)."""

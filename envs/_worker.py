@@ -1,6 +1,6 @@
-"""A C MuJoCo worker process of :class:`envs.grasp.native.NativeGrasp`: reads the task's
-config, then chunks of trials, from stdin and writes their outcomes, pickled, to the file
-descriptor it is given (the process's original stdout), until stdin closes."""
+"""A C MuJoCo worker process of :class:`envs.workers.Pool`: reads the engine's import path
+and the task's config, then chunks of trials, from stdin and writes their results, pickled,
+to the file descriptor it is given (the process's original stdout), until stdin closes."""
 
 import os
 import signal
@@ -13,22 +13,21 @@ def main(fd: int) -> None:
     out = os.fdopen(fd, "wb")
     for s in (signal.SIGINT, signal.SIGTERM):  # the parent stops between updates
         signal.signal(s, signal.SIG_IGN)
+    import importlib
     import pickle
 
-    from pi2jax_envs.grasp.env import GraspTask
-    from pi2jax_envs.grasp.native import NativeGrasp
-
     inp = sys.stdin.buffer
-    twin = NativeGrasp(GraspTask(pickle.load(inp)), workers=1)
+    spec, config = pickle.load(inp)
+    module, name = spec.split(":")
+    engine = getattr(importlib.import_module(module), name).from_config(config)
     while True:
         try:
-            x, xd, contexts = pickle.load(inp)
+            arrays = pickle.load(inp)
         except EOFError:
             return
         try:
-            result = tuple(twin.outcomes(x, xd, contexts))
+            result = tuple(engine.simulate(*arrays))
         except Exception as e:  # noqa: BLE001 - handed to the parent, which raises it
             result = RuntimeError(f"C MuJoCo worker: {type(e).__name__}: {e}")
         pickle.dump(result, out, protocol=pickle.HIGHEST_PROTOCOL)
         out.flush()
-

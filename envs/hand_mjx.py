@@ -1,0 +1,59 @@
+"""The MJX side of :mod:`envs.hand`: the model on device, the reset, the arm's step and the
+finger contacts of an ``mjx.Data``, each the twin of its C MuJoCo function in ``hand.py``
+and built from the same formulas (:func:`hand.reset_values`, :func:`hand.wrench`,
+:func:`hand.contact_fingers`)."""
+
+from __future__ import annotations
+
+import importlib.util
+
+import jax
+import jax.numpy as jnp
+import mujoco
+from mujoco import mjx
+
+from . import hand
+from pi2jax import strict
+
+__all__ = ["put_model", "reset_mjx", "step_mjx", "finger_contacts_mjx"]
+
+
+def put_model(m: mujoco.MjModel, impl: str) -> mjx.Model:
+    """``mjx.put_model(m, impl=impl)`` (``env.impl``: ``jax`` or ``warp``).
+
+    Raises:
+        ConfigError: ``warp`` where the ``warp-lang`` package is not installed.
+    """
+    if impl == "warp" and importlib.util.find_spec("warp") is None:
+        raise strict.ConfigError("env.impl=warp needs the warp-lang package (pip install warp-lang, "
+                                 "an NVIDIA GPU); use env.impl=jax")
+    try:
+        return mjx.put_model(m, impl=impl)
+    except (RuntimeError, ValueError, NotImplementedError) as e:
+        raise strict.ConfigError(f"env.impl={impl}: mjx.put_model refused the scene: {e}") from None
+
+
+def reset_mjx(mm: mjx.Model, d0: mjx.Data, ids: hand.Ids, hand_pos, hand_quat, fingers, obj_pos) -> mjx.Data:
+    """MJX data at rest: the hand at ``hand_pos`` / ``hand_quat`` with ``fingers`` [4], the
+    object upright at ``obj_pos`` [3], servo targets = ``fingers``; forward kinematics run."""
+    q = d0.qpos.at[ids.reset_index()].set(hand.reset_values(jnp, hand_pos, hand_quat, fingers, obj_pos))
+    return mjx.forward(mm, d0.replace(qpos=q, ctrl=jnp.asarray(fingers, q.dtype)))
+
+
+def step_mjx(mm: mjx.Model, d: mjx.Data, ids: hand.Ids, arm: hand.Arm, cmd: hand.Command, n: int) -> mjx.Data:
+    """Command the hand and run ``n`` MJX steps (one DMP step), the arm's wrench renewed
+    every step."""
+    h, v, b = ids.hand_qadr, ids.hand_dadr, ids.hand_body
+    d = d.replace(ctrl=cmd.fingers.astype(d.ctrl.dtype))
+
+    def one(_, dd):
+        f = hand.wrench(jnp, arm, cmd, dd.qpos[h:h + 7], dd.qvel[v:v + 6], dd.xipos[b])
+        return mjx.step(mm, dd.replace(xfrc_applied=dd.xfrc_applied.at[b].set(f.astype(dd.qpos.dtype))))
+
+    return jax.lax.fori_loop(0, n, one, d)
+
+
+def finger_contacts_mjx(d: mjx.Data, ids: hand.Ids, contact_dist: float) -> jax.Array:
+    """[3] :func:`hand.contact_fingers` of an MJX data (its contact slots)."""
+    con = d._impl.contact
+    return hand.contact_fingers(jnp, con.geom, con.dist, ids, contact_dist).astype(d.qpos.dtype)
