@@ -91,9 +91,8 @@ class DmpConfig:
         scaling: ``"amplitude"`` multiplies the forcing term by ``(g - x0)`` as in Eq. 2
             (the paper); ``"none"`` leaves it out (dmpbbo's default), so a dimension whose
             start equals its goal can still be shaped.
-        scale_by_amplitude: deprecated alias of ``scaling`` (True: ``"amplitude"``, False:
-            ``"none"``), accepted by the constructor only; after construction the attribute
-            reads ``scaling == "amplitude"``.
+        scale_by_amplitude: deprecated alias of ``scaling``, a constructor keyword (True:
+            ``"amplitude"``, False: ``"none"``) and a read-only property; not a field.
     """
 
     n_dims: int
@@ -106,24 +105,10 @@ class DmpConfig:
     alpha_g: float | None = None
     overlap: float = 0.5
     scaling: Scaling = "amplitude"
-    # an init-only argument, not a field: equality, hashing and dataclasses.replace see
-    # ``scaling`` alone, so ``scale_by_amplitude=False`` and ``scaling="none"`` are one config
-    scale_by_amplitude: dataclasses.InitVar[bool | None] = None
 
-    def __post_init__(self, scale_by_amplitude: bool | None = None):
+    def __post_init__(self):
         if self.scaling not in SCALINGS:
             raise ValueError(f"DmpConfig.scaling must be one of {list(SCALINGS)}, got {self.scaling!r}")
-        if scale_by_amplitude is not None:
-            if not isinstance(scale_by_amplitude, (bool, np.bool_)):
-                raise ValueError(f"DmpConfig.scale_by_amplitude must be true or false, got {scale_by_amplitude!r}")
-            implied = "amplitude" if scale_by_amplitude else "none"
-            if self.scaling != "amplitude" and self.scaling != implied:
-                raise ValueError(f"DmpConfig.scale_by_amplitude={scale_by_amplitude!r} contradicts "
-                                 f"scaling={self.scaling!r}; give scaling alone")
-            warnings.warn("DmpConfig(scale_by_amplitude=...) is deprecated: use scaling='amplitude' or 'none'",
-                          DeprecationWarning, stacklevel=3)
-            object.__setattr__(self, "scaling", implied)
-        object.__setattr__(self, "scale_by_amplitude", self.scaling == "amplitude")
         for name in ("n_dims", "n_basis"):
             v = getattr(self, name)
             if not isinstance(v, int) or v < 1:
@@ -147,6 +132,37 @@ class DmpConfig:
     @property
     def beta_(self) -> float:
         return self.alpha / 4.0 if self.beta is None else self.beta
+
+    @property
+    def scale_by_amplitude(self) -> bool:
+        """Deprecated alias: ``scaling == "amplitude"``."""
+        return self.scaling == "amplitude"
+
+
+_dataclass_init = DmpConfig.__init__
+_SCALING_POSITION = [f.name for f in dataclasses.fields(DmpConfig)].index("scaling")
+
+
+@functools.wraps(_dataclass_init)
+def _init_with_alias(self, *args, scale_by_amplitude: bool | None = None, **kwargs):
+    # The deprecated keyword is translated before the dataclass sees it: it is no field, so
+    # equality, hashing and dataclasses.replace know ``scaling`` alone.
+    if scale_by_amplitude is not None:
+        if not isinstance(scale_by_amplitude, (bool, np.bool_)):
+            raise ValueError(f"DmpConfig.scale_by_amplitude must be true or false, got {scale_by_amplitude!r}")
+        implied = "amplitude" if scale_by_amplitude else "none"
+        given = kwargs.get("scaling", args[_SCALING_POSITION] if len(args) > _SCALING_POSITION else None)
+        if given is not None and given != implied:
+            raise ValueError(f"DmpConfig.scale_by_amplitude={scale_by_amplitude!r} contradicts "
+                             f"scaling={given!r}; give scaling alone")
+        warnings.warn("DmpConfig(scale_by_amplitude=...) is deprecated: use scaling='amplitude' or 'none'",
+                      DeprecationWarning, stacklevel=2)
+        if len(args) <= _SCALING_POSITION:
+            kwargs["scaling"] = implied
+    _dataclass_init(self, *args, **kwargs)
+
+
+DmpConfig.__init__ = _init_with_alias
 
 
 class DmpState(NamedTuple):
@@ -422,12 +438,14 @@ AMPLITUDE_TOL = 1e-3  # |g - x0| at most this fraction of the dimension's scale 
 def _starts_goals_noise(x0, goal, shape_noise) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     goal = np.atleast_2d(np.asarray(goal, dtype=float))  # [P, D]
     x0 = np.asarray(x0, dtype=float)
+    if x0.shape not in (goal.shape[1:], goal.shape):
+        raise ValueError(f"x0 has shape {x0.shape}, expected (D,) = {goal.shape[1:]} or (P, D) = {goal.shape}")
     if x0.ndim == 1:  # the start of the first primitive; the others start at the previous goal
         x0 = np.concatenate([x0[None], goal[:-1]], axis=0)
-    noise = np.broadcast_to(np.asarray(shape_noise, dtype=float), goal.shape)
-    if x0.shape != goal.shape:
-        raise ValueError(f"x0 has shape {x0.shape}, expected (D,) or (P, D) = {goal.shape}")
-    return x0, goal, noise
+    noise = np.asarray(shape_noise, dtype=float)
+    if noise.shape not in ((), goal.shape[1:], goal.shape):
+        raise ValueError(f"shape_noise has shape {noise.shape}, expected (), (D,) or (P, D) = {goal.shape}")
+    return x0, goal, np.broadcast_to(noise, goal.shape)
 
 
 def zero_amplitude_dims(
