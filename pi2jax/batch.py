@@ -23,7 +23,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from pi2jax import config as config_lib
-from pi2jax import learner
+from pi2jax import learner, tasks
 from pi2jax.config import ConfigError, Experiment
 from pi2jax.learner import Costs, LearnerConfig, LearnerState, Policy
 
@@ -89,7 +89,7 @@ def context_rollouts(task, cfg: LearnerConfig, policy: Policy, contexts=None) ->
         metrics {name: [C]}).
     """
     contexts = task.contexts if contexts is None else contexts
-    r = jax.vmap(task.rollout, in_axes=(None, 0))(policy, contexts)  # immediate [C, P, T]
+    r = jax.vmap(tasks.checked_rollout(task), in_axes=(None, 0))(policy, contexts)  # immediate [C, P, T]
     per_context = jnp.sum(r.immediate, axis=(1, 2)) + jnp.sum(r.terminal, axis=1)  # [C]
     control = jnp.sum(learner.policy_control_cost(policy, cfg))
     return per_context, control, dict(r.metrics)
@@ -124,7 +124,7 @@ def session_update(task, cfg: LearnerConfig, state: LearnerState, contexts=None)
     """
     samples, state = learner.ask(state, cfg)
     contexts = task.contexts if contexts is None else contexts
-    per_trial = jax.vmap(task.rollout, in_axes=(None, 0))  # over contexts C
+    per_trial = jax.vmap(tasks.checked_rollout(task), in_axes=(None, 0))  # over contexts C
     r = jax.vmap(per_trial, in_axes=(0, None))(samples.policy, contexts)  # immediate [K, C, P, T]
     costs = learner.expected_costs(Costs(immediate=r.immediate, terminal=r.terminal), axis=1)
     return learner.tell(state, samples, costs, cfg), _explore_cost(costs)
@@ -147,7 +147,7 @@ def session_update_evaluating(task, cfg: LearnerConfig, state: LearnerState,
     samples, next_state = learner.ask(state, cfg)
     contexts = task.contexts if contexts is None else contexts
     both = jax.tree.map(lambda k, p: jnp.concatenate([k, p[None]]), samples.policy, state.policy)  # [K + 1]
-    per_trial = jax.vmap(task.rollout, in_axes=(None, 0))  # over contexts C
+    per_trial = jax.vmap(tasks.checked_rollout(task), in_axes=(None, 0))  # over contexts C
     r = jax.vmap(per_trial, in_axes=(0, None))(both, contexts)  # immediate [K + 1, C, P, T]
     costs = learner.expected_costs(Costs(immediate=r.immediate[:-1], terminal=r.terminal[:-1]), axis=1)
     next_state = learner.tell(next_state, samples, costs, cfg)
@@ -266,7 +266,7 @@ class _NativeView:
 
     def __init__(self, task):
         self._task = task
-        self.rollout = task.native_rollout
+        self.rollout = tasks.capabilities(task).native_rollout
 
     def __getattr__(self, name):
         return getattr(self._task, name)
@@ -279,11 +279,12 @@ def resolve_backend(task, backend: str) -> str:
     Raises:
         ConfigError: ``native`` for a task without one.
     """
-    has_native = callable(getattr(task, "native_rollout", None))
+    caps = tasks.capabilities(task)
+    has_native = caps.native_rollout is not None
     if backend == "auto":
         return "native" if has_native and jax.default_backend() == "cpu" else "mjx"
     if backend == "native" and not has_native:
-        raise ConfigError(f"run.backend=native: task {getattr(task, 'name', task)!r} has no C MuJoCo rollout "
+        raise ConfigError(f"run.backend=native: task {caps.name!r} has no C MuJoCo rollout "
                           "(native_rollout); use run.backend=mjx")
     return backend
 
@@ -324,9 +325,13 @@ def memory_estimate(exp: Experiment) -> int:
     (position, velocity, acceleration [S, K, C, P, T, D]), their costs [S, K, C, P, T] and
     the kernel activations [S, K, P, T, B]. A physics task needs more (its simulator state
     per trial), so this only catches batches that cannot fit in any case.
+
+    Raises:
+        TaskError: the task breaks the contract (e.g. it has no ``contexts``).
     """
     cfg, rc = exp.learner, exp.config.run
     s, k = rc.n_sessions, cfg.n_trials + cfg.buffer_size
+    tasks.check(exp.task)  # a task made without pi2jax.tasks.make is checked here
     c = int(np.shape(exp.task.contexts)[0])
     p, t, d, b = cfg.n_primitives, cfg.dmp.n_steps, cfg.dmp.n_dims, cfg.dmp.n_basis
     floats = s * k * (2 * p * d * b + 2 * p * d) + s * k * c * p * t * (3 * d + 1) + s * k * p * t * b

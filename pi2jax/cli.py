@@ -16,6 +16,8 @@ from __future__ import annotations
 
 import argparse
 import errno
+import importlib.metadata
+import importlib.util
 import os
 import sys
 import traceback
@@ -23,7 +25,8 @@ import traceback
 from pi2jax.run_cli import OneLineParser
 from pi2jax.signals import Interrupted, Signals, printable
 
-__all__ = ["EPILOG", "main", "parse_args", "console_main", "path_problem"]
+__all__ = ["EPILOG", "main", "parse_args", "console_main", "path_problem", "packaged_configs", "versions_text",
+           "show_config"]
 
 EPILOG = """\
 overrides:
@@ -42,8 +45,17 @@ resume:
 
 outputs (in the run directory):
   config.yaml, metrics.jsonl, metrics.csv, checkpoints/, final_policy.npz, *.png, .lock,
+  meta.json (versions, git commit, command, devices, host, start / end of each session),
   eval/ (--evaluate), render/ (--render)
   One process at a time writes a run directory (a second one is refused with the PID).
+
+before a run:
+  python train.py --check configs/grasp_x.yaml     what the run would do (sizes, trials,
+                                                   memory, backend, cache, run directory)
+  python train.py --show-config grasp_x            every field: value, default, meaning
+  python train.py --show-config grasp              a task's fields and their defaults
+  python train.py --list-configs                   the example configs installed
+  CONFIG may name an installed example config (grasp_x) instead of a path.
 
 after a run (see --evaluate --help, --render --help):
   python train.py --evaluate runs/grasp_x [env.offsets=[-0.05,0.05] ...]   per-context table
@@ -56,7 +68,7 @@ tasks (env.name), found through the "pi2jax.tasks" entry points:
   is an error that names the closest valid one.
 
 exit status:
-  0 done; 1 a failure once the run directory exists: a checkpoint could not be saved or
+  0 done (--check: a run would start); 1 a failure once the run directory exists: a checkpoint could not be saved or
   restored, or a file of the run could not be written (full disk, file-size limit,
   read-only file system, ...); 2 bad config, arguments, paths or run directory, found
   before anything is written; 130 / 143 stopped by Ctrl-C / SIGTERM, at any moment from
@@ -146,6 +158,63 @@ def path_problem(value: str, new: bool) -> str | None:
     return None
 
 
+# ---------------------------------------------------------------------------- installed configs
+
+
+def packaged_configs() -> dict[str, str]:
+    """The example configs installed with pi2jax, ``{name: path}``: the package
+    ``pi2jax_configs`` (the repository's ``configs/``, installed as package data), or in a
+    source checkout its ``configs/`` folder."""
+    folders = []
+    try:
+        spec = importlib.util.find_spec("pi2jax_configs")
+    except (ImportError, ValueError):
+        spec = None
+    if spec is not None and spec.submodule_search_locations:
+        folders += list(spec.submodule_search_locations)
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    if os.path.isfile(os.path.join(root, "pyproject.toml")):  # a source checkout
+        folders.append(os.path.join(root, "configs"))
+    out: dict[str, str] = {}
+    for folder in folders:
+        try:
+            names = sorted(os.listdir(folder))
+        except OSError:
+            continue
+        for n in names:
+            if n.endswith(".yaml") and os.path.isfile(os.path.join(folder, n)):
+                out.setdefault(n[: -len(".yaml")], os.path.join(folder, n))
+    return dict(sorted(out.items()))
+
+
+def _config_path(value: str) -> str:
+    """``value``, or the installed example config it names (``grasp_x``, ``grasp_x.yaml``)
+    when there is no such file."""
+    if os.path.exists(value) or os.sep in value:
+        return value
+    found = packaged_configs().get(value[: -len(".yaml")] if value.endswith(".yaml") else value)
+    return found or value
+
+
+def versions_text() -> str:
+    """One line per package: pi2jax, jax, jaxlib, mujoco, mujoco-mjx (installed metadata,
+    nothing imported), and Python."""
+    lines = []
+    for name in ("pi2jax", "jax", "jaxlib", "mujoco", "mujoco-mjx"):
+        try:
+            v = importlib.metadata.version(name)
+        except importlib.metadata.PackageNotFoundError:
+            v = "not installed"
+        lines.append(f"{name} {v}")
+    return "\n".join(lines + [f"python {sys.version.split()[0]}"])
+
+
+class _VersionAction(argparse.Action):
+    def __call__(self, parser, namespace, values, option_string=None):
+        print(versions_text())
+        parser.exit(0)
+
+
 def parse_args(argv, prog: str = "train.py"):
     p = _Parser(
         prog=prog,
@@ -162,13 +231,19 @@ def parse_args(argv, prog: str = "train.py"):
     p.add_argument("--verbose", action="store_true",
                    help="the full detail of checkpoint errors; absl / orbax / XLA log lines")
     p.add_argument("--check", action="store_true",
-                   help="only validate the config and the run directory (exit 0 or 2); compile and write nothing")
+                   help="print what the run would do (task, P/D/B/T, trials per update, memory, backend, compilation "
+                        "cache, run directory) and exit 0, or 2 if it would be refused; compiles and writes nothing")
+    p.add_argument("--show-config", metavar="CONFIG|TASK",
+                   help="print every field of a config (or of a task's defaults): value, default and meaning")
+    p.add_argument("--list-configs", action="store_true", help="list the example configs installed with pi2jax")
+    p.add_argument("--version", action=_VersionAction, nargs=0,
+                   help="print the versions of pi2jax, JAX, jaxlib, MuJoCo, MJX and Python")
     p.add_argument("--no-cache", action="store_true",
                    help="no persistent compilation cache (run.cache_dir=null; default: under ~/.cache/pi2jax)")
     a = p.parse_intermixed_args(argv)  # options and key=value overrides in any order
     config, overrides = None, list(a.args)
     if overrides and "=" not in overrides[0]:
-        config = overrides.pop(0)
+        config = _config_path(overrides.pop(0))
     for o in overrides:
         if "=" not in o:
             p.error(f"expected a dotted.key=value override, got {o!r} (only one config file is allowed)")
@@ -182,6 +257,10 @@ def parse_args(argv, prog: str = "train.py"):
         why = path_problem(value, new=name == "out_dir" and a.resume is None)
         if why:
             p.error(f"{flag} {why} ({printable(value, 120)})")
+    if a.show_config is not None or a.list_configs:
+        if config is not None or a.resume is not None or a.check:
+            p.error("--show-config and --list-configs take no other config, --resume or --check")
+        return a, None, overrides
     if config is None and a.resume is None:
         p.error("a config file is needed (or --resume RUNDIR)")
     if a.check and a.resume is not None:
@@ -302,7 +381,7 @@ def _run(a, config, overrides, prog: str, sig: Signals) -> int:
     try:
         from pi2jax.checkpoint import CheckpointError
         from pi2jax.strict import ConfigError
-        from pi2jax.trainer import RunDirError, train, validate
+        from pi2jax.trainer import RunDirError, check_run, format_check, train
 
         _bind_early_modules()
         sig.stop_if_signalled(None, created=False)  # a safe point: after the imports (seconds)
@@ -311,8 +390,19 @@ def _run(a, config, overrides, prog: str, sig: Signals) -> int:
                 print(msg, file=sys.stderr, flush=True)
 
         try:
+            if a.list_configs:
+                for name, path in packaged_configs().items():
+                    print(f"{name:<28} {path}")
+                return 0
+            if a.show_config is not None:
+                print(show_config(a.show_config, overrides))
+                return 0
             if a.check:
-                validate(config, a.out_dir, overrides=overrides, overwrite=a.overwrite)
+                report = check_run(config, a.out_dir, overrides=overrides, overwrite=a.overwrite)
+                print(format_check(report), flush=True)
+                if report["refusal"] is not None:
+                    print(f"{prog}: error: {printable(_one_line(report['refusal']))}", file=sys.stderr)
+                    return 2
                 return 0
             train(
                 config,
@@ -370,3 +460,158 @@ def _failure(prog: str, sig: Signals, what: str, path, path2=None) -> int:
 def console_main() -> None:
     """Entry point of the ``pi2jax-train`` console script."""
     sys.exit(main(prog="pi2jax-train", until_exit=True))
+
+
+# ---------------------------------------------------------------------------- --show-config
+
+
+def _attribute_docs(cls: type) -> dict[str, str]:
+    """``{field: meaning}`` from the ``Attributes:`` sections of the docstrings of ``cls``
+    and its bases (a subclass's text wins)."""
+    import inspect
+    import re
+
+    out: dict[str, str] = {}
+    for klass in reversed(cls.__mro__):
+        doc = inspect.cleandoc(klass.__doc__ or "")
+        lines = doc.splitlines()
+        try:
+            start = [ln.strip() for ln in lines].index("Attributes:") + 1
+        except ValueError:
+            continue
+        base, current = None, []
+        for line in lines[start:]:
+            if not line.strip():
+                continue
+            indent = len(line) - len(line.lstrip())
+            if base is None:
+                base = indent
+            if indent < base:
+                break
+            m = re.match(r"([A-Za-z_]\w*(?:, [A-Za-z_]\w*)*)(?: \([^)]*\))?: (.*)", line.strip())
+            if indent == base and m:
+                current = m.group(1).split(", ")
+                for name in current:
+                    out[name] = m.group(2).strip()
+            else:
+                for name in current:
+                    out[name] += " " + line.strip()
+    return out
+
+
+def _value_text(v) -> str:
+    if v is None:
+        return "null"
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_value_text(x) for x in v) + "]"
+    if isinstance(v, dict):
+        return "{" + ", ".join(f"{k}: {_value_text(x)}" for k, x in v.items()) + "}"
+    if isinstance(v, str):
+        return v if v and v.strip() == v and not any(c in v for c in ":#{}[],") else repr(v)
+    if callable(v):
+        return f"<{getattr(v, '__name__', type(v).__name__)}>"
+    return repr(v)
+
+
+def _field_lines(section: str, cls: type, values, defaults, docs: dict[str, str], skip=()) -> list[str]:
+    """One block per field of dataclass ``cls``: ``section.field: value (default ...)`` and
+    its meaning, wrapped."""
+    import dataclasses
+    import textwrap
+
+    from pi2jax import strict
+
+    lines = []
+    for f in dataclasses.fields(cls):
+        if f.name in skip:
+            continue
+        if defaults is not None:
+            default = getattr(defaults, f.name)
+        elif f.default is not dataclasses.MISSING:
+            default = f.default
+        elif f.default_factory is not dataclasses.MISSING:
+            default = f.default_factory()
+        else:
+            default = dataclasses.MISSING
+        value = getattr(values, f.name) if values is not None else default
+        shown = lambda x: "(required)" if x is dataclasses.MISSING else _value_text(strict.to_dict(x))  # noqa: E731
+        text = f"  {section}.{f.name}: {shown(value)}"
+        if value is not dataclasses.MISSING and default is not dataclasses.MISSING and shown(value) != shown(default):
+            text += f"   (default: {shown(default)})"
+        elif default is dataclasses.MISSING and value is not dataclasses.MISSING:
+            text += "   (required)"
+        lines.append(text)
+        meaning = docs.get(f.name, "(not documented)")
+        lines += textwrap.wrap(meaning, 96, initial_indent="      ", subsequent_indent="      ")
+    return lines
+
+
+def show_config(target: str, overrides=()) -> str:
+    """Every field of a config, or of a task's defaults: its value, its default where it
+    differs, and its meaning (the ``Attributes:`` of the config dataclasses' docstrings).
+
+    Args:
+        target: a config file, a task name (its defaults), or an installed example config's
+            name (``--list-configs``).
+        overrides: ``dotted.key=value`` applied (for a task: ``env.*`` only).
+
+    Raises:
+        ConfigError: ``target`` is none of these, or the config is invalid.
+    """
+    from pi2jax import config as config_lib
+    from pi2jax import tasks
+    from pi2jax.learner_types import LearnerConfig
+    from pi2jax.strict import ConfigError
+
+    path = target if os.path.isfile(target) else None
+    task_name = None
+    if path is None and target in tasks.names():
+        task_name = target
+    elif path is None:
+        path = packaged_configs().get(target[: -len(".yaml")] if target.endswith(".yaml") else target)
+    if path is None and task_name is None:
+        raise ConfigError(f"--show-config: no config file, task or installed config named {target!r} "
+                          f"(tasks: {', '.join(tasks.names())}; configs: {', '.join(packaged_configs())})")
+    if path is not None:
+        cfg = config_lib.load(path, overrides)
+        env = dict(cfg.env)
+        task_name = env.pop("name")
+        head = [f"{cfg.name} ({os.path.abspath(path)}): every field, its value (its default where it differs) "
+                "and its meaning"]
+    else:
+        bad = [o for o in overrides if not o.startswith("env.")]
+        if bad:
+            raise ConfigError(f"--show-config {task_name}: a task takes only env.* overrides, got {bad[0]!r}")
+        cfg = None
+        env = {k[len("env."):]: v for k, v in config_lib.parse_overrides(overrides)}
+        head = [f"task {task_name}: the fields of an experiment config and their defaults, and their meaning"]
+    try:
+        task = tasks.make(task_name, env)
+    except ConfigError:
+        raise
+    except (ValueError, TypeError) as e:  # a task's own check of its fields
+        raise ConfigError(f"env ({task_name}): {e}") from None
+    caps = tasks.capabilities(task)
+    out = head + ["", "  name: " + (cfg.name if cfg else "(required)"),
+                  "      " + _attribute_docs(config_lib.ExperimentConfig)["name"], ""]
+    out.append(f"env: task {task_name!r}" + (f", config {type(caps.config).__module__}.{type(caps.config).__qualname__}"
+                                            if caps.config is not None else ""))
+    out += [f"  env.name: {task_name}", "      the registered task (train.py --help lists them)"]
+    if caps.config is not None:
+        defaults = tasks.default_config(task_name)
+        out += _field_lines("env", type(caps.config), caps.config, defaults, _attribute_docs(type(caps.config)))
+    else:
+        out.append("  (this task has no config dataclass: its factory takes " + (_value_text(env) if env else "no fields")
+                   + ")")
+    sections = (("learner", config_lib.LearnerSection, LearnerConfig),  # LearnerConfig documents its fields
+                ("exploration", config_lib.ExplorationConfig, config_lib.ExplorationConfig),
+                ("run", config_lib.RunConfig, config_lib.RunConfig))
+    for section, cls, doc_cls in sections:
+        values = getattr(cfg, section) if cfg is not None else None
+        out += ["", f"{section}:"] + _field_lines(section, cls, values, None, _attribute_docs(doc_cls))
+    if cfg is None:
+        out += ["", f"exploration.shape_noise (and goal_noise) take one value per noise group: {len(task.noise_groups)} "
+                f"for this task, groups of sizes {tuple(task.noise_groups)}"]
+    return "\n".join(out)

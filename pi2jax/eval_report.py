@@ -59,7 +59,7 @@ def _block(title: str, entry: dict, report: dict) -> list[str]:
     if "n_success" in entry["learned"]:
         t = report["success_threshold"]
         lines.append(
-            f"  sessions with success >= {t:g}: learned {entry['learned']['n_success']}/{s}, "
+            f"  sessions with {report.get('success_metric') or 'success'} >= {t:g}: learned {entry['learned']['n_success']}/{s}, "
             f"initial {'yes' if entry['initial']['n_success'] else 'no'}"
         )
     return lines

@@ -40,7 +40,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from pi2jax import config as config_lib
-from pi2jax import batch, compile_cache, stats
+from pi2jax import batch, compile_cache, stats, tasks
 from pi2jax.config import ConfigError, Experiment
 from pi2jax.eval_report import EVAL_DIR, eval_name, format_report, write_report
 from pi2jax.learner import LearnerConfig, Policy
@@ -257,16 +257,16 @@ def evaluate_loaded(run: LoadedRun, threshold: float = SUCCESS_THRESHOLD) -> dic
     cost = np.concatenate([np.asarray(init.cost, float)[:1], np.asarray(learned.cost, float)])  # [1 + S, C]
     metrics = {k: np.concatenate([np.asarray(init.metrics[k], float)[:1], np.asarray(v, float)])
                for k, v in learned.metrics.items()}
-    names = ["success"] * ("success" in metrics) + [k for k in metrics if k != "success"]
+    success = tasks.capabilities(task).success_name(metrics)  # declared, else a metric named success
+    names = [success] * (success is not None) + [k for k in metrics if k != success]
     metrics = {k: metrics[k] for k in names}
-    has_success = "success" in metrics
     contexts = np.asarray(task.contexts)
 
     def kind(rows: slice, c: int | None) -> dict:
         pick = (lambda a: a[rows].mean(axis=1)) if c is None else (lambda a: a[rows, c])
         succ = None
-        if has_success:
-            s = metrics["success"][rows]
+        if success is not None:
+            s = metrics[success][rows]
             succ = s.min(axis=1) if c is None else s[:, c]  # all contexts: the worst one counts
         return _summary(pick(cost), {k: pick(v) for k, v in metrics.items()}, threshold, succ)
 
@@ -281,6 +281,7 @@ def evaluate_loaded(run: LoadedRun, threshold: float = SUCCESS_THRESHOLD) -> dic
         "n_sessions": int(cost.shape[0] - 1),
         "final_updates": np.asarray(run.updates).tolist(),
         "success_threshold": threshold,
+        "success_metric": success,
         "quantities": ["cost", *names],
         "contexts": [
             {

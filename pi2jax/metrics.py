@@ -23,7 +23,7 @@ import numpy as np
 from pi2jax.safe_io import read_bytes, write_atomic
 
 __all__ = ["METRICS_FILE", "RunDirError", "MetricsShape", "MetricsRead", "row_problem", "read_metrics", "load_history",
-           "write_csv"]
+           "history_of_rows", "write_csv"]
 
 METRICS_FILE = "metrics.jsonl"
 
@@ -256,6 +256,12 @@ def load_history(run_dir: str | os.PathLike) -> dict[str, Any]:
                               f"update {rows[0]['update']} has {sorted(names)}")
     if read.problems:
         warnings.warn(f"{run_dir}/{METRICS_FILE}: skipped {'; '.join(read.problems)}", stacklevel=2)
+    return history_of_rows(rows)
+
+
+def history_of_rows(rows: list[dict]) -> dict[str, Any]:
+    """The learning history (as :func:`load_history`) of metrics rows held in memory, one
+    per update in order, all with the same components (the in-memory run's)."""
     s = len(rows[0]["cost"])
     stack = lambda key: np.asarray([r[key] for r in rows], dtype=float)  # noqa: E731
     return {

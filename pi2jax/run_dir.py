@@ -2,7 +2,8 @@
 
 A run directory holds ``config.yaml`` (the resolved config that ran), ``metrics.jsonl`` (one
 JSON row per update), ``checkpoints/`` (orbax, :mod:`pi2jax.checkpoint`),
-``final_policy.npz``, plots, and ``.lock``. One process at a time writes a run directory:
+``final_policy.npz``, ``meta.json`` (provenance: one record per session of work on the run,
+:func:`session_record`), plots, and ``.lock``. One process at a time writes a run directory:
 :meth:`RunDir.lock` takes an exclusive ``fcntl.flock`` on ``.lock`` (holding the writer's
 PID) for the whole run; the OS releases it when the process ends, also on SIGKILL. A new run
 directory appears atomically: it is filled in a temporary sibling and renamed into place, so
@@ -20,12 +21,18 @@ are removed by the next run that owns the name.
 
 from __future__ import annotations
 
+import datetime
 import errno
 import fcntl
+import importlib.metadata
 import io
 import json
 import os
+import platform
 import shutil
+import socket
+import subprocess
+import sys
 import tempfile
 import time
 
@@ -46,7 +53,11 @@ __all__ = [
     "CHECKPOINT_DIR",
     "FINAL_POLICY_FILE",
     "LOCK_FILE",
+    "META_FILE",
     "RunDir",
+    "session_record",
+    "versions",
+    "git_state",
     "read_metrics",
     "load_history",
     "write_atomic",
@@ -57,8 +68,10 @@ CHECKPOINT_DIR = "checkpoints"
 FINAL_POLICY_FILE = "final_policy.npz"
 LOCK_FILE = ".lock"
 CSV_FILE = "metrics.csv"
+META_FILE = "meta.json"
+META_LIMIT = 4 << 20  # bytes of meta.json read back (a session's record is about 1 kB)
 # entries the tools write into a run directory: each must be what it is named for, never a link
-FILES = (CONFIG_FILE, METRICS_FILE, CSV_FILE, FINAL_POLICY_FILE, LOCK_FILE)
+FILES = (CONFIG_FILE, METRICS_FILE, CSV_FILE, FINAL_POLICY_FILE, LOCK_FILE, META_FILE)
 DIRS = (CHECKPOINT_DIR, "eval", "render")
 LEFTOVER_AGE_S = 60.0  # a leftover without its lock is removed only when older than this
 
@@ -95,6 +108,7 @@ class RunDir:
         self.metrics_path = os.path.join(self.path, METRICS_FILE)
         self.checkpoint_dir = os.path.join(self.path, CHECKPOINT_DIR)
         self.final_policy_path = os.path.join(self.path, FINAL_POLICY_FILE)
+        self.meta_path = os.path.join(self.path, META_FILE)
         self._lock_fd: int | None = None
         self._metrics_file = None
 
@@ -278,8 +292,9 @@ class RunDir:
 
     # ------------------------------------------------------------------ creation
 
-    def create(self, cfg: ExperimentConfig, overwrite: bool = False) -> None:
-        """Create the run directory atomically, locked, holding ``config.yaml`` and ``checkpoints/``.
+    def create(self, cfg: ExperimentConfig, overwrite: bool = False, meta: dict | None = None) -> None:
+        """Create the run directory atomically, locked, holding ``config.yaml``, ``checkpoints/``
+        and, when given, ``meta`` as ``meta.json``.
 
         It is filled in a temporary sibling and renamed into place (replacing an empty
         directory, or with ``overwrite`` the run there, whose lock is taken first).
@@ -299,6 +314,8 @@ class RunDir:
             fd = self._try_lock(os.path.join(tmp, LOCK_FILE))  # first: a locked leftover is never removed
             self._hold(fd)
             write_atomic(os.path.join(tmp, CONFIG_FILE), config_lib.dump(cfg))
+            if meta is not None:
+                write_atomic(os.path.join(tmp, META_FILE), _meta_text(meta))
             os.mkdir(os.path.join(tmp, CHECKPOINT_DIR))
             self._move_into_place(tmp, overwrite)
         except BaseException:
@@ -339,6 +356,33 @@ class RunDir:
 
     def write_config(self, cfg: ExperimentConfig) -> None:
         write_atomic(self.config_path, config_lib.dump(cfg))
+
+    def read_meta(self) -> tuple[dict, str | None]:
+        """``meta.json`` of the run, or a fresh one without sessions when it is missing or
+        unreadable (a run made before it existed, a damaged file).
+
+        Returns:
+            (meta with a ``sessions`` list, None or why the file could not be used).
+
+        Raises:
+            RunDirError: ``meta.json`` is a link or not a regular file.
+        """
+        try:
+            meta = json.loads(safe_io.read_bytes(self.meta_path, META_LIMIT))
+        except FileNotFoundError:
+            return {"sessions": []}, f"{META_FILE} was missing: the sessions before this one are not recorded"
+        except UnsafePath as e:
+            raise RunDirError(f"{self.path}: {e.strerror}") from None
+        except (OSError, ValueError) as e:
+            why = getattr(e, "strerror", None) or " ".join(str(e).split())[:120]
+            return {"sessions": []}, f"{META_FILE} could not be read ({why}): it is written anew"
+        if not isinstance(meta, dict) or not isinstance(meta.get("sessions"), list):
+            return {"sessions": []}, f"{META_FILE} holds no list of sessions: it is written anew"
+        return meta, None
+
+    def write_meta(self, meta: dict) -> None:
+        """Replace ``meta.json`` atomically (never through a link)."""
+        write_atomic(self.meta_path, _meta_text(meta))
 
     def metrics(self, shape: MetricsShape | None = None) -> MetricsRead:
         """The run's metrics rows (checked against ``shape`` when given; :func:`read_metrics`)."""
@@ -423,6 +467,82 @@ class RunDir:
             update=np.asarray(states.update),
         )
         write_atomic(self.final_policy_path, buf.getvalue())
+
+
+def _meta_text(meta: dict) -> str:
+    return json.dumps(meta, indent=1, default=str) + "\n"
+
+
+# ---------------------------------------------------------------------------- provenance
+
+PACKAGES = ("pi2jax", "jax", "jaxlib", "mujoco", "mujoco-mjx", "numpy", "orbax-checkpoint")
+
+
+def versions(packages=PACKAGES) -> dict[str, str | None]:
+    """Installed versions of ``packages`` (from their metadata; imports none), None if absent."""
+    out = {}
+    for name in packages:
+        try:
+            out[name] = importlib.metadata.version(name)
+        except importlib.metadata.PackageNotFoundError:
+            out[name] = None
+    return out
+
+
+def git_state(path: str | None = None) -> dict | None:
+    """``{"commit", "dirty"}`` of the git checkout the code at ``path`` (default: this
+    package's parent folder) is the top of, or None (no checkout, no git, or the folder is
+    only inside some other repository). ``dirty``: tracked files differ from the commit."""
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__))) if path is None else path
+
+    def git(*args):
+        res = subprocess.run(["git", "-C", root, *args], capture_output=True, text=True, timeout=10,
+                             stdin=subprocess.DEVNULL)
+        if res.returncode != 0:
+            raise OSError(res.stderr.strip())
+        return res.stdout.strip()
+
+    try:
+        if os.path.realpath(git("rev-parse", "--show-toplevel")) != os.path.realpath(root):
+            return None
+        return {"commit": git("rev-parse", "HEAD"), "dirty": bool(git("status", "--porcelain", "--untracked-files=no"))}
+    except (OSError, subprocess.SubprocessError, ValueError):
+        return None
+
+
+def now() -> str:
+    """The time now, UTC, ISO 8601 to the second."""
+    return datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ")
+
+
+def session_record(first_update: int, simulator: str, devices: list[str], platform_name: str) -> dict:
+    """The provenance of one session of work on a run (a start or a resume), ``end``,
+    ``status`` and ``last_update`` filled in when it ends.
+
+    Args:
+        first_update: the update it starts from (0 for a new run, the checkpoint's step).
+        simulator: the resolved ``run.backend`` (``mjx`` / ``native``).
+        devices: the devices used (``str`` of each); platform_name: JAX's backend.
+    """
+    return {
+        "start": now(),
+        "end": None,
+        "status": "running",
+        "first_update": first_update,
+        "last_update": None,
+        "command": list(sys.argv),
+        "executable": sys.executable,
+        "cwd": os.getcwd(),
+        "host": socket.gethostname(),
+        "pid": os.getpid(),
+        "python": platform.python_version(),
+        "platform": platform.platform(),
+        "versions": versions(),
+        "git": git_state(),
+        "jax_backend": platform_name,
+        "devices": devices,
+        "simulator": simulator,
+    }
 
 
 def _lexists(path: str) -> bool:

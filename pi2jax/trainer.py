@@ -2,10 +2,13 @@
 
 :func:`train` is the outline; each step is a named function below. The computation is
 :mod:`pi2jax.batch` (pure, jitted, sharded over S), the files are :mod:`pi2jax.run_dir`
-(lock, atomic creation, metrics, final policy) and :mod:`pi2jax.checkpoint` (orbax).
-Everything that can be checked is checked before anything is compiled or written; SIGINT /
-SIGTERM are handled for the whole run (``handle_signals``). ``train.py`` / ``pi2jax-train``
-(:mod:`pi2jax.cli`) is a thin command line on :func:`train`.
+(lock, atomic creation, metrics, final policy, ``meta.json``) and :mod:`pi2jax.checkpoint`
+(orbax). Everything that can be checked is checked before anything is compiled or written;
+SIGINT / SIGTERM are handled for the whole run (``handle_signals``). ``train(...,
+in_memory=True)`` runs the same loop without a run directory (notebooks): nothing is
+written, the history and final states are returned. :func:`check_run` is ``--check``: what
+a run would do, found without compiling or writing. ``train.py`` / ``pi2jax-train``
+(:mod:`pi2jax.cli`) is a thin command line on these.
 
 Axis letters: ``S`` sessions, ``K`` trials, ``C`` contexts, ``P`` primitives, ``T`` time
 steps, ``D`` DMP dimensions, ``B`` basis functions.
@@ -15,6 +18,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import shutil
 import time
 from typing import Any, Callable, Mapping, Sequence
 
@@ -23,6 +27,7 @@ import numpy as np
 
 from pi2jax import batch, compile_cache, plots, stats, resume as resume_lib
 from pi2jax import config as config_lib
+from pi2jax import run_dir as run_dir_lib
 from pi2jax.batch import (  # noqa: F401  (re-exported: bench/ and scripts/ use them from here)
     Evaluation,
     Functions,
@@ -37,8 +42,10 @@ from pi2jax.checkpoint import CheckpointError, Checkpoints, set_aside_incomplete
 from pi2jax.config import ConfigError, Experiment, ExperimentConfig
 from pi2jax.learner import LearnerState
 from pi2jax.run_dir import CHECKPOINT_DIR as CHECKPOINT_DIR_NAME
+from pi2jax.metrics import history_of_rows
 from pi2jax.run_dir import MetricsShape, RunDir, RunDirError, load_history, remove_leftovers
 from pi2jax.signals import Interrupted, Signals
+from pi2jax.tasks import TaskError
 
 __all__ = [
     "Evaluation",
@@ -53,6 +60,8 @@ __all__ = [
     "load_history",
     "train",
     "validate",
+    "check_run",
+    "format_check",
 ]
 
 @dataclasses.dataclass
@@ -60,8 +69,8 @@ class _Run:
     """What the loop needs: the experiment, its files, its functions, where it stands."""
 
     exp: Experiment
-    rd: RunDir
-    ckpts: Checkpoints
+    rd: RunDir | None  # None: in memory (no files at all)
+    ckpts: Checkpoints | None
     fns: Functions
     states: LearnerState
     start: int
@@ -69,6 +78,8 @@ class _Run:
     # run.evaluation=fused: (states after the next update, their explore cost), computed in
     # the batch that evaluated ``states``
     ahead: tuple | None = None
+    meta: dict | None = None  # meta.json; its last session is this one
+    rows: list | None = None  # in memory: the metrics rows
 
     @property
     def fused(self) -> bool:
@@ -79,7 +90,23 @@ class _Run:
         return self.exp.learner.n_trials * int(self.exp.task.contexts.shape[0])
 
     def save(self, update: int) -> None:
-        self.ckpts.save(update, self.states, config_lib.to_dict(self.exp.config))
+        if self.ckpts is not None:
+            self.ckpts.save(update, self.states, config_lib.to_dict(self.exp.config))
+
+    def emit(self, row: dict) -> None:
+        """Keep one metrics row: appended to ``metrics.jsonl``, or in memory."""
+        if self.rd is None:
+            self.rows.append(row)
+        else:
+            self.rd.append_metrics(row)
+
+    def end_session(self, status: str) -> None:
+        """Record in ``meta.json`` how this session of work ended."""
+        if self.meta is None or self.rd is None:
+            return
+        self.meta["sessions"][-1].update(end=run_dir_lib.now(), status=status,
+                                         last_update=int(np.asarray(self.states.update).max()))
+        self.rd.write_meta(self.meta)
 
 
 # ---------------------------------------------------------------------------- resolve
@@ -110,10 +137,12 @@ def _maybe_distributed(cfg: ExperimentConfig) -> None:
 _DISTRIBUTED = False
 
 
-def _build(cfg: ExperimentConfig, run_dir: str) -> Experiment:
-    """Build the experiment and check all that can be checked before compiling."""
+def _build(cfg: ExperimentConfig, run_dir: str | None, cache: bool = True) -> Experiment:
+    """Build the experiment and check all that can be checked before compiling (``cache``:
+    turn the persistent compilation cache on first)."""
     _maybe_distributed(cfg)
-    compile_cache.enable(cfg.run.cache_dir)  # before anything compiles (the task's own set-up too)
+    if cache:
+        compile_cache.enable(cfg.run.cache_dir)  # before anything compiles (the task's own set-up too)
     exp = config_lib.build(cfg)
     backend = batch.resolve_backend(exp.task, cfg.run.backend)  # recorded as resolved: what ran
     run = dataclasses.replace(exp.config.run, out_dir=run_dir, backend=backend)
@@ -151,34 +180,77 @@ def validate(config, out_dir=None, *, overrides: Sequence[str] = (), overwrite: 
 # ---------------------------------------------------------------------------- start
 
 
-def _start(exp: Experiment, rd: RunDir, sig: Signals, create: bool, overwrite: bool) -> _Run:
-    """Create the run directory (atomically, locked), evaluate update 0, save checkpoint 0."""
+def _session(exp: Experiment, first_update: int) -> dict:
+    """The ``meta.json`` record of a session of work starting at ``first_update``."""
+    rc = exp.config.run
+    devices = jax.devices()
+    used = devices if rc.devices == 0 else devices[: max(rc.devices, 1)]
+    return run_dir_lib.session_record(first_update, rc.backend, [str(d) for d in used], jax.default_backend())
+
+
+def _start(exp: Experiment, rd: RunDir, sig: Signals, create: bool, overwrite: bool, say, progress_fn,
+           meta: dict | None = None) -> _Run:
+    """Create the run directory (atomically, locked, with ``meta.json``), evaluate update 0,
+    save checkpoint 0. ``meta``: the run's earlier sessions (``create`` False)."""
     sig.stop_if_signalled(None, created=not create)
+    meta = meta if meta is not None else {"sessions": []}
+    meta["sessions"].append(_session(exp, 0))
     if create:
-        rd.create(exp.config, overwrite=overwrite)
+        rd.create(exp.config, overwrite=overwrite, meta=meta)
     else:
         rd.write_config(exp.config)
+        rd.write_meta(meta)
     ckpts = Checkpoints(rd.checkpoint_dir, keep=exp.config.run.keep_checkpoints)
     try:
-        t0 = time.perf_counter()
-        fns = batch.functions(exp)
-        states = fns.init(exp.config.run.seed)
-        run = _Run(exp, rd, ckpts, fns, states, start=0, elapsed0=0.0)
-        row = _record(run, 0, _evaluate_current(run), None, None, time.perf_counter() - t0)
-        sig.stop_if_signalled(None)
-        rd.append_metrics(row)
-        run.save(0)
+        run = _first_update(exp, rd, ckpts, sig, say, progress_fn)
+        run.meta = meta
+    except TaskError:  # found when the rollout was traced: what this call created holds no result yet
+        ckpts.close()
+        if create:
+            rd.close()
+            shutil.rmtree(rd.path, ignore_errors=True)
+        raise
     except BaseException:
         ckpts.close()
         raise
+    return run
+
+
+def _first_update(exp: Experiment, rd: RunDir | None, ckpts, sig: Signals, say, progress_fn) -> _Run:
+    """Initial states and the evaluation of the initial policy (update 0): recorded, passed
+    to ``progress_fn``, logged, checkpointed."""
+    t0 = time.perf_counter()
+    fns = batch.functions(exp)
+    states = fns.init(exp.config.run.seed)
+    run = _Run(exp, rd, ckpts, fns, states, start=0, elapsed0=0.0, rows=[] if rd is None else None)
+    row = _record(run, 0, _evaluate_current(run), None, None, time.perf_counter() - t0)
+    sig.stop_if_signalled(None, created=rd is not None)
+    run.emit(row)
+    _report(run, 0, row, say, progress_fn, checkpoint=False)
+    run.save(0)
     run.elapsed0 = row["elapsed"]
     return run
+
+
+def _report(run: _Run, u: int, row: dict, say, progress_fn, checkpoint: bool, bar=None) -> None:
+    """Pass update ``u``'s row to ``progress_fn`` and log it (every ``log_every`` updates,
+    the first and the last, when there is no progress bar)."""
+    rc = run.exp.config.run
+    if progress_fn is not None:
+        progress_fn(u, row)
+    if bar is not None and not bar.disable:
+        return
+    if u == 0 or u % rc.log_every == 0 or u == rc.n_updates:
+        dt = row["update_time"]
+        speed = f"  ({dt:.3g} s/update)" if dt is not None else f"  (initial policy, {row['elapsed']:.3g} s)"
+        say(f"update {u}/{rc.n_updates}  cost {row['cost_mean']:.5g} ± {row['cost_std']:.3g}{speed}"
+            + ("  [checkpoint]" if checkpoint else ""))
 
 
 # ---------------------------------------------------------------------------- resume
 
 
-def _resume(config, overrides: Sequence[str], rd: RunDir, sig: Signals, say) -> _Run:
+def _resume(config, overrides: Sequence[str], rd: RunDir, sig: Signals, say, progress_fn) -> _Run:
     """Check the resumed config, then lock the run directory and restore its latest
     readable checkpoint (a damaged newest one is set aside and the previous one used)."""
     rd.check_existing()
@@ -194,15 +266,22 @@ def _resume(config, overrides: Sequence[str], rd: RunDir, sig: Signals, say) -> 
         say(f"removed {name} (left by a writer that was stopped)")
     for msg in set_aside_incomplete(rd.checkpoint_dir):
         say(msg)
+    meta, note = rd.read_meta()
+    if note:
+        say(note)
     ckpts = Checkpoints(rd.checkpoint_dir, keep=cfg.run.keep_checkpoints, create=False)
     try:
         if ckpts.latest() is None:
             ckpts.close()
-            return _resume_without_checkpoint(exp, rd, sig, say)
-        return _restore(exp, rd, ckpts, yaml_cfg if config is None else None, overrides, say)
+            return _resume_without_checkpoint(exp, rd, sig, say, progress_fn, meta)
+        run = _restore(exp, rd, ckpts, yaml_cfg if config is None else None, overrides, say)
     except BaseException:
         ckpts.close()
         raise
+    meta["sessions"].append(_session(exp, run.start))
+    rd.write_meta(meta)
+    run.meta = meta
+    return run
 
 
 def _metrics_shape(exp: Experiment, *n_updates: int) -> MetricsShape:
@@ -210,7 +289,7 @@ def _metrics_shape(exp: Experiment, *n_updates: int) -> MetricsShape:
                         max((exp.config.run.n_updates, *n_updates)))
 
 
-def _resume_without_checkpoint(exp: Experiment, rd: RunDir, sig: Signals, say) -> _Run:
+def _resume_without_checkpoint(exp: Experiment, rd: RunDir, sig: Signals, say, progress_fn, meta: dict) -> _Run:
     """A run stopped before its first checkpoint: start it again, unless it has metrics of
     updates after 0 (update 0 itself is recomputed the same)."""
     if any(r["update"] > 0 for r in rd.metrics(_metrics_shape(exp)).rows):
@@ -218,7 +297,7 @@ def _resume_without_checkpoint(exp: Experiment, rd: RunDir, sig: Signals, say) -
                           "(start it afresh with --overwrite)")
     rd.keep_metrics_until(-1)
     say(f"{rd.path} has no checkpoint yet: starting it at update 0")
-    return _start(exp, rd, sig, create=False, overwrite=False)
+    return _start(exp, rd, sig, create=False, overwrite=False, say=say, progress_fn=progress_fn, meta=meta)
 
 
 def _check_against(exp, rd, step, ckpt_cfg, yaml_cfg, overrides) -> dict:
@@ -280,6 +359,10 @@ def _restore(exp, rd, ckpts, yaml_cfg, overrides, say) -> _Run:
         say("resuming with changed settings: " + resume_lib.listed(changes))
     rd.write_config(exp.config)
     say(f"resumed {rd.path} at update {step}")
+    n = exp.config.run.n_updates
+    if step >= n:
+        say(f"{rd.path} is finished: it holds all run.n_updates={n} updates; to continue it, resume with more, "
+            f"e.g. --resume {rd.path} run.n_updates={n + max(n, 1)}")
     elapsed0 = float(rows[-1].get("elapsed") or 0.0) if rows else 0.0
     return _Run(exp, rd, ckpts, fns, states, start=step, elapsed0=elapsed0)
 
@@ -350,17 +433,13 @@ def _updates(run: _Run, sig: Signals, bar, say, progress_fn) -> int:
         dt = time.perf_counter() - t0
         u += 1
         row = _record(run, u, info.evaluation, info.explore_cost, dt, run.elapsed0 + time.perf_counter() - t_start)
-        run.rd.append_metrics(row)
-        if progress_fn is not None:
-            progress_fn(u, row)
+        run.emit(row)
         bar.update(1)
         bar.set_postfix(cost=f"{row['cost_mean']:.4g}", s_per_update=f"{dt:.3g}")
         if u % rc.checkpoint_every == 0 or u == rc.n_updates:
             run.save(u)
             saved = u
-        if bar.disable and (u % rc.log_every == 0 or u == rc.n_updates):
-            say(f"update {u}/{rc.n_updates}  cost {row['cost_mean']:.5g} ± {row['cost_std']:.3g}  ({dt:.3g} s/update)"
-                + ("  [checkpoint]" if saved == u else ""))
+        _report(run, u, row, say, progress_fn, checkpoint=saved == u and run.ckpts is not None, bar=bar)
     if saved != u:
         run.save(u)
     return u
@@ -376,6 +455,7 @@ def _finish(run: _Run, sig: Signals, say) -> dict[str, Any]:
         sig.stop_if_signalled(update)
         for msg in plots.write_all(run.rd.path, history, run.exp.task, title=run.exp.config.name):
             say(msg)
+    run.end_session("done")
     sig.stop_if_signalled(update, complete=True)
     say(f"done: {run.rd.path} (update {update}, cost {history['cost'][-1].mean():.5g})")
     return history
@@ -398,12 +478,16 @@ def train(
     log: Callable[[str], None] | None = None,
     handle_signals: bool = False,
     progress_fn: Callable[[int, dict], None] | None = None,
+    in_memory: bool = False,
 ) -> tuple[LearnerState, dict[str, Any]]:
     """Run (or continue) an experiment.
 
     Everything is validated before anything is compiled or written: a bad config raises
-    :class:`ConfigError`, an unusable run directory :class:`RunDirError`. The run directory
-    is locked for the whole run (a second writer gets :class:`RunDirError` naming the PID).
+    :class:`ConfigError` (a task that breaks the contract of :mod:`pi2jax.types`: its
+    subclass :class:`~pi2jax.tasks.TaskError`), an unusable run directory
+    :class:`RunDirError`. The run directory is locked for the whole run (a second writer
+    gets :class:`RunDirError` naming the PID); its ``meta.json`` gets one record per session
+    of work (versions, git commit, command, devices, host, start and end).
 
     Args:
         config: an ExperimentConfig, its plain dict, or a YAML path; with ``resume`` it may
@@ -421,11 +505,17 @@ def train(
             step, save a checkpoint if the loop had begun, and raise :class:`Interrupted`,
             which says what exists on disk (main thread only; inside the command line's
             regime, :mod:`pi2jax.signals`, it joins that one).
-        progress_fn: called as ``progress_fn(update, row)`` after each update with its
-            metrics row.
+        progress_fn: called as ``progress_fn(update, row)`` with each update's metrics row,
+            update 0 (the initial policy's evaluation) included.
+        in_memory: run without a run directory: nothing is written (no checkpoints,
+            metrics, plots, nor the persistent compilation cache turned on; one the process
+            already uses stays), ``out_dir`` / ``run.out_dir`` are ignored; the history is
+            built from the rows in memory. Takes no ``resume``, ``overwrite`` or
+            ``handle_signals`` (Ctrl-C raises KeyboardInterrupt as usual).
 
     Returns:
-        (final batched LearnerState [S, ...], history as from :func:`load_history`).
+        (final batched LearnerState [S, ...] (``states.policy``: the final policies),
+        history as from :func:`load_history`).
 
     Raises:
         ConfigError, RunDirError, CheckpointError (a save failed or a checkpoint is
@@ -434,15 +524,166 @@ def train(
     if resume and overwrite:
         raise RunDirError("resume and overwrite exclude each other: resume continues a run, overwrite replaces it")
     say = log or (lambda msg: None)
+    if in_memory:
+        return _train_in_memory(config, overrides, resume, overwrite, handle_signals, progress, say, progress_fn)
     with Signals(handle_signals) as sig:
         cfg, rd = _run_dir_of(config, overrides, out_dir, resume)
         sig.runs_in(rd.path, resume)  # what a stop names
         with rd:
             if resume:
-                run = _resume(config, overrides, rd, sig, say)
+                run = _resume(config, overrides, rd, sig, say, progress_fn)
             else:
-                run = _start(_build(cfg, rd.path), rd, sig, create=True, overwrite=overwrite)
-            with run.ckpts:
-                _loop(run, sig, progress, say, progress_fn)
-            history = _finish(run, sig, say)
+                run = _start(_build(cfg, rd.path), rd, sig, create=True, overwrite=overwrite, say=say,
+                             progress_fn=progress_fn)
+            try:
+                with run.ckpts:
+                    _loop(run, sig, progress, say, progress_fn)
+                history = _finish(run, sig, say)
+            except BaseException as e:
+                _end_quietly(run, "interrupted" if isinstance(e, (Interrupted, KeyboardInterrupt)) else "failed")
+                raise
     return run.states, history
+
+
+def _end_quietly(run: _Run, status: str) -> None:
+    """Record how the session ended, if ``meta.json`` can still be written (the failure
+    being reported may be that nothing can)."""
+    if run.meta is None or run.meta["sessions"][-1].get("end") is not None:
+        return
+    try:
+        run.end_session(status)
+    except (OSError, RunDirError):
+        pass
+
+
+def _train_in_memory(config, overrides, resume, overwrite, handle_signals, progress, say, progress_fn):
+    """:func:`train` with ``in_memory``: the same loop, its rows kept in memory."""
+    if resume or overwrite or handle_signals:
+        given = [n for n, v in (("resume", resume), ("overwrite", overwrite), ("handle_signals", handle_signals)) if v]
+        raise ConfigError(f"in_memory=True writes nothing, so it takes no {', '.join(given)}")
+    if config is None:
+        raise ConfigError("a config is needed to start a run")
+    cfg = _as_config(config, overrides)
+    cfg = dataclasses.replace(cfg, run=dataclasses.replace(cfg.run, out_dir=None))
+    exp = _build(cfg, None, cache=False)
+    with Signals(False) as sig:
+        run = _first_update(exp, None, None, sig, say, progress_fn)
+        _loop(run, sig, progress, say, progress_fn)
+    say(f"done: in memory (update {run.exp.config.run.n_updates}, cost {run.rows[-1]['cost_mean']:.5g})")
+    return run.states, history_of_rows(run.rows)
+
+
+# ---------------------------------------------------------------------------- --check
+
+
+def _checkpoint_steps(rd: RunDir) -> list[int]:
+    """The checkpoint steps of an existing run, from the names in ``checkpoints/`` (links
+    and damaged steps left out; nothing is opened)."""
+    try:
+        names = os.listdir(rd.checkpoint_dir)
+    except OSError:
+        return []
+    return sorted(int(n) for n in names if n.isdigit() and not os.path.islink(os.path.join(rd.checkpoint_dir, n)))
+
+
+def _run_dir_status(rd: RunDir | None, overwrite: bool) -> tuple[str, str | None]:
+    """(what a new run would find at ``rd``, the refusal it would meet or None)."""
+    if rd is None:
+        return "not set (run.out_dir is null): give --out-dir DIR to run", None
+    p = rd.path
+    try:
+        rd.check_new(overwrite)
+    except RunDirError as e:
+        if rd.is_run():
+            steps = _checkpoint_steps(rd)
+            held = f"{len(steps)} checkpoint{'s' * (len(steps) != 1)}" + (f", latest update {steps[-1]}" if steps else "")
+            return f"{p}: an existing run ({held}); a new run would be refused: {e}", str(e)
+        return f"{p}: a new run would be refused: {e}", str(e)
+    if os.path.isdir(p) and os.listdir(p):
+        steps = _checkpoint_steps(rd)
+        return f"{p}: an existing run ({len(steps)} checkpoints); --overwrite replaces it", None
+    return f"{p}: new" + (" (an empty directory)" if os.path.isdir(p) else ""), None
+
+
+def check_run(config, out_dir=None, *, overrides: Sequence[str] = (), overwrite: bool = False) -> dict[str, Any]:
+    """What a new run of ``config`` would do, found without compiling or writing anything
+    (``--check``): the experiment is built and checked as :func:`train` does, but neither
+    the compilation cache nor ``jax.distributed`` is set up and ``out_dir`` is optional.
+
+    Returns:
+        dict with ``name``, ``task``, ``sizes`` {P, D, B, T, C}, ``batch`` {S, K, C,
+        trials, evaluations, buffer}, ``memory`` {need, available} (bytes; available None if
+        unknown), ``simulator``, ``jax_backend``, ``devices``, ``cache`` (directory or None),
+        ``run_dir`` (a line saying what a run finds there), ``refusal`` (the run
+        directory's refusal, or None), ``n_updates``.
+
+    Raises:
+        ConfigError (TaskError included): as :func:`train` would, before the summary.
+    """
+    cfg = _as_config(config, overrides)
+    where = out_dir if out_dir is not None else cfg.run.out_dir
+    rd = RunDir(where) if where is not None else None
+    exp = config_lib.build(cfg)
+    rc = exp.config.run
+    simulator = batch.resolve_backend(exp.task, rc.backend)
+    if not rc.distributed:
+        batch.session_sharding(rc.devices, rc.n_sessions)
+    exp = exp._replace(config=dataclasses.replace(exp.config, run=dataclasses.replace(rc, backend=simulator)))
+    batch.check_memory(exp)
+    task, lc = exp.task, exp.learner
+    c = int(np.shape(task.contexts)[0])
+    devices = jax.devices()
+    used = devices if rc.devices == 0 else devices[: max(rc.devices, 1)]
+    cache = compile_cache.active_dir() or compile_cache.resolve(rc.cache_dir)
+    status, refusal = _run_dir_status(rd, overwrite)
+    return {
+        "name": cfg.name,
+        "task": f"{task.name} ({type(task).__module__}.{type(task).__qualname__})",
+        "sizes": {"P": lc.n_primitives, "D": lc.dmp.n_dims, "B": lc.dmp.n_basis, "T": lc.dmp.n_steps, "C": c},
+        "batch": {"S": rc.n_sessions, "K": lc.n_trials, "C": c, "trials": rc.n_sessions * lc.n_trials * c,
+                  "evaluations": rc.n_sessions * c, "buffer": lc.buffer_size},
+        "memory": {"need": batch.memory_estimate(exp), "available": batch._memory_available(rc.devices)},
+        "simulator": simulator,
+        "jax_backend": jax.default_backend(),
+        "devices": [str(d) for d in used],
+        "distributed": rc.distributed,
+        "evaluation": rc.evaluation,
+        "cache": cache,
+        "run_dir": status,
+        "refusal": refusal,
+        "n_updates": rc.n_updates,
+        "checkpoint_every": rc.checkpoint_every,
+    }
+
+
+def _bytes(n: int | None) -> str:
+    if n is None:
+        return "unknown"
+    for unit, size in (("GiB", 2**30), ("MiB", 2**20), ("KiB", 2**10)):
+        if n >= size:
+            return f"{n / size:.3g} {unit}"
+    return f"{n} B"
+
+
+def format_check(report: dict[str, Any]) -> str:
+    """The ``--check`` summary of :func:`check_run`, one line per item."""
+    z, b, m = report["sizes"], report["batch"], report["memory"]
+    sim = {"native": "native (C MuJoCo on the host's cores)", "mjx": "mjx (the task's JAX rollout)"}
+    reuse = f"; {b['buffer']} reused trials kept" if b["buffer"] else ""
+    fused = " in the same batch" if report["evaluation"] == "fused" else ""
+    devices = report["devices"]
+    lines = [
+        ("config", f"{report['name']}: {report['n_updates']} updates, a checkpoint every {report['checkpoint_every']}"),
+        ("task", report["task"]),
+        ("sizes", f"P={z['P']} primitives, D={z['D']} dims, B={z['B']} kernels, T={z['T']} steps, C={z['C']} contexts"),
+        ("batch", f"S={b['S']} sessions x K={b['K']} trials x C={b['C']} contexts = {b['trials']} trials per update, "
+                  f"+ {b['evaluations']} noise-free evaluations{fused}{reuse}"),
+        ("memory", f"at least {_bytes(m['need'])} per update ({_bytes(m['available'])} available)"),
+        ("backend", f"{sim.get(report['simulator'], report['simulator'])}; JAX on {report['jax_backend']}, "
+                    f"{len(devices)} device{'s' * (len(devices) != 1)}"
+                    + (" per host (jax.distributed)" if report["distributed"] else "")),
+        ("compile cache", f"on: {report['cache']}" if report["cache"] else "off"),
+        ("run directory", report["run_dir"]),
+    ]
+    w = max(len(k) for k, _ in lines)
+    return "\n".join(f"{k:<{w}}  {v}" for k, v in lines)

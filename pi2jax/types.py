@@ -1,5 +1,8 @@
 """The types that the learner, the trainer and the environments share: ``Policy``,
-``Rollout`` and the ``Task`` protocol.
+``Rollout``, the ``Task`` protocol (required) and the optional capabilities a tool uses when
+a task has them (``HasConfig``, ``HasMetricRoles``, ``HasDimGroups``, ``HasPlot``,
+``HasTrajectory``, ``HasNativeRollout``, ``HasNativeReplay``; ``Capabilities`` is the checked
+record of one task's, from :func:`pi2jax.tasks.capabilities`).
 
 A leaf module: it imports no other pi2jax module but :mod:`pi2jax.dmp`, so an environment
 can depend on these types without pulling in the learner or the trainer.
@@ -10,13 +13,27 @@ Axis letters: ``C`` contexts, ``P`` primitives, ``T`` time steps, ``D`` DMP dime
 
 from __future__ import annotations
 
-from typing import NamedTuple, Protocol, runtime_checkable
+from typing import Any, Callable, NamedTuple, Protocol, runtime_checkable
 
 import jax
 
 from pi2jax import dmp
 
-__all__ = ["Policy", "Rollout", "Task"]
+__all__ = [
+    "Policy",
+    "Rollout",
+    "Task",
+    "DimGroup",
+    "HasConfig",
+    "HasMetricRoles",
+    "HasDimGroups",
+    "HasPlot",
+    "HasTrajectory",
+    "HasNativeRollout",
+    "HasNativeReplay",
+    "OPTIONAL_CAPABILITIES",
+    "Capabilities",
+]
 
 
 class Policy(NamedTuple):
@@ -37,7 +54,8 @@ class Rollout(NamedTuple):
     Attributes:
         immediate: [P, T] immediate costs r_t of each primitive (no control cost).
         terminal: [P] terminal cost of each primitive.
-        metrics: dict of [] scalars (cost components, success, ...), for logging.
+        metrics: dict of [] scalars (cost components, success, ...), for logging; a
+            metric of any other shape is refused when the rollout is traced.
     """
 
     immediate: jax.Array
@@ -47,7 +65,7 @@ class Rollout(NamedTuple):
 
 @runtime_checkable
 class Task(Protocol):
-    """What the trainer needs from an environment.
+    """What the trainer needs from an environment (checked by :func:`pi2jax.tasks.make`).
 
     A task simulates ONE trial (one parameter set) in ONE context; the trainer batches it
     with ``vmap`` over contexts ``C``, trials ``K`` and sessions ``S``.
@@ -58,7 +76,11 @@ class Task(Protocol):
         n_primitives: P.
         noise_groups: sizes of the groups of DMP dims that share a noise magnitude,
             e.g. ``(3, 4, 4)`` for position / quaternion / fingers; sums to D.
-        contexts: [C, ...] array, one row per context (e.g. object offset).
+        contexts: [C, ...] array (C >= 1), one row per context (e.g. object offset).
+
+    ``initial_policy()`` returns theta [P, D, B] and goal [P, D]; ``rollout`` returns
+    immediate [P, T], terminal [P] and scalar metrics. The optional capabilities below
+    (``HasConfig`` ...) add what some tools use.
     """
 
     name: str
@@ -74,3 +96,142 @@ class Task(Protocol):
     def rollout(self, policy: Policy, context: jax.Array) -> Rollout:
         """Simulate one trial with ``policy`` (exploration already added) in ``context``."""
         ...
+
+
+# ---------------------------------------------------------------------------- optional capabilities
+#
+# What a tool uses when a task has it, under exactly these attribute names. None is needed:
+# a task with only the Task protocol trains, evaluates and plots. Each is checked where the
+# task is made (pi2jax.tasks.make), and the tools read them through one record,
+# pi2jax.tasks.capabilities(task).
+
+
+class DimGroup(NamedTuple):
+    """Names of one noise group of DMP dimensions, for plot labels.
+
+    Attributes:
+        name: e.g. "palm position".
+        unit: e.g. "m", "rad"; "" when dimensionless.
+        dims: one name per dimension of the group, e.g. ("x", "y", "z").
+    """
+
+    name: str
+    unit: str
+    dims: tuple[str, ...]
+
+
+@runtime_checkable
+class HasConfig(Protocol):
+    """``config``: the task's settings, a dataclass instance; its fields are the ``env:``
+    section of an experiment config (saved resolved in ``config.yaml``, listed by
+    ``--show-config``)."""
+
+    config: Any
+
+
+@runtime_checkable
+class HasMetricRoles(Protocol):
+    """Which ``Rollout.metrics`` entries play a role (declare either or both).
+
+    Attributes:
+        success_metric: name of the metric that is the success flag or score in [0, 1]
+            (``--evaluate`` counts sessions with it >= its threshold), or None: the task
+            has none. Undeclared, a metric named ``success`` is taken.
+        cost_terms: names of the metrics that are additive terms of the cost (the cost
+            components plot). Undeclared, metrics named ``terminal`` or with ``cost`` in
+            their name are taken.
+    """
+
+    success_metric: str | None
+    cost_terms: tuple[str, ...]
+
+
+@runtime_checkable
+class HasDimGroups(Protocol):
+    """``dim_groups``: one :class:`DimGroup` (or ``(name, unit, dims)``) per entry of
+    ``noise_groups``, each with as many dims as that group, for the goal plots' labels."""
+
+    dim_groups: tuple[DimGroup, ...]
+
+
+@runtime_checkable
+class HasPlot(Protocol):
+    """``plot(run_dir, history)``: the task's own figures, written into ``run_dir`` at the
+    end of a run (``history`` as :func:`pi2jax.metrics.load_history` returns it); a failure
+    is a warning, never a failed run."""
+
+    def plot(self, run_dir: str, history: dict) -> Any: ...
+
+
+@runtime_checkable
+class HasTrajectory(Protocol):
+    """``trajectory(policy)``: the DMP trajectory [P, T, D] the rollout follows (benchmarks,
+    the task's own plots)."""
+
+    def trajectory(self, policy: Policy) -> dmp.Trajectory: ...
+
+
+@runtime_checkable
+class HasNativeRollout(Protocol):
+    """``native_rollout(policy, context)``: the same trial as ``rollout`` in C MuJoCo on the
+    host's cores, callable from jitted code (``run.backend=native``; ``auto`` picks it on
+    a CPU). Returns a :class:`Rollout` of the same shapes as ``rollout``."""
+
+    def native_rollout(self, policy: Policy, context: jax.Array) -> Rollout: ...
+
+
+@runtime_checkable
+class HasNativeReplay(Protocol):
+    """``native_replay(policy, context, on_step=None)``: one trial in C MuJoCo calling
+    ``on_step(mj_model, mj_data)`` after every control step (``--render``); returns a dict
+    of its outcome (``success`` where the task has one)."""
+
+    def native_replay(self, policy: Policy, context: jax.Array, on_step: Callable | None = None) -> dict: ...
+
+
+# attribute name -> its protocol; pi2jax.tasks checks each one a task has
+OPTIONAL_CAPABILITIES: dict[str, type] = {
+    "config": HasConfig,
+    "success_metric": HasMetricRoles,
+    "cost_terms": HasMetricRoles,
+    "dim_groups": HasDimGroups,
+    "plot": HasPlot,
+    "trajectory": HasTrajectory,
+    "native_rollout": HasNativeRollout,
+    "native_replay": HasNativeReplay,
+}
+
+
+class Capabilities(NamedTuple):
+    """The optional capabilities of one task, checked (``pi2jax.tasks.capabilities``).
+
+    Each field is the task's attribute of that name, or None where the task has none.
+
+    Attributes:
+        name: the task's name.
+        config: a dataclass instance, or None.
+        success_metric: the declared success metric's name, or None (with
+            ``success_declared`` False: undeclared, see :meth:`success_name`).
+        success_declared: whether the task declares ``success_metric`` (None included).
+        cost_terms: the declared cost terms, or None (undeclared: inferred from names).
+        dim_groups: :class:`DimGroup` per noise group, or None.
+        plot, trajectory, native_rollout, native_replay: the bound methods, or None.
+    """
+
+    name: str
+    config: Any = None
+    success_metric: str | None = None
+    success_declared: bool = False
+    cost_terms: tuple[str, ...] | None = None
+    dim_groups: tuple[DimGroup, ...] | None = None
+    plot: Callable | None = None
+    trajectory: Callable | None = None
+    native_rollout: Callable | None = None
+    native_replay: Callable | None = None
+
+    def success_name(self, metric_names) -> str | None:
+        """The success metric among ``metric_names``: the declared one, else ``success``
+        if there is a metric of that name, else None."""
+        if self.success_declared:
+            return self.success_metric
+        return "success" if "success" in metric_names else None

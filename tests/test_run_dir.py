@@ -307,9 +307,9 @@ def test_progress_lines_callback_and_long_csv(tmp_path):
     _, history = start(out, overrides=["run.log_every=2"], log=messages.append,
                        progress_fn=lambda u, row: seen.append((u, row["cost"])))
     lines = [m for m in messages if m.startswith("update ")]
-    assert [m.split()[1] for m in lines] == ["2/6", "4/6", "6/6"]
-    assert [u for u, _ in seen] == list(range(1, N + 1))
-    assert [c for _, c in seen] == history["cost"][1:].tolist()
+    assert [m.split()[1] for m in lines] == ["0/6", "2/6", "4/6", "6/6"]  # update 0: the initial policy
+    assert [u for u, _ in seen] == list(range(N + 1))
+    assert [c for _, c in seen] == history["cost"].tolist()
     with open(out / "metrics.csv") as f:
         rows = list(csv.DictReader(f))
     assert len(rows) == (N + 1) * 3 and {"update", "session", "cost", "acc", "via", "control_cost"} <= set(rows[0])
