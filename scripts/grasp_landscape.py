@@ -1,9 +1,10 @@
 """Why do some grasp sessions stop short? The expected cost along one goal coordinate.
 
 For a finished grasp run (``scripts/reproduce_paper.py`` or ``train.py``), take every session
-whose learned policy does not succeed at all training offsets (its ``analysis.json``, or a
-fresh evaluation when there is none) and evaluate that policy with one goal coordinate
-shifted by each of ``--shifts`` (cm), at the training offsets, in one MJX batch. The initial
+whose learned policy does not succeed (``pi2jax.evaluate.SUCCESS_THRESHOLD``) at all training
+offsets and evaluate that policy with one goal coordinate shifted by each of ``--shifts``
+(cm), at the training offsets, in one batch of :func:`pi2jax.evaluate.batched_per_context`
+on the run's backend (the run is loaded with :func:`pi2jax.evaluate.load_run`). The initial
 policy and the sessions that do succeed are shifted too, for comparison.
 
 A failing session whose cost falls monotonically as its goal moves forward was only short of
@@ -26,12 +27,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from reproduce_paper import SUCCESS_MIN, _per_context_program, enable_cache  # noqa: E402
-
-from pi2jax import config as config_lib  # noqa: E402
+from pi2jax import batch, compile_cache, evaluate  # noqa: E402
 from pi2jax.learner import Policy  # noqa: E402
+
+SUCCESS_MIN = evaluate.SUCCESS_THRESHOLD
 
 
 def shifted(policies: Policy, dim: int, shifts_m: np.ndarray) -> Policy:
@@ -100,7 +101,7 @@ def main(argv=None) -> int:
     ap.add_argument("--successful", type=int, default=5, help="how many succeeding sessions to add")
     ap.add_argument("--out", default=None, help="write the result as JSON here")
     ap.add_argument("--from-json", action="store_true", help="reprint the tables of an earlier --out")
-    ap.add_argument("--cache-dir", default=None, help="JAX persistent compilation cache")
+    ap.add_argument("--cache-dir", default=None, help="JAX persistent compilation cache (default: pi2jax's)")
     args = ap.parse_args(argv)
     if args.from_json:
         with open(args.run_dir) as f:
@@ -110,33 +111,27 @@ def main(argv=None) -> int:
         report([r["label"] for r in res["rows"]], np.asarray([r["cost"] for r in res["rows"]]),
                np.asarray([r["success"] for r in res["rows"]]), np.asarray(res["shifts"]), res["dim"])
         return 0
-    enable_cache(args.cache_dir)
+    compile_cache.enable(args.cache_dir or "auto")
 
-    exp = config_lib.build(config_lib.load(os.path.join(args.run_dir, "config.yaml")))
-    task, cfg = exp.task, exp.learner
-    final = np.load(os.path.join(args.run_dir, "final_policy.npz"))
-    learned = Policy(theta=jnp.asarray(final["theta"]), goal=jnp.asarray(final["goal"]))
+    run = evaluate.load_run(args.run_dir)
+    exp, learned = run.experiment, run.learned
+    task = exp.task
     s = learned.theta.shape[0]
-    evaluate = _per_context_program(task, cfg)
+    evaluate_batch = evaluate.batched_per_context(batch.backend_task(task, exp.config.run.backend), exp.learner)
     shifts = np.array([float(v) for v in args.shifts.split(",")]) / 100.0
 
-    ana = os.path.join(args.run_dir, "analysis.json")
-    if os.path.isfile(ana):
-        with open(ana) as f:
-            success = np.asarray(json.load(f)["result"]["success_per_session"])
-    else:
-        _, m = jax.device_get(evaluate(learned, task.contexts))
-        success = np.asarray(m["success"])
+    success = np.asarray(jax.device_get(evaluate_batch(learned)).metrics["success"])  # [S, C]
     ok = np.all(success >= SUCCESS_MIN, axis=1)
     failing = np.flatnonzero(~ok)
     good = np.flatnonzero(ok)[: args.successful]
     rows = [("initial", None)] + [(f"fail s{i}", i) for i in failing] + [(f"ok s{i}", i) for i in good]
     pols = [jax.tree.map(lambda x: x[None], exp.policy)] + [
         jax.tree.map(lambda x, i=i: x[i:i + 1], learned) for _, i in rows[1:]]
-    batch = shifted(jax.tree.map(lambda *xs: jnp.concatenate(xs), *pols), args.dim, shifts)
+    probe = shifted(jax.tree.map(lambda *xs: jnp.concatenate(xs), *pols), args.dim, shifts)
     t0 = time.perf_counter()
-    total, metrics = jax.device_get(evaluate(batch, task.contexts))
+    ev = jax.device_get(evaluate_batch(probe))
     secs = time.perf_counter() - t0
+    total, metrics = ev.cost, ev.metrics
     h = len(shifts)
     cost = np.asarray(total).mean(1).reshape(len(rows), h)  # [N, H] expected cost
     succ = np.asarray(metrics["success"]).reshape(len(rows), h, -1)  # [N, H, C]
@@ -145,7 +140,7 @@ def main(argv=None) -> int:
     offs = " ".join(f"{100 * c:+.0f}" for c in ctx[:, int(np.argmax(np.abs(ctx).sum(0)))])
     print(f"# {args.run_dir}: expected cost with goal[{args.dim}] shifted (cm); "
           f"{len(failing)} of {s} sessions fail somewhere; offsets {offs} cm; {secs:.0f} s for "
-          f"{batch.theta.shape[0]} policies x {len(task.contexts)} offsets\n")
+          f"{probe.theta.shape[0]} policies x {len(task.contexts)} offsets\n")
     summ = report([label for label, _ in rows], cost, succ, shifts, args.dim)
     if args.out:
         out = [dict(label=label, session=None if i is None else int(i), cost=cost[r].tolist(),

@@ -19,8 +19,9 @@
 #   JOBS      experiments at once, each its own process (default: half the cores); their
 #             compilations run on the host's cores in parallel while they share the GPU
 #   ONLY      runs or groups for --only (default: all)
-#   LIMIT_S   stop the experiments after this many seconds, then write the tables of what
-#             finished. A SIGTERM to this script (a scheduler's) does the same. A stopped run
+#   LIMIT_S   stop the experiments after this many seconds, then render the tables of what
+#             finished ($OUT/paper/results/*.json -> $OUT/paper/results.md). A SIGTERM to
+#             this script (a scheduler's) does the same. A stopped run
 #             keeps its last checkpoint (every run.checkpoint_every updates):
 #             `python3 train.py --resume $OUT/paper/<run>` continues it.
 #   WHEELS    the carried wheels (default .whl)
@@ -71,8 +72,8 @@ wait "$pid"; rc=$?
 while kill -0 "$pid" 2>/dev/null; do wait "$pid"; rc=$?; done  # a trapped signal interrupts wait
 [ -n "$killer" ] && kill "$killer" 2>/dev/null
 kill "$packer" 2>/dev/null
-if [ "$rc" -ne 0 ]; then  # stopped or failed: the tables of whatever finished
-  python3 scripts/reproduce_paper.py --out "$OUT/paper" --tables-only >> "$log" 2>&1 || echo "offline_run: no tables" >&2
+if [ "$rc" -ne 0 ] && [ -d "$OUT/paper/results" ]; then  # stopped or failed: the tables of whatever finished
+  python3 scripts/reproduce_paper.py --render-only "$OUT/paper/results" >> "$log" 2>&1 || echo "offline_run: no tables" >&2
 fi
 pack
 echo "offline_run: exit $rc; results in $OUT/paper, packed in $OUT/paper.tar.gz"

@@ -1,131 +1,208 @@
-"""scripts/reproduce_paper.py without simulation: run selection, the robustness contexts and
-the tables from synthetic per-session results (the rollouts are covered by its --quick run)."""
+"""scripts/reproduce_paper.py and pi2jax.results without simulation: experiment selection, the
+config check of resumable runs, the pick-and-place analysis of a run directory written with
+the library's writers, every claim's verdict rule, and the JSON -> markdown rendering."""
 
+import copy
 import importlib.util
 import os
 
 import numpy as np
 import pytest
 
-from pi2jax import stats
+from pi2jax import config as config_lib
+from pi2jax import results, stats
+from pi2jax.run_dir import RunDir
 
-_spec = importlib.util.spec_from_file_location(
-    "reproduce_paper", os.path.join(os.path.dirname(__file__), "..", "scripts", "reproduce_paper.py"))
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+_spec = importlib.util.spec_from_file_location("reproduce_paper", os.path.join(REPO, "scripts", "reproduce_paper.py"))
 rp = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(rp)
 
 
-def test_only_selects_runs_and_groups():
-    names = list(rp.runs(True))
-    assert rp.selected("grasp_x", names) == ["grasp_x"]
-    assert rp.selected("grasp", names) == ["grasp_x", "grasp_y"]
-    assert set(rp.selected("pickplace", names)) == {"pickplace_up_sequence", "pickplace_down_sequence"}
-    assert len(rp.selected("strategies", names)) == 4
-    with pytest.raises(SystemExit, match="grasp_z"):
-        rp.selected("grasp_z", names)
+def test_only_selects_experiments_and_groups():
+    assert results.select("grasp_x") == ["grasp_x"]
+    assert results.select("grasp") == ["grasp_x", "grasp_y"]
+    assert results.select("pickplace") == ["pickplace_up_sequence", "pickplace_down_sequence"]
+    assert set(results.select("strategies")) == {f"pickplace_up_{s}" for s in results.STRATEGIES}
+    assert results.select(None) == list(results.EXPERIMENTS)
+    with pytest.raises(ValueError, match="grasp_z"):
+        results.select("grasp_z")
 
 
-def test_interleaved_contexts():
-    c = np.zeros((5, 3))
-    c[:, 1] = [-0.06, -0.04, 0.0, 0.04, 0.06]
-    out, i_train, i_mid = rp.interleaved_contexts(c)
-    np.testing.assert_allclose(out[:, 1], [-0.06, -0.05, -0.04, -0.02, 0.0, 0.02, 0.04, 0.05, 0.06])
-    np.testing.assert_array_equal(out[i_train], c)
-    np.testing.assert_allclose(out[i_mid, 1], [-0.05, -0.02, 0.02, 0.05])
+def test_command_line_options(capsys):
+    args = rp.parse_args(["--quick", "--sessions", "3", "--only", "grasp", "--run", "grasp_x=runs/x", "--set", "a.b=1"])
+    run_dir, config, overrides, extra = rp.plan(args, "grasp_x")
+    assert (run_dir, config, extra) == ("runs/x", "configs/test_grasp.yaml", ["a.b=1"])
+    assert overrides == ["env.axis=x", "run.backend=auto", "a.b=1", "run.n_sessions=3", "name=grasp_x"]
+    assert rp.plan(args, "grasp_y")[0] == os.path.join("runs/paper", "grasp_y")
+    assert args.publish == os.path.join("runs/paper", "results")
+    for bad, word in ((["--run", "grasp_z=d"], "grasp_z"), (["--sessions", "0"], "--sessions"), (["--only", "x"], "x")):
+        with pytest.raises(SystemExit):
+            rp.parse_args(bad)
+        assert word in capsys.readouterr().err
 
 
-def _grasp_result(rng, n=50):
-    success = (rng.uniform(size=(n, 5)) > 0.05).astype(float)
-    lift = rng.uniform(0.05, 0.2, size=(n, 5))
-    return dict(
-        sessions=n, initial=stats.summary(rng.normal(0.42, 0.01, n)), final=stats.summary(rng.normal(0.04, 0.01, n)),
-        final_eval=stats.summary(rng.normal(0.04, 0.01, n)),
-        learned_theta_initial_goal=stats.summary(rng.normal(0.3, 0.05, n)),
-        initial_theta_learned_goal=stats.summary(rng.normal(0.5, 0.05, n)),
-        trainer=rp._position_counts(success, lift), second=rp._position_counts(success, lift),
-        between=rp._position_counts(success[:, :4], lift[:, :4]), flips=3,
-    ), lift
+def _write_config(run_dir, overrides):
+    os.makedirs(run_dir, exist_ok=True)
+    with open(os.path.join(run_dir, "config.yaml"), "w") as f:
+        f.write(config_lib.dump(config_lib.load(os.path.join(REPO, "configs/test_pickplace.yaml"), overrides)))
 
 
-def test_tables_show_every_number_with_its_spread():
+def test_config_difference_names_the_fields_that_change_the_numbers(tmp_path):
+    d = str(tmp_path / "run")
+    _write_config(d, ["learner.strategy=goal", "run.out_dir=elsewhere", "run.plots=false"])
+    cfg = os.path.join(REPO, "configs/test_pickplace.yaml")
+    assert results.config_difference(d, cfg, ["learner.strategy=goal"]) == []
+    diff = results.config_difference(d, cfg, ["learner.strategy=shape", "run.n_sessions=4"])
+    assert diff == ["learner.strategy: 'goal' != 'shape'", "run.n_sessions: 2 != 4"]
+
+
+def _synthetic_pickplace_run(path, cost, comps):
+    """A run directory written by RunDir: config.yaml and one metrics row per update."""
+    cfg = config_lib.load(os.path.join(REPO, "configs/test_pickplace.yaml"), [f"run.n_updates={len(cost) - 1}"])
+    u1, s = len(cost), len(cost[0])
+    with RunDir(path) as rd:
+        rd.create(cfg)
+        for u in range(u1):
+            rd.append_metrics(dict(update=u, trials=5 * u, cost=list(cost[u]), explore_cost=None if u == 0 else [0.0] * s,
+                                   components={k: list(v[u]) for k, v in comps.items()},
+                                   goal=np.zeros((s, 2, 7)).tolist(), noise_shape=np.zeros((2, 7)).tolist(),
+                                   noise_goal=np.zeros((2, 7)).tolist(), update_time=1.0, elapsed=10.0 * u))
+
+
+def test_pickplace_analysis_of_a_run_directory(tmp_path):
+    cost = np.array([[0.3, 0.3, 0.3], [0.2, 0.25, 0.22], [0.1, 0.12, 0.11]])
+    f1 = np.array([[0.0] * 3, [-0.01, -0.02, 0.0], [-0.02, -0.03, -0.01]])
+    y2 = np.array([[0.5] * 3, [0.48] * 3, [0.45, 0.46, 0.44]])
+    comps = dict(F1=f1, F2=-f1, min_y2=y2, cost_acc=0.9 * cost, cost_avoid=0.1 * cost, cost_G=0 * cost, terminal=0 * cost)
+    d = str(tmp_path / "pp")
+    _synthetic_pickplace_run(d, cost, comps)
+    r = results.pickplace_analysis(d)
+    assert (r["sessions"], r["updates"], r["trials"]) == (3, 2, 10)
+    assert r["F1"]["values"] == pytest.approx([-0.02, -0.03, -0.01])
+    assert r["F2"]["mean"] == pytest.approx(0.02)
+    assert r["F3"]["values"] == pytest.approx([-0.05, -0.04, -0.06])
+    assert r["final"]["std"] == pytest.approx(np.std(cost[-1], ddof=1))
+    assert r["acc_share"]["mean"] == pytest.approx(0.9)
+    assert r["curve"]["mean"] == pytest.approx(cost.mean(1))
+    assert r["train_elapsed_s"] == 20.0
+
+
+# ---------------------------------------------------------------------------- claims
+
+
+def _s(values):
+    return stats.summary(np.asarray(values, float))
+
+
+def _grasp(initial=0.42, learned=0.04, theta=0.32, goal=0.56, n=6, lifted_all=True):
     rng = np.random.default_rng(0)
-    pp = lambda: dict(initial=stats.summary(rng.normal(0.5, 0.01, 50)), final=stats.summary(rng.normal(0.2, 0.05, 50)),  # noqa: E731
-                      F1=stats.summary(rng.normal(-0.04, 0.02, 50)), F2=stats.summary(rng.normal(-0.01, 0.02, 50)),
-                      F3=None, placed_initial=stats.count(np.ones(50, bool)),
-                      placed_final=stats.count(rng.uniform(size=50) > 0.4))
-    (gx, lift_x), (gy, _) = _grasp_result(rng), _grasp_result(rng)
-    res = {"grasp_x": gx, "grasp_y": gy, "pickplace_up_sequence": pp(),
-           "pickplace_down_sequence": pp(), "pickplace_up_goal": pp()}
-    md = rp.tables(res)
-    for text in ("0.32", "0.56", "paper 0.32", "in a second batch", "in-between", "/ 50 [", "F3: min y of DMP 2 (m) | decreases | - |"):
-        assert text in md, text
-    # header 1 + grasp 4 rows x 2 axes + ablation 3 x 2 + F1, F2 up / down (F3 missing) + initial
-    # and final cost up / down + 2 strategies x 3
-    assert md.count("±") == 1 + 8 + 6 + 4 + 4 + 6
-    up = res["pickplace_up_sequence"]
-    assert f"| sessions placing the tube, final | | {stats.fmt_count(up['placed_final'])} |" in md
-    assert "| sessions placing the tube, initial | | 50 / 50 [" in md
-    assert gx["trainer"]["lifted_all"]["k"] == int(np.sum(np.all(lift_x >= rp.LIFT_MIN, axis=1)))
-    assert f"| sessions lifting the bottle ≥ 0.10 m at all 5 positions | 6 / 6 | {stats.fmt_count(gx['trainer']['lifted_all'])}" in md
+    cost = {k: _s(v + 0.005 * rng.standard_normal(n)) for k, v in (("initial", initial), ("learned", learned),
+                                                                    ("learned_theta_initial_goal", theta),
+                                                                    ("initial_theta_learned_goal", goal))}
+    lifted = np.ones(n, bool)
+    lifted[0] = lifted_all
+    return dict(sessions=n, updates=10, backend="native", cost=cost, success_all=stats.count(lifted),
+                lifted_all=stats.count(lifted), initial_success_all=stats.count(np.zeros(n, bool)),
+                failing_per_context=[0, 0, 0, 0, int(not lifted_all)],
+                lifted_all_per_update=[0, 1, 2, 3, 4, 5, 6, n - (not lifted_all), n, n, n],
+                trainer_cost=dict(final=cost["learned"]), goal_shift_m={i: _s([0.01, 0.02]) for i in "xyz"},
+                train_elapsed_s=123.4)
 
 
-def test_goal_shift_of_one_session_shows_no_spread():
-    one = dict(diagnosis=dict(goal_shift_fail=dict(n=1, mean=[0.051, -0.02, 0.004], std=None)))
-    assert rp._goal_shift(one, "goal_shift_fail") == "1 session: x: +5.1, y: -2.0, z: +0.4"
-    two = dict(diagnosis=dict(goal_shift_ok=dict(n=2, mean=[0.06, 0.0, 0.0], std=[0.01, 0.02, 0.0])))
-    assert rp._goal_shift(two, "goal_shift_ok") == "2 sessions: x: +6.0 ± 1.0, y: +0.0 ± 2.0, z: +0.0 ± 0.0"
-    assert rp._goal_shift({}, "goal_shift_ok") == "-"
+def _pp(final=0.1, spread=0.001, f1=-0.02, f2=-0.02, f3=-0.05, acc=0.95, curve=(0.3, 0.2, 0.1), n=5):
+    rng = np.random.default_rng(1)
+    around = lambda v, sd=0.002: _s(v + sd * rng.standard_normal(n))  # noqa: E731
+    return dict(sessions=n, updates=len(curve) - 1, initial=around(curve[0]), final=around(final, spread),
+                curve=dict(mean=list(curve), std=[0.0] * len(curve)), F1=around(f1), F2=around(f2), F3=around(f3),
+                acc_share=around(acc, 0.001), final_parts={"cost_acc": around(acc * final)})
 
 
-def test_variant_table_marks_unfinished_runs():
-    rng = np.random.default_rng(3)
-
-    def pp(cut=None):
-        r = dict(sessions=50, initial=stats.summary(rng.normal(0.25, 0.01, 50)),
-                 final=stats.summary(rng.normal(0.15, 0.02, 50)), curve_mean=[0.25, 0.2, 0.15],
-                 **{f: stats.summary(rng.normal(0.0, 0.02, 50)) for f in ("F1", "F2", "F3")})
-        if cut is not None:
-            r["unfinished_after"] = cut
-        return r
-
-    res = {"pickplace_up_sequence": pp(), "pickplace_down_sequence": pp(),
-           "pickplace_up_sequence_reach": pp(10), "pickplace_down_sequence_reach": pp(10)}
-    placed = stats.count(np.arange(50) < 18)
-    res["pickplace_up_sequence"]["placed_final"] = placed
-    res["pickplace_up_shape"] = dict(pp(), placed_final=stats.count(np.ones(50, bool)))
-    rows = [r for r in rp._variant_table(res) if r.startswith("| ")]
-    assert any(r.startswith("| defaults") and "unfinished" not in r for r in rows)
-    assert any(r.startswith("| reach limit") and "(unfinished: after 10 updates)" in r for r in rows)
-    default = next(r for r in rows if r.startswith("| defaults")).split(" | ")
-    assert default[9] == stats.fmt_count(placed) == "18 / 50 [24–50 %]"  # placing, up (Wilson: 0.241, 0.499)
-    assert default[10] == "-"  # the down run has no count
-    assert "shape " in default[11] and "(50/50)" in default[11] and "(18/50)" in default[11]
+def _rec(name, result, changes=()):
+    prov = dict(command="python3 scripts/reproduce_paper.py", git_commit="0123456789abcdef", git_dirty=False,
+                machine=dict(cpu="a CPU", cores=2, gpu=None), date="2026-01-01T00:00:00Z",
+                versions=dict(jax="0.0", numpy="0.0"), jax_backend="cpu")
+    return dict(experiment=name, group=results.EXPERIMENTS[name].group, paper="", config_file="c.yaml", overrides=[],
+                changes=list(changes), run_dir="runs/x", run_config={}, provenance=prov, seconds={"analysis": 1.0},
+                result=result)
 
 
-def test_partial_grasp_run_is_analysed_from_its_metrics(tmp_path):
-    """``--analyse-only --partial`` on a grasp run cut before its last update: the costs and the
-    trainer's per-update success counts come from metrics.jsonl, the column says where it was
-    cut, and the cells that need the final policy stay '-'."""
-    import json
+def _paper_like():
+    return {"grasp_x": _rec("grasp_x", _grasp()), "grasp_y": _rec("grasp_y", _grasp()),
+            "pickplace_up_sequence": _rec("pickplace_up_sequence", _pp()),
+            "pickplace_down_sequence": _rec("pickplace_down_sequence", _pp(f1=0.02, f2=0.02)),
+            "pickplace_up_shape": _rec("pickplace_up_shape", dict(_pp(final=0.15, curve=(0.3, 0.25, 0.15)),
+                                                                  F1=_s([0.0] * 5), F2=_s([0.0] * 5))),
+            "pickplace_up_goal": _rec("pickplace_up_goal", _pp(final=0.2, spread=0.01, curve=(0.3, 0.28, 0.2))),
+            "pickplace_up_greedy": _rec("pickplace_up_greedy", _pp(final=1.5, spread=0.5, f1=0.02,
+                                                                   curve=(0.3, 1.2, 1.4)))}
 
-    rng = np.random.default_rng(5)
-    s = 6
-    run = tmp_path / "grasp_y"
-    run.mkdir()
-    success = [np.zeros(s), (rng.uniform(size=s) > 0.5).astype(float), np.r_[np.ones(s - 1), 0.5]]
-    with open(run / "metrics.jsonl", "w") as f:
-        for u, succ in enumerate(success):
-            f.write(json.dumps(dict(
-                update=u, trials=10 * u, cost=rng.uniform(0.0, 0.4, s).tolist(), components=dict(success=succ.tolist()),
-                explore_cost=None if u == 0 else rng.uniform(size=s).tolist(), goal=rng.normal(size=(s, 1, 3)).tolist(),
-                noise_shape=[[1.0, 1.0, 1.0]], noise_goal=[[0.1, 0.1, 0.1]], update_time=None, elapsed=None)) + "\n")
-    assert rp.main(["--out", str(tmp_path), "--only", "grasp_y", "--analyse-only"]) == 0
-    assert "grasp_y" not in (json.load(open(tmp_path / "results.json"))["results"])  # skipped without --partial
-    assert rp.main(["--out", str(tmp_path), "--only", "grasp_y", "--analyse-only", "--partial"]) == 0
-    md = open(tmp_path / "results.md").read()
-    g = json.load(open(tmp_path / "results.json"))["results"]["grasp_y"]
-    assert g["unfinished_after"] == 2 and g["diagnosis"]["converged_per_update"] == [0, int(success[1].sum()), s - 1]
-    assert "y axis (ours; unfinished: after 2 updates)" in md
-    assert f"per update 0, 1, ... | - | 0 {int(success[1].sum())} {s - 1} |" in md
-    assert f"| after the last update | 0.04 | - | {stats.fmt(g['final'])} |" in md
-    assert "mean success per training offset, trainer's batch | - | - |" in md
+
+def _verdicts(records):
+    return {v["id"]: v for v in results.verdicts(records)}
+
+
+def test_every_claim_is_reproduced_by_paper_like_results():
+    v = _verdicts(_paper_like())
+    assert set(v) == {c.id for c in results.CLAIMS}
+    assert {k: x["verdict"] for k, x in v.items() if x["verdict"] != "reproduced"} == {}
+
+
+@pytest.mark.parametrize("name, change, claims", [
+    ("grasp_x", dict(learned=0.12), {"G2"}),  # 0.08 pooled: more than 25 % off 0.04
+    ("grasp_y", dict(theta=0.05), {"G3", "G5"}),  # the learned shape alone does what both do
+    ("grasp_x", dict(lifted_all=False), {"G6"}),
+    ("pickplace_up_sequence", dict(f1=0.01), {"P1", "S5"}),
+    ("pickplace_down_sequence", dict(f1=0.02, f2=-0.01), {"P4"}),
+    ("pickplace_down_sequence", dict(f1=0.02, f2=0.02, f3=0.01), {"P6"}),
+    ("pickplace_up_sequence", dict(spread=0.05), {"P7", "S2"}),
+    ("pickplace_down_sequence", dict(f1=0.02, f2=0.02, acc=0.5), {"P8"}),
+    ("pickplace_up_sequence", dict(final=0.3, spread=0.0002, curve=(0.3, 0.3, 0.3)), {"S1", "S3"}),
+    ("pickplace_up_greedy", dict(final=0.9, spread=0.5, f1=-0.01, curve=(0.3, 1.2, 0.9)), {"S6", "S8"}),
+    ("pickplace_up_greedy", dict(final=0.9, spread=0.5, f1=0.02, curve=(0.3, 0.6, 0.9)), {"S7", "S8"}),
+])
+def test_a_claim_fails_by_its_rule(name, change, claims):
+    records = _paper_like()
+    make = _grasp if name.startswith("grasp") else _pp
+    records[name] = _rec(name, make(**change))
+    failed = {k for k, x in _verdicts(records).items() if x["verdict"] == "not reproduced"}
+    assert failed == claims
+
+
+def test_shape_only_moving_its_goal_is_not_reproduced():
+    records = _paper_like()
+    records["pickplace_up_shape"]["result"]["F2"] = _s([0.0, 0.0, 0.001, 0.0, 0.0])
+    assert _verdicts(records)["S4"]["verdict"] == "not reproduced"
+
+
+def test_stated_changes_and_missing_records():
+    records = _paper_like()
+    records["grasp_y"]["changes"] = ["K = 5"]
+    del records["pickplace_up_goal"]
+    v = _verdicts(records)
+    assert v["G1"]["verdict"] == "reproduced with a stated change" and v["G1"]["changes"] == ["K = 5"]
+    assert v["P1"]["verdict"] == "reproduced"
+    assert {k for k, x in v.items() if x["verdict"] == "not measured"} == {"S1", "S2", "S3", "S5"}
+    assert "pickplace_up_goal" in v["S5"]["measurement"]
+
+
+def test_rendering_is_a_function_of_the_json_alone(tmp_path):
+    d = str(tmp_path / "results")
+    for rec in _paper_like().values():
+        results.write_record(d, rec)
+    md = results.render_dir(d)
+    assert md == d + ".md"
+    with open(md) as f:
+        text = f.read()
+    assert text == results.render(results.load_records(d)) == results.render(copy.deepcopy(results.load_records(d)))
+    g = results.load_records(d)["grasp_x"]["result"]
+    for piece in (stats.fmt(g["cost"]["initial"]), stats.fmt_count(g["lifted_all"]), "| G6 | IV-C |",
+                  "**reproduced**", "`python3 scripts/reproduce_paper.py`", "0123456789", "a CPU (2 cores)", "training 123 s (its metrics), analysis 1 s",
+                  "scripts/grasp_landscape.py", "scripts/drift_study.py"):
+        assert piece in text, piece
+    assert text.count("| S") >= 8 and "**not measured**" not in text
+    rec = results.load_records(d)["grasp_x"]
+    del rec["provenance"]["machine"]
+    results.write_record(d, rec)
+    with pytest.raises(ValueError, match="grasp_x.json.*machine"):
+        results.load_records(d)
