@@ -5,7 +5,8 @@ Modules:
     pi2: the PI² equations (Eq. 7-11 shape, 14-16 goal, 17-22 subgoals).
     exploration: noise magnitudes, decay, reuse of best trials, importance mixing.
     types: Policy, Rollout and the Task protocol (what environments depend on).
-    learner: learner state and pure init / ask / tell (tell as named steps), step.
+    learner: learner state and pure init / ask / tell (tell as named steps), step; the
+        config is a pytree (jit it, vmap its hyperparameters), tell_with_metrics.
     tasks: finding tasks by name (entry points ``pi2jax.tasks``), physics-free toy tasks.
 """
 
@@ -21,8 +22,20 @@ if "xla_cpu_enable_concurrency_optimized_scheduler" not in _os.environ.get("XLA_
     ).strip()
 
 from pi2jax import dmp, exploration, learner, pi2, strict, tasks, types  # noqa: E402
-from pi2jax.exploration import Noise  # noqa: E402
-from pi2jax.learner import Costs, LearnerConfig, LearnerState, Samples, ask, expected_costs, init, step, tell  # noqa: E402
+from pi2jax.exploration import Noise, Schedule  # noqa: E402
+from pi2jax.learner import (  # noqa: E402
+    Costs,
+    LearnerConfig,
+    LearnerState,
+    Samples,
+    TellMetrics,
+    ask,
+    expected_costs,
+    init,
+    step,
+    tell,
+    tell_with_metrics,
+)
 from pi2jax.types import Policy, Rollout, Task  # noqa: E402
 
 __all__ = [
@@ -34,6 +47,8 @@ __all__ = [
     "tasks",
     "types",
     "Noise",
+    "Schedule",
+    "TellMetrics",
     "Costs",
     "LearnerConfig",
     "LearnerState",
@@ -46,6 +61,7 @@ __all__ = [
     "init",
     "step",
     "tell",
+    "tell_with_metrics",
 ]
 
 __version__ = "0.1.0"

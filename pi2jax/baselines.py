@@ -24,10 +24,10 @@ import functools
 import jax
 import jax.numpy as jnp
 
-from pi2jax.learner_types import Costs, LearnerConfig, LearnerState, Samples
+from pi2jax.learner_types import Costs, LearnerConfig, LearnerState, Samples, TellMetrics
 from pi2jax.types import Policy
 
-__all__ = ["EVOSAX_NAMES", "strategy", "init", "ask", "tell", "total_costs"]
+__all__ = ["EVOSAX_NAMES", "strategy", "init", "ask", "tell", "tell_with_metrics", "total_costs"]
 
 EVOSAX_NAMES = {"cma_es": "CMA_ES", "sep_cma_es": "Sep_CMA_ES", "simple_es": "SimpleES"}
 """``LearnerConfig.optimizer`` -> the evosax class it runs."""
@@ -140,7 +140,16 @@ def total_costs(samples: Samples, costs: Costs, cfg: LearnerConfig) -> jax.Array
 
 
 def tell(state: LearnerState, samples: Samples, costs: Costs, cfg: LearnerConfig) -> LearnerState:
-    """The strategy's ``tell`` with each trial's total cost; the mean becomes ``policy``."""
+    """The strategy's ``tell`` with each trial's total cost; the mean becomes ``policy``.
+    With no finite cost the search distribution (mean, magnitudes, strategy state) is kept
+    and only the update count and key advance, as the PI² learner keeps its parameters."""
+    return tell_with_metrics(state, samples, costs, cfg)[0]
+
+
+def tell_with_metrics(
+    state: LearnerState, samples: Samples, costs: Costs, cfg: LearnerConfig
+) -> tuple[LearnerState, TellMetrics]:
+    """:func:`tell` and its :class:`~pi2jax.learner_types.TellMetrics` (the K trials' fitness)."""
     scale = _scale(state, cfg)
     n = scale.shape[0]
     es = strategy(cfg.optimizer, cfg.n_trials, n)
@@ -148,6 +157,10 @@ def tell(state: LearnerState, samples: Samples, costs: Costs, cfg: LearnerConfig
     x0 = _flat(_origin(state), cfg)
     safe = jnp.where(scale > 0, scale, 1.0)
     z = jnp.where(scale > 0, (_flat(samples.policy, cfg) - x0) / safe, state.baseline.mean)  # [K, N]
-    es_state, _ = es.tell(k_tell, z, total_costs(samples, costs, cfg), state.baseline, es.default_params)
+    fitness = total_costs(samples, costs, cfg)
+    valid = jnp.isfinite(fitness)
+    es_state, _ = es.tell(k_tell, z, fitness, state.baseline, es.default_params)
+    es_state = jax.tree.map(lambda a, b: jnp.where(jnp.any(valid), a, b), es_state, state.baseline)
     new = state._replace(key=key, baseline=es_state, update=state.update + 1)
-    return new._replace(policy=_mean_policy(es_state, new, cfg), noise=_noise(es_state, new, cfg))
+    new = new._replace(policy=_mean_policy(es_state, new, cfg), noise=_noise(es_state, new, cfg))
+    return new, TellMetrics.of(fitness, valid, valid)

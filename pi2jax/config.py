@@ -5,6 +5,7 @@ Schema (see ``configs/viapoint.yaml``)::
     name: viapoint
     env: {name: viapoint, ...}      # task name + that task's own config fields
     learner: {n_trials: 10, ...}     # LearnerConfig fields except dmp / n_primitives
+                                     # (decay: 0.9 or {schedule: exponential, rate: 0.9})
     exploration: {shape_noise: [20.0], goal_noise: [0.0]}
     run: {n_updates: 50, n_sessions: 4, seed: 0, checkpoint_every: 5, out_dir: runs/x}
 
@@ -86,7 +87,9 @@ LearnerSection = _section_of(
     {
         "__doc__": """The ``learner:`` section: the fields of :class:`~pi2jax.learner.LearnerConfig`
     (same names, types, defaults and checks) without ``dmp`` and ``n_primitives``, which come
-    from the task; ``reuse: best`` also needs ``n_reuse <= n_trials``.""",
+    from the task; ``reuse: best`` also needs ``n_reuse <= n_trials``. ``decay`` is gamma or a
+    named schedule (:class:`~pi2jax.exploration.Schedule`), e.g. ``decay: {schedule: cosine,
+    steps: 20, end: 0.1}``; ``decay_of: std | variance`` says what it multiplies.""",
         "__post_init__": _learner_post_init,
         "learner_config": _learner_config,
     },
@@ -243,7 +246,18 @@ def from_mapping(data: Mapping[str, Any]) -> ExperimentConfig:
     _require(data)
     if not isinstance(data["env"], Mapping):
         raise ConfigError(f"env: expected a mapping, got {strict.short_repr(data['env'])}")
-    return strict.from_dict(ExperimentConfig, data)
+    return strict.from_dict(ExperimentConfig, _named_schedule(data))
+
+
+def _named_schedule(data: Mapping[str, Any]) -> Mapping[str, Any]:
+    """``learner.decay`` given as a mapping is a named schedule (``{schedule: exponential,
+    rate: 0.85}``): built here, so that an unknown or misspelled key and a bad value are
+    errors naming ``learner.decay.<field>``, not the number-or-function choice of the field."""
+    section = data.get("learner")
+    if not isinstance(section, Mapping) or not isinstance(section.get("decay"), Mapping):
+        return data
+    decay = strict.from_dict(exploration.Schedule, section["decay"], "learner.decay")
+    return {**data, "learner": {**section, "decay": decay}}
 
 
 def parse_overrides(items: Sequence[str]) -> list[tuple[str, Any]]:
@@ -349,28 +363,18 @@ class Experiment(NamedTuple):
     noise: Noise
 
 
-def _noise_matrix(name: str, values: _NoiseValues | None, groups: Sequence[int], p: int) -> np.ndarray:
-    d = sum(groups)
-    if values is None:
-        return np.zeros((p, d))
-    nested = len(values) > 0 and isinstance(values[0], tuple)
-    if nested and not all(isinstance(v, tuple) for v in values):
-        raise ConfigError(f"exploration.{name}: mix of numbers and lists in {strict.short_repr(list(values))}")
-    rows = list(values) if nested else [values] * p
-    if len(rows) != p:
-        raise ConfigError(
-            f"exploration.{name}: {len(rows)} rows given but the task has P = {p} primitives"
+def _noise(exploration_cfg: ExplorationConfig, groups: Sequence[int], p: int) -> Noise:
+    """The initial magnitudes [P, D] of the ``exploration:`` section (:meth:`Noise.per_group`)."""
+    try:
+        return Noise.per_group(
+            exploration_cfg.shape_noise,
+            exploration_cfg.goal_noise,
+            groups=groups,
+            n_primitives=p,
+            names=("exploration.shape_noise", "exploration.goal_noise"),
         )
-    out = []
-    for i, row in enumerate(rows):
-        if len(row) != len(groups):
-            where = f"exploration.{name}" + (f"[{i}]" if nested else "")
-            raise ConfigError(
-                f"{where}: {len(row)} values given but the task has {len(groups)} noise groups "
-                f"of sizes {tuple(groups)}"
-            )
-        out.append(exploration.group_noise(row, groups))
-    return np.stack(out)
+    except ValueError as e:
+        raise ConfigError(str(e)) from None
 
 
 def _resolved_env(task: Any, env: Mapping[str, Any]) -> dict[str, Any]:
@@ -425,9 +429,6 @@ def build(cfg: ExperimentConfig) -> Experiment:
                 f"env ({name}): initial policy {field} has shape {got}, but the DMP needs "
                 f"(P, D{', B' if field == 'theta' else ''}) = {want}"
             )
-    noise = Noise(
-        shape=_noise_matrix("shape_noise", cfg.exploration.shape_noise, groups, p),
-        goal=_noise_matrix("goal_noise", cfg.exploration.goal_noise, groups, p),
-    )
+    noise = _noise(cfg.exploration, groups, p)
     resolved = dataclasses.replace(cfg, env=_resolved_env(task, cfg.env))
     return Experiment(config=resolved, task=task, learner=lcfg, policy=policy, noise=noise)

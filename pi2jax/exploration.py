@@ -4,15 +4,21 @@ covariance adapted on-line (PI²-CMA, Stulp & Sigaud 2012; the remedy the paper'
 names for the choice of gamma).
 
 Noise magnitudes are standard deviations of a zero-mean Gaussian, constant over a trial
-(one draw per trial, as in the reference PI² implementations). They decay as
-``sigma_u = gamma^u sigma_init`` with the update count ``u`` (an optax schedule), or by any
-other schedule ``u -> multiplier``.
+(one draw per trial, as in the reference PI² implementations). They decay with the update
+count ``u`` by a schedule ``u -> f(u)``: ``gamma^u`` for a number gamma, a named
+:class:`Schedule` (``exponential``, ``cosine``, ``linear``; comparable and hashable, so equal
+schedules share compiled programs), or any function (e.g. an optax schedule). What ``f``
+scales is the ``decay_of`` setting (:data:`DECAY_OF`): the standard deviation
+(``sigma_u = f(u) sigma_init``, the default) or the variance (``sigma_u^2 = f(u)
+sigma_init^2``, the paper's ``Sigma = gamma^u Sigma_init`` read with Sigma a variance).
 Axis letters: ``K`` trials, ``P`` primitives, ``D`` DMP dimensions, ``B`` basis functions.
 """
 
 from __future__ import annotations
 
-from typing import NamedTuple, Sequence
+import dataclasses
+import numbers
+from typing import Any, Callable, NamedTuple, Sequence
 
 import jax
 import jax.numpy as jnp
@@ -22,7 +28,12 @@ import optax
 __all__ = [
     "Noise",
     "group_noise",
+    "group_matrix",
+    "SCHEDULES",
+    "DECAY_OF",
+    "Schedule",
     "decay_schedule",
+    "decay_factor",
     "decayed",
     "sample_noise",
     "best_indices",
@@ -44,6 +55,10 @@ COVARIANCE_MODES = ("decay", "diagonal", "full")
 class Noise(NamedTuple):
     """Exploration magnitudes (standard deviations).
 
+    ``learner.init`` broadcasts each field to [P, D] (NumPy rules): a scalar, one value per
+    dimension [D], one per primitive [P, 1], or [P, D]. :meth:`per_group` builds them from one
+    value per noise group of dimensions.
+
     Attributes:
         shape: [P, D] std of the shape noise, shared by the B weights of a dimension.
         goal: [P, D] std of the goal noise.
@@ -51,6 +66,36 @@ class Noise(NamedTuple):
 
     shape: jax.Array
     goal: jax.Array
+
+    @classmethod
+    def per_group(
+        cls,
+        shape: Sequence[float] | Sequence[Sequence[float]],
+        goal: Sequence[float] | Sequence[Sequence[float]] | None = None,
+        *,
+        groups: Sequence[int],
+        n_primitives: int = 1,
+        names: tuple[str, str] = ("noise.shape", "noise.goal"),
+    ) -> "Noise":
+        """Magnitudes [P, D] from one value per group of dimensions (:func:`group_matrix`),
+        e.g. ``Noise.per_group([3., 15., 30.], [0.03, 0.07, 0.03], groups=(3, 4, 4))`` for the
+        position / quaternion / finger dimensions of a grasp.
+
+        Args:
+            shape: G values shared by every primitive, or [P][G] nested, one row per primitive.
+            goal: same layout for the goals; None: zeros.
+            groups: the G group sizes (``D = sum(groups)``).
+            n_primitives: P.
+            names: how errors name the two fields.
+
+        Raises:
+            ValueError: wrong number of rows or group values, or a magnitude that is not
+                finite and >= 0 (the message names the field).
+        """
+        return cls(
+            shape=group_matrix(shape, groups, n_primitives, names[0]),
+            goal=group_matrix(goal, groups, n_primitives, names[1]),
+        )
 
 
 def group_noise(values: Sequence[float], sizes: Sequence[int]) -> np.ndarray:
@@ -69,20 +114,174 @@ def group_noise(values: Sequence[float], sizes: Sequence[int]) -> np.ndarray:
     return np.repeat(np.asarray(values, dtype=float), sizes)
 
 
-def decay_schedule(gamma: float) -> optax.Schedule:
-    """``u -> gamma^u`` (Section IV-D: ``Sigma = gamma^u Sigma_init``)."""
-    return optax.exponential_decay(init_value=1.0, transition_steps=1, decay_rate=gamma)
+def _is_row(v: Any) -> bool:
+    return isinstance(v, (list, tuple, np.ndarray))
 
 
-def decayed(noise_init: Noise, decay: float | optax.Schedule, update: jax.Array) -> Noise:
+def group_matrix(values: Any, groups: Sequence[int], n_primitives: int, name: str = "noise") -> np.ndarray:
+    """[P, D] magnitudes from per-group values: G values shared by all P primitives, or
+    [P][G] nested (one row per primitive); None gives zeros.
+
+    Args:
+        values: the group values (see above), or None.
+        groups: the G group sizes (``D = sum(groups)``).
+        n_primitives: P.
+        name: how errors name the field (e.g. ``exploration.shape_noise``).
+
+    Raises:
+        ValueError: rows and numbers mixed, ``len(rows) != P``, ``len(row) != G``, or a
+            magnitude that is not finite and >= 0.
+    """
+    groups, p = tuple(int(g) for g in groups), int(n_primitives)
+    if values is None:
+        return np.zeros((p, sum(groups)))
+    values = list(values)
+    nested = len(values) > 0 and _is_row(values[0])
+    if nested and not all(_is_row(v) for v in values):
+        raise ValueError(f"{name}: mix of numbers and lists in {_short(values)}")
+    rows = values if nested else [values] * p
+    if len(rows) != p:
+        raise ValueError(f"{name}: {len(rows)} rows given but the task has P = {p} primitives")
+    out = []
+    for i, row in enumerate(rows):
+        row = list(row)
+        if len(row) != len(groups):
+            where = name + (f"[{i}]" if nested else "")
+            raise ValueError(
+                f"{where}: {len(row)} values given but the task has {len(groups)} noise groups of sizes {groups}"
+            )
+        for v in row:
+            if isinstance(v, bool) or not isinstance(v, numbers.Real) or not np.isfinite(v) or v < 0:
+                raise ValueError(f"{name}: noise magnitudes must be finite and >= 0, got {_short(v)}")
+        out.append(group_noise(row, groups))
+    return np.stack(out)
+
+
+def _short(value: Any, limit: int = 200) -> str:
+    text = repr(value)
+    return text if len(text) <= limit else f"{text[:limit]}... ({len(text)} characters)"
+
+
+SCHEDULES = ("exponential", "cosine", "linear")
+"""Named decay schedules (:class:`Schedule`)."""
+
+DECAY_OF = ("std", "variance")
+"""What the decay multiplier ``f(u)`` scales: ``std`` (``sigma_u = f(u) sigma_init``) or
+``variance`` (``sigma_u^2 = f(u) sigma_init^2``, so ``sigma_u = sqrt(f(u)) sigma_init``)."""
+
+_SCHEDULE_FIELDS = {"exponential": ("rate",), "cosine": ("steps", "end"), "linear": ("steps", "end")}
+
+
+@dataclasses.dataclass(frozen=True)
+class Schedule:
+    """A named decay schedule ``u -> f(u)``, the multiplier of Sigma_init after u updates
+    (``f(0) = 1``). A value: two equal schedules compare equal and hash alike, so configs
+    that hold them share compiled programs (an optax schedule is a new function each time).
+    In YAML: ``learner.decay: {schedule: exponential, rate: 0.85}``.
+
+    Attributes:
+        schedule: ``exponential`` (``rate^u``: the paper's ``gamma^u``), ``cosine`` (optax's
+            cosine decay from 1 to ``end`` over ``steps`` updates, then ``end``) or
+            ``linear`` (linearly from 1 to ``end`` over ``steps`` updates, then ``end``).
+        rate: gamma in (0, 1] (``exponential`` only).
+        steps: updates to reach ``end``, >= 1 (``cosine`` and ``linear``).
+        end: the final multiplier in [0, 1] (``cosine`` and ``linear``; default 0).
+    """
+
+    schedule: str = "exponential"
+    rate: float | None = None
+    steps: int | None = None
+    end: float | None = None
+
+    def __post_init__(self):
+        if self.schedule not in SCHEDULES:
+            raise ValueError(f"schedule must be one of {SCHEDULES}, got {_short(self.schedule)}")
+        takes = _SCHEDULE_FIELDS[self.schedule]
+        for name in ("rate", "steps", "end"):
+            if name not in takes and getattr(self, name) is not None:
+                raise ValueError(
+                    f"schedule {self.schedule!r} takes {' and '.join(takes)}, not {name} "
+                    f"(got {name}={_short(getattr(self, name))})"
+                )
+        if self.schedule == "exponential":
+            rate = self.rate
+            if isinstance(rate, bool) or not isinstance(rate, numbers.Real) or not 0 < rate <= 1:
+                raise ValueError(f"schedule 'exponential' needs rate (gamma) in (0, 1], got rate={_short(rate)}")
+            return
+        steps, end = self.steps, self.end
+        if isinstance(steps, bool) or not isinstance(steps, numbers.Integral) or steps < 1:
+            raise ValueError(f"schedule {self.schedule!r} needs steps, an int >= 1, got steps={_short(steps)}")
+        if end is not None and (isinstance(end, bool) or not isinstance(end, numbers.Real) or not 0 <= end <= 1):
+            raise ValueError(f"schedule {self.schedule!r} needs end in [0, 1], got end={_short(end)}")
+        object.__setattr__(self, "steps", int(steps))
+
+    @classmethod
+    def exponential(cls, rate: float) -> "Schedule":
+        """``u -> rate^u``."""
+        return cls("exponential", rate=rate)
+
+    @classmethod
+    def cosine(cls, steps: int, end: float = 0.0) -> "Schedule":
+        """Cosine decay from 1 to ``end`` over ``steps`` updates."""
+        return cls("cosine", steps=steps, end=end)
+
+    @classmethod
+    def linear(cls, steps: int, end: float = 0.0) -> "Schedule":
+        """Linear decay from 1 to ``end`` over ``steps`` updates."""
+        return cls("linear", steps=steps, end=end)
+
+    def __call__(self, count: jax.Array) -> jax.Array:
+        """[] the multiplier after ``count`` updates."""
+        if self.schedule == "exponential":
+            return _power(self.rate, count)
+        end = 0.0 if self.end is None else self.end
+        if self.schedule == "cosine":
+            return optax.cosine_decay_schedule(1.0, decay_steps=self.steps, alpha=end)(count)
+        return optax.linear_schedule(1.0, end, transition_steps=self.steps)(count)
+
+
+def _power(gamma: Any, count: jax.Array) -> jax.Array:
+    """``gamma^u``, computed as ``optax.exponential_decay(1.0, 1, gamma)`` does (the same
+    numbers), but also for a traced gamma (optax tests ``gamma == 0`` in Python)."""
+    count = jnp.asarray(count)
+    return jnp.where(count <= 0, 1.0, 1.0 * jnp.power(gamma, count / 1))
+
+
+def decay_schedule(gamma: float) -> Schedule:
+    """``u -> gamma^u`` (Section IV-D: ``Sigma = gamma^u Sigma_init``), as a named
+    :class:`Schedule` (equal for equal gamma)."""
+    return Schedule.exponential(gamma)
+
+
+def decay_factor(decay: Any, update: jax.Array, decay_of: str = "std") -> jax.Array:
+    """[] the multiplier of the standard deviations after ``update`` updates.
+
+    Args:
+        decay: gamma (a number, also a traced one: ``f(u) = gamma^u``), a :class:`Schedule`
+            or any function ``u -> f(u)``.
+        update: [] the update count u.
+        decay_of: ``std`` (the multiplier is ``f(u)``) or ``variance`` (``sqrt(f(u))``:
+            ``f`` scales the variance), see :data:`DECAY_OF`.
+    """
+    if decay_of not in DECAY_OF:
+        raise ValueError(f"decay_of must be one of {DECAY_OF}, got {_short(decay_of)}")
+    f = jnp.asarray(decay(update) if callable(decay) else _power(decay, update))
+    return f if decay_of == "std" else jnp.sqrt(f)
+
+
+def decayed(
+    noise_init: Noise, decay: float | Schedule | Callable[[jax.Array], jax.Array], update: jax.Array, decay_of: str = "std"
+) -> Noise:
     """Noise magnitudes after ``update`` updates.
 
     Args:
         noise_init: initial magnitudes Sigma_init (fields [P, D]).
-        decay: gamma (``Sigma = gamma^u Sigma_init``), or a schedule ``u -> multiplier``.
+        decay: gamma (``f(u) = gamma^u``), a :class:`Schedule`, or any schedule ``u -> f(u)``.
         update: [] the update count u.
+        decay_of: ``std``: ``sigma_u = f(u) sigma_init``; ``variance``: ``sigma_u^2 = f(u)
+            sigma_init^2`` (:data:`DECAY_OF`).
     """
-    f = jnp.asarray((decay if callable(decay) else decay_schedule(decay))(update))
+    f = decay_factor(decay, update, decay_of)
     return jax.tree.map(lambda x: x * f.astype(x.dtype), noise_init)
 
 
@@ -183,8 +382,9 @@ class Covariance(NamedTuple):
     """Adapted exploration covariance, block-diagonal: one block per primitive and DMP
     dimension (the B shape weights of that dimension, and its goal).
 
-    Without adaptation (``covariance='decay'``) both fields are empty (B = 0, D = 0 in the
-    shapes below): the state has no covariance to store or checkpoint.
+    Without adaptation (``covariance='decay'``) the learner state holds None instead: it
+    has no covariance to store or checkpoint (:func:`initial_covariance` with ``adapt``
+    False still gives empty fields, B = 0 and D = 0 in the shapes below).
 
     Attributes:
         shape: [P, D, B, B] covariance of the shape noise of each dimension (diagonal in

@@ -11,7 +11,11 @@ All functions are jit-able and vmap-able over a leading session axis ``S``::
     state = jax.vmap(lambda s, x, c: tell(s, x, c, cfg))(state, samples, costs)
 
 or, with a function from the K simulated parameter sets to their costs, ``step(state,
-cost_fn, cfg)``. Beyond the paper (all off by default): ``cfg.weighting='pibb'`` weighs the
+cost_fn, cfg)``. The config is a pytree (:mod:`pi2jax.learner_types`): ``jax.jit(tell)(state,
+samples, costs, cfg)`` needs no static argument, and the weighting hyperparameters may be
+traced, e.g. ``jax.vmap(lambda h: tell(state, samples, costs, dataclasses.replace(cfg,
+eliteness=h)))(hs)`` sweeps h in one program. :func:`tell_with_metrics` also returns what
+the update saw (:class:`TellMetrics`: valid trials, best and mean cost, a skipped update). Beyond the paper (all off by default): ``cfg.weighting='pibb'`` weighs the
 shape update by each trial's total cost (PI^BB), ``cfg.covariance='diagonal'|'full'``
 adapts the exploration covariance every update (PI²-CMA, :func:`covariance_step`), and
 ``cfg.optimizer='cma_es'`` hands the whole update to CMA-ES (:mod:`pi2jax.baselines`). ``tell`` is an outline of named steps: :func:`check_costs`,
@@ -24,22 +28,27 @@ steps, ``D`` DMP dimensions, ``B`` basis functions.
 
 from __future__ import annotations
 
-from typing import Callable, NamedTuple
+import numbers
+from typing import Any, Callable, NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from pi2jax import dmp, exploration, pi2
-from pi2jax.exploration import Covariance, Noise
+from pi2jax.exploration import Covariance, Noise, Schedule
 from pi2jax.learner_types import (
     COVARIANCE_MODES,
+    DECAY_OF,
     OPTIMIZERS,
     REUSE_MODES,
+    TRACEABLE,
     Buffer,
     Costs,
     LearnerConfig,
     LearnerState,
     Samples,
+    TellMetrics,
 )
 from pi2jax.types import Policy  # re-exported: pi2jax.learner.Policy
 
@@ -54,12 +63,19 @@ __all__ = [
     "LearnerConfig",
     "REUSE_MODES",
     "COVARIANCE_MODES",
+    "DECAY_OF",
     "OPTIMIZERS",
+    "TRACEABLE",
     "Covariance",
+    "Noise",
+    "Schedule",
+    "TellMetrics",
     "expected_costs",
+    "broadcast_noise",
     "init",
     "ask",
     "tell",
+    "tell_with_metrics",
     "step",
     "check_costs",
     "gather_trials",
@@ -87,17 +103,35 @@ def expected_costs(costs: Costs, axis: int = 1) -> Costs:
     return jax.tree.map(lambda x: jnp.mean(x, axis=axis), costs)
 
 
-def _check_shapes(policy: Policy, noise: Noise, cfg: LearnerConfig) -> None:
+def _check_shapes(policy: Policy, cfg: LearnerConfig) -> None:
     p, d, b = cfg.n_primitives, cfg.dmp.n_dims, cfg.dmp.n_basis
-    checks = {
-        "policy.theta": (policy.theta.shape, (p, d, b)),
-        "policy.goal": (policy.goal.shape, (p, d)),
-        "noise.shape": (noise.shape.shape, (p, d)),
-        "noise.goal": (noise.goal.shape, (p, d)),
-    }
-    for name, (got, want) in checks.items():
+    for name, (got, want) in {"policy.theta": (policy.theta.shape, (p, d, b)), "policy.goal": (policy.goal.shape, (p, d))}.items():
         if tuple(got) != want:
             raise ValueError(f"{name} has shape {tuple(got)}, expected (P, D[, B]) = {want}")
+
+
+def broadcast_noise(noise: Noise, cfg: LearnerConfig, dtype: Any = None) -> Noise:
+    """Noise magnitudes with both fields [P, D]: a scalar, one value per dimension [D], one
+    per primitive [P, 1] or [P, D] (NumPy broadcasting).
+
+    Raises:
+        ValueError: a field that does not broadcast to [P, D] (the message names it).
+    """
+    want = (cfg.n_primitives, cfg.dmp.n_dims)
+    out = {}
+    for name in Noise._fields:
+        x = jnp.asarray(getattr(noise, name), dtype)
+        try:
+            ok = np.broadcast_shapes(x.shape, want) == want
+        except ValueError:
+            ok = False
+        if not ok:
+            raise ValueError(
+                f"noise.{name} has shape {tuple(x.shape)}, which does not broadcast to (P, D) = {want} "
+                "(give a scalar, [D], [P, 1] or [P, D])"
+            )
+        out[name] = jnp.broadcast_to(x, want)
+    return Noise(**out)
 
 
 def init(key: jax.Array, policy: Policy, noise: Noise, cfg: LearnerConfig) -> LearnerState:
@@ -106,24 +140,34 @@ def init(key: jax.Array, policy: Policy, noise: Noise, cfg: LearnerConfig) -> Le
     Args:
         key: PRNG key of this session.
         policy: initial parameters (e.g. from ``dmp.fit`` on a demonstration).
-        noise: initial exploration magnitudes Sigma_init (fields [P, D]).
+        noise: initial exploration magnitudes Sigma_init, each field broadcast to [P, D]
+            (:func:`broadcast_noise`: ``Noise(20.0, 0.0)`` explores every shape weight
+            with std 20 and no goal).
         cfg: learner settings.
+
+    The state has no zero-size leaf (a plain ``orbax.checkpoint.StandardCheckpointer``
+    saves it): without reuse the buffer's trial fields are None, and with ``covariance``
+    ``decay`` so is ``covar``.
     """
     policy = jax.tree.map(jnp.asarray, policy)
-    noise = jax.tree.map(lambda x: jnp.asarray(x, policy.theta.dtype), noise)
-    _check_shapes(policy, noise, cfg)
+    _check_shapes(policy, cfg)
+    noise = broadcast_noise(noise, cfg, policy.theta.dtype)
     m, t = cfg.buffer_size, cfg.dmp.n_steps
     dtype = policy.theta.dtype
-    buffer = Buffer(
-        policy=jax.tree.map(lambda x: jnp.broadcast_to(x, (m,) + x.shape), policy),
-        costs=Costs(
-            immediate=jnp.full((m, cfg.n_primitives, t), jnp.inf, dtype),
-            terminal=jnp.full((m, cfg.n_primitives), jnp.inf, dtype),
-        ),
-        valid=jnp.zeros((m,), bool),
-        mean=policy,
-        noise=noise,
-    )
+    if m:
+        buffer = Buffer(
+            policy=jax.tree.map(lambda x: jnp.broadcast_to(x, (m,) + x.shape), policy),
+            costs=Costs(
+                immediate=jnp.full((m, cfg.n_primitives, t), jnp.inf, dtype),
+                terminal=jnp.full((m, cfg.n_primitives), jnp.inf, dtype),
+            ),
+            valid=jnp.zeros((m,), bool),
+            mean=policy,
+            noise=noise,
+        )
+    else:
+        buffer = Buffer(policy=None, costs=None, valid=None, mean=policy, noise=noise)
+    covar = exploration.initial_covariance(noise, cfg.dmp.n_basis, True) if cfg.adapts_covariance else None
     state = LearnerState(
         policy=policy,
         noise=noise,
@@ -131,7 +175,7 @@ def init(key: jax.Array, policy: Policy, noise: Noise, cfg: LearnerConfig) -> Le
         update=jnp.zeros((), jnp.int32),
         key=key,
         buffer=buffer,
-        covar=exploration.initial_covariance(noise, cfg.dmp.n_basis, cfg.adapts_covariance),
+        covar=covar,
     )
     if cfg.optimizer != "pi2":
         from pi2jax import baselines
@@ -239,6 +283,15 @@ def _concat(a, b):
     return jax.tree.map(lambda x, y: jnp.concatenate([x, y]), a, b)
 
 
+def _hyper(value: Any, dtype: Any) -> Any:
+    """A hyperparameter of the config as the update uses it: a Python number (or None) as is,
+    so that it branches and folds at trace time as a constant; a traced value (a config
+    passed to ``jit`` or swept with ``vmap``) or an array as an array of ``dtype``."""
+    if value is None or (isinstance(value, numbers.Real) and not isinstance(value, bool)):
+        return value
+    return jnp.asarray(value, dtype)
+
+
 def gather_trials(key: jax.Array, state: LearnerState, samples: Samples, costs: Costs, cfg: LearnerConfig) -> Trials:
     """The trials of this update, by ``cfg.reuse``.
 
@@ -267,7 +320,7 @@ def gather_trials(key: jax.Array, state: LearnerState, samples: Samples, costs: 
             _flat(samples.policy),
             _flat_mean(state.policy),
             _flat_std(state.noise, cfg.dmp.n_basis),
-            cfg.min_refresh,
+            _hyper(cfg.min_refresh, state.policy.theta.dtype),
         )
         chosen = jnp.concatenate([keep_old, take_new])
         idx = jnp.argsort(~chosen, stable=True)[: cfg.n_trials]
@@ -285,9 +338,15 @@ def evaluate_costs(policy: Policy, trials: Policy, costs: Costs, cfg: LearnerCon
         cfg: learner settings.
     """
     eps = jax.tree.map(lambda x, m: x - m[None], trials, policy)
-    w = dmp.kernels(cfg.dmp, dmp.phase(cfg.dmp)).astype(policy.theta.dtype)  # [T, B]
-    R = cfg.control_cost * jnp.eye(cfg.dmp.n_basis, dtype=policy.theta.dtype)
-    R_proj = jnp.eye(cfg.dmp.n_basis, dtype=policy.theta.dtype) if cfg.control_cost == 0 else R
+    dtype = policy.theta.dtype
+    w = dmp.kernels(cfg.dmp, dmp.phase(cfg.dmp)).astype(dtype)  # [T, B]
+    r = _hyper(cfg.control_cost, dtype)
+    eye = jnp.eye(cfg.dmp.n_basis, dtype=dtype)
+    R = r * eye
+    if isinstance(r, numbers.Real):  # known now: no control cost term at all for r = 0
+        R_proj, with_control = (eye if r == 0 else R), r > 0
+    else:  # traced: both cases in one program (R = 0 adds exact zeros)
+        R_proj, with_control = jnp.where(r == 0, eye, R), True
     valid = pi2.valid_trials(costs.immediate, costs.terminal)
     immediate = jnp.where(valid[:, None, None], costs.immediate, 0.0)
     terminal = jnp.where(valid[:, None], costs.terminal, 0.0)
@@ -296,7 +355,7 @@ def evaluate_costs(policy: Policy, trials: Policy, costs: Costs, cfg: LearnerCon
 
     def per_primitive(theta_p, eps_p, imm_p, term_p):
         coeff = pi2.noise_coefficients(w, eps_p)  # [M, T, D]
-        ctrl = pi2.control_cost(theta_p, u, coeff, R) if cfg.control_cost > 0 else None
+        ctrl = pi2.control_cost(theta_p, u, coeff, R) if with_control else None
         return coeff, pi2.cost_to_go(imm_p, term_p, ctrl)
 
     coeff, per_step = jax.vmap(per_primitive, in_axes=(0, 1, 1, 1))(
@@ -314,14 +373,16 @@ def shape_probabilities(ctg: CostsToGo, valid: jax.Array, cfg: LearnerConfig) ->
     [P, M, T]. ``pibb``: from each primitive's total cost (its cost-to-go at t = 0), [P, M, 1].
     """
     per_step = ctg.per_step if cfg.weighting == "pi2" else ctg.per_step[:, :, :1]
-    return jax.vmap(lambda c: pi2.probabilities(c, valid, cfg.eliteness, cfg.temperature))(per_step)
+    h, lam = _hyper(cfg.eliteness, per_step.dtype), _hyper(cfg.temperature, per_step.dtype)
+    return jax.vmap(lambda c: pi2.probabilities(c, valid, h, lam))(per_step)
 
 
 def goal_probabilities(ctg: CostsToGo, valid: jax.Array, cfg: LearnerConfig) -> jax.Array:
     """[M, P] probabilities of the trials for the goal of each primitive (Eq. 14 / 20):
     ``greedy`` from each primitive's own total cost, else from the rest of the sequence."""
     goal_ctg = ctg.per_step[:, :, 0].T if cfg.strategy == "greedy" else ctg.sequence  # [M, P]
-    return pi2.probabilities(goal_ctg, valid, cfg.eliteness, cfg.temperature)
+    h, lam = _hyper(cfg.eliteness, goal_ctg.dtype), _hyper(cfg.temperature, goal_ctg.dtype)
+    return pi2.probabilities(goal_ctg, valid, h, lam)
 
 
 def shape_step(theta: jax.Array, ctg: CostsToGo, valid: jax.Array, cfg: LearnerConfig) -> jax.Array:
@@ -368,10 +429,10 @@ def covariance_step(state: LearnerState, ctg: CostsToGo, valid: jax.Array, cfg: 
         cov,
         Covariance(shape=shape_est, goal=goal_est),
         covar_init,
-        cfg.covariance_rate,
+        _hyper(cfg.covariance_rate, cov.shape.dtype),
         cfg.covariance == "diagonal",
-        cfg.covariance_min,
-        cfg.covariance_max,
+        _hyper(cfg.covariance_min, cov.shape.dtype),
+        _hyper(cfg.covariance_max, cov.shape.dtype),
     )
     new = Covariance(
         shape=new.shape if cfg.explores_shape else cov.shape,
@@ -430,17 +491,33 @@ def tell(state: LearnerState, samples: Samples, costs: Costs, cfg: LearnerConfig
     with ``cfg.optimizer`` other than ``pi2`` the update is the baseline's
     (:func:`pi2jax.baselines.tell`).
 
+    Trials with costs that are not finite are left out. If none is valid (e.g. all costs
+    NaN), shapes, goals and the covariance stay as they are, while the update count
+    advances and the exploration decays; :func:`tell_with_metrics` reports it (``skipped``).
+
     Returns:
         The next state (update count + 1, noise decayed or covariance adapted, buffer refilled).
 
     Raises:
         ValueError: if the costs do not have the shapes above.
     """
+    return tell_with_metrics(state, samples, costs, cfg)[0]
+
+
+def tell_with_metrics(
+    state: LearnerState, samples: Samples, costs: Costs, cfg: LearnerConfig
+) -> tuple[LearnerState, TellMetrics]:
+    """:func:`tell`, and what the update saw: how many of its trials were valid, their best
+    and mean total cost, and whether it was skipped for want of a valid trial.
+
+    Returns:
+        (the state :func:`tell` returns, :class:`TellMetrics` of scalars).
+    """
     check_costs(samples, costs, cfg)
     if cfg.optimizer != "pi2":
         from pi2jax import baselines
 
-        return baselines.tell(state, samples, costs, cfg)
+        return baselines.tell_with_metrics(state, samples, costs, cfg)
     key, k_mix = jax.random.split(state.key)
     trials = gather_trials(k_mix, state, samples, costs, cfg)
     ctg = evaluate_costs(state.policy, trials.policy, trials.costs, cfg)
@@ -456,8 +533,8 @@ def tell(state: LearnerState, samples: Samples, costs: Costs, cfg: LearnerConfig
         covar = covariance_step(state, ctg, valid, cfg)
         noise = exploration.covariance_noise(covar)
     else:
-        noise = exploration.decayed(state.noise_init, cfg.decay, update)
-    return LearnerState(
+        noise = exploration.decayed(state.noise_init, cfg.decay, update, cfg.decay_of)
+    new = LearnerState(
         policy=policy,
         noise=noise,
         noise_init=state.noise_init,
@@ -467,6 +544,8 @@ def tell(state: LearnerState, samples: Samples, costs: Costs, cfg: LearnerConfig
         covar=covar,
         baseline=state.baseline,
     )
+    new_valid = pi2.valid_trials(costs.immediate, costs.terminal)
+    return new, TellMetrics.of(ctg.sequence[:, 0], valid, new_valid)
 
 
 def step(state: LearnerState, cost_fn: Callable[[Policy], Costs], cfg: LearnerConfig) -> LearnerState:

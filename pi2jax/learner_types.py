@@ -1,5 +1,11 @@
 """The learner's data: the pytrees of one session (``Samples``, ``Costs``, ``Buffer``,
-``LearnerState``) and its static settings (``LearnerConfig``).
+``LearnerState``, ``TellMetrics``) and its settings (``LearnerConfig``).
+
+``LearnerConfig`` is a pytree: the settings that fix shapes or branches (sizes, modes, the
+DMP, a named or Python schedule) are its static structure, the weighting and exploration
+hyperparameters (:data:`TRACEABLE`, and ``decay`` when it is a number) are its leaves. So a
+config passes to ``jax.jit`` as a plain argument, equal configs share one compiled program,
+and ``jax.vmap`` over ``dataclasses.replace(cfg, eliteness=h)`` sweeps h in one program.
 
 The functions that use them (``init / ask / tell``) are in :mod:`pi2jax.learner`, which
 re-exports everything here. Axis letters: ``K`` trials, ``M`` kept trials, ``P``
@@ -13,12 +19,26 @@ import numbers
 from typing import Any, Callable, NamedTuple
 
 import jax
+import jax.numpy as jnp
+import numpy as np
 
 from pi2jax import dmp, pi2
-from pi2jax.exploration import COVARIANCE_MODES, Covariance, Noise
+from pi2jax.exploration import COVARIANCE_MODES, DECAY_OF, Covariance, Noise, Schedule
 from pi2jax.types import Policy
 
-__all__ = ["REUSE_MODES", "COVARIANCE_MODES", "OPTIMIZERS", "Samples", "Costs", "Buffer", "LearnerState", "LearnerConfig"]
+__all__ = [
+    "REUSE_MODES",
+    "COVARIANCE_MODES",
+    "DECAY_OF",
+    "OPTIMIZERS",
+    "TRACEABLE",
+    "Samples",
+    "Costs",
+    "Buffer",
+    "LearnerState",
+    "TellMetrics",
+    "LearnerConfig",
+]
 
 REUSE_MODES = ("none", "best", "importance")
 OPTIMIZERS = ("pi2", "cma_es", "sep_cma_es", "simple_es")
@@ -54,6 +74,9 @@ class Costs(NamedTuple):
 class Buffer(NamedTuple):
     """Trials kept from the previous update (reuse or importance mixing).
 
+    With ``reuse='none'`` (M = 0) ``policy``, ``costs`` and ``valid`` are None rather than
+    empty arrays, so that the state has no zero-size leaf (orbax cannot store one).
+
     Attributes:
         policy: Policy [M, ...], the simulated (absolute) parameters.
         costs: Costs [M, ...].
@@ -80,8 +103,7 @@ class LearnerState(NamedTuple):
         key: PRNG key.
         buffer: trials kept for the next update.
         covar: the adapted exploration covariance (``cfg.covariance`` ``diagonal`` or
-            ``full``; ``noise`` then holds its magnitudes, for logs); empty fields with
-            ``decay``. None only in states built by hand.
+            ``full``; ``noise`` then holds its magnitudes, for logs); None with ``decay``.
         baseline: the state of a baseline optimiser (``cfg.optimizer`` other than ``pi2``),
             else None.
     """
@@ -96,9 +118,85 @@ class LearnerState(NamedTuple):
     baseline: Any = None
 
 
+class TellMetrics(NamedTuple):
+    """What one update saw (from ``learner.tell_with_metrics``).
+
+    Costs are total costs of the trials the update learned from: every primitive, the
+    control cost of Eq. 7 included (the baselines: their fitness).
+
+    Attributes:
+        n_trials: [] int32, M: the trials the update learned from (the K new ones and, by
+            reuse mode, kept ones).
+        n_valid: [] int32, those with finite costs (kept ones: also not an empty slot).
+        n_valid_new: [] int32, valid trials among the K new samples.
+        best_cost: [] lowest total cost of a valid trial (inf if none).
+        mean_cost: [] mean total cost of the valid trials (nan if none).
+        skipped: [] bool, no trial was valid: shapes, goals, covariance (and a baseline's
+            search distribution) are unchanged; the update count still advances and the
+            exploration decays with it.
+    """
+
+    n_trials: jax.Array
+    n_valid: jax.Array
+    n_valid_new: jax.Array
+    best_cost: jax.Array
+    mean_cost: jax.Array
+    skipped: jax.Array
+
+    @classmethod
+    def of(cls, total: jax.Array, valid: jax.Array, valid_new: jax.Array) -> "TellMetrics":
+        """From the total costs [M] of the trials, their validity [M] and that of the K new ones [K]."""
+        n = jnp.sum(valid).astype(jnp.int32)
+        safe = jnp.where(valid, total, 0.0)
+        return cls(
+            n_trials=jnp.asarray(total.shape[0], jnp.int32),
+            n_valid=n,
+            n_valid_new=jnp.sum(valid_new).astype(jnp.int32),
+            best_cost=jnp.min(jnp.where(valid, total, jnp.inf)),
+            mean_cost=jnp.where(n > 0, jnp.sum(safe) / jnp.maximum(n, 1), jnp.nan),
+            skipped=n == 0,
+        )
+
+
+TRACEABLE = (
+    "eliteness",
+    "temperature",
+    "control_cost",
+    "min_refresh",
+    "covariance_rate",
+    "covariance_min",
+    "covariance_max",
+)
+"""``LearnerConfig`` fields that are pytree leaves (with ``decay`` when it is a number): they
+change no shape and no branch, so they may be traced (``jit`` arguments, ``vmap`` sweeps).
+``None`` (``temperature``, ``covariance_max``) is part of the structure: a config with a
+temperature and one without are two programs."""
+
+
+def _is_tracer(value: Any) -> bool:
+    return isinstance(value, jax.core.Tracer)
+
+
+def _values(name: str, value: Any) -> np.ndarray | None:
+    """``value`` as a float array to check now, or None for a traced value (checked by nobody:
+    it comes from a program, e.g. a vmap over configs)."""
+    if _is_tracer(value):
+        return None
+    if isinstance(value, bool) or isinstance(value, (str, bytes)) or callable(value):
+        raise ValueError(f"{name} must be a number, got {value!r}")
+    try:
+        a = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a number, got {value!r}") from None
+    if a.dtype == object:
+        raise ValueError(f"{name} must be a number, got {value!r}")
+    return a
+
+
 @dataclasses.dataclass(frozen=True)
 class LearnerConfig:
-    """Static settings of the learner (hashable).
+    """Settings of the learner: a pytree (see the module docstring) and, with concrete
+    values, hashable (so it may also be a static argument).
 
     Attributes:
         dmp: DMP settings shared by all primitives (gives T, B and the kernels).
@@ -110,9 +208,17 @@ class LearnerConfig:
         n_reuse: trials kept by ``best``.
         eliteness: h of the normalised exponent (Eq. 8), used when ``temperature`` is None.
         temperature: explicit lambda of Eq. 8, or None.
-        decay: gamma in (0, 1], exploration decays as ``gamma^u`` (Section IV-D); or any
-            schedule ``update count -> multiplier of Sigma_init`` (e.g. an optax schedule),
-            as optax takes a number or a schedule for a learning rate.
+        decay: gamma in (0, 1], exploration decays as ``gamma^u`` (Section IV-D); a named
+            :class:`~pi2jax.exploration.Schedule` (``exponential``, ``cosine``, ``linear``;
+            in YAML a mapping, e.g. ``{schedule: cosine, steps: 20, end: 0.1}``); or any
+            schedule ``update count -> multiplier`` (e.g. an optax schedule), as optax takes
+            a number or a schedule for a learning rate. A number is a traceable leaf; a
+            schedule is static (named ones compare by value, functions by identity).
+        decay_of: what the decay multiplies (``exploration.DECAY_OF``): ``std`` (the
+            standard deviations, ``sigma_u = f(u) sigma_init``) or ``variance``
+            (``sigma_u^2 = f(u) sigma_init^2``: the paper's ``Sigma = gamma^u Sigma_init``
+            with Sigma the variance of Sec. III-A; ``gamma^(u/2)`` on the standard
+            deviations). Not used by the covariance modes, which apply no decay.
         control_cost: r with ``R = r I`` (Eq. 7).
         min_refresh: minimal refresh rate of importance mixing.
         weighting: how the shape update weighs the trials (``pi2.WEIGHTINGS``): ``pi2``
@@ -140,7 +246,8 @@ class LearnerConfig:
     n_reuse: int = 0
     eliteness: float = 10.0
     temperature: float | None = None
-    decay: float | Callable[[jax.Array], jax.Array] = 0.9
+    decay: float | Schedule | Callable[[jax.Array], jax.Array] = 0.9
+    decay_of: str = "std"
     control_cost: float = 0.0
     min_refresh: float = 0.01
     weighting: str = "pi2"
@@ -159,29 +266,31 @@ class LearnerConfig:
             self._require_int(name, low)
         if self.reuse == "best" and self.n_reuse < 1:
             raise ValueError(f"reuse='best' needs n_reuse >= 1, got {self.n_reuse!r}")
-        if not self.eliteness > 0:
-            raise ValueError(f"eliteness (h) must be > 0, got {self.eliteness!r}")
-        if self.temperature is not None and not self.temperature > 0:
-            raise ValueError(f"temperature (lambda) must be > 0, got {self.temperature!r}")
-        gamma = isinstance(self.decay, numbers.Real) and not isinstance(self.decay, bool)  # True is a Real: gamma = 1
-        if not callable(self.decay) and not (gamma and 0 < self.decay <= 1):
-            raise ValueError(f"decay must be gamma in (0, 1] or a schedule (update -> multiplier), got {self.decay!r}")
-        if not self.control_cost >= 0:
-            raise ValueError(f"control_cost must be >= 0, got {self.control_cost!r}")
-        if not 0 < self.min_refresh <= 1:
-            raise ValueError(f"min_refresh must be in (0, 1], got {self.min_refresh!r}")
+        self._check("eliteness (h)", self.eliteness, lambda a: a > 0, "> 0")
+        if self.temperature is not None:
+            self._check("temperature (lambda)", self.temperature, lambda a: a > 0, "> 0")
+        if not callable(self.decay):  # gamma: a number (or array of a sweep), unless traced
+            try:
+                gamma = _values("decay", self.decay)
+            except ValueError:
+                gamma = np.nan
+            if gamma is not None and not np.all((gamma > 0) & (gamma <= 1)):
+                raise ValueError(f"decay must be gamma in (0, 1] or a schedule (update -> multiplier), got {self.decay!r}")
+        if self.decay_of not in DECAY_OF:
+            raise ValueError(f"decay_of must be one of {DECAY_OF}, got {self.decay_of!r}")
+        self._check("control_cost", self.control_cost, lambda a: a >= 0, ">= 0")
+        self._check("min_refresh", self.min_refresh, lambda a: (a > 0) & (a <= 1), "in (0, 1]")
         if self.weighting not in pi2.WEIGHTINGS:
             raise ValueError(f"weighting must be one of {pi2.WEIGHTINGS}, got {self.weighting!r}")
         if self.covariance not in COVARIANCE_MODES:
             raise ValueError(f"covariance must be one of {COVARIANCE_MODES}, got {self.covariance!r}")
         if self.optimizer not in OPTIMIZERS:
             raise ValueError(f"optimizer must be one of {OPTIMIZERS}, got {self.optimizer!r}")
-        if not 0 < self.covariance_rate <= 1:
-            raise ValueError(f"covariance_rate must be in (0, 1], got {self.covariance_rate!r}")
-        if not self.covariance_min >= 0:
-            raise ValueError(f"covariance_min must be >= 0, got {self.covariance_min!r}")
-        if self.covariance_max is not None and not self.covariance_max >= max(self.covariance_min, 1e-300):
-            raise ValueError(f"covariance_max must be > 0 and >= covariance_min, got {self.covariance_max!r}")
+        self._check("covariance_rate", self.covariance_rate, lambda a: (a > 0) & (a <= 1), "in (0, 1]")
+        low = self._check("covariance_min", self.covariance_min, lambda a: a >= 0, ">= 0")
+        if self.covariance_max is not None:
+            floor = 1e-300 if low is None else np.maximum(low, 1e-300)
+            self._check("covariance_max", self.covariance_max, lambda a: a >= floor, "> 0 and >= covariance_min")
         if self.adapts_covariance and self.reuse == "importance":
             raise ValueError("reuse='importance' needs covariance='decay' (its densities are diagonal Gaussians)")
         if self.optimizer != "pi2" and (self.reuse != "none" or self.adapts_covariance or self.weighting != "pi2"):
@@ -189,6 +298,14 @@ class LearnerConfig:
                 f"optimizer={self.optimizer!r} adapts its own search distribution: it needs reuse='none', "
                 "covariance='decay' and weighting='pi2' (the defaults)"
             )
+
+    def _check(self, name: str, value: Any, ok: Callable[[np.ndarray], Any], want: str) -> np.ndarray | None:
+        """A number (or array, e.g. of a sweep) with ``ok`` everywhere; a traced value is not
+        checked. Returns the checked values (None if traced)."""
+        a = _values(name, value)
+        if a is not None and not np.all(ok(a)):
+            raise ValueError(f"{name} must be {want}, got {value!r}")
+        return a
 
     def _require_int(self, name: str, low: int) -> None:
         """An integer >= ``low`` (NumPy integers too, stored as ``int`` to stay static)."""
@@ -213,3 +330,29 @@ class LearnerConfig:
     @property
     def buffer_size(self) -> int:
         return {"none": 0, "best": self.n_reuse, "importance": self.n_trials}[self.reuse]
+
+
+_STATIC = tuple(f.name for f in dataclasses.fields(LearnerConfig) if f.name not in TRACEABLE + ("decay",))
+
+
+def _flatten(cfg: LearnerConfig):
+    leaf_decay = not callable(cfg.decay)
+    children = [(jax.tree_util.GetAttrKey(n), getattr(cfg, n)) for n in TRACEABLE]
+    children.append((jax.tree_util.GetAttrKey("decay"), cfg.decay if leaf_decay else None))
+    aux = (tuple(getattr(cfg, n) for n in _STATIC), None if leaf_decay else cfg.decay)
+    return children, aux
+
+
+def _unflatten(aux, children) -> LearnerConfig:
+    # not through __init__: JAX rebuilds configs with tracers, axis specs and placeholders
+    static, decay = aux
+    cfg = object.__new__(LearnerConfig)
+    for name, value in zip(_STATIC, static):
+        object.__setattr__(cfg, name, value)
+    for name, value in zip(TRACEABLE, children):
+        object.__setattr__(cfg, name, value)
+    object.__setattr__(cfg, "decay", children[-1] if decay is None else decay)
+    return cfg
+
+
+jax.tree_util.register_pytree_with_keys(LearnerConfig, _flatten, _unflatten)

@@ -249,7 +249,7 @@ def test_step_jit_and_vmap_match_loop(fields):
                 if jax.dtypes.issubdtype(x.dtype, jax.dtypes.prng_key):
                     x, y = jax.random.key_data(x), jax.random.key_data(y)
                 np.testing.assert_allclose(x, y, rtol=1e-9, atol=1e-10)
-    assert want.covar.shape.shape == ((2, 2, 4, 4) if cfg.adapts_covariance else (2, 2, 0, 0))
+    assert want.covar.shape.shape == (2, 2, 4, 4) if cfg.adapts_covariance else want.covar is None
 
 
 def test_default_state_and_checkpoint_unchanged():
