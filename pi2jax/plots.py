@@ -1,7 +1,20 @@
 """Plots of a run's history (matplotlib, Agg backend, PNG files).
 
 * ``learning_curve.png`` - evaluation cost of every session over updates and their
-  mu +- sigma (paper Figs. 9, 13, 15).
+  mu +- sigma (paper Figs. 9, 13, 15). Where the costs span more than 1.5 decades (and are
+  all > 0) the cost axis is logarithmic, and the line and band are the geometric mean
+  ``exp(mean log c)`` and ``exp(mean log c +- std log c)``: mu +- sigma of the log cost,
+  positive and finite wherever the costs are (an arithmetic mu - sigma can be < 0, which a
+  log axis cannot show). Runs longer than 200 updates get a log update axis too (symlog, so
+  update 0 stays on it). :func:`band` computes either band.
+* ``dmp_trajectories.png`` - the DMP trajectory of every dimension over time, initial
+  (dashed) vs learned (thin: each session; thick: their mean), one panel per DMP dimension
+  and per primitive of the sequence: for every task with a ``trajectory(policy)`` method
+  (:class:`pi2jax.types.HasTrajectory`; the toy tasks have one), from the initial policy and
+  ``final_policy.npz``. ``dmp_paths.png`` - the same motions as paths in the plane (x-y; for
+  3-D also x-z), for each dim group of 2 or 3 dims whose name says it is a position
+  (``"... position"``, e.g. ``("palm position", "m", ("x", "y", "z"))``); no such group, no
+  path plot.
 * ``cost_components.png`` - the total cost and its additive terms, mu +- sigma over sessions
   (Fig. 9 right); ``metrics.png`` - every other metric of the task (success, contact
   fractions, distances, ...), one panel each, so no two units share an axis.
@@ -11,23 +24,26 @@
   trajectories of all sessions in the plane (Fig. 10). Neither is written when the goal
   never changed (shape-only learning).
 
-Names and units come from two optional task attributes: ``dim_groups`` (one
-:class:`DimGroup` per noise group) and ``cost_terms`` (names of the metrics that are additive
-cost terms); without them groups are numbered and cost terms guessed (see :func:`cost_terms`).
+Names and units come from the optional task capabilities of :mod:`pi2jax.types`:
+``dim_groups`` (one :class:`DimGroup` per noise group) and ``cost_terms`` (names of the
+metrics that are additive cost terms); without them groups are numbered and cost terms
+guessed (see :func:`cost_terms`).
 
 A task may add its own plots with an optional method ``task.plot(run_dir, history)``
 (``history`` as returned by :func:`pi2jax.trainer.load_history`); it returns nothing or
 a list of written paths. Env plot modules use :func:`save` and :func:`mean_std` from here.
 
 Axis letters: ``U`` evaluation points (updates 0..n), ``S`` sessions, ``P`` primitives,
-``D`` DMP dimensions.
+``T`` time steps, ``D`` DMP dimensions.
 """
 
 from __future__ import annotations
 
 import io
 import os
-from typing import Any, NamedTuple, Sequence
+import warnings
+import zipfile
+from typing import Any, Sequence
 
 import matplotlib
 
@@ -36,10 +52,15 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from pi2jax import safe_io, stats  # noqa: E402
+from pi2jax.types import DimGroup, Policy  # noqa: E402
 
 __all__ = [
     "DimGroup",
+    "LOG_DECADES",
+    "LOG_X_UPDATES",
     "save",
+    "band",
+    "use_log_cost",
     "mean_std",
     "dim_groups",
     "cost_terms",
@@ -50,22 +71,15 @@ __all__ = [
     "metrics",
     "goals",
     "goals_plane",
+    "trajectories_of",
+    "position_groups",
+    "dmp_trajectories",
+    "dmp_paths",
     "write_all",
 ]
 
-
-class DimGroup(NamedTuple):
-    """Names of a group of DMP dimensions (one noise group), for axis labels.
-
-    Attributes:
-        name: e.g. "palm position".
-        unit: e.g. "m", "rad"; "" when dimensionless.
-        dims: one name per dimension, e.g. ("x", "y", "z").
-    """
-
-    name: str
-    unit: str
-    dims: tuple[str, ...]
+LOG_DECADES = 1.5  # a cost axis is logarithmic when max / min of the costs exceeds 10**1.5
+LOG_X_UPDATES = 200  # an update axis is (sym)logarithmic beyond this many updates
 
 
 def save(fig, path: str, dpi: int = 100) -> str:
@@ -78,12 +92,45 @@ def save(fig, path: str, dpi: int = 100) -> str:
     return path
 
 
-def mean_std(ax, x, y, label=None, color=None, alpha: float = 0.25):
-    """mu (line) +- sigma (band) over the last axis of ``y`` [U, S] (NaNs ignored)."""
+def band(y, log: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Centre and band over the last axis of ``y`` [U, S] (NaNs ignored).
+
+    Linear: mu and mu -+ sigma (sample std over sessions). Log (``y`` > 0): the geometric
+    mean ``exp(m)`` and ``exp(m -+ s)`` with m, s the mean and sample std of ``log y``, so the
+    band is positive and finite and symmetric on a log axis. Non-positive values are left out
+    of the log statistics (an all non-positive row gives NaN: nothing is drawn there).
+
+    Returns:
+        (centre [U], low [U], high [U]).
+    """
     y = np.asarray(y, dtype=float)
-    m, s = np.nanmean(y, axis=1), stats.sample_std(y, axis=1)
+    if not log:
+        m, s = np.nanmean(y, axis=-1), stats.sample_std(y, axis=-1)
+        return m, m - s, m + s
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ly = np.log(np.where(y > 0, y, np.nan))
+    ly = np.where(np.isfinite(ly), ly, np.nan)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # "mean of empty slice": a row of NaNs
+        m = np.nanmean(ly, axis=-1)
+        s = stats.sample_std(ly, axis=-1)
+    return np.exp(m), np.exp(m - s), np.exp(m + s)
+
+
+def use_log_cost(costs, decades: float = LOG_DECADES) -> bool:
+    """Whether a cost axis should be logarithmic: every finite cost > 0 and
+    ``max / min > 10**decades``."""
+    c = np.asarray(costs, dtype=float)
+    c = c[np.isfinite(c)]
+    return bool(c.size and np.all(c > 0) and c.max() / c.min() > 10.0**decades)
+
+
+def mean_std(ax, x, y, label=None, color=None, alpha: float = 0.25, log: bool = False):
+    """mu (line) +- sigma (band) over the last axis of ``y`` [U, S] (NaNs ignored); with
+    ``log`` the geometric mean and band of :func:`band`, for a log axis."""
+    m, lo, hi = band(y, log)
     (line,) = ax.plot(x, m, color=color, lw=2, label=label)
-    ax.fill_between(x, m - s, m + s, color=line.get_color(), alpha=alpha, lw=0)
+    ax.fill_between(x, lo, hi, color=line.get_color(), alpha=alpha, lw=0)
     return line
 
 
@@ -141,30 +188,48 @@ def compare_learning_curves(histories: dict[str, dict[str, Any]], path: str, tit
     """mu +- sigma learning curves of several runs in one plot (e.g. the four strategies of
     the paper's Fig. 15), against the number of trials."""
     fig, ax = plt.subplots(figsize=(6, 4))
+    log = use_log_cost(np.concatenate([np.ravel(h["cost"]) for h in histories.values()]))
     for i, (label, h) in enumerate(histories.items()):
-        mean_std(ax, h["trials"], h["cost"], label=f"{label} ({h['cost'].shape[1]} sessions)", color=f"C{i}")
-    allc = np.concatenate([np.ravel(h["cost"]) for h in histories.values()])
-    if np.all(allc > 0) and allc.max() / allc.min() > 20:
-        ax.set_yscale("log")  # mu - sigma may dip below 0: matplotlib clips the band
+        mean_std(ax, h["trials"], h["cost"], label=f"{label} ({h['cost'].shape[1]} sessions)", color=f"C{i}", log=log)
+    if log:
+        ax.set_yscale("log")
     ax.set_xlabel("trials")
-    ax.set_ylabel("cost of the noise-free motion")
+    ax.set_ylabel("cost of the noise-free motion" + (" (geometric μ ×/÷ σ)" if log else " (μ ± σ)"))
     ax.set_title(title)
     ax.legend()
     return save(fig, path)
 
 
-def learning_curve(history: dict[str, Any], path: str, title: str = "") -> str:
-    """Evaluation cost [U, S] of every session (thin) and mu +- sigma (thick)."""
-    x, cost = history["update"], history["cost"]
+def learning_curve(history: dict[str, Any], path: str, title: str = "", log_y: bool | None = None,
+                   log_x: bool | None = None) -> str:
+    """Evaluation cost [U, S] of every session (thin) and mu +- sigma (thick).
+
+    Args:
+        history: with ``update`` [U], ``trials`` [U], ``cost`` [U, S].
+        log_y: log cost axis with the geometric band (:func:`band`); None: where the costs
+            span more than :data:`LOG_DECADES` decades (:func:`use_log_cost`).
+        log_x: symlog update axis; None: where the run has more than :data:`LOG_X_UPDATES`
+            updates.
+    """
+    x, cost = history["update"], np.asarray(history["cost"], float)
+    log_y = use_log_cost(cost) if log_y is None else log_y
+    log_x = (np.max(x) > LOG_X_UPDATES) if log_x is None else log_x
     fig, ax = plt.subplots(figsize=(6, 4))
     ax.plot(x, cost, color="0.6", lw=0.7, alpha=0.7)
-    mean_std(ax, x, cost, label=f"μ ± σ over {cost.shape[1]} sessions", color="C0")
+    label = (f"geometric μ ×/÷ σ over {cost.shape[1]} sessions" if log_y
+             else f"μ ± σ over {cost.shape[1]} sessions")
+    mean_std(ax, x, cost, label=label, color="C0", log=log_y)
     ax.set_xlabel("update")
     ax.set_ylabel("cost of the noise-free motion")
-    if np.all(cost > 0) and np.nanmax(cost) / max(np.nanmin(cost), 1e-300) > 100:
+    if log_y:
         ax.set_yscale("log")
-    if len(history["trials"]) > 1 and history["trials"][1] > 0:
-        k = history["trials"][1]  # new trials per update
+    k = history["trials"][1] if len(history["trials"]) > 1 else 0  # new trials per update
+    if log_x:
+        ax.set_xscale("symlog", linthresh=1.0)  # update 0 stays on the axis
+        ax.set_xlim(0, max(float(np.max(x)), 1.0))
+        if k > 0:  # a secondary axis would not follow symlog: the rate goes in the label
+            ax.set_xlabel(f"update ({k} trials each)")
+    elif k > 0:
         top = ax.secondary_xaxis("top", functions=(lambda u: u * k, lambda t: t / k))
         top.set_xlabel("trials")
     ax.set_title(title)
@@ -269,11 +334,180 @@ def goals_plane(history: dict[str, Any], path: str, title: str = "") -> str:
     return save(fig, path)
 
 
+def trajectories_of(task: Any, theta, goal) -> np.ndarray:
+    """DMP positions of a batch of N policies through the task's ``trajectory`` method.
+
+    Args:
+        task: a task with ``trajectory(policy) -> dmp.Trajectory`` (fields [P, T, ...], or
+            [T, ...] for a single primitive).
+        theta: [N, P, D, B]. goal: [N, P, D].
+
+    Returns:
+        x: [N, P, T, D].
+    """
+    import jax  # only where trajectories are drawn
+    import jax.numpy as jnp
+
+    fn = jax.jit(jax.vmap(lambda th, g: task.trajectory(Policy(theta=th, goal=g)).x))
+    x = np.asarray(fn(jnp.asarray(theta), jnp.asarray(goal)), dtype=float)
+    if x.ndim == 3:  # one primitive, no P axis
+        x = x[:, None]
+    if x.ndim != 4 or x.shape[-1] != np.shape(goal)[-1]:
+        raise ValueError(f"trajectory(policy).x has shape {x.shape[1:]} per policy, expected [P, T, D]")
+    return x
+
+
+def _dim_labels(groups: Sequence[DimGroup], d: int) -> list[tuple[str, str]]:
+    """(panel name, unit) of each of the D dims."""
+    out = [(f"{g.name}: {name}", g.unit) for g in groups for name in g.dims]
+    return out if len(out) == d else [(f"d{j}", "") for j in range(d)]
+
+
+def position_groups(groups: Sequence[DimGroup]) -> list[tuple[DimGroup, tuple[int, ...]]]:
+    """The dim groups that are a position in the plane or in space: 2 or 3 dims and a name
+    that says so (its last word is "position", e.g. "palm position"), with their D indices."""
+    out, start = [], 0
+    for g in groups:
+        n = len(g.dims)
+        words = g.name.lower().split()
+        if n in (2, 3) and words and words[-1] == "position":
+            out.append((g, tuple(range(start, start + n))))
+        start += n
+    return out
+
+
+def dmp_trajectories(initial, learned, dt: float, path: str, title: str = "",
+                     groups: Sequence[DimGroup] | None = None) -> str:
+    """Every DMP dimension over time, initial (dashed) vs learned (thin: each session; thick:
+    their mean): one panel per primitive and dimension.
+
+    Args:
+        initial: [P, T, D] positions of the initial policy.
+        learned: [S, P, T, D] positions of each session's learned policy.
+        dt: DMP time step (s).
+        groups: names and units of the dims (default: numbered).
+    """
+    initial, learned = np.asarray(initial, float), np.asarray(learned, float)
+    p, t, d = initial.shape
+    if learned.ndim != 4 or learned.shape[1:] != initial.shape:
+        raise ValueError(f"learned positions have shape {learned.shape}, expected [S, P, T, D] = [S, {p}, {t}, {d}]")
+    labels = _dim_labels(list(groups) if groups else dim_groups(None, d), d)
+    cols = min(d, 4)
+    per = -(-d // cols)  # rows per primitive
+    fig, axes = plt.subplots(p * per, cols, figsize=(3.3 * cols, 2.5 * p * per), squeeze=False)
+    time = np.arange(t) * dt
+    for ax in axes.flat:
+        ax.set_visible(False)
+    for i in range(p):
+        for j in range(d):
+            ax = axes[i * per + j // cols, j % cols]
+            ax.set_visible(True)
+            ax.plot(time, learned[:, i, :, j].T, color="C0", lw=0.6, alpha=0.45)
+            ax.plot(time, learned[:, i, :, j].mean(axis=0), color="C0", lw=2,
+                    label=f"learned (mean of {learned.shape[0]})")
+            ax.plot(time, initial[i, :, j], "--", color="k", lw=1.2, label="initial")
+            name, unit = labels[j]
+            ax.set_title((f"primitive {i + 1}: " if p > 1 else "") + name, fontsize=9)
+            ax.set_xlabel("time (s)", fontsize=8)
+            if unit:
+                ax.set_ylabel(unit, fontsize=8)
+            ax.tick_params(labelsize=7)
+            if i == 0 and j == 0:
+                ax.legend(fontsize=7)
+    fig.suptitle(f"{title} DMP trajectories (thin: sessions)".strip(), fontsize=10)
+    return save(fig, path)
+
+
+def dmp_paths(initial, learned, path: str, title: str = "", groups: Sequence[DimGroup] | None = None) -> str | None:
+    """The motions of :func:`dmp_trajectories` as paths: for each position group
+    (:func:`position_groups`) the x-y plane (and x-z for 3-D), the primitives joined.
+    Returns None (writes nothing) when no group is a position."""
+    initial, learned = np.asarray(initial, float), np.asarray(learned, float)
+    p, t, d = initial.shape
+    found = position_groups(list(groups) if groups else [])
+    if not found:
+        return None
+    init = initial.reshape(p * t, d)
+    paths = learned.reshape(learned.shape[0], p * t, d)
+    n_planes = max(len(idx) - 1 for _, idx in found)
+    fig, axes = plt.subplots(len(found), n_planes, figsize=(4.5 * n_planes, 4.2 * len(found)), squeeze=False)
+    for r, (g, idx) in enumerate(found):
+        planes = [(0, 1)] if len(idx) == 2 else [(0, 1), (0, 2)]
+        for c in range(n_planes):
+            ax = axes[r, c]
+            if c >= len(planes):
+                ax.set_visible(False)
+                continue
+            a, b = (idx[k] for k in planes[c])
+            ax.plot(paths[:, :, a].T, paths[:, :, b].T, color="C0", lw=0.6, alpha=0.45)
+            mean = paths.mean(axis=0)
+            ax.plot(mean[:, a], mean[:, b], color="C0", lw=2, label="learned (mean)")
+            ax.plot(init[:, a], init[:, b], "--", color="k", lw=1.2, label="initial")
+            ax.plot(init[0, a], init[0, b], "s", color="k", ms=5, label="start")
+            ends = learned[:, :, -1]  # [S, P, D] end of each primitive
+            ax.plot(ends[..., a].ravel(), ends[..., b].ravel(), "x", color="C3", ms=5, label="learned ends")
+            unit = f" ({g.unit})" if g.unit else ""
+            ax.set_xlabel(f"{g.dims[planes[c][0]]}{unit}")
+            ax.set_ylabel(f"{g.dims[planes[c][1]]}{unit}")
+            ax.set_title(g.name, fontsize=10)
+            ax.set_aspect("equal", adjustable="datalim")
+            ax.legend(fontsize=7)
+    fig.suptitle(f"{title} DMP paths (thin: sessions)".strip(), fontsize=10)
+    return save(fig, path)
+
+
+def _final_policy(run_dir: str, n_values: int) -> tuple[np.ndarray, np.ndarray] | None:
+    """theta [S, P, D, B] and goal [S, P, D] of ``final_policy.npz``, or None if it is absent
+    (read without following a link, at most about ``n_values`` float64 values)."""
+    path = os.path.join(run_dir, "final_policy.npz")
+    if not os.path.lexists(path):
+        return None
+    try:
+        data = safe_io.read_bytes(path, 16 * n_values + (1 << 20))
+        with np.load(io.BytesIO(data), allow_pickle=False) as z:
+            return np.asarray(z["theta"]), np.asarray(z["goal"])
+    except OSError as e:
+        raise ValueError(f"cannot read final_policy.npz: {e.strerror or e}") from None
+    except (ValueError, KeyError, zipfile.BadZipFile, EOFError) as e:
+        raise ValueError(f"final_policy.npz is damaged ({type(e).__name__}: {' '.join(str(e).split())[:200]})") from None
+
+
+def _trajectory_jobs(run_dir: str, history: dict[str, Any], task: Any, title: str) -> list:
+    """The jobs of ``dmp_trajectories.png`` and ``dmp_paths.png``; none for a task without
+    ``trajectory`` or a run without ``final_policy.npz``."""
+    if not callable(getattr(task, "trajectory", None)):
+        return []
+    cfg = task.dmp
+    s, p = np.shape(history["cost"])[1], int(task.n_primitives)
+    final = _final_policy(run_dir, s * p * cfg.n_dims * (cfg.n_basis + 3))
+    if final is None:
+        return []
+    want = ((p, cfg.n_dims, cfg.n_basis), (p, cfg.n_dims))
+    if tuple(a.shape[1:] for a in final) != want or final[0].shape[0] != final[1].shape[0]:
+        raise ValueError(f"final_policy.npz holds theta {list(final[0].shape)} and goal {list(final[1].shape)}, "
+                         f"not [S, P, D, B] = [S, {', '.join(map(str, want[0]))}] and [S, P, D]")
+    computed: dict[str, np.ndarray] = {}
+
+    def positions():  # computed once for both plots, by whichever runs first
+        if not computed:
+            init = task.initial_policy()
+            computed["initial"] = trajectories_of(task, np.asarray(init.theta)[None], np.asarray(init.goal)[None])[0]
+            computed["learned"] = trajectories_of(task, *final)
+        return computed["initial"], computed["learned"]
+
+    groups = dim_groups(task, cfg.n_dims)
+    jobs = [("dmp_trajectories.png", lambda path: dmp_trajectories(*positions(), cfg.dt, path, title, groups))]
+    if position_groups(groups):
+        jobs.append(("dmp_paths.png", lambda path: dmp_paths(*positions(), path, title, groups)))
+    return jobs
+
+
 def write_all(run_dir: str, history: dict[str, Any], task: Any = None, title: str = "") -> list[str]:
     """Write every plot into ``run_dir``, then the task's own ``task.plot`` hook if it has one.
 
-    Goal plots are written only when a goal changed (:func:`goals_changed`). A failing plot
-    does not fail the run: it is reported in the returned messages.
+    Goal plots are written only when a goal changed (:func:`goals_changed`); the DMP
+    trajectory plots where the task has ``trajectory`` and the run its ``final_policy.npz``.
+    A failing plot does not fail the run: it is reported in the returned messages.
 
     Returns:
         Messages for the log (one per failure); empty if all went well.
@@ -289,6 +523,10 @@ def write_all(run_dir: str, history: dict[str, Any], task: Any = None, title: st
         if d in (2, 3):
             jobs.append(("goals_plane.png", lambda path: goals_plane(history, path, title)))
     messages = []
+    try:
+        jobs += _trajectory_jobs(run_dir, history, task, title)
+    except Exception as e:  # noqa: BLE001
+        messages.append(f"warning: plot dmp_trajectories.png failed: {type(e).__name__}: {e}")
     for name, fn in jobs:
         try:
             fn(os.path.join(run_dir, name))

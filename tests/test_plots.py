@@ -158,3 +158,15 @@ def test_grasp_plot_hook(grasp_task, tmp_path):
     os.remove(tmp_path / "goals_xy.png")
     out = plot_run(grasp_task, str(tmp_path), history(moving_goal=False))
     assert [os.path.basename(f) for f in out] == ["paths.png"] and not (tmp_path / "goals_xy.png").exists()
+
+
+def test_compared_learning_curves_use_the_positive_log_band(tmp_path, figures):
+    cost = np.array([[50.0, 40.0, 60.0], [5.0, 0.05, 20.0], [0.5, 0.001, 2.0]])
+    runs = {"a": {"trials": np.arange(3) * 10, "cost": cost}, "b": {"trials": np.arange(3) * 10, "cost": cost * 2}}
+    assert np.any(plots.band(cost)[1] < 0)
+    plots.compare_learning_curves(runs, str(tmp_path / "cmp.png"), "t")
+    ax = figures[0].axes[0]
+    assert ax.get_yscale() == "log"
+    for poly in ax.collections:
+        ys = np.concatenate([p.vertices[:, 1] for p in poly.get_paths()])
+        assert np.all(np.isfinite(ys)) and np.all(ys > 0)

@@ -34,7 +34,7 @@ import jax
 import jax.numpy as jnp
 
 from pi2jax import dmp, strict
-from pi2jax.types import Policy, Rollout
+from pi2jax.types import DimGroup, Policy, Rollout
 
 __all__ = ["PointConfig", "PointTask", "PRESETS", "make", "viapoint", "goal_target", "two_primitives",
            "reach_obstacle"]
@@ -113,8 +113,7 @@ class PointTask:
     """A 2-D point moved by a sequence of DMPs, costs without physics (see module doc)."""
 
     noise_groups = (2,)
-    dim_groups = (("point position", "", ("x", "y")),)
-    position_dims = (0, 1)  # the two DMP dimensions are a point in the plane
+    dim_groups = (DimGroup("point position", "", ("x", "y")),)  # a position: pi2jax.plots draws its paths
 
     def __init__(self, config: PointConfig, name: str = "viapoint"):
         self.config = config
@@ -138,11 +137,15 @@ class PointTask:
             goals.append(jnp.asarray(g))
         return Policy(theta=jnp.stack(thetas), goal=jnp.stack(goals))
 
+    def trajectory(self, policy: Policy) -> dmp.Trajectory:
+        """The open-loop DMP motion of the sequence, every field [P, T, ...]."""
+        return dmp.integrate_sequence(self.dmp, self.x0, policy.goal, policy.theta)
+
     def rollout(self, policy: Policy, context: jax.Array) -> Rollout:
         """Costs of one trial: immediate [P, T], terminal [P]."""
         del context
         c = self.config
-        traj = dmp.integrate_sequence(self.dmp, jnp.asarray(c.start), policy.goal, policy.theta)
+        traj = self.trajectory(policy)
         acc = c.acc_weight * jnp.sum(traj.xdd**2, axis=-1)  # [P, T]
         immediate = acc
         via_cost = jnp.zeros(())
