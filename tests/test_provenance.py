@@ -1,0 +1,103 @@
+"""``meta.json``: one record per session of work on a run (versions, git commit, command,
+devices, host, start and end), written atomically, never through a link."""
+
+import json
+import os
+import re
+import subprocess
+
+import pytest
+
+from pi2jax import cli
+from pi2jax.trainer import train
+
+from toyrun import OVERRIDES, REPO, TEST_CONFIG, config
+
+N = 3
+
+
+def meta(run):
+    with open(run / "meta.json") as f:
+        return json.load(f)
+
+
+def start(out, n=N, **kw):
+    return train(config(n_updates=n), out_dir=out, overrides=OVERRIDES, **kw)
+
+
+def assert_complete(session, first, last, status="done"):
+    assert session["status"] == status and session["first_update"] == first and session["last_update"] == last
+    assert {"pi2jax", "jax", "jaxlib", "mujoco", "mujoco-mjx"} <= set(session["versions"])
+    assert all(session["versions"][k] for k in ("pi2jax", "jax", "jaxlib"))
+    assert re.fullmatch(r"\d{4}-\d\d-\d\dT\d\d:\d\d:\d\dZ", session["start"]) and session["end"] >= session["start"]
+    assert session["python"].count(".") == 2 and session["host"] and session["pid"] == os.getpid()
+    assert isinstance(session["command"], list) and session["cwd"] == os.getcwd()
+    assert session["jax_backend"] == "cpu" and session["devices"] and session["simulator"] == "mjx"
+
+
+def test_meta_json_is_complete_and_a_resume_adds_a_session(tmp_path):
+    out = tmp_path / "run"
+    start(out)
+    m = meta(out)
+    assert len(m["sessions"]) == 1
+    assert_complete(m["sessions"][0], 0, N)
+    git = m["sessions"][0]["git"]
+    if os.path.isdir(os.path.join(REPO, ".git")):  # the code runs from a git checkout
+        assert re.fullmatch(r"[0-9a-f]{40}", git["commit"]) and isinstance(git["dirty"], bool)
+        # HEAD then, or an ancestor of HEAD now (a commit may have come meanwhile)
+        res = subprocess.run(["git", "-C", REPO, "merge-base", "--is-ancestor", git["commit"], "HEAD"])
+        assert res.returncode == 0, git
+    messages = []
+    train(None, out_dir=out, resume=True, overrides=[f"run.n_updates={N + 2}"], log=messages.append)
+    m = meta(out)
+    assert len(m["sessions"]) == 2
+    assert_complete(m["sessions"][0], 0, N)
+    assert_complete(m["sessions"][1], N, N + 2)
+    assert not any(".tmp-" in n for n in os.listdir(out))  # written atomically
+
+
+def test_a_finished_run_says_so_and_how_to_continue(tmp_path):
+    out = tmp_path / "run"
+    start(out)
+    messages = []
+    train(None, out_dir=out, resume=True, log=messages.append)
+    hint = [m for m in messages if "is finished" in m]
+    assert len(hint) == 1 and f"run.n_updates={2 * N}" in hint[0] and "--resume" in hint[0], messages
+    assert meta(out)["sessions"][-1]["first_update"] == N
+
+
+def test_a_stopped_session_is_recorded(tmp_path):
+    out = tmp_path / "run"
+
+    def stop(u, row):
+        if u == 2:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        start(out, n=10, progress_fn=stop)
+    session = meta(out)["sessions"][-1]
+    assert session["status"] == "interrupted" and session["end"] is not None and session["last_update"] == 2
+
+
+def test_a_run_without_meta_json_resumes_and_gets_one(tmp_path):
+    out = tmp_path / "run"
+    start(out)
+    os.unlink(out / "meta.json")
+    messages = []
+    train(None, out_dir=out, resume=True, overrides=[f"run.n_updates={N + 1}"], log=messages.append)
+    assert any("meta.json was missing" in m for m in messages)
+    assert [s["first_update"] for s in meta(out)["sessions"]] == [N]
+
+
+def test_a_linked_meta_json_is_refused_and_its_target_unchanged(tmp_path, capsys):
+    out, target = tmp_path / "run", tmp_path / "outside.json"
+    start(out)
+    target.write_text("IMPORTANT DATA\n")
+    os.unlink(out / "meta.json")
+    (out / "meta.json").symlink_to(target)
+    for argv in (["--resume", out, f"run.n_updates={N + 1}"],
+                 [TEST_CONFIG, *OVERRIDES, "--out-dir", out, "--overwrite"]):
+        assert cli.main([str(a) for a in argv] + ["--quiet"]) == 2
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and "meta.json" in err and "symbolic link" in err, err
+    assert target.read_text() == "IMPORTANT DATA\n"
