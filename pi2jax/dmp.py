@@ -493,28 +493,37 @@ def amplitude_warning(
     tol: float = AMPLITUDE_TOL,
     dim_names: tuple[str, ...] | None = None,
     field: str = "scaling",
+    goal_noise=None,
 ) -> str | None:
     """One ``warning: ...`` line about :func:`zero_amplitude_dims`, or None if there are none.
 
     The line names every such dimension with its start, goal and shape noise, and the fix:
-    ``scaling: none`` (or no shape noise on those dimensions).
+    ``scaling: none`` (or no shape noise on those dimensions). Where that goal is explored
+    too (``goal_noise`` > 0) the line says that only the goal's exploration gives the
+    dimension an amplitude, so its shape is explored only as far as the goal moves.
 
     Args:
         cfg, x0, goal, shape_noise, tol: as for :func:`zero_amplitude_dims`.
         dim_names: D names for the dimensions (default ``d0, d1, ...``).
         field: the config key that sets the scaling, e.g. ``"env.scaling"``.
+        goal_noise: [P, D] (or [D], a scalar, None) std of the goal noise.
     """
     found = zero_amplitude_dims(cfg, x0, goal, shape_noise, tol)
     if not found:
         return None
     starts, goals, noise = _starts_goals_noise(x0, goal, shape_noise)
+    gnoise = _starts_goals_noise(x0, goal, 0.0 if goal_noise is None else goal_noise)[2]
     names = tuple(dim_names) if dim_names is not None else tuple(f"d{d}" for d in range(goals.shape[1]))
+    if len(names) != goals.shape[1]:
+        raise ValueError(f"dim_names has {len(names)} names for D = {goals.shape[1]} dimensions")
     several = goals.shape[0] > 1
     parts = []
     for p, d in found:
         where = f"primitive {p} {names[d]}" if several else names[d]
-        parts.append(f"{where} (x0 = {starts[p, d]:.6g}, g = {goals[p, d]:.6g}, shape noise {noise[p, d]:.3g})")
+        explored = f", goal noise {gnoise[p, d]:.3g}: only the goal's exploration scales it" if gnoise[p, d] > 0 else ""
+        parts.append(f"{where} (x0 = {starts[p, d]:.6g}, g = {goals[p, d]:.6g}, shape noise {noise[p, d]:.3g}"
+                     f"{explored})")
     shown = "; ".join(parts[:8]) + (f"; and {len(parts) - 8} more" if len(parts) > 8 else "")
     return (f"warning: the DMP forcing term is scaled by (g - x0) (scaling 'amplitude', Eq. 2), which is "
-            f"~0 for {shown}: shape noise there explores nothing and those dimensions cannot be "
-            f"shaped; set {field}: none to drop the factor, or give them no shape noise")
+            f"~0 for {shown}: shape noise there explores nothing while g stays at x0, so those "
+            f"dimensions cannot be shaped; set {field}: none to drop the factor, or give them no shape noise")

@@ -214,3 +214,12 @@ def test_start_equal_to_goal_learns_only_without_scaling_and_the_warning_says_so
     assert warning is None
     assert np.all(np.max(np.abs(paths[..., 1]), axis=(1, 2)) > 0.15)  # around the disc (r = 0.2)
     assert np.all(metrics["obstacle"] < 0.1 * out["amplitude"][2]["obstacle"]), (metrics, out["amplitude"][2])
+
+
+def test_amplitude_warning_says_where_only_the_explored_goal_gives_an_amplitude():
+    cfg = dmp.DmpConfig(n_dims=2)
+    msg = dmp.amplitude_warning(cfg, [0.0, 0.0], [[1.0, 0.0]], 20.0, goal_noise=[[0.0, 0.05]])
+    assert "d1 (x0 = 0, g = 0, shape noise 20, goal noise 0.05: only the goal's exploration scales it)" in msg
+    assert "goal noise" not in dmp.amplitude_warning(cfg, [0.0, 0.0], [[1.0, 0.0]], 20.0)
+    with pytest.raises(ValueError, match="dim_names has 1 names for D = 2"):
+        dmp.amplitude_warning(cfg, [0.0, 0.0], [[1.0, 0.0]], 20.0, dim_names=("x",))
