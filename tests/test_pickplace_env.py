@@ -15,7 +15,7 @@ import pytest
 
 from pi2jax_envs.pickplace.env import PickPlaceConfig, avoidance, make, tube_silhouette
 from pi2jax import config as config_lib
-from pi2jax import dmp, learner, pi2
+from pi2jax import dmp, learner, pi2, strict
 from pi2jax.learner import Costs
 
 pytestmark = pytest.mark.slow
@@ -62,22 +62,29 @@ def test_reset_is_finite_and_places_the_tube(task, scripted):
 
 
 def test_reach_limit_and_amplitude_factor_switches():
-    """env.reach_limit saturates the arm's commanded height (or not); env.amplitude_factor
-    is Eq. 2's (g - x0) factor of both DMPs."""
+    """env.reach_limit saturates the arm's commanded height (or not); env.dmp_scaling (or
+    its older name env.amplitude_factor) is Eq. 2's (g - x0) factor of both DMPs."""
     cfg = {"duration": 1.0, "dmp_dt": 0.02, "n_basis": 10}
+    assert make(cfg).dmp.scaling == "none"  # this task's default
+    for switch in ({"amplitude_factor": True}, {"dmp_scaling": "amplitude"}):
+        t = make({**cfg, **switch})
+        assert t.dmp.scaling == t.config.dmp_scaling == "amplitude" and t.config.amplitude_factor is True
+    with pytest.raises(strict.ConfigError, match="env.dmp_scaling: 'unit' is not one of"):
+        make({**cfg, "dmp_scaling": "unit"})
     for on in (True, False):
         t = make({**cfg, "reach_limit": on, "amplitude_factor": on})
-        assert t.dmp.scale_by_amplitude is on
+        assert t.dmp.scaling == ("amplitude" if on else "none")
         pol = t.initial_policy()
         high = pol._replace(goal=pol.goal.at[0, 2].set(2.5))  # DMP 1 sent 0.5 m above the reach
         state = dmp.init_state(t.dmp, jnp.asarray(t.x_rest), high.goal[0])
         for j in range(t.dmp.n_steps):
-            state, x, target, *_ = t.control(0, j, high, state, jnp.asarray(np.r_[t.tube_start, 1, 0, 0, 0]))
-        assert float(x[2]) > 2.3
+            ctl = t.control(0, j, high, state, jnp.asarray(np.r_[t.tube_start, 1, 0, 0, 0]))
+            state = ctl.state
+        assert float(ctl.x[2]) > 2.3
         if on:
-            assert float(target[2]) <= t.config.reach_max_z + 1e-6
+            assert float(ctl.target[2]) <= t.config.reach_max_z + 1e-6
         else:
-            assert float(target[2]) == pytest.approx(float(x[2]))
+            assert float(ctl.target[2]) == pytest.approx(float(ctl.x[2]))
 
 
 def test_native_replay_calls_back_once_per_step(task):
@@ -181,7 +188,7 @@ def test_trainer_trains_test_config(tmp_path, strategy):
 
 def test_hand_stays_on_the_source_shelf(task):
     """The hand collides with the shelves: DMP 1's goal 5 cm into shelf3's board (palm centre
-    below its top) leaves every hand capsule at most 5 mm below the top (native twin)."""
+    below its top) leaves every hand capsule at most 5 mm below the top (C MuJoCo replay)."""
     from pi2jax_envs import hand
 
     pol = task.initial_policy()

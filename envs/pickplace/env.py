@@ -12,7 +12,7 @@ Sequence (Fig. 12): two 7-D DMPs, ``x = [hand x, y, z, spread, f1 flex, f2 flex,
   the hand; DMP 2 transports the tube to the higher (``direction='up'``, shelf4) or lower
   (``'down'``, shelf2) shelf, to g2, and releases it. The initial theta of both is fitted
   (``dmp.fit``) to a demonstrated movement (``demonstration.py``); the hand dims are not
-  learned (their noise group is 0). ``amplitude_factor`` switches Eq. 2's (g - x0) factor.
+  learned (their noise group is 0). ``dmp_scaling`` (or ``amplitude_factor``) switches Eq. 2's (g - x0) factor.
 Closed loop: every DMP step the position dims of DMP 2 get the obstacle-avoidance coupling
   acceleration (Eq. 25) computed from the simulated tube pose (``geometry.avoidance``), then
   the arm (a bounded wrench, at most ``arm_max_force`` = 40 N, ``envs/hand.py``) is told the
@@ -28,67 +28,35 @@ Cost (Eq. 26), per primitive, immediate costs divided by N = T:
   transport part of DMP 2 (before ``release_start``) while the tube is not held (thumb and
   finger 1 or 2 touching it), else 0; terminal cost of DMP 2 = |height of the tube's lowest
   point above the target shelf top| when the release starts; DMP 1 has no terminal cost.
-Blow-ups (non-finite state, or the tube > ``blowup_dist`` from its start) get the worst
-  finite cost: every immediate cost at its maximum and the terminal cost at ``terminal_cap``.
+Blow-ups (non-finite or huge state, ``max_qpos`` / ``max_speed``, or the tube >
+  ``blowup_dist`` from its start) get the worst finite cost: every immediate cost at its
+  maximum and the terminal cost at ``terminal_cap``.
+Engines: the control law, costs and tests are :class:`envs.pickplace.scene.PickPlaceScene`'s,
+  shared by this MJX rollout and the C MuJoCo engine (``native.py``, ``run.backend=native``).
 
 Axis letters: ``P`` = 2 primitives, ``T`` DMP steps per primitive, ``D`` = 7 dims, ``B`` kernels.
 """
 
 from __future__ import annotations
 
-import os
-from typing import Any, Callable, Mapping, NamedTuple
+from typing import Any, Callable, Mapping
 
 import jax
 import jax.numpy as jnp
-import mujoco
 import numpy as np
 from mujoco import mjx
 
 from .. import hand, hand_mjx
 from .config import PickPlaceConfig
-from .demonstration import demonstration
 from .geometry import TUBE_HALF, TUBE_RADIUS, avoidance, soft_reach, tube_silhouette
+from .native import NativePickPlace
+from .scene import (COST_TERMS, DIM_GROUPS, HAND, HAND_QUAT, PLACED_TOL, POS, XML_PATH, Control, PickPlaceScene,
+                    Trace)
 from pi2jax import dmp, strict
 from pi2jax.types import Policy, Rollout
 
-__all__ = ["PickPlaceConfig", "PickPlaceTask", "Trace", "make", "XML_PATH", "HAND_QUAT",
+__all__ = ["PickPlaceConfig", "PickPlaceTask", "Trace", "Control", "make", "XML_PATH", "HAND_QUAT", "PLACED_TOL",
            "avoidance", "tube_silhouette", "soft_reach", "TUBE_HALF", "TUBE_RADIUS"]
-
-XML_PATH = os.path.join(os.path.dirname(__file__), "pickplace.xml")
-
-# Hand frame -> world: palm normal (local +z) along +y, thumb -> fingers (local +y) along +x,
-# local +x up (finger 1 above finger 2). (w, x, y, z).
-HAND_QUAT = np.array([0.5, -0.5, -0.5, -0.5])
-POS = slice(0, 3)
-HAND = slice(3, 7)  # spread, f1 flex, f2 flex, thumb flex
-SHELVES = ("shelf1", "shelf2", "shelf3", "shelf4")
-
-
-PLACED_TOL = 0.02  # m: "placed" = tube bottom within this of the target shelf when the release starts
-
-class Trace(NamedTuple):
-    """Per-step record of one trial (MJX: jax arrays; native twin: NumPy), fields [P*T, ...].
-
-    Attributes:
-        cost: immediate cost (Eq. 26, divided by T). G: the not-held indicator G(t).
-        x: [D] DMP position. target: [3] the arm's commanded palm position (after the reach).
-        tube: [7] tube pose. avoid: [3] coupling acceleration. dist: tube-shelf distance.
-        acc: |xdd| of the position dims. held: 1 while thumb and a finger touch the tube.
-        ok: [] no blow-up. terminal: [] Eq. 26's terminal cost of DMP 2.
-    """
-
-    cost: Any
-    G: Any
-    x: Any
-    target: Any
-    tube: Any
-    avoid: Any
-    dist: Any
-    acc: Any
-    held: Any
-    ok: Any
-    terminal: Any
 
 
 class PickPlaceTask:
@@ -97,11 +65,16 @@ class PickPlaceTask:
     Attributes:
         name: "pickplace".
         config: the settings.
+        scene: the scene without MJX (:class:`envs.pickplace.scene.PickPlaceScene`), shared
+            with the C MuJoCo engine; its fields below are also the task's.
         dmp: DMP settings shared by both primitives (D = 7).
         n_primitives: P = 2.
         noise_groups: (3, 4): end-effector position, hand joints (not learned).
+        dim_groups: names and units of the dims of each noise group (plots).
+        cost_terms: the metrics that are additive terms of the cost (plots).
         contexts: [1, 1] a single context.
         ids: addresses of hand and tube (``envs/hand.Ids``). arm: the arm's gains and limits.
+        mj_model: the C MuJoCo model; mjx_model: the same on device (``env.impl``).
         x_rest: [7] start of DMP 1. shelves: [4, 4] boards (y_front, y_back, z_bot, z_top).
         target_top: [] top of the target shelf (m).
     """
@@ -109,101 +82,46 @@ class PickPlaceTask:
     name = "pickplace"
     n_primitives = 2
     noise_groups = (3, 4)
+    dim_groups = DIM_GROUPS
+    cost_terms = COST_TERMS
 
     def __init__(self, config: PickPlaceConfig):
-        self.config = c = config
-        self.dmp = c.dmp_config(7, c.duration)
-        # the hand collides with the source and the target board only (the third is out of
-        # its way): 28 hand-shelf contact slots in MJX instead of 42
-        away = {"shelf2" if c.direction == "up" else "shelf4": {"conaffinity": 0}}
-        self.mj_model = m = hand.load_model(XML_PATH, c.timestep, c.solver_iterations, c.ls_iterations,
-                                            geoms=away)
-        self.mjx_model = hand_mjx.put_model(m, c.impl)
+        self.config = config
+        self.scene = s = PickPlaceScene(config)
+        self.dmp, self.mj_model, self.ids, self.arm = s.dmp, s.mj_model, s.ids, s.arm
+        self.mjx_model = hand_mjx.put_model(s.mj_model, config.impl)
         self.contexts = jnp.zeros((1, 1))
-        self.ids = hand.Ids(m, "tube")
-        self.arm = hand.Arm(max_force=c.arm_max_force, max_torque=c.arm_max_torque)
-        shelves = []
-        for n in SHELVES:
-            g = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, n)
-            p, s = m.geom_pos[g], m.geom_size[g]
-            shelves.append([p[1] - s[1], p[1] + s[1], p[2] - s[2], p[2] + s[2]])
-        self.shelves_np = np.asarray(shelves)
-        self.shelves = jnp.asarray(self.shelves_np)
-        self.tube_start = self.ids.obj_rest
-        self.source_top = float(self.shelves_np[2, 3])
-        self.target_top = float(self.shelves_np[3 if c.direction == "up" else 1, 3])
-        self.x_rest = np.r_[c.rest_pos, 0.0, 0.0, 0.0, 0.0]
-        self._demo1, self._demo2 = demonstration(c, self.dmp.n_steps, self.x_rest, self.tube_start,
-                                                 self.source_top, self.target_top)
-        self.g_demo = np.stack([self._demo1[-1], self._demo2[-1]])
+        self.shelves_np, self.shelves = s.shelves_np, jnp.asarray(s.shelves_np)
+        self.tube_start, self.source_top, self.target_top = s.tube_start, s.source_top, s.target_top
+        self.x_rest, self.g_demo = s.x_rest, s.g_demo
         self._data0 = mjx.make_data(self.mjx_model)
-        self._init_policy = None
         self._native = None
 
-    # ------------------------------------------------------------------ policy
+    # ------------------------------------------------------------------ policy and control (the scene's)
     def demonstration(self) -> np.ndarray:
         """The demonstrated reach-close-transport-release movement [P, T, D] (Fig. 12)."""
-        return np.stack([self._demo1, self._demo2])
+        return self.scene.demonstration()
 
     def initial_policy(self) -> Policy:
         """theta [2, 7, B] fitted to the demonstration; goals [2, 7] = its segment ends."""
-        if self._init_policy is None:
-            th = jnp.stack([dmp.fit(self.dmp, jnp.asarray(self._demo1)),
-                            dmp.fit(self.dmp, jnp.asarray(self._demo2))])
-            self._init_policy = Policy(theta=th, goal=jnp.asarray(self.g_demo))
-        return self._init_policy
+        return self.scene.initial_policy()
 
-    # ------------------------------------------------------------------ control (shared)
-    def control(self, p, j, policy: Policy, state: dmp.DmpState, tube_q: jax.Array):
-        """One DMP step of primitive ``p`` at step ``j`` in closed loop (pure JAX; the MJX
-        rollout and the C MuJoCo twin both call it).
-
-        Args:
-            p: [] int primitive (0 reach / close, 1 transport / release).
-            j: [] int step within the primitive; at j = 0 the primitive starts at rest.
-            policy: theta [2, D, B], goal [2, D].
-            state: DMP state after the previous step.
-            tube_q: [7] tube pose (qpos).
-
-        Returns:
-            (state, x [D] DMP position, target [3] the arm's commanded palm position,
-            acc_norm [] |xdd| of the position dims, avoid [3] coupling acceleration,
-            dist [] tube-shelf distance).
-        """
-        c = self.config
-        x_rest = jnp.asarray(self.x_rest, policy.goal.dtype)
-        x0 = jnp.where(p == 0, x_rest, policy.goal[0])
-        goal = policy.goal[p]
-        fresh = dmp.init_state(self.dmp, x0, goal)
-        state = jax.tree.map(lambda a, b: jnp.where(j == 0, a, b), fresh, state)
-        avoid, dist = avoidance(tube_silhouette(tube_q), self.shelves, c)
-        avoid = jnp.where(p == 1, avoid, 0.0)
-        coupling = jnp.concatenate([avoid, jnp.zeros(4, avoid.dtype)])
-        state, out = dmp.step(self.dmp, x0, goal, policy.theta[p], state, coupling)
-        x = state.x
-        target = x[POS]
-        if c.reach_limit:
-            target = target.at[2].set(soft_reach(x[2], c.reach_min_z, c.reach_max_z, c.reach_softness))
-        acc = jnp.linalg.norm(out.a[POS])
-        acc = jnp.minimum(jnp.nan_to_num(acc, nan=c.acc_cap, posinf=c.acc_cap), c.acc_cap)
-        return state, x, target, acc, avoid, dist
+    def control(self, p, j, policy: Policy, state: dmp.DmpState, tube_q: jax.Array) -> Control:
+        """One DMP step in closed loop (:meth:`PickPlaceScene.control`)."""
+        return self.scene.control(p, j, policy, state, tube_q)
 
     def step_cost(self, p, j, held, acc, avoid_norm):
-        """Immediate cost of Eq. 26 (already divided by N = T) and G(t); numpy or JAX."""
-        c, n = self.config, self.dmp.n_steps
-        transport = (p == 1) & (j < self.release_index)
-        g = transport * (1.0 - held)
-        return (c.grasp_weight * g + avoid_norm + acc / c.acc_divisor) / n, g
+        """Immediate cost of Eq. 26 and G(t) (:meth:`PickPlaceScene.step_cost`)."""
+        return self.scene.step_cost(p, j, held, acc, avoid_norm)
 
     @property
     def release_index(self) -> int:
         """Step of DMP 2 at which the release starts (terminal cost)."""
-        return int(round(self.config.release_start * (self.dmp.n_steps - 1)))
+        return self.scene.release_index
 
     @property
     def worst_step_cost(self) -> float:
-        c = self.config
-        return (c.grasp_weight + c.avoid_gain * c.avoid_range + c.acc_cap / c.acc_divisor) / self.dmp.n_steps
+        return self.scene.worst_step_cost
 
     # ------------------------------------------------------------------ physics (MJX)
     def reset(self, context: jax.Array | None = None) -> mjx.Data:
@@ -211,7 +129,7 @@ class PickPlaceTask:
         del context
         x = jnp.asarray(self.x_rest)
         return hand_mjx.reset_mjx(self.mjx_model, self._data0, self.ids, x[POS], jnp.asarray(HAND_QUAT),
-                              x[HAND], jnp.asarray(self.tube_start))
+                                  x[HAND], jnp.asarray(self.tube_start))
 
     def physics_step(self, d: mjx.Data, target: jax.Array, vel: jax.Array, ctrl: jax.Array) -> mjx.Data:
         """The arm towards palm position ``target`` [3] (velocity ``vel`` [3]) at the fixed
@@ -229,57 +147,32 @@ class PickPlaceTask:
 
     def simulate(self, policy: Policy, context: jax.Array | None = None) -> Trace:
         """Run one trial in MJX; its per-step :class:`Trace` (fields [P*T, ...])."""
-        n, ir = self.dmp.n_steps, self.release_index
+        sc, n, ir = self.scene, self.dmp.n_steps, self.release_index
         d = self.reset(context)
-        state = dmp.init_state(self.dmp, jnp.asarray(self.x_rest), policy.goal[0])
         q0 = self.tube_pose(d)
 
         def body(carry, i):
             d, state, prev, ok, term = carry
             p, j = i // n, i % n
-            state, x, target, acc, avoid, dist = self.control(p, j, policy, state, self.tube_pose(d))
-            d = self.physics_step(d, target, (target - prev) / self.config.dmp_dt, x[HAND])
-            f = self.finger_contacts(d)
-            held = f[2] * jnp.maximum(f[0], f[1])
+            ctl = sc.control(p, j, policy, state, self.tube_pose(d))
+            d = self.physics_step(d, ctl.target, (ctl.target - prev) / self.config.dmp_dt, ctl.x[HAND])
             tq = self.tube_pose(d)
-            ok = ok & jnp.all(jnp.isfinite(d.qpos)) & jnp.all(jnp.isfinite(d.qvel))
-            term = jnp.where((p == 1) & (j == ir), jnp.abs(tube_silhouette(tq)[2] - self.target_top), term)
-            cost, g = self.step_cost(p, j, held, acc, jnp.linalg.norm(avoid))
-            out = (cost, g, x, target, tq, avoid, dist, acc, held)
-            return (d, state, target, ok, term), out
+            ok = ok & sc.healthy(jnp, d.qpos, d.qvel)
+            obs = sc.observe(p, j, ctl, self.finger_contacts(d), tq)
+            term = jnp.where((p == 1) & (j == ir), obs.terminal, term)
+            row = dict(cost=obs.cost, G=obs.G, x=ctl.x, target=ctl.target, tube=tq, avoid=ctl.avoid,
+                       dist=ctl.dist, acc=ctl.acc, held=obs.held)
+            return (d, ctl.state, ctl.target, ok, term), row
 
         prev0 = jnp.asarray(self.x_rest[POS], d.qpos.dtype)
-        carry0 = (d, state, prev0, jnp.bool_(True), jnp.zeros((), d.qpos.dtype))
-        (d, _, _, ok, term), out = jax.lax.scan(body, carry0, jnp.arange(2 * n))
-        moved = jnp.linalg.norm(jnp.nan_to_num(out[4][-1, :3] - q0[:3], nan=1e6))
-        return Trace(*out, ok=ok & (moved < self.config.blowup_dist), terminal=term)
+        carry0 = (d, sc.initial_state(policy), prev0, jnp.bool_(True), jnp.zeros((), d.qpos.dtype))
+        (d, _, _, ok, term), rows = jax.lax.scan(body, carry0, jnp.arange(2 * n))
+        return Trace(**rows, ok=ok & sc.moved_ok(jnp, q0[:3], rows["tube"][-1, :3]), terminal=term)
 
     def costs_from_trace(self, tr: Trace, policy: Policy) -> Rollout:
-        """Rollout (immediate [2, T], terminal [2], metrics) from a :class:`Trace`."""
-        c, n = self.config, self.dmp.n_steps
-        imm = jnp.nan_to_num(jnp.reshape(tr.cost, (2, n)), nan=self.worst_step_cost,
-                             posinf=self.worst_step_cost)
-        imm = jnp.where(tr.ok, imm, self.worst_step_cost)
-        term = jnp.minimum(jnp.nan_to_num(tr.terminal, nan=c.terminal_cap), c.terminal_cap)
-        term = jnp.where(tr.ok, term, c.terminal_cap)
-        avoid_n = jnp.linalg.norm(tr.avoid, axis=-1).reshape(2, n)
-        g, acc = jnp.reshape(tr.G, (2, n)), jnp.reshape(tr.acc, (2, n))
-        y2 = jnp.reshape(tr.x, (2, n, -1))[1, :, 1]
-        init = self.g_demo
-        metrics = {
-            "cost_total": jnp.sum(imm) + term,
-            "cost_G": c.grasp_weight * jnp.sum(g) / n,
-            "cost_avoid": jnp.sum(avoid_n) / n,
-            "cost_acc": jnp.sum(acc) / c.acc_divisor / n,
-            "terminal": term,
-            "dropped_frac": jnp.sum(g) / self.release_index,
-            "avoid_active_frac": jnp.mean(avoid_n[1] > 0),
-            "F1": policy.goal[0, 2] - init[0, 2],
-            "F2": policy.goal[1, 2] - init[1, 2],
-            "min_y2": jnp.min(y2),
-            "blowup": 1.0 - jnp.asarray(tr.ok).astype(imm.dtype),
-        }
-        return Rollout(immediate=imm, terminal=jnp.stack([jnp.zeros_like(term), term]), metrics=metrics)
+        """Rollout (immediate [2, T], terminal [2], metrics) from a :class:`Trace`
+        (:meth:`PickPlaceScene.costs_from_trace`; either engine)."""
+        return self.scene.costs_from_trace(tr, policy)
 
     def rollout(self, policy: Policy, context: jax.Array | None = None) -> Rollout:
         """Simulate one trial (both primitives, closed loop) in MJX.
@@ -293,25 +186,62 @@ class PickPlaceTask:
         """
         return self.costs_from_trace(self.simulate(policy, context), policy)
 
+    def native_rollout(self, policy: Policy, context: jax.Array | None = None) -> Rollout:
+        """:meth:`rollout` with the physics in C MuJoCo (``run.backend=native``).
+
+        The trial runs on the host (``jax.pure_callback``): every trial of a batch (vmapped
+        over contexts, trials and sessions) is one call of :meth:`NativePickPlace.traces`,
+        which steps them in lockstep on all cores with the scene's own control law and cost
+        side (:meth:`PickPlaceScene.control`, :meth:`PickPlaceScene.observe`, jitted and
+        vmapped in the engine); the costs are :meth:`costs_from_trace` in JAX, as for MJX.
+        The callback runs in the trainer's process, so this rollout is for CPU programs.
+        """
+        del context  # a single context
+        self.native.start()  # at trace time: the workers boot while the program compiles
+        f = policy.theta.dtype
+        rows, d = 2 * self.dmp.n_steps, self.dmp.n_dims
+        sd = lambda *shape: jax.ShapeDtypeStruct(shape, f)  # noqa: E731
+        shapes = Trace(cost=sd(rows), G=sd(rows), x=sd(rows, d), target=sd(rows, 3), tube=sd(rows, 7),
+                       avoid=sd(rows, 3), dist=sd(rows), acc=sd(rows), held=sd(rows),
+                       ok=jax.ShapeDtypeStruct((), jnp.bool_), terminal=sd())
+        tr = jax.pure_callback(self._native_traces, shapes, policy.theta, policy.goal, vmap_method="broadcast_all")
+        return self.costs_from_trace(tr, policy)
+
+    def _native_traces(self, theta, goal) -> Trace:
+        """Host side of :meth:`native_rollout`: theta [..., P, D, B], goal [..., P, D]."""
+        lead = np.shape(theta)[:-3]
+        n = int(np.prod(lead, dtype=int))
+        flat = lambda a: np.reshape(np.asarray(a), (n,) + np.shape(a)[len(lead):])  # noqa: E731
+        tr = self.native.traces(flat(theta), flat(goal))
+        dtype = np.asarray(theta).dtype
+        cast = lambda a: np.reshape(a, lead + a.shape[1:]).astype(bool if a.dtype == bool else dtype)  # noqa: E731
+        return Trace(*(cast(a) for a in tr))
+
+    @property
+    def native(self) -> NativePickPlace:
+        """The C MuJoCo engine (:class:`envs.pickplace.native.NativePickPlace`), made on first use."""
+        if self._native is None:
+            self._native = NativePickPlace(self.scene)
+        return self._native
+
     def native_replay(self, policy: Policy, context=None, on_step: Callable | None = None) -> dict:
-        """The trial in C MuJoCo (the native twin, ``envs/pickplace/native.py``).
+        """The trial in C MuJoCo (the engine of ``envs/pickplace/native.py``), for rendering
+        and evaluation.
 
         Args:
             policy: theta [2, D, B], goal [2, D]. context: ignored (a single context).
             on_step: called as ``on_step(mj_model, mj_data)`` after every DMP step.
 
         Returns:
-            the twin's metrics (floats, as :meth:`rollout`'s) plus ``success`` and ``placed``
-            (1.0 when the tube was held throughout the transport and its bottom is within
-            2 cm of the target shelf's top when the release starts) and ``trace``.
+            the metrics (floats, as :meth:`rollout`'s) plus ``success`` and ``placed``
+            (:meth:`PickPlaceScene.placed`: 1.0 when the tube was held throughout the
+            transport and its bottom is within 2 cm of the target shelf's top when the
+            release starts) and ``trace``.
         """
-        from .native import NativePickPlace
-
-        if self._native is None:
-            self._native = NativePickPlace(self)
-        r, tr = self._native.rollout(policy, on_step=on_step)
+        del context
+        r, tr = self.native.rollout(policy, on_step=on_step)
         out = {k: float(v) for k, v in r.metrics.items()}
-        out["placed"] = float(out["blowup"] == 0 and out["dropped_frac"] == 0 and out["terminal"] < PLACED_TOL)
+        out["placed"] = float(self.scene.placed(np, r.metrics))
         out["success"] = out["placed"]
         out["trace"] = tr
         return out

@@ -2,7 +2,7 @@
 avoidance-active segments marked (paper Fig. 13), and the features F1-F3 over updates (Fig. 14).
 
 ``PickPlaceTask.plot(run_dir, history)`` (the trainer's task hook) writes ``paths.png`` and
-``features.png`` into a run directory; the paths are re-simulated with the C MuJoCo twin
+``features.png`` into a run directory; the paths are re-simulated with the C MuJoCo engine
 (``native.py``) from the initial policy and ``final_policy.npz``.
 """
 
@@ -17,16 +17,16 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from . import scene  # noqa: E402
+from .geometry import TUBE_HALF  # noqa: E402
 from pi2jax.plots import DimGroup, mean_std, save  # noqa: E402
 from pi2jax.types import Policy  # noqa: E402
 
 __all__ = ["DIM_GROUPS", "plot_paths", "plot_features", "plot_run"]
 
-# Names and units of the pick-and-place DMP's 7 dimensions, by noise group (pi2jax.plots.goals).
-DIM_GROUPS = (
-    DimGroup("end-effector position", "m", ("x", "y", "z")),
-    DimGroup("hand joints", "rad", ("spread", "finger 1", "finger 2", "thumb")),
-)
+# Names and units of the pick-and-place DMP's 7 dimensions, by noise group (pi2jax.plots.goals;
+# the task carries them as ``task.dim_groups``).
+DIM_GROUPS = tuple(DimGroup(*g) for g in scene.DIM_GROUPS)
 
 
 def _draw_shelves(ax, task):
@@ -40,15 +40,16 @@ def plot_paths(task, policies: Sequence[Policy], path: str, labels: Sequence[str
 
     Args:
         task: a PickPlaceTask.
-        policies: policies to simulate (the first drawn light grey as "before", the others dark).
+        policies: policies to replay in C MuJoCo (the first drawn light grey as "before", the
+            others dark).
         path: output PNG.
         labels: legend labels. traces: precomputed ``Trace``s (skips simulation).
     """
-    from .native import NativePickPlace
+    from .native import NativePickPlace  # the engine of the replay
 
     if traces is None:
-        sim = NativePickPlace(task)
-        traces = [sim.simulate(p) for p in policies]
+        sim = NativePickPlace(task.scene, workers=1)
+        traces = [sim.rollout(p)[1] for p in policies]
     fig, ax = plt.subplots(figsize=(5, 6))
     _draw_shelves(ax, task)
     n = task.dmp.n_steps
@@ -61,7 +62,7 @@ def plot_paths(task, policies: Sequence[Policy], path: str, labels: Sequence[str
         seg = np.where(active, z, np.nan)
         ax.plot(y, seg, color="C3", lw=2.5, label="avoidance active" if k == len(traces) - 1 else None)
         tb = tr.tube[n::3]  # tube base (bottom centre) during DMP 2 at ~ 1/3 rate
-        ax.plot(tb[:, 1], tb[:, 2] - 0.15, ".", color=col, ms=2)
+        ax.plot(tb[:, 1], tb[:, 2] - TUBE_HALF, ".", color=col, ms=2)
         ax.plot(*task.g_demo[:, 1:3].T, "k+")
     ax.set_xlabel("y (m)  (cupboard at y > 0)")
     ax.set_ylabel("z (m)")
