@@ -71,10 +71,14 @@ def test_a_training_run_joins_the_command_line_regime():
 def test_a_signal_the_command_did_not_act_on_still_exits_128(monkeypatch, capsys, tmp_path):
     import pi2jax.trainer
 
-    def validate_then_signal(*args, **kw):  # the signal comes after the last check
-        os.kill(os.getpid(), signal.SIGTERM)
+    check_run = pi2jax.trainer.check_run
 
-    monkeypatch.setattr(pi2jax.trainer, "validate", validate_then_signal)
+    def check_then_signal(*args, **kw):  # the signal comes after the last check
+        report = check_run(*args, **kw)
+        os.kill(os.getpid(), signal.SIGTERM)
+        return report
+
+    monkeypatch.setattr(pi2jax.trainer, "check_run", check_then_signal)
     before = signal.getsignal(signal.SIGTERM)
     assert cli.main([TEST_CONFIG, "--check", "--quiet", "--out-dir", str(tmp_path / "run")]) == 143
     err = capsys.readouterr().err
