@@ -59,8 +59,8 @@ class Experiment(NamedTuple):
     changes: tuple[str, ...] = ()
 
 
-_QUICK_GRASP = "test-mode config configs/test_grasp.yaml (50 Hz DMP, 2 updates)"
-_QUICK_PP = "test-mode config configs/test_pickplace.yaml (1 s primitives, 10 kernels, 2 updates)"
+_QUICK_GRASP = "test-mode config configs/test_grasp.yaml (50 Hz DMP)"
+_QUICK_PP = "test-mode config configs/test_pickplace.yaml (1 s primitives at 50 Hz, 10 kernels)"
 _UP, _DOWN = "configs/pickplace_up.yaml", "configs/pickplace_down.yaml"
 EXPERIMENTS: dict[str, Experiment] = {
     "grasp_x": Experiment("grasp", "Sec. IV-C, Fig. 9-10", "configs/grasp_x.yaml", "configs/test_grasp.yaml",
@@ -69,11 +69,11 @@ EXPERIMENTS: dict[str, Experiment] = {
                           ("env.axis=y", "run.backend=auto"),
                           ("K = 5 new motions per update instead of 2 (configs/grasp_y.yaml)",)),
     "pickplace_up_sequence": Experiment("pickplace", "Sec. V-C1, Fig. 13-14", _UP, "configs/test_pickplace.yaml",
-                                        ("env.direction=up", "learner.strategy=sequence")),
+                                        ("env.direction=up", "learner.strategy=sequence", "run.backend=auto")),
     "pickplace_down_sequence": Experiment("pickplace", "Sec. V-C1, Fig. 13-14", _DOWN, "configs/test_pickplace.yaml",
-                                          ("env.direction=down", "learner.strategy=sequence")),
+                                          ("env.direction=down", "learner.strategy=sequence", "run.backend=auto")),
     **{f"pickplace_up_{s}": Experiment("strategies", "Sec. V-C2, Fig. 15", _UP, "configs/test_pickplace.yaml",
-                                       ("env.direction=up", f"learner.strategy={s}"))
+                                       ("env.direction=up", f"learner.strategy={s}", "run.backend=auto"))
        for s in ("shape", "goal", "greedy")},
 }
 GROUPS = ("grasp", "pickplace", "strategies")
@@ -196,13 +196,15 @@ def pickplace_analysis(run_dir: str) -> dict:
 
     F1 / F2: change of the z of g1 / g2; F3: change of the minimum y of DMP 2 (``min_y2``).
     """
+    from pi2jax import config as config_lib
     from pi2jax import trainer
 
     hist = trainer.load_history(run_dir)
     c, cost = hist["components"], hist["cost"]
+    backend = config_lib.load(os.path.join(run_dir, "config.yaml")).run.backend  # as the run resolved it
     parts = {k: stats.summary(c[k][-1]) for k in ("cost_acc", "cost_avoid", "cost_G", "terminal") if k in c}
     return dict(
-        sessions=int(cost.shape[1]), updates=int(hist["update"][-1]), trials=int(hist["trials"][-1]),
+        sessions=int(cost.shape[1]), updates=int(hist["update"][-1]), trials=int(hist["trials"][-1]), backend=backend,
         initial=stats.summary(cost[0]), final=stats.summary(cost[-1]), curve=_curve(cost),
         F1=_change(c["F1"]), F2=_change(c["F2"]), F3=_change(c["min_y2"]),
         final_parts=parts, acc_share=stats.summary(c["cost_acc"][-1] / np.maximum(cost[-1], 1e-12)),
@@ -240,7 +242,10 @@ def _cpu_model() -> str:
 
 def provenance(command: str) -> dict:
     """What made a result: the command, git commit (and whether the tree had changes), the
-    machine (CPU model, cores, GPU name), UTC date, package versions and JAX's backend."""
+    machine (CPU model, cores, GPU name), UTC date, package versions and JAX's backend.
+
+    Outside a git checkout (a copy of one on another machine) the commit is read from
+    ``PI2JAX_GIT_COMMIT`` and the changes flag from ``PI2JAX_GIT_DIRTY`` (``0``: none)."""
     import jax
 
     versions = {"python": platform.python_version()}
@@ -250,8 +255,11 @@ def provenance(command: str) -> dict:
         except importlib.metadata.PackageNotFoundError:
             versions[pkg] = None
     dev = jax.devices()[0]
-    status = _git("status", "--porcelain", "--untracked-files=no")
-    return dict(command=command, git_commit=_git("rev-parse", "HEAD"), git_dirty=None if status is None else bool(status),
+    commit, status = _git("rev-parse", "HEAD"), _git("status", "--porcelain", "--untracked-files=no")
+    dirty = None if status is None else bool(status)
+    if commit is None and os.environ.get("PI2JAX_GIT_COMMIT"):  # a copy of a checkout, without .git
+        commit, dirty = os.environ["PI2JAX_GIT_COMMIT"], os.environ.get("PI2JAX_GIT_DIRTY", "1") != "0"
+    return dict(command=command, git_commit=commit, git_dirty=dirty,
                 machine=dict(cpu=_cpu_model(), cores=os.cpu_count(),
                              gpu=None if dev.platform == "cpu" else f"{dev.device_kind} x{jax.device_count()}"),
                 date=datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ"),
@@ -267,7 +275,7 @@ def record(name: str, run_dir: str, result: dict, *, command: str, config: str, 
 
     e = EXPERIMENTS[name]
     changes = [*((_QUICK_GRASP if e.group == "grasp" else _QUICK_PP,) if quick else e.changes),
-               *(f"override {o}" for o in extra)]
+               *(o if o.startswith("the run differs") else f"override {o}" for o in extra)]
     saved = config_lib.to_dict(config_lib.load(os.path.join(run_dir, "config.yaml")))
     saved["run"].pop("out_dir", None)
     return dict(experiment=name, group=e.group, paper=e.paper, config_file=config, overrides=list(overrides),
@@ -575,7 +583,7 @@ def _provenance_rows(records: dict[str, dict]) -> list[str]:
         secs = ([f"training {res['train_elapsed_s']:.0f} s (its metrics)"] if "train_elapsed_s" in res else []) \
             + [f"{k} {v:.0f} s" for k, v in r.get("seconds", {}).items() if k != "train"]
         secs = ", ".join(secs)
-        rows.append([name, f"{res['sessions']} × {res['updates']}", res.get("backend", "mjx"), f"`{p['command']}`",
+        rows.append([name, f"{res['sessions']} × {res['updates']}", res.get("backend", "-"), f"`{p['command']}`",
                      commit, machine, p["date"], versions, secs or "-", "; ".join(r["changes"]) or "none"])
     return _table(["experiment", "sessions × updates", "physics", "command", "commit", "machine", "date",
                    "versions", "time", "stated changes"], rows)
@@ -639,7 +647,9 @@ def render(records: dict[str, dict]) -> str:
     lines = [PREAMBLE.format(rel=REL_TOL, cv=CV_MAX, acc=ACC_SHARE_MIN), "## What made each record", "",
              *_provenance_rows(records), *_grasp_section(records), *_pickplace_section(records),
              *_strategies_section(records), "## Claims of the paper (Sec. IV-C and V-C)", ""]
-    rows = [[c["id"], c["section"], c["claim"], f"**{c['verdict']}**" + (f" ({'; '.join(c['changes'])})" if c["changes"] else ""),
+    stated = "reproduced with a stated change"
+    rows = [[c["id"], c["section"], c["claim"],
+             f"**{c['verdict']}**" + (f" ({'; '.join(c['changes'])})" if c["verdict"] == stated else ""),
              c["measurement"], c["rule"], ", ".join(c["experiments"])] for c in verdicts(records)]
     lines += _table(["", "sec.", "claim", "verdict", "measurement", "rule", "records"], rows)
     lines += [STUDIES]

@@ -98,8 +98,11 @@ def train(name: str, run_dir: str, config: str, overrides: list[str]) -> str:
     return "trained"
 
 
+COMMAND_ENV = "REPRODUCE_PAPER_COMMAND"  # a --jobs child records its parent's command
+
+
 def command_line(argv) -> str:
-    return "python3 scripts/reproduce_paper.py " + " ".join(shlex.quote(a) for a in argv)
+    return os.environ.get(COMMAND_ENV) or "python3 scripts/reproduce_paper.py " + " ".join(shlex.quote(a) for a in argv)
 
 
 def one(args, argv, name: str) -> float:
@@ -115,6 +118,8 @@ def one(args, argv, name: str) -> float:
     res = results.analyse(name, run_dir)
     t_analysis = time.perf_counter() - t1
     seconds = {"analysis": t_analysis, **({"train": t_train} if done in ("trained", "resumed") else {})}
+    # a run analysed as found may have been made otherwise than this command says: a stated change
+    extra = [*extra, *(f"the run differs: {d}" for d in results.config_difference(run_dir, config, overrides))]
     rec = results.record(name, run_dir, res, command=command_line(argv), config=config,
                          overrides=[o for o in overrides if not o.startswith("name=")], extra=extra,
                          quick=args.quick, seconds=seconds)
@@ -136,13 +141,14 @@ def jobs(args, argv) -> list[str]:
         elif not a.startswith(("--jobs=", "--only=")):
             rest.append(a)
     os.makedirs(args.out, exist_ok=True)
+    env = dict(os.environ, **{COMMAND_ENV: command_line(argv)})
     pending, running, failed = list(args.names), {}, []
     while pending or running:
         while pending and len(running) < args.jobs:
             name = pending.pop(0)
             log = open(os.path.join(args.out, f"{name}.log"), "w")
             cmd = [sys.executable, os.path.abspath(__file__), *rest, "--only", name, "--no-render"]
-            running[name] = (subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT), log, time.perf_counter())
+            running[name] = (subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=env), log, time.perf_counter())
         time.sleep(1.0)
         for name, (proc, log, t) in list(running.items()):
             if proc.poll() is not None:
