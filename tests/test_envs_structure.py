@@ -133,3 +133,46 @@ def test_the_engines_load_no_mjx_when_imported(repo_root):
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, [str(repo_root), os.environ.get("PYTHONPATH")])))
     res = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=300)
     assert res.returncode == 0, res.stdout + res.stderr
+
+
+def test_the_scene_fields_are_declared_once():
+    """Both configs take the physics, DMP, arm and blow-up fields from SceneConfig; only the
+    documented per-task defaults are declared again."""
+    from pi2jax_envs.grasp.config import GraspConfig
+    from pi2jax_envs.pickplace.config import PickPlaceConfig
+    from pi2jax_envs.scene_config import SceneConfig
+
+    shared = set(SceneConfig.__annotations__)
+    assert {"dmp_scaling", "impl", "arm_max_force", "max_qpos"} <= shared
+    assert issubclass(GraspConfig, SceneConfig) and issubclass(PickPlaceConfig, SceneConfig)
+    assert not shared & set(GraspConfig.__annotations__)
+    assert shared & set(PickPlaceConfig.__annotations__) == {"dmp_scaling", "blowup_dist"}
+    assert PickPlaceConfig().dmp_scaling == "none" and GraspConfig().dmp_scaling == "amplitude"
+
+
+@pytest.mark.parametrize("name", ["grasp", "pickplace"])
+def test_scene_fields_reach_the_task(name):
+    from pi2jax import plots, strict, tasks
+
+    small = {"dmp_dt": 0.05, "n_basis": 5} | ({"duration": 1.0} if name == "pickplace" else {})
+    t = tasks.make(name, {**small, "dmp_scaling": "amplitude", "arm_max_force": 30.0})
+    assert t.dmp.scaling == "amplitude" and t.arm.max_force == 30.0 and t.scene.arm == t.arm
+    groups = plots.dim_groups(t, t.dmp.n_dims)  # the task's names, not "noise group 1, d0..."
+    assert [len(g.dims) for g in groups] == list(t.noise_groups) and groups[0].unit == "m"
+    assert set(t.cost_terms) >= {"terminal"}
+    for key, value, match in (("impl", "cuda", r"env.impl: 'cuda' is not one of \['jax', 'warp'\]"),
+                              ("dmp_scaling", "both", "env.dmp_scaling: 'both' is not one of"),
+                              ("max_speed", -1.0, "env.max_speed must be > 0")):
+        with pytest.raises(strict.ConfigError, match=match):
+            tasks.make(name, {**small, key: value})
+
+
+def test_impl_warp_without_warp_lang_is_a_clear_error():
+    import importlib.util
+
+    from pi2jax import strict, tasks
+
+    if importlib.util.find_spec("warp") is not None:
+        pytest.skip("warp-lang is installed")
+    with pytest.raises(strict.ConfigError, match="env.impl=warp needs the warp-lang package"):
+        tasks.make("grasp", {"impl": "warp", "dmp_dt": 0.05})

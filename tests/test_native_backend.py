@@ -1,8 +1,9 @@
 """``run.backend=native``: the grasp trials in C MuJoCo, stepped in lockstep on all cores.
 
-Checked: the batched lockstep equals trial-by-trial replay bitwise (in-process and over 2 worker processes); the
-two engines agree on the initial policy and on most random policies (test-mode grasp, the
-disagreements counted against a stated tolerance); blow-ups become a finite worst cost; the
+Checked: the batched lockstep equals trial-by-trial replay bitwise (in-process and over 2
+worker processes); the two engines agree on the initial policy and on most random policies
+(test-mode grasp, the disagreements counted against a stated tolerance; in the fast tier,
+like the pick-and-place parity test, though it compiles the MJX rollout); blow-ups become a finite worst cost; the
 backend is resolved and refused as documented; the trainer learns, resumes bitwise and
 evaluates with it.
 """
@@ -68,7 +69,6 @@ def test_lockstep_batch_is_trial_by_trial_replay_bitwise(exp, policies):
         assert r["bottle_lift"] == one.lift[i] and r["lowest_hand_z"] == one.lowest_z[i]
 
 
-@pytest.mark.slow  # compiles the MJX grasp rollout
 def test_the_engines_agree_on_the_initial_policy_and_most_random_ones(exp, policies, native):
     mjx = per_trial(exp.task, exp.task.rollout, policies)
     sm, sn = np.asarray(mjx.metrics["success"]), np.asarray(native.metrics["success"])
