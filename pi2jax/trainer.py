@@ -102,11 +102,17 @@ class _Run:
 
     def end_session(self, status: str) -> None:
         """Record in ``meta.json`` how this session of work ended."""
-        if self.meta is None or self.rd is None:
-            return
-        self.meta["sessions"][-1].update(end=run_dir_lib.now(), status=status,
-                                         last_update=int(np.asarray(self.states.update).max()))
-        self.rd.write_meta(self.meta)
+        if self.meta is not None and self.rd is not None:
+            _end_session(self.rd, self.meta, status, int(np.asarray(self.states.update).max()))
+
+
+def _end_session(rd: RunDir, meta: dict, status: str, last_update: int | None) -> None:
+    meta["sessions"][-1].update(end=run_dir_lib.now(), status=status, last_update=last_update)
+    rd.write_meta(meta)
+
+
+def _status_of(e: BaseException) -> str:
+    return "interrupted" if isinstance(e, (Interrupted, KeyboardInterrupt)) else "failed"
 
 
 # ---------------------------------------------------------------------------- resolve
@@ -210,8 +216,12 @@ def _start(exp: Experiment, rd: RunDir, sig: Signals, create: bool, overwrite: b
             rd.close()
             shutil.rmtree(rd.path, ignore_errors=True)
         raise
-    except BaseException:
+    except BaseException as e:
         ckpts.close()
+        try:  # stopped before checkpoint 0: the session ends without an update
+            _end_session(rd, meta, _status_of(e), None)
+        except (OSError, RunDirError):
+            pass
         raise
     return run
 
@@ -540,7 +550,7 @@ def train(
                     _loop(run, sig, progress, say, progress_fn)
                 history = _finish(run, sig, say)
             except BaseException as e:
-                _end_quietly(run, "interrupted" if isinstance(e, (Interrupted, KeyboardInterrupt)) else "failed")
+                _end_quietly(run, _status_of(e))
                 raise
     return run.states, history
 

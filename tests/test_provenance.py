@@ -78,6 +78,14 @@ def test_a_stopped_session_is_recorded(tmp_path):
     session = meta(out)["sessions"][-1]
     assert session["status"] == "interrupted" and session["end"] is not None and session["last_update"] == 2
 
+    def stop_at_once(u, row):
+        raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):  # before checkpoint 0
+        start(tmp_path / "run0", n=10, progress_fn=stop_at_once)
+    session = meta(tmp_path / "run0")["sessions"][-1]
+    assert session["status"] == "interrupted" and session["last_update"] is None
+
 
 def test_a_run_without_meta_json_resumes_and_gets_one(tmp_path):
     out = tmp_path / "run"
