@@ -492,8 +492,19 @@ def versions(packages=PACKAGES) -> dict[str, str | None]:
 def git_state(path: str | None = None) -> dict | None:
     """``{"commit", "dirty"}`` of the git checkout the code at ``path`` (default: this
     package's parent folder) is the top of, or None (no checkout, no git, or the folder is
-    only inside some other repository). ``dirty``: tracked files differ from the commit."""
-    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__))) if path is None else path
+    only inside some other repository). ``dirty``: tracked files differ from the commit.
+
+    Outside a checkout (a copy of one on another machine, without ``.git``) the commit is
+    read from ``PI2JAX_GIT_COMMIT`` and the flag from ``PI2JAX_GIT_DIRTY`` (``0``: none),
+    as :mod:`pi2jax.results` does."""
+    state = _git_checkout(os.path.dirname(os.path.dirname(os.path.abspath(__file__))) if path is None else path)
+    if state is None and os.environ.get("PI2JAX_GIT_COMMIT"):
+        state = {"commit": os.environ["PI2JAX_GIT_COMMIT"], "dirty": os.environ.get("PI2JAX_GIT_DIRTY", "1") != "0",
+                 "from": "PI2JAX_GIT_COMMIT"}
+    return state
+
+
+def _git_checkout(root: str) -> dict | None:
 
     def git(*args):
         res = subprocess.run(["git", "-C", root, *args], capture_output=True, text=True, timeout=10,

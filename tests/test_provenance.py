@@ -109,3 +109,13 @@ def test_a_linked_meta_json_is_refused_and_its_target_unchanged(tmp_path, capsys
         err = capsys.readouterr().err.strip()
         assert len(err.splitlines()) == 1 and "meta.json" in err and "symbolic link" in err, err
     assert target.read_text() == "IMPORTANT DATA\n"
+
+
+def test_git_state_outside_a_checkout(tmp_path, monkeypatch):
+    from pi2jax import run_dir
+
+    monkeypatch.delenv("PI2JAX_GIT_COMMIT", raising=False)
+    assert run_dir.git_state(str(tmp_path)) is None  # no checkout: no commit claimed
+    monkeypatch.setenv("PI2JAX_GIT_COMMIT", "0123abc")
+    monkeypatch.setenv("PI2JAX_GIT_DIRTY", "0")
+    assert run_dir.git_state(str(tmp_path)) == {"commit": "0123abc", "dirty": False, "from": "PI2JAX_GIT_COMMIT"}
