@@ -319,6 +319,7 @@ REL_TOL = 0.25  # a cost "as in the paper": mean within 25 % of the paper's valu
 CV_MAX = 0.10  # "the variance is very low": std over sessions at most 10 % of the mean
 ACC_SHARE_MIN = 0.90  # "all due to acceleration": acceleration at least 90 % of the final cost
 SAME_GOAL_M = 1e-6  # "the goal is not changed": no session's g1 / g2 moved more than this
+SOON_UPDATES = 3  # "soon jumps over 1.0": by this update (the paper plots greedy's first two values only)
 
 
 class Claim(NamedTuple):
@@ -429,7 +430,9 @@ def _lower_grasp(res):
 
 def _greedy_jump(res):
     c = np.asarray(_strategy(res, "greedy")["curve"]["mean"])
-    return bool(np.max(c) > 1.0), f"mean curve max {np.max(c):.3f} (at update {int(np.argmax(c))})"
+    above = np.flatnonzero(c > 1.0)
+    first = f"first above 1.0 after update {above[0]}" if above.size else "never above 1.0"
+    return bool(above.size and above[0] <= SOON_UPDATES), f"mean curve max {np.max(c):.3f}, {first}"
 
 
 def _greedy_stays(res):
@@ -488,7 +491,7 @@ CLAIMS: tuple[Claim, ...] = (
     Claim("S6", "V-C2", "greedy grasps higher", ("pickplace_up_greedy",), "F1 interval above 0",
           _feature("pickplace_up_greedy", "F1", +1)),
     Claim("S7", "V-C2", "greedy soon jumps to a cost over 1.0", ("pickplace_up_greedy",),
-          "mean learning curve above 1.0 at some update", _greedy_jump),
+          f"mean learning curve above 1.0 by update {SOON_UPDATES}", _greedy_jump),
     Claim("S8", "V-C2", "greedy does not come lower afterwards", ("pickplace_up_greedy",),
           "mean learning curve at least 1.0 at every update after it first exceeds 1.0", _greedy_stays),
 )
@@ -642,9 +645,21 @@ def _strategies_section(records: dict[str, dict]) -> list[str]:
             *_table(["strategy", "paper", "sessions", "initial cost", "final cost", "F1 (m)", "mean learning curve"], rows)]
 
 
+def _commands() -> list[str]:
+    rows = [[name, e.paper, f"`python3 train.py {e.config} {' '.join(e.overrides)}`", "; ".join(e.changes) or "none"]
+            for name, e in EXPERIMENTS.items()]
+    return ["## Commands", "",
+            "Everything, trained where missing (resumable), analysed and published: `python3 scripts/reproduce_paper.py "
+            "--publish docs/results` (the configs' session counts; `--sessions 50` for more, `--jobs N` for N "
+            "experiments at once, `--only NAME,GROUP` for a part, `--quick` for the CPU test-mode configs, "
+            "`--analyse-only --run NAME=DIR` for runs made elsewhere, `--render-only docs/results` for this file). "
+            "One experiment alone:", "",
+            *_table(["experiment", "paper", "command", "stated changes"], rows)]
+
+
 def render(records: dict[str, dict]) -> str:
     """``results.md`` from the published records (:func:`load_records`) alone."""
-    lines = [PREAMBLE.format(rel=REL_TOL, cv=CV_MAX, acc=ACC_SHARE_MIN), "## What made each record", "",
+    lines = [PREAMBLE.format(rel=REL_TOL, cv=CV_MAX, acc=ACC_SHARE_MIN), *_commands(), "## What made each record", "",
              *_provenance_rows(records), *_grasp_section(records), *_pickplace_section(records),
              *_strategies_section(records), "## Claims of the paper (Sec. IV-C and V-C)", ""]
     stated = "reproduced with a stated change"

@@ -160,6 +160,7 @@ def test_every_claim_is_reproduced_by_paper_like_results():
     ("pickplace_up_sequence", dict(final=0.3, spread=0.0002, curve=(0.3, 0.3, 0.3)), {"S1", "S3"}),
     ("pickplace_up_greedy", dict(final=0.9, spread=0.5, f1=-0.01, curve=(0.3, 1.2, 0.9)), {"S6", "S8"}),
     ("pickplace_up_greedy", dict(final=0.9, spread=0.5, f1=0.02, curve=(0.3, 0.6, 0.9)), {"S7", "S8"}),
+    ("pickplace_up_greedy", dict(final=1.5, spread=0.5, f1=0.02, curve=(0.3, 0.6, 0.7, 0.8, 1.2, 1.5)), {"S7"}),
 ])
 def test_a_claim_fails_by_its_rule(name, change, claims):
     records = _paper_like()
