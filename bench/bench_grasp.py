@@ -8,7 +8,8 @@ For each batch size N (trials x contexts, one grasp trial per row), times
   number of physics steps ((T + lift steps) x substeps), with constant controls;
 
 and prints physics steps/s, trials/s and the ratio rollout / bare (1.0 = no overhead over
-the physics). ``--native`` adds single-threaded C MuJoCo (``mj_step``) steps/s of one trial.
+the physics). ``--native`` adds the C MuJoCo engine (``NativeGrasp.outcomes``: the batch in
+lockstep over one worker process per core) at the same batch sizes.
 
 Usage: python bench/bench_grasp.py [--batch 5 10 20] [--dmp-dt 0.01] [--repeats 2] [--native]
 """
@@ -60,14 +61,18 @@ def main(argv=None):
         from pi2jax_envs.grasp.native import NativeGrasp
 
         nat = NativeGrasp(task)
-        x = np.asarray(task.trajectory(pol).x)
-        t = time.perf_counter()
-        for c in np.asarray(task.contexts):
-            nat.rollout(x, c)
-        dt = time.perf_counter() - t
-        k = len(task.contexts)
-        print(f"native C MuJoCo, 1 thread: {k * n_phys / dt:.0f} physics steps/s, "
-              f"{k / dt:.1f} trials/s (incl. Python loop and contact checks)")
+        traj = task.trajectory(pol)
+        print(f"native C MuJoCo, {nat.workers} worker processes:")
+        for n in a.batch:
+            x = np.repeat(np.asarray(traj.x, float)[None], n, 0)
+            xd = np.repeat(np.asarray(traj.xd, float)[None], n, 0)
+            ctx = np.resize(np.asarray(task.contexts, float), (n, 3))
+            nat.outcomes(x, xd, ctx)  # warm-up: the workers start
+            t = time.perf_counter()
+            nat.outcomes(x, xd, ctx)
+            dt = time.perf_counter() - t
+            print(f"{n:>6} {dt:>10.3f} {n * n_phys / dt:>10.0f} {n / dt:>9.2f}", flush=True)
+        nat.close()
 
 
 if __name__ == "__main__":
