@@ -70,6 +70,7 @@ class GraspTask:
         noise_groups: (3, 4, 4): position, quaternion, hand joints.
         dim_groups: names and units of the dims of each noise group (plots).
         cost_terms: the metrics that are additive terms of the cost (plots).
+        success_metric: "success", Eq. 24's score in [0, 1].
         scene: the scene without MJX (:class:`envs.grasp.scene.GraspScene`), shared with
             the C MuJoCo engine.
         x0: [D] initial state of the DMP.
@@ -84,6 +85,7 @@ class GraspTask:
     noise_groups = (3, 4, 4)
     dim_groups = DIM_GROUPS
     cost_terms = COST_TERMS
+    success_metric = "success"
 
     def __init__(self, config: GraspConfig):
         self.config = config

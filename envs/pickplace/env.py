@@ -72,6 +72,8 @@ class PickPlaceTask:
         noise_groups: (3, 4): end-effector position, hand joints (not learned).
         dim_groups: names and units of the dims of each noise group (plots).
         cost_terms: the metrics that are additive terms of the cost (plots).
+        success_metric: None (the rollout's metrics hold no success flag; the replay's
+            ``placed`` is one).
         contexts: [1, 1] a single context.
         ids: addresses of hand and tube (``envs/hand.Ids``). arm: the arm's gains and limits.
         mj_model: the C MuJoCo model; mjx_model: the same on device (``env.impl``).
@@ -84,6 +86,7 @@ class PickPlaceTask:
     noise_groups = (3, 4)
     dim_groups = DIM_GROUPS
     cost_terms = COST_TERMS
+    success_metric = None  # the rollout has none; native_replay reports "placed"
 
     def __init__(self, config: PickPlaceConfig):
         self.config = config
