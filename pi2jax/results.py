@@ -330,6 +330,8 @@ class Claim(NamedTuple):
         experiments: the records it rests on (all are needed).
         rule: the rule in words (printed in the table).
         check: ``check(results) -> (holds, measurement)``, ``results`` {name: result}.
+        same_setup: the claim compares its records, which must then share the config file,
+            the stated changes, the sessions and the updates.
     """
 
     id: str
@@ -338,6 +340,7 @@ class Claim(NamedTuple):
     experiments: tuple[str, ...]
     rule: str
     check: Callable[[dict], tuple[bool, str]]
+    same_setup: bool = False
 
 
 def _pooled(res: dict, key: str) -> dict:
@@ -479,15 +482,15 @@ CLAIMS: tuple[Claim, ...] = (
           f"acceleration share of the final cost, mean over sessions, at least {ACC_SHARE_MIN:.0%}, up and down",
           _acc_share),
     Claim("S1", "V-C2", "PI²SEQ reaches the lowest final cost", _ST, "lowest final mean of the four",
-          _ranking("mean", "final mean")),
+          _ranking("mean", "final mean"), True),
     Claim("S2", "V-C2", "PI²SEQ has the lowest variance over sessions", _ST, "lowest final σ of the four",
-          _ranking("std", "final σ")),
+          _ranking("std", "final σ"), True),
     Claim("S3", "V-C2", "PI²SEQ converges fastest", _ST, "lowest mean over updates of the mean learning curve",
-          _ranking("area", "mean of the learning curve")),
+          _ranking("area", "mean of the learning curve"), True),
     Claim("S4", "V-C2", "learning only shape leaves the goal unchanged", ("pickplace_up_shape",),
           f"no session's g1 or g2 z moved more than {SAME_GOAL_M:g} m", _shape_keeps_goal),
     Claim("S5", "V-C2", "learning the goal or PI²SEQ grasps lower", ("pickplace_up_goal", "pickplace_up_sequence"),
-          "F1 interval below 0 for both", _lower_grasp),
+          "F1 interval below 0 for both", _lower_grasp, True),
     Claim("S6", "V-C2", "greedy grasps higher", ("pickplace_up_greedy",), "F1 interval above 0",
           _feature("pickplace_up_greedy", "F1", +1)),
     Claim("S7", "V-C2", "greedy soon jumps to a cost over 1.0", ("pickplace_up_greedy",),
@@ -497,9 +500,14 @@ CLAIMS: tuple[Claim, ...] = (
 )
 
 
+def _setup(rec: dict) -> tuple:
+    r = rec["result"]
+    return rec["config_file"], tuple(rec["changes"]), r["sessions"], r["updates"]
+
+
 def verdicts(records: dict[str, dict]) -> list[dict]:
-    """The verdict of every claim: ``not measured`` when a record it rests on is missing;
-    else ``not reproduced`` when its rule fails; else ``reproduced with a stated change`` when
+    """The verdict of every claim: ``not measured`` when a record it rests on is missing (or,
+    for a claim that compares its records, when they differ in setup); else ``not reproduced`` when its rule fails; else ``reproduced with a stated change`` when
     a record it rests on states a change (listed), else ``reproduced``."""
     res = {k: r["result"] for k, r in records.items()}
     out = []
@@ -508,6 +516,11 @@ def verdicts(records: dict[str, dict]) -> list[dict]:
         row = dict(id=c.id, section=c.section, claim=c.text, rule=c.rule, experiments=list(c.experiments))
         if missing:
             out.append(dict(row, verdict="not measured", measurement=f"no record of {', '.join(missing)}", changes=[]))
+            continue
+        setups = {e: _setup(records[e]) for e in c.experiments}
+        if c.same_setup and len(set(setups.values())) > 1:
+            what = "; ".join(f"{e}: {s[0]}, {s[2]} x {s[3]}, changes {list(s[1]) or 'none'}" for e, s in setups.items())
+            out.append(dict(row, verdict="not measured", measurement=f"records of different setups ({what})", changes=[]))
             continue
         holds, measured = c.check(res)
         changes = sorted({ch for e in c.experiments for ch in records[e]["changes"]})

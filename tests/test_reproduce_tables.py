@@ -187,6 +187,14 @@ def test_stated_changes_and_missing_records():
     assert "pickplace_up_goal" in v["S5"]["measurement"]
 
 
+def test_compared_records_must_share_their_setup():
+    records = _paper_like()
+    records["pickplace_up_goal"]["config_file"] = "configs/test_pickplace.yaml"
+    v = _verdicts(records)
+    assert {k for k, x in v.items() if x["verdict"] == "not measured"} == {"S1", "S2", "S3", "S5"}
+    assert "different setups" in v["S1"]["measurement"] and v["S4"]["verdict"] == "reproduced"
+
+
 def test_rendering_is_a_function_of_the_json_alone(tmp_path):
     d = str(tmp_path / "results")
     for rec in _paper_like().values():
