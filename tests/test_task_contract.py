@@ -181,6 +181,16 @@ def test_rollout_outputs_are_checked_when_traced_and_nothing_is_left(tmp_path, c
     assert not out.exists() and os.listdir(tmp_path) == [f"{name}.yaml"]  # the run directory made is removed
 
 
+def test_an_entry_point_that_cannot_load_is_one_line(monkeypatch):
+    import importlib.metadata
+
+    ep = importlib.metadata.EntryPoint("broken", "no_such_module_here:make", tasks.ENTRY_POINT_GROUP)
+    monkeypatch.setattr(tasks.base, "_entry_points", lambda: {"broken": ep})
+    with pytest.raises(TaskError, match=r"task 'broken': its entry point 'no_such_module_here:make' cannot be loaded: "
+                                        r"ModuleNotFoundError"):
+        tasks.make("broken")
+
+
 def test_a_declared_metric_that_the_rollout_lacks_is_named():
     task = tasks.make(register("contract_missing_role", success_metric="reached"))
     r = task.rollout(task.initial_policy(), task.contexts[0])
@@ -221,3 +231,37 @@ def test_the_own_task_example_runs_and_learns(tmp_path, monkeypatch):
 
 
 REPO_ROOT = __import__("pathlib").Path(REPO)
+
+
+@pytest.mark.slow  # train.py subprocesses
+def test_the_own_task_example_as_an_installed_entry_point(tmp_path):
+    """docs/own_task.md's task as a package with a ``pi2jax.tasks`` entry point (a dist-info
+    on the path, as pip would install it), trained and evaluated through train.py with the
+    page's YAML config: the declared success metric is the one --evaluate counts."""
+    import subprocess
+    import sys
+
+    text = (REPO_ROOT / "docs" / "own_task.md").read_text()
+    module = re.findall(r"```python\n(.*?)```", text, re.S)[0].split("\ntasks.register(")[0]
+    (tmp_path / "my_reach").mkdir()
+    (tmp_path / "my_reach" / "__init__.py").write_text(module)
+    info = tmp_path / "my_reach-0.1.0.dist-info"
+    info.mkdir()
+    (info / "METADATA").write_text("Metadata-Version: 2.1\nName: my-reach\nVersion: 0.1.0\n")
+    name, value = re.search(r'^(reach) = "(my_reach:make)"', text, re.M).groups()  # as the page declares it
+    (info / "entry_points.txt").write_text(f"[pi2jax.tasks]\n{name} = {value}\n")
+    config = yaml.safe_load(re.findall(r"```yaml\n(.*?)```", text, re.S)[0])
+    config["run"].update(n_updates=3, n_sessions=2, out_dir=str(tmp_path / "runs" / "reach"))
+    (tmp_path / "reach.yaml").write_text(yaml.safe_dump(config))
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(tmp_path), REPO]))
+
+    def train(*args):
+        res = subprocess.run([sys.executable, os.path.join(REPO, "train.py"), *args], cwd=tmp_path, env=env,
+                             capture_output=True, text=True, timeout=600)
+        assert res.returncode == 0, res.stderr
+        return res.stdout
+
+    assert "reach (my_reach.ReachTask)" in train("--check", "reach.yaml")
+    train("reach.yaml", "--quiet")
+    report = train("--evaluate", str(tmp_path / "runs" / "reach"))
+    assert "sessions with clear >= 0.9" in report, report

@@ -81,14 +81,19 @@ def make(name: str, overrides: Mapping[str, Any] | None = None) -> Task:
 
     Raises:
         ValueError: if no task of that name is on offer (the message lists those that are).
-        TaskError: the task breaks the contract (one line naming the attribute).
+        TaskError: its entry point cannot be loaded, or the task breaks the contract (one
+            line naming the attribute).
     """
     factory = _REGISTERED.get(name)
     if factory is None:
         eps = _entry_points()
         if name not in eps:
             raise ValueError(_unknown(name, sorted(set(eps) | set(_REGISTERED))))
-        factory = eps[name].load()
+        try:
+            factory = eps[name].load()
+        except Exception as e:  # noqa: BLE001  (a package's module that fails to import, a wrong name)
+            raise TaskError(f"task {name!r}: its entry point {eps[name].value!r} cannot be loaded: "
+                            f"{type(e).__name__}: {' '.join(str(e).split())[:200]}") from None
     task = factory(dict(overrides or {}))
     check(task, name)
     return task
