@@ -210,14 +210,12 @@ def _start(exp: Experiment, rd: RunDir, sig: Signals, create: bool, overwrite: b
     try:
         run = _first_update(exp, rd, ckpts, sig, say, progress_fn)
         run.meta = meta
-    except TaskError:  # found when the rollout was traced: what this call created holds no result yet
-        ckpts.close()
-        if create:
-            rd.close()
-            shutil.rmtree(rd.path, ignore_errors=True)
-        raise
     except BaseException as e:
         ckpts.close()
+        if create and isinstance(e, TaskError):  # found when the rollout was traced: the
+            rd.close()  # directory this call created holds no result yet
+            shutil.rmtree(rd.path, ignore_errors=True)
+            raise
         try:  # stopped before checkpoint 0: the session ends without an update
             _end_session(rd, meta, _status_of(e), None)
         except (OSError, RunDirError):
