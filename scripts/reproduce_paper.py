@@ -86,8 +86,8 @@ def train(name: str, run_dir: str, config: str, overrides: list[str]) -> str:
     if os.path.isfile(os.path.join(run_dir, CONFIG_FILE)):
         diff = results.config_difference(run_dir, config, overrides)
         if diff:
-            raise SystemExit(f"{run_dir}: holds a run of another config ({'; '.join(diff)}); "
-                             "move it away or choose another --out")
+            raise RuntimeError(f"{run_dir} holds a run of another config ({'; '.join(diff)}); "
+                               "move it away or choose another --out")
         if finished:
             return "finished before, not trained again"
         if os.path.isdir(os.path.join(run_dir, CHECKPOINT_DIR)) and os.listdir(os.path.join(run_dir, CHECKPOINT_DIR)):
