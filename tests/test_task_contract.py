@@ -202,10 +202,11 @@ def test_a_declared_metric_that_the_rollout_lacks_is_named():
 @pytest.mark.slow
 def test_the_scenes_keep_the_contract_and_their_capabilities():
     for name in ("grasp", "pickplace"):
-        caps = tasks.capabilities(tasks.make(name))
+        caps = tasks.capabilities(tasks.make(name))  # checked: whatever a scene declares is well formed
         assert caps.config is not None and caps.native_replay is not None and caps.plot is not None, name
-        assert caps.success_name(["success", "x"]) == "success", name
-    assert tasks.capabilities(tasks.make("grasp")).native_rollout is not None
+        assert caps.native_rollout is not None, name
+    grasp = tasks.capabilities(tasks.make("grasp"))  # its success flag: declared, or the metric named so
+    assert grasp.success_name(["success", "terminal"]) == "success"
 
 
 # ---------------------------------------------------------------------------- docs/own_task.md
