@@ -15,6 +15,7 @@ checked and signals handled before anything heavy is imported.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import errno
 import importlib.metadata
 import importlib.util
@@ -395,10 +396,13 @@ def _run(a, config, overrides, prog: str, sig: Signals) -> int:
                     print(f"{name:<28} {path}")
                 return 0
             if a.show_config is not None:
-                print(show_config(a.show_config, overrides))
+                with _library_prints_dropped(a.verbose):
+                    text = show_config(a.show_config, overrides)
+                print(text)
                 return 0
             if a.check:
-                report = check_run(config, a.out_dir, overrides=overrides, overwrite=a.overwrite)
+                with _library_prints_dropped(a.verbose):
+                    report = check_run(config, a.out_dir, overrides=overrides, overwrite=a.overwrite)
                 print(format_check(report), flush=True)
                 if report["refusal"] is not None:
                     print(f"{prog}: error: {printable(_one_line(report['refusal']))}", file=sys.stderr)
@@ -436,6 +440,18 @@ def _run(a, config, overrides, prog: str, sig: Signals) -> int:
                 else "maximum recursion depth exceeded")
         return _failure(prog, sig, what, None)
     return 0
+
+
+@contextlib.contextmanager
+def _library_prints_dropped(verbose: bool):
+    """Unless ``verbose``: what libraries print on stdout while the experiment is built
+    (MJX's notice that warp is not installed) is dropped, so that stdout holds only the
+    summary asked for."""
+    if verbose:
+        yield
+        return
+    with open(os.devnull, "w") as sink, contextlib.redirect_stdout(sink):
+        yield
 
 
 def _os_error(e: OSError) -> str:

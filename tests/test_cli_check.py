@@ -107,6 +107,7 @@ def test_version_and_check_from_the_command_line():
     res = subprocess.run([sys.executable, TRAIN, "--check", "configs/grasp_x.yaml"], cwd=REPO, capture_output=True,
                          text=True, timeout=300)
     assert res.returncode in (0, 2), res.stderr
+    assert res.stdout.splitlines()[0].startswith("config ")  # only the summary: MJX's import notice dropped
     assert "S=3 sessions x K=2 trials x C=5 contexts = 30 trials per update" in res.stdout
     assert "D=11 dims" in res.stdout and "native (C MuJoCo" in res.stdout
     res = subprocess.run([sys.executable, TRAIN, "--help"], cwd=REPO, capture_output=True, text=True, timeout=120)
