@@ -22,6 +22,7 @@ import os
 import typing
 from typing import Any, Mapping, NamedTuple, Sequence
 
+import jax
 import numpy as np
 import yaml
 
@@ -354,6 +355,9 @@ class Experiment(NamedTuple):
         learner: full learner settings (the task's DMP and P).
         policy: initial policy (theta [P, D, B], goal [P, D]).
         noise: initial noise magnitudes (fields [P, D]).
+        warnings: ``warning: ...`` lines about settings that run but waste effort, e.g.
+            shape noise on a dimension that amplitude scaling makes unlearnable
+            (:func:`amplitude_warnings`); the trainer and ``--check`` print them.
     """
 
     config: ExperimentConfig
@@ -361,6 +365,7 @@ class Experiment(NamedTuple):
     learner: LearnerConfig
     policy: Policy
     noise: Noise
+    warnings: tuple[str, ...] = ()
 
 
 def _noise(exploration_cfg: ExplorationConfig, groups: Sequence[int], p: int) -> Noise:
@@ -431,4 +436,29 @@ def build(cfg: ExperimentConfig) -> Experiment:
             )
     noise = _noise(cfg.exploration, groups, p)
     resolved = dataclasses.replace(cfg, env=_resolved_env(task, cfg.env))
-    return Experiment(config=resolved, task=task, learner=lcfg, policy=policy, noise=noise)
+    found = amplitude_warnings(task, policy, noise, resolved.env)
+    return Experiment(config=resolved, task=task, learner=lcfg, policy=policy, noise=noise, warnings=found)
+
+
+def amplitude_warnings(task: tasks.Task, policy: Policy, noise: Noise, env: Mapping[str, Any]) -> tuple[str, ...]:
+    """The zero-amplitude check of :func:`pi2jax.dmp.amplitude_warning` for a built task.
+
+    A task's starts are the first sample of its ``trajectory`` capability (each primitive's
+    x0); a task without one is not checked. The fix is named by the task's own config key
+    (``env.dmp_scaling``) where its config has one.
+    """
+    if task.dmp.scaling != "amplitude":
+        return ()
+    caps = tasks.capabilities(task)
+    if caps.trajectory is None:
+        return ()
+    x = np.asarray(jax.jit(caps.trajectory)(policy).x)
+    starts = x[:, 0] if x.ndim == 3 else x[0]  # [P, T, D] or [T, D] (one primitive)
+    names = None
+    if caps.dim_groups:
+        names = tuple(f"{g.name} {d}" for g in caps.dim_groups for d in g.dims)
+        names = names if len(names) == task.dmp.n_dims else None
+    key = next((k for k in ("dmp_scaling", "scaling") if k in env), "dmp_scaling")
+    msg = dmp.amplitude_warning(task.dmp, starts, policy.goal, noise.shape, dim_names=names,
+                                field=f"env.{key}", goal_noise=noise.goal)
+    return () if msg is None else (msg,)

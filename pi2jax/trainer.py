@@ -199,6 +199,8 @@ def _start(exp: Experiment, rd: RunDir, sig: Signals, create: bool, overwrite: b
     """Create the run directory (atomically, locked, with ``meta.json``), evaluate update 0,
     save checkpoint 0. ``meta``: the run's earlier sessions (``create`` False)."""
     sig.stop_if_signalled(None, created=not create)
+    for line in exp.warnings:
+        say(line)
     meta = meta if meta is not None else {"sessions": []}
     meta["sessions"].append(_session(exp, 0))
     if create:
@@ -574,6 +576,8 @@ def _train_in_memory(config, overrides, resume, overwrite, handle_signals, progr
     cfg = _as_config(config, overrides)
     cfg = dataclasses.replace(cfg, run=dataclasses.replace(cfg.run, out_dir=None))
     exp = _build(cfg, None, cache=False)
+    for line in exp.warnings:
+        say(line)
     with Signals(False) as sig:
         run = _first_update(exp, None, None, sig, say, progress_fn)
         _loop(run, sig, progress, say, progress_fn)
@@ -661,6 +665,7 @@ def check_run(config, out_dir=None, *, overrides: Sequence[str] = (), overwrite:
         "refusal": refusal,
         "n_updates": rc.n_updates,
         "checkpoint_every": rc.checkpoint_every,
+        "warnings": list(exp.warnings),
     }
 
 
@@ -694,4 +699,4 @@ def format_check(report: dict[str, Any]) -> str:
         ("run directory", report["run_dir"]),
     ]
     w = max(len(k) for k, _ in lines)
-    return "\n".join(f"{k:<{w}}  {v}" for k, v in lines)
+    return "\n".join([f"{k:<{w}}  {v}" for k, v in lines] + list(report.get("warnings", ())))

@@ -125,11 +125,11 @@ def test_scaling_is_strict_and_the_old_flag_is_an_alias():
 def test_toy_tasks_take_scaling_from_their_config():
     assert toy.make("viapoint").dmp.scaling == "amplitude"
     for name in toy.PRESETS:
-        assert toy.make(name, {"scaling": "none"}).dmp.scaling == "none"
-    with pytest.raises(ConfigError, match=r"env.scaling: 'off' is not one of \['amplitude', 'none'\]"):
-        toy.make("viapoint", {"scaling": "off"})
-    with pytest.raises(ValueError, match="scaling must be one of .*got True"):
-        toy.PointConfig(scaling=True)
+        assert toy.make(name, {"dmp_scaling": "none"}).dmp.scaling == "none"
+    with pytest.raises(ConfigError, match=r"env.dmp_scaling: 'off' is not one of \['amplitude', 'none'\]"):
+        toy.make("viapoint", {"dmp_scaling": "off"})
+    with pytest.raises(ValueError, match="dmp_scaling must be one of .*got True"):
+        toy.PointConfig(dmp_scaling=True)
 
 
 # ----------------------------------------------------------------- the zero-amplitude check
@@ -161,10 +161,10 @@ def test_zero_amplitude_dims_finds_only_flat_dims_with_shape_noise():
 def test_amplitude_warning_names_dims_values_and_the_fix():
     cfg = dmp.DmpConfig(n_dims=2)
     msg = dmp.amplitude_warning(cfg, [0.0, 0.0], [[1.0, 0.0]], [[20.0, 20.0]], dim_names=("x", "y"),
-                                field="env.scaling")
+                                field="env.dmp_scaling")
     assert msg.startswith("warning: ") and "\n" not in msg
     assert "y (x0 = 0, g = 0, shape noise 20)" in msg and "x (" not in msg
-    assert "env.scaling: none" in msg and "(g - x0)" in msg
+    assert "env.dmp_scaling: none" in msg and "(g - x0)" in msg
     assert dmp.amplitude_warning(cfg, [0.0, 0.0], [[1.0, 0.5]], [[20.0, 20.0]]) is None
     assert dmp.amplitude_warning(dmp.DmpConfig(n_dims=2, scaling="none"), [0.0, 0.0], [[1.0, 0.0]], 20.0) is None
     two = dmp.amplitude_warning(cfg, [0.0, 0.0], [[1.0, 0.0], [1.0, 1.0]], 20.0)
@@ -200,14 +200,14 @@ def test_start_equal_to_goal_learns_only_without_scaling_and_the_warning_says_so
     out = {}
     for scaling in SCALINGS:
         exp = config_lib.build(config_lib.from_mapping({
-            "name": "t", "env": {"name": "reach_obstacle", "scaling": scaling},
+            "name": "t", "env": {"name": "reach_obstacle", "dmp_scaling": scaling},
             "exploration": {"shape_noise": [20.0]}}))
-        warning = dmp.amplitude_warning(exp.task.dmp, exp.task.x0, exp.policy.goal, exp.noise.shape,
-                                        field="env.scaling")
+        assert len(exp.warnings) <= 1  # config.build runs the check; the trainer and --check print it
+        warning = exp.warnings[0] if exp.warnings else None
         paths, metrics = _learn(exp.task, Noise(jnp.asarray(exp.noise.shape), jnp.asarray(exp.noise.goal)), 40, 3)
         out[scaling] = (warning, paths, metrics)
     warning, paths, metrics = out["amplitude"]
-    assert warning is not None and "d1 (x0 = 0, g = 0" in warning and "env.scaling: none" in warning
+    assert warning is not None and "point position y (x0 = 0, g = 0" in warning and "env.dmp_scaling: none" in warning
     assert np.all(paths[..., 1] == 0)  # y never leaves the line: its noise had no effect
     assert np.all(metrics["success"] == 0)
     warning, paths, metrics = out["none"]

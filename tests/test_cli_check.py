@@ -112,3 +112,21 @@ def test_version_and_check_from_the_command_line():
     assert "D=11 dims" in res.stdout and "native (C MuJoCo" in res.stdout
     res = subprocess.run([sys.executable, TRAIN, "--help"], cwd=REPO, capture_output=True, text=True, timeout=120)
     assert all(flag in res.stdout for flag in ("--check", "--show-config", "--list-configs", "--version", "meta.json"))
+
+
+def test_check_prints_the_zero_amplitude_warning(tmp_path, capsys):
+    """reach_obstacle's y starts and ends at 0: under amplitude scaling its shape noise is wasted."""
+    from pi2jax import tasks
+    from pi2jax.tasks import toy
+
+    tasks.register("reach_obstacle", toy.reach_obstacle)
+    cfg = tmp_path / "reach.yaml"
+    cfg.write_text("name: reach\nenv: {name: reach_obstacle}\nexploration: {shape_noise: [20.0]}\n"
+                   "run: {n_updates: 2, n_sessions: 1}\n")
+    status, text, err = run_cli(capsys, cfg, "--check", "--no-cache")
+    assert status == 0, err
+    assert text.splitlines()[-1].startswith("warning: the DMP forcing term is scaled by (g - x0)")
+    assert "point position y" in text and "env.dmp_scaling: none" in text
+    status, text, err = run_cli(capsys, cfg, "--check", "--no-cache", "env.dmp_scaling=none")
+    assert status == 0, err
+    assert "warning" not in text

@@ -17,10 +17,10 @@ One configurable task, :class:`PointTask`, covers three registered set-ups:
   the straight line: immediate cost ``acc_weight |xdd|^2`` plus ``obstacle_weight`` times the
   depth inside the disc; ``success`` = 1 when the path never enters it deeper than 1 % of
   the radius. The start equals the
-  goal in y, so under ``scaling: amplitude`` (Eq. 2's ``(g - x0)`` factor) y cannot be
-  shaped and the path cannot leave the line; under ``scaling: none`` it can.
+  goal in y, so under ``dmp_scaling: amplitude`` (Eq. 2's ``(g - x0)`` factor) y cannot be
+  shaped and the path cannot leave the line; under ``dmp_scaling: none`` it can.
 
-Every task's DMP takes ``scaling`` from its config (``"amplitude"``, Eq. 2, or ``"none"``).
+Every task's DMP takes ``dmp_scaling`` from its config (the name the MuJoCo tasks use too) (``"amplitude"``, Eq. 2, or ``"none"``).
 
 Axis letters: ``P`` primitives, ``T`` time steps, ``D`` = 2 dimensions, ``B`` kernels.
 """
@@ -61,7 +61,7 @@ class PointConfig:
         obstacle: [2] centre of a disc obstacle, or None.
         obstacle_radius: its radius.
         obstacle_weight: weight per step of the depth inside the disc, ``max(0, r - |x - c|)``.
-        scaling: the DMP's amplitude scaling, ``"amplitude"`` (Eq. 2's ``(g - x0)``) or
+        dmp_scaling: the DMP's amplitude scaling, ``"amplitude"`` (Eq. 2's ``(g - x0)``) or
             ``"none"`` (see :class:`pi2jax.dmp.DmpConfig`).
     """
 
@@ -80,11 +80,11 @@ class PointConfig:
     obstacle: tuple[float, float] | None = None
     obstacle_radius: float = 0.2
     obstacle_weight: float = 10.0
-    scaling: Literal["amplitude", "none"] = "amplitude"
+    dmp_scaling: Literal["amplitude", "none"] = "amplitude"
 
     def __post_init__(self):
-        if self.scaling not in dmp.SCALINGS:
-            raise ValueError(f"scaling must be one of {list(dmp.SCALINGS)}, got {self.scaling!r}")
+        if self.dmp_scaling not in dmp.SCALINGS:
+            raise ValueError(f"dmp_scaling must be one of {list(dmp.SCALINGS)}, got {self.dmp_scaling!r}")
         if not self.obstacle_radius > 0:
             raise ValueError(f"obstacle_radius must be > 0, got {self.obstacle_radius!r}")
         if len(self.goals) < 1:
@@ -120,7 +120,7 @@ class PointTask:
         self.name = name
         self.n_primitives = len(config.goals)
         self.dmp = dmp.DmpConfig(n_dims=2, n_basis=config.n_basis, duration=config.duration, dt=config.dt,
-                                 scaling=config.scaling)
+                                 scaling=config.dmp_scaling)
         self.contexts = jnp.zeros((1, 1))  # a single context, no uncertainty
         self.x0 = jnp.asarray(config.start)  # [D] start of the first primitive
         terms = ("acc", "via", "target") + (("obstacle",) if config.obstacle is not None else ())
