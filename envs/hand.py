@@ -41,7 +41,7 @@ import numpy as np
 
 __all__ = ["FINGER_GEOMS", "HAND_GEOMS", "FINGER_JOINTS", "Arm", "Command", "Ids", "load_model",
            "normalize_quat", "reset_values", "wrench", "reset_native", "step_native", "native_command",
-           "contact_fingers", "finger_contacts_native", "healthy", "stayed", "arm_of", "lowest_z", "tilt_cos"]
+           "contact_finger_index", "contact_fingers", "finger_contacts_native", "healthy", "stayed", "arm_of", "lowest_z", "tilt_cos"]
 
 # collision geoms of each finger: finger 1, finger 2, thumb
 FINGER_GEOMS = (("f1_prox_col", "f1_dist_col"), ("f2_prox_col", "f2_dist_col"), ("th_prox_col", "th_dist_col"))
@@ -250,9 +250,10 @@ def native_command(pos, quat, vel, fingers) -> Command:
     return Command(f(pos), normalize_quat(np, f(quat)), f(vel), f(fingers))
 
 
-def contact_fingers(xp, geom, dist, ids: Ids, contact_dist: float):
-    """[3] 1.0 where finger 1, finger 2, the thumb touch the object, else 0.0: a contact of
-    either of a finger's links with the object, at a distance below ``contact_dist`` (m).
+def contact_finger_index(xp, geom, dist, ids: Ids, contact_dist: float):
+    """[NC] which finger each contact is of: 0, 1, 2 for a contact of finger 1, finger 2, the
+    thumb (either of its links) with the object at a distance below ``contact_dist`` (m),
+    else -1.
 
     Args:
         geom: [NC, 2] the geom pairs of the contacts; dist: [NC] their distances (MJX's
@@ -262,8 +263,14 @@ def contact_fingers(xp, geom, dist, ids: Ids, contact_dist: float):
     is0, is1 = g0 == ids.obj_geom, g1 == ids.obj_geom
     other = xp.where(is0, g1, g0)
     finger = xp.where(is0 | is1, xp.asarray(ids.finger_of_geom)[xp.maximum(other, 0)], -1)
-    hit = (finger[None, :] == xp.arange(3)[:, None]) & (dist < contact_dist)[None, :]
-    return xp.any(hit, axis=1).astype(float)
+    return xp.where(dist < contact_dist, finger, -1)
+
+
+def contact_fingers(xp, geom, dist, ids: Ids, contact_dist: float):
+    """[3] 1.0 where finger 1, finger 2, the thumb touch the object, else 0.0
+    (:func:`contact_finger_index` of the contacts ``geom`` [NC, 2], ``dist`` [NC])."""
+    finger = contact_finger_index(xp, geom, dist, ids, contact_dist)
+    return xp.any(finger[None, :] == xp.arange(3)[:, None], axis=1).astype(float)
 
 
 def finger_contacts_native(d: mujoco.MjData, ids: Ids, contact_dist: float) -> np.ndarray:

@@ -81,10 +81,18 @@ class Lockstep:
         return hand.lowest_z(np, self.gather("geom_xpos"), self.gather("geom_xmat"), self.m.geom_size, self.ids)
 
     def finger_contacts(self) -> np.ndarray:
-        """[N, 3] :func:`hand.finger_contacts_native` of every trial."""
-        dist = self.cfg.contact_dist
-        return np.stack([hand.finger_contacts_native(d, self.ids, dist) for d in self.datas]) if self.datas \
-            else np.zeros((0, 3))
+        """[N, 3] :func:`hand.finger_contacts_native` of every trial: the contacts of all N
+        read with one :func:`hand.contact_finger_index` call."""
+        out = np.zeros((len(self.datas), 3))
+        counts = [d.ncon for d in self.datas]
+        if not any(counts):
+            return out
+        geom = np.concatenate([d.contact.geom[:k] for d, k in zip(self.datas, counts) if k])
+        dist = np.concatenate([d.contact.dist[:k] for d, k in zip(self.datas, counts) if k])
+        trial = np.repeat(np.arange(len(self.datas)), counts)
+        finger = hand.contact_finger_index(np, geom, dist, self.ids, self.cfg.contact_dist)
+        out[trial[finger >= 0], finger[finger >= 0]] = 1.0
+        return out
 
     def obj_pose(self) -> np.ndarray:
         """[N, 7] the object's free-joint qpos."""

@@ -87,14 +87,14 @@ class NativePickPlace:
         tube = q0
         for i in range(2 * n):
             p, j = i // n, i % n
-            ctl = self._control(p, j, pol, state, jnp.asarray(tube, f))
+            ctl = self._control(p, j, pol, state, tube.astype(f))
             state = ctl.state
             x, target = np.asarray(ctl.x, float), np.asarray(ctl.target, float)
             sim.step(hand.Command(target, quat, (target - prev) / c.dmp_dt, x[:, HAND]), on_step)
             prev = target
             tube = sim.obj_pose()
             ok &= sim.healthy()
-            obs = self._observe(p, j, ctl, jnp.asarray(sim.finger_contacts(), f), jnp.asarray(tube, f))
+            obs = self._observe(p, j, ctl, sim.finger_contacts().astype(f), tube.astype(f))
             if p == 1 and j == ir:
                 term = np.asarray(obs.terminal, float)
             for k, v in (("cost", obs.cost), ("G", obs.G), ("x", x), ("target", target), ("tube", tube),
