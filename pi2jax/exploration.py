@@ -253,7 +253,7 @@ def decay_schedule(gamma: float) -> Schedule:
     return Schedule.exponential(gamma)
 
 
-def decay_factor(decay: Any, update: jax.Array, decay_of: str = "std") -> jax.Array:
+def decay_factor(decay: Any, update: jax.Array, decay_of: str = "variance") -> jax.Array:
     """[] the multiplier of the standard deviations after ``update`` updates.
 
     Args:
@@ -270,7 +270,7 @@ def decay_factor(decay: Any, update: jax.Array, decay_of: str = "std") -> jax.Ar
 
 
 def decayed(
-    noise_init: Noise, decay: float | Schedule | Callable[[jax.Array], jax.Array], update: jax.Array, decay_of: str = "std"
+    noise_init: Noise, decay: float | Schedule | Callable[[jax.Array], jax.Array], update: jax.Array, decay_of: str = "variance"
 ) -> Noise:
     """Noise magnitudes after ``update`` updates.
 

@@ -214,7 +214,8 @@ class LearnerConfig:
             schedule ``update count -> multiplier`` (e.g. an optax schedule), as optax takes
             a number or a schedule for a learning rate. A number is a traceable leaf; a
             schedule is static (named ones compare by value, functions by identity).
-        decay_of: what the decay multiplies (``exploration.DECAY_OF``): ``std`` (the
+        decay_of: what the decay multiplies (``exploration.DECAY_OF``), by default
+            ``variance`` as the paper's text reads; ``std`` (the
             standard deviations, ``sigma_u = f(u) sigma_init``) or ``variance``
             (``sigma_u^2 = f(u) sigma_init^2``: the paper's ``Sigma = gamma^u Sigma_init``
             with Sigma the variance of Sec. III-A; ``gamma^(u/2)`` on the standard
@@ -247,7 +248,7 @@ class LearnerConfig:
     eliteness: float = 10.0
     temperature: float | None = None
     decay: float | Schedule | Callable[[jax.Array], jax.Array] = 0.9
-    decay_of: str = "std"
+    decay_of: str = "variance"
     control_cost: float = 0.0
     min_refresh: float = 0.01
     weighting: str = "pi2"

@@ -1,7 +1,7 @@
 """What the exploration decay multiplies (``decay_of``): the standard deviation (``sigma_u =
-gamma^u sigma_0``, the default) or the variance (``sigma_u^2 = gamma^u sigma_0^2``, the
-paper's ``Sigma = gamma^u Sigma_init`` with Sigma a variance), on the magnitudes exactly and
-on the sampled noise."""
+gamma^u sigma_0``) or the variance (``sigma_u^2 = gamma^u sigma_0^2``, the paper's ``Sigma =
+gamma^u Sigma_init`` with Sigma a variance, the default), on the magnitudes exactly and on
+the sampled noise."""
 
 import dataclasses
 from pathlib import Path
@@ -27,7 +27,7 @@ NOISE0 = Noise(shape=np.array([[3.0, 15.0]]), goal=np.array([[0.03, 0.07]]))  # 
 @pytest.mark.parametrize("decay", [GAMMA, Schedule.exponential(GAMMA), lambda u: GAMMA**u], ids=["gamma", "named", "function"])
 def test_decayed_magnitudes_exactly(decay):
     for u in range(11):
-        std = exploration.decayed(NOISE0, decay, jnp.asarray(u))
+        std = exploration.decayed(NOISE0, decay, jnp.asarray(u), "std")
         var = exploration.decayed(NOISE0, decay, jnp.asarray(u), "variance")
         for field in ("shape", "goal"):
             x0 = np.asarray(getattr(NOISE0, field))
@@ -36,7 +36,7 @@ def test_decayed_magnitudes_exactly(decay):
             # the variance reading: the variance is gamma^u times the initial variance
             np.testing.assert_allclose(np.asarray(getattr(var, field)) ** 2, x0**2 * GAMMA**u, rtol=1e-13)
     # the grasp's figures: after 10 updates 0.197 (std) against 0.444 (variance) of sigma_0
-    assert round(float(exploration.decay_factor(GAMMA, jnp.asarray(10))), 3) == 0.197
+    assert round(float(exploration.decay_factor(GAMMA, jnp.asarray(10), "std")), 3) == 0.197
     assert round(float(exploration.decay_factor(GAMMA, jnp.asarray(10), "variance")), 3) == 0.444
 
 
@@ -44,7 +44,7 @@ def test_any_schedule_scales_the_variance_under_variance():
     sched = Schedule.cosine(steps=6, end=0.1)
     for u in range(8):
         f = float(optax.cosine_decay_schedule(1.0, 6, alpha=0.1)(u))
-        np.testing.assert_allclose(exploration.decay_factor(sched, jnp.asarray(u)), f, rtol=1e-6)
+        np.testing.assert_allclose(exploration.decay_factor(sched, jnp.asarray(u), "std"), f, rtol=1e-6)
         np.testing.assert_allclose(exploration.decay_factor(sched, jnp.asarray(u), "variance"), np.sqrt(f), rtol=1e-6)
     with pytest.raises(ValueError, match="decay_of must be one of"):
         exploration.decay_factor(GAMMA, jnp.asarray(1), "var")
@@ -122,11 +122,11 @@ def test_decay_of_through_a_jitted_config_and_covariance_modes():
 
 def test_decay_of_in_configs_runs_and_resumes():
     path = REPO / "configs" / "test_viapoint.yaml"
-    default = C.load(path)
-    assert default.learner.decay_of == "std" and "decay_of: std" in C.dump(default)
-    var = C.load(path, ["learner.decay_of=variance"])
-    assert "decay_of: variance" in C.dump(var)  # what a run writes as its config.yaml
-    assert C.from_mapping(C.to_dict(var)) == var
+    var = C.load(path)
+    assert var.learner.decay_of == "variance" and "decay_of: variance" in C.dump(var)  # the paper's reading
+    default = C.load(path, ["learner.decay_of=std"])
+    assert "decay_of: std" in C.dump(default)  # what a run writes as its config.yaml
+    assert C.from_mapping(C.to_dict(default)) == default
     exp_std, exp_var = C.build(default), C.build(var)
     assert exp_var.learner.decay_of == "variance"
     assert resume.state_shaping_changes(exp_std, exp_var) == []  # a resume may switch it

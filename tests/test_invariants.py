@@ -177,7 +177,7 @@ def test_importance_mixing_update_runs_and_refills_buffer():
 
 def test_ask_respects_strategy_and_decay():
     for strategy, shape_zero, goal_zero in [("shape", False, True), ("goal", True, False), ("sequence", False, False)]:
-        cfg = _cfg(strategy=strategy, decay=0.5)
+        cfg = _cfg(strategy=strategy, decay=0.5, decay_of="std")
         state = _state(cfg)
         samples, state = learner.ask(state, cfg)
         assert samples.eps.theta.shape == (5, P_, D_, B_) and samples.eps.goal.shape == (5, P_, D_)
@@ -250,11 +250,11 @@ def test_noise_decay_takes_any_schedule():
     for name, f in schedules.items():
         decay = 0.7 if name == "gamma" else f
         for u in range(4):
-            noise = exploration.decayed(noise0, decay, jnp.asarray(u))
+            noise = exploration.decayed(noise0, decay, jnp.asarray(u), "std")
             # optax schedules compute in float32
             np.testing.assert_allclose(noise.shape, 2.0 * f(u), rtol=1e-6, err_msg=name)
             np.testing.assert_allclose(noise.goal, 0.3 * f(u), rtol=1e-6, err_msg=name)
-    cfg = _cfg(decay=schedules["linear"])
+    cfg = _cfg(decay=schedules["linear"], decay_of="std")
     state = _state(cfg)
     for u in range(1, 3):
         state = learner.step(state, lambda _: _costs(np.random.default_rng(u), cfg.n_trials), cfg)

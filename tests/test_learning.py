@@ -58,7 +58,7 @@ def test_viapoint_with_reuse_and_importance_mixing_also_learn():
 
 def test_known_optimal_goal_is_recovered():
     """The optimal goal of ``goal_target`` is its target (0.7, 1.3); tolerance 1.5 cm."""
-    task, c0, final, states = _run("goal_target", "goal", 0.0, 0.2)
+    task, c0, final, states = _run("goal_target", "goal", 0.0, 0.2, decay=0.95**2)  # std 0.95^u
     goals = np.asarray(states.policy.goal[:, 0])  # [S, D]
     np.testing.assert_allclose(goals, np.tile(task.config.target, (len(goals), 1)), atol=0.015)
     assert np.all(final < c0 / 100)

@@ -283,7 +283,7 @@ def test_all_invalid_update_is_skipped_and_reported():
         if cfg.adapts_covariance:
             np.testing.assert_array_equal(new.covar.shape, state.covar.shape)
         else:
-            np.testing.assert_allclose(new.noise.shape, state.noise_init.shape * cfg.decay)
+            np.testing.assert_allclose(new.noise.shape, state.noise_init.shape * exploration.decay_factor(cfg.decay, 1, cfg.decay_of))
         # jitted, the same
         _, mj = jax.jit(learner.tell_with_metrics)(state, samples, nan, cfg)
         assert bool(mj.skipped)
