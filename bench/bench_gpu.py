@@ -320,8 +320,8 @@ def warp_as_is(name: str, a) -> list[str]:
         if "impl" in str(e) and ("unknown" in str(e).lower() or "no field" in str(e).lower()):
             errs.append("env.impl: no such config field here; the Warp model put by hand")
         else:
-            return [f"env.impl=warp: {type(e).__name__}: {e}"]
-    exp = build(name, 1, a.set)
+            errs.append(f"env.impl=warp: {type(e).__name__}: {e}")
+    exp = build(name, 1, a.set)  # then past that error: the Warp model and Data put by hand
     task = exp.task
     try:
         mm = mjx.put_model(task.mj_model, impl="warp")
