@@ -436,7 +436,7 @@ def _spearman(a, b) -> float:
 def print_warp(rows: list[dict]) -> None:
     print(f"\nMJX implementations on the same trials ({rows[0]['device']}):")
     head = ["task", "trials", "impl", "compile s", "first call s", "run s", "physics steps/s", "mean cost",
-            "|cost - JAX| mean (/ std)", "terminal equal", "rank corr.", "success (JAX)"]
+            "mean abs(cost - JAX) (/ std)", "terminal equal", "rank corr.", "success (JAX)"]
     body = []
     for r in rows:
         for impl, q in r["impl"].items():
@@ -532,7 +532,7 @@ def print_solver(rows: list[dict]) -> None:
           f"{rows[0]['compile_threads']} at a time):")
     base = {r["task"]: r["dmp_steps_s"] for r in rows if r["variant"] == "config"}
     head = ["task", "variant", "compile s", "run s", "trial DMP steps/s", "speed vs config", "physics steps/s",
-            "mean cost", "|cost - config| (/ std)", "|cost - reference| (/ std)", "terminal = reference",
+            "mean cost", "abs(cost - config) (/ std)", "abs(cost - reference) (/ std)", "terminal = reference",
             "rank corr. with reference", "success"]
     body = []
     for r in rows:
