@@ -2,7 +2,8 @@
 # {-6, -4, 0, 4, 6} cm along x (the approach direction); every exploratory motion is run at
 # all 5 positions and its cost is the mean (expected cost).
 # PI² settings of the paper: 2 new exploratory motions x 5 positions per update plus the
-# 2 best motions of the previous update (K = 20 trials), decay 0.85, 10 updates.
+# 2 best motions of the previous update (K = 20 trials), decay 0.85 of the exploration
+# variance, 10 updates.
 # Shape noise: the paper's 3 / 15 / 30 (position / quaternion / fingers) times 10 / 3 / 3.
 # With our DMP (tau = 4 s) the paper's values move the palm path by ~1 mm and the fingers by
 # ~0.07 rad; the factors give ~1 cm and ~0.2 rad, comparable to the goal noise (3 cm).

@@ -1,14 +1,9 @@
 # Grasping under object-position uncertainty (paper Sec. IV): bottle displaced by
 # {-6, -4, 0, 4, 6} cm along y (sideways); every exploratory motion is run at
 # all 5 positions and its cost is the mean (expected cost).
-# PI² settings of the paper (2 best motions of the previous update reused, decay 0.85,
-# 10 updates) except K: 5 new exploratory motions x 5 positions per update (the paper: 2).
-# Along y our hand must learn a wider preshape (shape) and a closer, lower grasp (goal) at
-# once; with 2 new motions per update the sessions did not all get there in 10 updates
-# (measured on CPU, 2 sessions: 0.42 -> 0.43 and 0.23 after 8 updates), with 5 they did
-# (0.023 and 0.023 after 8 updates); both measured with a simpler hand model (hand on an
-# unbounded mocap weld, no table collision, Eq. 24 without a lift test). With the current
-# physics, K = 5 lifts at all 5 positions in 26 / 50 sessions (docs/results.md).
+# PI² settings of the paper: 2 new exploratory motions x 5 positions per update plus the
+# 2 best motions of the previous update (K = 20 trials), decay 0.85 of the exploration
+# variance, 10 updates. More new motions per update: configs/grasp_y_k5.yaml, _k10, _k20.
 # Shape noise: the paper's 3 / 15 / 30 (position / quaternion / fingers) times 10 / 3 / 3.
 # With our DMP (tau = 4 s) the paper's values move the palm path by ~1 mm and the fingers by
 # ~0.07 rad; the factors give ~1 cm and ~0.2 rad, comparable to the goal noise (3 cm).
@@ -19,7 +14,7 @@ env:
   name: grasp
   axis: y
 learner:
-  n_trials: 5
+  n_trials: 2
   strategy: sequence
   reuse: best
   n_reuse: 2

@@ -1,0 +1,32 @@
+# Grasping along y (paper Sec. IV) with 5 new exploratory motions per update instead of the
+# paper's 2 (configs/grasp_y.yaml); everything else is grasp_y.yaml: 2 best motions of the
+# previous update reused (7 motions x 5 positions = 35 trials per update), the same noise
+# and costs. Along y the hand must learn a wider preshape (shape) and a closer, lower grasp
+# (goal) at once, and more motions per update find both while the exploration is large.
+# Shape noise: the paper's 3 / 15 / 30 (position / quaternion / fingers) times 10 / 3 / 3.
+# With our DMP (tau = 4 s) the paper's values move the palm path by ~1 mm and the fingers by
+# ~0.07 rad; the factors give ~1 cm and ~0.2 rad, comparable to the goal noise (3 cm).
+# Control cost: R = 1e-13 I per step (the paper's 1e-7 on our theta, which reaches ~5e3
+# for the finger dims, would be ~7e3 per trial); 1e-13 makes it ~2% of the initial cost.
+name: grasp_y_k5
+env:
+  name: grasp
+  axis: y
+learner:
+  n_trials: 5
+  strategy: sequence
+  reuse: best
+  n_reuse: 2
+  eliteness: 10.0
+  temperature: null
+  decay: 0.85
+  control_cost: 1.0e-13
+exploration:
+  shape_noise: [30.0, 45.0, 90.0]
+  goal_noise: [0.03, 0.07, 0.03]
+run:
+  n_updates: 10
+  n_sessions: 3
+  seed: 0
+  checkpoint_every: 1
+  out_dir: runs/grasp_y_k5
