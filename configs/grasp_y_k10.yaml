@@ -1,0 +1,28 @@
+# Grasping along y (paper Sec. IV) with 10 new exploratory motions per update and a slower
+# exploration decay (0.95 instead of 0.85). Everything else is configs/grasp_y.yaml: 2 best
+# motions of the previous update reused (12 motions x 5 positions = 60 trials per update),
+# the same noise and costs. Why: along y the hand must learn the lateral goal and the
+# preshape together, so more motions per update and exploration that stays large for longer
+# both help (scripts/grasp_landscape.py probes where failing sessions stop).
+name: grasp_y_k10
+env:
+  name: grasp
+  axis: y
+learner:
+  n_trials: 10
+  strategy: sequence
+  reuse: best
+  n_reuse: 2
+  eliteness: 10.0
+  temperature: null
+  decay: 0.95
+  control_cost: 1.0e-13
+exploration:
+  shape_noise: [30.0, 45.0, 90.0]
+  goal_noise: [0.03, 0.07, 0.03]
+run:
+  n_updates: 10
+  n_sessions: 3
+  seed: 0
+  checkpoint_every: 1
+  out_dir: runs/grasp_y_k10

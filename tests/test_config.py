@@ -51,11 +51,13 @@ def test_all_configs_in_repo_build():
             raise
 
 
-def test_grasp_x_k5_is_grasp_x_with_five_trials():
-    """configs/grasp_x_k5.yaml (the README's 95 % setting) differs from the paper's grasp_x
-    only in K, its name and its run directory."""
-    base, k5 = read("grasp_x.yaml"), read("grasp_x_k5.yaml")
+@pytest.mark.parametrize("axis", ["x", "y"])
+def test_grasp_k5_is_the_paper_grasp_with_five_trials(axis):
+    """configs/grasp_{x,y}_k5.yaml differ from the paper's grasp_x / grasp_y (K = 2) only in
+    K, their name and their run directory."""
+    base, k5 = read(f"grasp_{axis}.yaml"), read(f"grasp_{axis}_k5.yaml")
     assert k5["learner"]["n_trials"] == 5 and base["learner"]["n_trials"] == 2
+    assert (k5["name"], k5["run"]["out_dir"]) == (f"grasp_{axis}_k5", f"runs/grasp_{axis}_k5")
     for d in (base, k5):
         d["learner"].pop("n_trials"), d.pop("name"), d["run"].pop("out_dir")
     assert k5 == base
@@ -63,11 +65,11 @@ def test_grasp_x_k5_is_grasp_x_with_five_trials():
 
 @pytest.mark.parametrize("name, k", [("grasp_y_k10", 10), ("grasp_y_k20", 20)])
 def test_grasp_y_variants_are_grasp_y_with_more_trials_and_slower_decay(name, k):
-    """configs/grasp_y_k10.yaml and grasp_y_k20.yaml (the README's y settings beside the
-    paper's) differ from grasp_y only in K, the decay, their name and their run directory."""
+    """configs/grasp_y_k10.yaml and grasp_y_k20.yaml (more motions per update than the
+    paper's grasp_y) differ from grasp_y only in K, the decay, their name and their run directory."""
     base, var = read("grasp_y.yaml"), read(f"{name}.yaml")
     assert (var["learner"]["n_trials"], var["learner"]["decay"]) == (k, 0.95)
-    assert (base["learner"]["n_trials"], base["learner"]["decay"]) == (5, 0.85)
+    assert (base["learner"]["n_trials"], base["learner"]["decay"]) == (2, 0.85)  # the paper's
     assert (var["name"], var["run"]["out_dir"]) == (name, f"runs/{name}")
     for d in (base, var):
         d["learner"].pop("n_trials"), d["learner"].pop("decay"), d.pop("name"), d["run"].pop("out_dir")
