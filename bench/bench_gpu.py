@@ -50,7 +50,7 @@ from mujoco import mjx
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from bench_scale import CONFIGS, commands, timing_lock, trial_policies  # noqa: E402
+from bench_scale import CONFIGS, best, commands, timing_lock, trial_policies  # noqa: E402
 
 from pi2jax import batch, learner  # noqa: E402
 from pi2jax import config as config_lib  # noqa: E402
@@ -75,17 +75,6 @@ def compiled(fn, *args):
     t1 = time.perf_counter()
     out = low.compile()
     return out, t1 - t, time.perf_counter() - t1
-
-
-def best(fn, *args, repeats: int = 3) -> float:
-    """Best of ``repeats`` calls after one warm-up call, seconds."""
-    jax.block_until_ready(fn(*args))
-    out = np.inf
-    for _ in range(repeats):
-        t = time.perf_counter()
-        jax.block_until_ready(fn(*args))
-        out = min(out, time.perf_counter() - t)
-    return out
 
 
 def cost_analysis(prog) -> tuple[float, float]:

@@ -35,6 +35,7 @@ import jax
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from bench_startup import REPO, run_once  # noqa: E402
+from bench_scale import timing_lock as holding  # noqa: E402  (the lock bench_gpu.py --lock takes turns on)
 
 CONFIGS = os.path.join(REPO, "configs")
 
@@ -71,22 +72,6 @@ def platform(name: str | None):
             os.environ.pop("JAX_PLATFORMS", None)
         else:
             os.environ["JAX_PLATFORMS"] = old
-
-
-@contextlib.contextmanager
-def holding(path: str | None):
-    """The exclusive lock of ``path`` (``bench_gpu.py --lock``) while the GPU rows run."""
-    if path is None:
-        yield
-        return
-    import fcntl
-
-    with open(path, "a") as f:
-        fcntl.flock(f, fcntl.LOCK_EX)
-        try:
-            yield
-        finally:
-            fcntl.flock(f, fcntl.LOCK_UN)
 
 
 def cpu_rows(a, tmp: str) -> list[tuple]:

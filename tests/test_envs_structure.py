@@ -99,7 +99,7 @@ def test_the_graph_is_read_from_the_source():
     graph, _ = _graph()
     assert "envs.grasp.env" in graph and "envs.pickplace.native" in graph
     assert "envs.grasp.scene" in graph["envs.grasp.env"] and "envs.hand" in graph["envs.pickplace.scene"]
-    assert "envs.grasp.env" in graph["envs.grasp"] or not graph["envs.grasp"]  # the lazy package imports by name
+    assert graph["envs.grasp"] <= {"envs"}  # the lazy package names its modules, importing only its loader
 
 
 def test_the_cycle_finder_finds_a_cycle():
