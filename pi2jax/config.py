@@ -20,7 +20,7 @@ import dataclasses
 import difflib
 import os
 import typing
-from typing import Any, Mapping, NamedTuple, Sequence
+from typing import Any, Literal, Mapping, NamedTuple, Sequence
 
 import jax
 import numpy as np
@@ -176,8 +176,8 @@ class RunConfig:
     log_every: int = 1
     devices: int = 1
     distributed: bool = False
-    evaluation: str = "separate"
-    backend: str = "auto"
+    evaluation: Literal["separate", "fused"] = "separate"
+    backend: Literal["auto", "mjx", "native"] = "auto"
     cache_dir: str | None = "auto"
 
     def __post_init__(self):

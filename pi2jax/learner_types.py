@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import dataclasses
 import numbers
-from typing import Any, Callable, NamedTuple
+from typing import Any, Callable, Literal, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -242,21 +242,21 @@ class LearnerConfig:
     dmp: dmp.DmpConfig
     n_primitives: int = 1
     n_trials: int = 10
-    strategy: str = "sequence"
-    reuse: str = "none"
+    strategy: Literal["shape", "goal", "greedy", "sequence"] = "sequence"
+    reuse: Literal["none", "best", "importance"] = "none"
     n_reuse: int = 0
     eliteness: float = 10.0
     temperature: float | None = None
     decay: float | Schedule | Callable[[jax.Array], jax.Array] = 0.9
-    decay_of: str = "variance"
+    decay_of: Literal["std", "variance"] = "variance"
     control_cost: float = 0.0
     min_refresh: float = 0.01
-    weighting: str = "pi2"
-    covariance: str = "decay"
+    weighting: Literal["pi2", "pibb"] = "pi2"
+    covariance: Literal["decay", "diagonal", "full"] = "decay"
     covariance_rate: float = 1.0
     covariance_min: float = 0.0
     covariance_max: float | None = None
-    optimizer: str = "pi2"
+    optimizer: Literal["pi2", "cma_es", "sep_cma_es", "simple_es"] = "pi2"
 
     def __post_init__(self):
         if self.strategy not in pi2.STRATEGIES:

@@ -187,3 +187,22 @@ def test_bad_override_syntax():
 def test_missing_config_file():
     with pytest.raises(ConfigError, match="does not exist"):
         C.load("no/such/config.yaml")
+
+
+def test_enumerations_are_literal_types_of_the_modes_the_code_checks():
+    """The config fields with a fixed set of values are ``Literal`` types (strict loading
+    names the allowed values), and their values are the modes the code accepts."""
+    import typing
+
+    from pi2jax import exploration, pi2
+    from pi2jax.learner_types import OPTIMIZERS, REUSE_MODES
+
+    hints = typing.get_type_hints(learner.LearnerConfig)
+    for field, modes in (("strategy", pi2.STRATEGIES), ("reuse", REUSE_MODES), ("decay_of", exploration.DECAY_OF),
+                         ("weighting", pi2.WEIGHTINGS), ("covariance", exploration.COVARIANCE_MODES),
+                         ("optimizer", OPTIMIZERS)):
+        assert typing.get_args(hints[field]) == tuple(modes), field
+    run = typing.get_type_hints(C.RunConfig)
+    assert typing.get_args(run["evaluation"]) == C.EVALUATION_MODES and typing.get_args(run["backend"]) == C.BACKENDS
+    with pytest.raises(ConfigError, match=r"learner.strategy: 'seq' is not one of \['shape', 'goal', 'greedy', 'sequence'\]"):
+        C.load(os.path.join(REPO, "configs", "test_viapoint.yaml"), ["learner.strategy=seq"])

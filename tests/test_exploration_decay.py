@@ -133,5 +133,5 @@ def test_decay_of_in_configs_runs_and_resumes():
     s_std = learner.init(jax.random.key(0), exp_std.policy, exp_std.noise, exp_std.learner)
     s_var = learner.init(jax.random.key(0), exp_var.policy, exp_var.noise, exp_var.learner)
     assert jax.tree.structure(s_std) == jax.tree.structure(s_var)
-    with pytest.raises(ConfigError, match=r"learner: decay_of must be one of \('std', 'variance'\), got 'var'"):
+    with pytest.raises(ConfigError, match=r"learner.decay_of: 'var' is not one of \['std', 'variance'\]"):
         C.load(path, ["learner.decay_of=var"])

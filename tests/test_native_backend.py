@@ -98,7 +98,7 @@ def test_backend_is_resolved_and_refused_as_documented(exp):
     assert batch.resolve_backend(toy.task, "auto") == "mjx"
     with pytest.raises(ConfigError, match="run.backend=native: task 'viapoint' has no C MuJoCo rollout"):
         batch.resolve_backend(toy.task, "native")
-    with pytest.raises(ConfigError, match="run.backend must be one of"):
+    with pytest.raises(ConfigError, match=r"run.backend: .warp. is not one of \[.auto., .mjx., .native.\]"):
         config_lib.load(GRASP, ["run.backend=warp"])
 
 
