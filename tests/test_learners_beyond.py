@@ -385,7 +385,11 @@ def test_switching_covariance_or_optimizer_on_resume_is_a_config_error(tmp_path)
     from toyrun import TEST_CONFIG
 
     out = tmp_path / "run"
-    train(TEST_CONFIG, out_dir=out, overrides=["run.n_updates=2", "run.plots=false"])
-    for change in ("learner.covariance=diagonal", "learner.optimizer=sep_cma_es"):
-        with pytest.raises(ConfigError, match=f"shape of the learner state: .*{change.split('=')[0]}"):
-            train(None, out_dir=out, resume=True, overrides=[change, "run.n_updates=3"])
+    # a run as train.py makes it, in float32 (this module's tests are float64 otherwise; a
+    # float32 toy policy traced under x64 after the C MuJoCo tests in the same process meets
+    # float64 DMP constants)
+    with jax.enable_x64(False):
+        train(TEST_CONFIG, out_dir=out, overrides=["run.n_updates=2", "run.plots=false"])
+        for change in ("learner.covariance=diagonal", "learner.optimizer=sep_cma_es"):
+            with pytest.raises(ConfigError, match=f"shape of the learner state: .*{change.split('=')[0]}"):
+                train(None, out_dir=out, resume=True, overrides=[change, "run.n_updates=3"])
