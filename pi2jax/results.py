@@ -669,6 +669,44 @@ def _commands() -> list[str]:
             *_table(["experiment", "paper", "command", "stated changes"], rows)]
 
 
+HEADLINE_BEGIN, HEADLINE_END = "<!-- headline: generated from docs/results/*.json -->", "<!-- headline end -->"
+
+
+def headline(records: dict[str, dict]) -> str:
+    """The README's one table "paper vs ours" from the published records: the grasp costs and
+    lifting counts per axis, F1-F3 up and down, the strategies' final costs and the claims'
+    verdicts counted. ``tests/test_published_results.py`` checks the README carries exactly
+    this block between :data:`HEADLINE_BEGIN` and :data:`HEADLINE_END`."""
+    rows = []
+    for a, axis in (("grasp_x", "x"), ("grasp_y", "y")):
+        if a in records:
+            r = records[a]["result"]
+            rows.append([f"grasp, uncertainty along {axis} (Sec. IV-C)", "cost initial → learned; sessions lifting at all 5",
+                         "0.42 → 0.04; 6 / 6",
+                         f"{r['cost']['initial']['mean']:.3f} → {_f(r['cost']['learned'])}; {stats.fmt_count(r['lifted_all'])}"])
+    paper = {"up": "all three decrease", "down": "increase, increase, decrease"}
+    for d in ("up", "down"):
+        a = f"pickplace_{d}_sequence"
+        if a in records:
+            r = records[a]["result"]
+            rows.append([f"pick-and-place {d}, PI²SEQ (Sec. V-C1)", "F1, F2, F3 (m)", paper[d],
+                         ", ".join(f"{r[f]['mean']:+.3f} ± {r[f]['std']:.3f}" for f in ("F1", "F2", "F3"))])
+    st = {s: records[f"pickplace_up_{s}"]["result"] for s in STRATEGIES if f"pickplace_up_{s}" in records}
+    if st:
+        ranked = sorted(st, key=lambda s: st[s]["final"]["mean"])
+        rows.append(["strategies, moving up (Sec. V-C2)", "final cost, lowest first", "PI²SEQ lowest mean and variance",
+                     " < ".join(f"{s} {st[s]['final']['mean']:.3f} ± {st[s]['final']['std']:.3f}" for s in ranked)])
+    counts: dict[str, int] = {}
+    for c in verdicts(records):
+        counts[c["verdict"]] = counts.get(c["verdict"], 0) + 1
+    sizes = sorted({f"{r['result']['sessions']}" for r in records.values()})
+    lines = [HEADLINE_BEGIN, *_table(["experiment", "measure", "paper", "ours"], rows),
+             f"Sessions per experiment: {', '.join(sizes)}; μ ± σ over sessions [95 % bootstrap interval]; counts "
+             "[95 % Wilson interval]. Claims of the paper: "
+             + ", ".join(f"{n} {v}" for v, n in sorted(counts.items(), key=lambda kv: -kv[1])) + ".", HEADLINE_END]
+    return "\n".join(lines)
+
+
 def render(records: dict[str, dict]) -> str:
     """``results.md`` from the published records (:func:`load_records`) alone."""
     lines = [PREAMBLE.format(rel=REL_TOL, cv=CV_MAX, acc=ACC_SHARE_MIN), *_commands(), "## What made each record", "",

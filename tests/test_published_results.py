@@ -44,3 +44,11 @@ def test_results_md_is_what_the_json_regenerates():
         committed = f.read()
     assert committed == results.render(results.load_records(DIR)), \
         "docs/results.md is stale: python3 scripts/reproduce_paper.py --render-only docs/results"
+
+
+def test_readme_headline_is_what_the_json_regenerates():
+    with open(os.path.join(REPO, "README.md")) as f:
+        readme = f.read()
+    block = results.headline(results.load_records(DIR))
+    assert block in readme, ("README.md's results table is stale: paste pi2jax.results.headline("
+                             "pi2jax.results.load_records('docs/results')) between its headline markers")
