@@ -17,10 +17,9 @@ import jax.numpy as jnp
 from pi2jax import batch, config as config_lib, evaluate
 from pi2jax.config import ConfigError
 from pi2jax.trainer import train
-from pi2jax.types import Policy
 from pi2jax_envs.grasp.native import NativeGrasp
 
-from toyrun import REPO
+from toyrun import REPO, perturbed_policies
 
 GRASP = f"{REPO}/configs/test_grasp.yaml"
 # engines disagree (|success difference| > 0.1) on borderline random grasps: C MuJoCo and MJX
@@ -36,11 +35,7 @@ def exp():
 @pytest.fixture(scope="module")
 def policies(exp):
     """The initial policy and 8 perturbations with the config's exploration noise [9, ...]."""
-    pol, noise = exp.policy, exp.noise
-    k1, k2 = jax.random.split(jax.random.key(20261216))
-    theta = pol.theta[None] + jax.random.normal(k1, (8, *pol.theta.shape)) * noise.shape[None, :, :, None]
-    goal = pol.goal[None] + jax.random.normal(k2, (8, *pol.goal.shape)) * noise.goal[None]
-    return Policy(theta=jnp.concatenate([pol.theta[None], theta]), goal=jnp.concatenate([pol.goal[None], goal]))
+    return perturbed_policies(exp, 8)
 
 
 def per_trial(task, rollout, policies):

@@ -18,7 +18,7 @@ from pi2jax import batch, config as config_lib
 from pi2jax.types import Policy
 from pi2jax_envs.pickplace.native import NativePickPlace, Trace
 
-from toyrun import REPO
+from toyrun import REPO, perturbed_policies
 
 CONFIG = f"{REPO}/configs/test_pickplace.yaml"
 N_RANDOM = 11  # random policies besides the demonstration
@@ -38,11 +38,7 @@ def exp():
 @pytest.fixture(scope="module")
 def policies(exp):
     """The demonstrated policy and N_RANDOM draws of the config's exploration noise."""
-    pol, noise = exp.policy, exp.noise
-    k1, k2 = jax.random.split(jax.random.key(20261216))
-    theta = pol.theta[None] + jax.random.normal(k1, (N_RANDOM, *pol.theta.shape)) * noise.shape[None, :, :, None]
-    goal = pol.goal[None] + jax.random.normal(k2, (N_RANDOM, *pol.goal.shape)) * noise.goal[None]
-    return Policy(theta=jnp.concatenate([pol.theta[None], theta]), goal=jnp.concatenate([pol.goal[None], goal]))
+    return perturbed_policies(exp, N_RANDOM)
 
 
 def per_trial(task, rollout, policies):

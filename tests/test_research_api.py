@@ -121,14 +121,19 @@ def test_vmap_over_eliteness_is_one_program_and_matches_separate_runs():
     _leaves_close(jax.tree.map(lambda x: x[1], out_again), _learn(_cfg(eliteness=7.0)), rtol=1e-10, atol=1e-10)
 
 
-def test_configs_differing_in_a_leaf_share_one_compiled_tell():
+def _counted_tell():
+    """A jitted ``tell`` and the list that grows by one each time it is traced."""
     traces = []
 
     def counted(state, samples, costs, cfg):
         traces.append(1)
         return learner.tell(state, samples, costs, cfg)
 
-    tell = jax.jit(counted)
+    return jax.jit(counted), traces
+
+
+def test_configs_differing_in_a_leaf_share_one_compiled_tell():
+    tell, traces = _counted_tell()
     state, samples, costs = _one_update(_cfg())
     for kw in ({"eliteness": 2.0}, {"eliteness": 10.0}, {"control_cost": 0.0}, {"control_cost": 0.5}, {"decay": 0.7}):
         cfg = _cfg(**kw)
@@ -193,13 +198,7 @@ def test_named_schedules_are_values_and_match_optax():
 
 
 def test_equal_schedules_do_not_recompile():
-    traces = []
-
-    def counted(state, samples, costs, cfg):
-        traces.append(1)
-        return learner.tell(state, samples, costs, cfg)
-
-    tell = jax.jit(counted)
+    tell, traces = _counted_tell()
     state, samples, costs = _one_update(_cfg())
     for _ in range(2):  # two configs built separately, equal schedules
         tell(state, samples, costs, _cfg(decay=Schedule.cosine(steps=8, end=0.1)))

@@ -17,3 +17,18 @@ def config(**run):
         d = yaml.safe_load(f)
     d["run"].update(run)
     return d
+
+
+def perturbed_policies(exp, n: int, seed: int = 20261216):
+    """The experiment's initial policy and ``n`` draws of its exploration noise around it,
+    stacked [1 + n, ...] (the engines' parity tests roll these out in both engines)."""
+    import jax
+    import jax.numpy as jnp
+
+    from pi2jax.types import Policy
+
+    pol, noise = exp.policy, exp.noise
+    k1, k2 = jax.random.split(jax.random.key(seed))
+    theta = pol.theta[None] + jax.random.normal(k1, (n, *pol.theta.shape)) * noise.shape[None, :, :, None]
+    goal = pol.goal[None] + jax.random.normal(k2, (n, *pol.goal.shape)) * noise.goal[None]
+    return Policy(theta=jnp.concatenate([pol.theta[None], theta]), goal=jnp.concatenate([pol.goal[None], goal]))
