@@ -316,8 +316,27 @@ def _read_text(path: str) -> str:
         raise ConfigError(f"config file {strict.short_repr(path)} cannot be read: {e.strerror}") from None
 
 
-def load(path: str | os.PathLike, overrides: Sequence[str] = ()) -> ExperimentConfig:
-    """Read a YAML config, apply ``key=value`` overrides, validate it strictly."""
+# Fields whose default changed, with the value a run that does not record them was made
+# with: a run directory's config.yaml (or a checkpoint's config) without the field means it.
+RECORDED_BEFORE = {("learner", "decay_of"): "std"}  # the default was std before it was variance
+
+
+def as_recorded(data: Mapping[str, Any]) -> dict:
+    """A run's saved config with :data:`RECORDED_BEFORE` filled in where it lacks them, so
+    that an older run resumes and evaluates with the settings that made it."""
+    out = {k: (dict(v) if isinstance(v, Mapping) else v) for k, v in data.items()}
+    for (section, field), value in RECORDED_BEFORE.items():
+        sec = out.get(section)
+        if sec is None:
+            out[section] = {field: value}
+        elif isinstance(sec, dict) and field not in sec:
+            sec[field] = value
+    return out
+
+
+def load(path: str | os.PathLike, overrides: Sequence[str] = (), *, recorded: bool = False) -> ExperimentConfig:
+    """Read a YAML config, apply ``key=value`` overrides, validate it strictly (``recorded``:
+    a run's own saved config, read with :func:`as_recorded`)."""
     path = os.fspath(path)
     try:
         data = strict.parse_yaml(_read_text(path))
@@ -329,7 +348,7 @@ def load(path: str | os.PathLike, overrides: Sequence[str] = ()) -> ExperimentCo
         raise ConfigError(
             f"{strict.clip(path)}: a config must be a mapping of sections (name, env, ...), got a {type(data).__name__}"
         )
-    return from_mapping(apply_overrides(data, overrides))
+    return from_mapping(apply_overrides(as_recorded(data) if recorded else data, overrides))
 
 
 _ORDER = ("name", "env", "learner", "exploration", "run")

@@ -161,7 +161,7 @@ def load_run(run_dir: str | os.PathLike, overrides: Sequence[str] = ()) -> Loade
             f"finish it with --resume {run_dir})"
         )
     overrides = tuple(overrides)
-    saved = config_lib.to_dict(config_lib.load(cfg_path))
+    saved = config_lib.to_dict(config_lib.load(cfg_path, recorded=True))
     data = config_lib.apply_overrides(saved, overrides)
     cfg = config_lib.from_mapping(data)
     compile_cache.enable(cfg.run.cache_dir)

@@ -119,7 +119,7 @@ def config_difference(run_dir: str, config: str, overrides: Sequence[str]) -> li
     from pi2jax import config as config_lib
 
     want = _flat(config_lib.to_dict(config_lib.load(config, list(overrides))))
-    have = _flat(config_lib.to_dict(config_lib.load(os.path.join(run_dir, "config.yaml"))))
+    have = _flat(config_lib.to_dict(config_lib.load(os.path.join(run_dir, "config.yaml"), recorded=True)))
     out = []
     for key, value in want.items():
         if key in _IRRELEVANT or (key == "run.backend" and value == "auto"):
@@ -200,7 +200,7 @@ def pickplace_analysis(run_dir: str) -> dict:
 
     hist = trainer.load_history(run_dir)
     c, cost = hist["components"], hist["cost"]
-    backend = config_lib.load(os.path.join(run_dir, "config.yaml")).run.backend  # as the run resolved it
+    backend = config_lib.load(os.path.join(run_dir, "config.yaml"), recorded=True).run.backend  # as the run resolved it
     parts = {k: stats.summary(c[k][-1]) for k in ("cost_acc", "cost_avoid", "cost_G", "terminal") if k in c}
     return dict(
         sessions=int(cost.shape[1]), updates=int(hist["update"][-1]), trials=int(hist["trials"][-1]), backend=backend,
@@ -275,7 +275,7 @@ def record(name: str, run_dir: str, result: dict, *, command: str, config: str, 
     e = EXPERIMENTS[name]
     changes = [*((_QUICK_GRASP if e.group == "grasp" else _QUICK_PP,) if quick else e.changes),
                *(o if o.startswith("the run differs") else f"override {o}" for o in extra)]
-    saved = config_lib.to_dict(config_lib.load(os.path.join(run_dir, "config.yaml")))
+    saved = config_lib.to_dict(config_lib.load(os.path.join(run_dir, "config.yaml"), recorded=True))
     saved["run"].pop("out_dir", None)
     return dict(experiment=name, group=e.group, paper=e.paper, config_file=config, overrides=list(overrides),
                 changes=changes, run_dir=os.path.relpath(run_dir), run_config=saved,

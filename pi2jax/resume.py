@@ -95,7 +95,7 @@ def _with_defaults(ckpt_cfg: dict) -> dict:
     """A checkpoint's config with the fields it predates at their defaults (as is, if it
     no longer loads: the comparison then names the fields that differ)."""
     try:
-        return config_lib.to_dict(config_lib.from_mapping(ckpt_cfg))
+        return config_lib.to_dict(config_lib.from_mapping(config_lib.as_recorded(ckpt_cfg)))
     except ConfigError:
         return ckpt_cfg
 
@@ -103,7 +103,7 @@ def _with_defaults(ckpt_cfg: dict) -> dict:
 def saved_experiment(ckpt_cfg: dict, step: int) -> Experiment:
     """The experiment of a checkpoint's config (to compare the shape of its state)."""
     try:
-        return config_lib.build(config_lib.from_mapping(ckpt_cfg))
+        return config_lib.build(config_lib.from_mapping(config_lib.as_recorded(ckpt_cfg)))
     except ConfigError as e:
         raise ConfigError(f"the config saved with checkpoint {step} no longer builds: {e}") from None
 

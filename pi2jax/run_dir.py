@@ -351,8 +351,9 @@ class RunDir:
     # ------------------------------------------------------------------ contents
 
     def read_config(self) -> ExperimentConfig:
-        """The run's ``config.yaml``, strictly validated."""
-        return config_lib.load(self.config_path)
+        """The run's ``config.yaml``, strictly validated (a field it predates that changed its
+        default takes the value the run was made with, ``config.RECORDED_BEFORE``)."""
+        return config_lib.load(self.config_path, recorded=True)
 
     def write_config(self, cfg: ExperimentConfig) -> None:
         write_atomic(self.config_path, config_lib.dump(cfg))

@@ -58,7 +58,8 @@ def curves(config: str, overrides, n_sessions: int, n_updates: int, seed: int = 
     """
     if weighting not in ("per_step", "total", "span0"):
         raise ValueError(f"weighting must be 'per_step', 'total' or 'span0', got {weighting!r}")
-    exp = config_lib.build(config_lib.load(config, list(overrides)))
+    # the std decay by gamma^u, as the study was measured (docs/formulation.md); an override wins
+    exp = config_lib.build(config_lib.load(config, ["learner.decay_of=std", *overrides]))
     task, cfg = exp.task, exp.learner
     t = cfg.dmp.n_steps
     t_late = int(round((1.0 - late) * t))

@@ -206,3 +206,13 @@ def test_enumerations_are_literal_types_of_the_modes_the_code_checks():
     assert typing.get_args(run["evaluation"]) == C.EVALUATION_MODES and typing.get_args(run["backend"]) == C.BACKENDS
     with pytest.raises(ConfigError, match=r"learner.strategy: 'seq' is not one of \['shape', 'goal', 'greedy', 'sequence'\]"):
         C.load(os.path.join(REPO, "configs", "test_viapoint.yaml"), ["learner.strategy=seq"])
+
+
+def test_a_run_config_without_a_field_whose_default_changed_reads_as_it_was_made():
+    """A run's config.yaml from before ``learner.decay_of`` existed was made with the std
+    decay; read as a run's config it says so, read as a new config it takes the default."""
+    path = os.path.join(REPO, "configs", "test_viapoint.yaml")
+    assert C.load(path).learner.decay_of == "variance"
+    assert C.load(path, recorded=True).learner.decay_of == "std"
+    assert C.load(path, ["learner.decay_of=variance"], recorded=True).learner.decay_of == "variance"
+    assert C.as_recorded({"name": "x", "learner": {"decay_of": "variance"}})["learner"]["decay_of"] == "variance"

@@ -31,7 +31,9 @@ N_UPDATES, N_SESSIONS, LATE = 40, 4, 0.3
 
 
 def _experiment(*overrides):
-    return config_lib.build(config_lib.load(CONFIG, [f"run.n_sessions={N_SESSIONS}", *overrides]))
+    # the drift study's figures (docs/formulation.md, scripts/drift_study.py) decay the std by
+    # gamma^u; the variance decay keeps more exploration late, where the drift happens
+    return config_lib.build(config_lib.load(CONFIG, [f"run.n_sessions={N_SESSIONS}", "learner.decay_of=std", *overrides]))
 
 
 def _costs(task, samples):

@@ -97,5 +97,5 @@ def test_fused_resume_is_bitwise(fused_reference, tmp_path):
 
 
 def test_bad_evaluation_mode_names_the_field():
-    with pytest.raises(ConfigError, match=r"run.evaluation .*'both'"):
+    with pytest.raises(ConfigError, match=r"run.evaluation: 'both' is not one of"):
         config_lib.from_mapping(config(evaluation="both"))
