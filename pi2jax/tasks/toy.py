@@ -139,8 +139,7 @@ class PointTask:
 
     def trajectory(self, policy: Policy) -> dmp.Trajectory:
         """The open-loop DMP motion of the sequence, every field [P, T, ...]."""
-        x0 = jnp.asarray(self.x0, policy.goal.dtype)  # the policy's precision (a task made before x64 was turned on)
-        return dmp.integrate_sequence(self.dmp, x0, policy.goal, policy.theta)
+        return dmp.integrate_sequence(self.dmp, self.x0, policy.goal, policy.theta)
 
     def rollout(self, policy: Policy, context: jax.Array) -> Rollout:
         """Costs of one trial: immediate [P, T], terminal [P]."""
