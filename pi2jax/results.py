@@ -49,6 +49,8 @@ class Experiment(NamedTuple):
         overrides: applied to either config.
         changes: settings that differ from what the paper states (the rescalings of
             docs/formulation.md are unit conversions and not counted), for the full config.
+        base: for the group ``learners``, the paper's experiment whose task and rollouts it
+            repeats with another learner (analysed as that experiment is).
     """
 
     group: str
@@ -57,6 +59,7 @@ class Experiment(NamedTuple):
     quick_config: str
     overrides: tuple[str, ...]
     changes: tuple[str, ...] = ()
+    base: str | None = None
 
 
 _QUICK_GRASP = "test-mode config configs/test_grasp.yaml (50 Hz DMP)"
@@ -75,7 +78,21 @@ EXPERIMENTS: dict[str, Experiment] = {
                                        ("env.direction=up", f"learner.strategy={s}", "run.backend=auto"))
        for s in ("shape", "goal", "greedy")},
 }
-GROUPS = ("grasp", "pickplace", "strategies")
+# learners beyond the paper on the paper's tasks, at the same rollouts: name -> (label, overrides)
+LEARNERS: dict[str, tuple[str, tuple[str, ...]]] = {
+    "pibb": ("PI^BB", ("learner.weighting=pibb",)),
+    "pibb_cma": ("PI^BB-CMA (diagonal)", ("learner.weighting=pibb", "learner.covariance=diagonal",
+                                          "learner.covariance_rate=0.3")),
+    "cma_es": ("CMA-ES (evosax)", ("learner.optimizer=cma_es", "learner.reuse=none", "learner.n_reuse=0")),
+}
+LEARNER_BASES = ("grasp_x", "grasp_y", "pickplace_up_sequence")
+EXPERIMENTS.update({
+    f"{b}_{name}": EXPERIMENTS[b]._replace(group="learners", paper=f"{EXPERIMENTS[b].paper}, learner {label}",
+                                         overrides=(*EXPERIMENTS[b].overrides, *ov), base=b,
+                                         changes=(f"learner {label} instead of PI²",))
+    for b in LEARNER_BASES for name, (label, ov) in LEARNERS.items()})
+GROUPS = ("grasp", "pickplace", "strategies", "learners")
+PAPER_GROUPS = ("grasp", "pickplace", "strategies")  # what runs when no --only is given
 STRATEGIES = ("shape", "goal", "greedy", "sequence")
 PROVENANCE_FIELDS = ("command", "git_commit", "git_dirty", "machine", "date", "versions", "jax_backend")
 # configuration fields that do not change the numbers (where files go, logging, devices)
@@ -84,13 +101,14 @@ _IRRELEVANT = ("name", "run.out_dir", "run.cache_dir", "run.plots", "run.log_eve
 
 
 def select(only: str | None) -> list[str]:
-    """Experiment names picked by ``--only`` (comma-separated names or groups; None: all).
+    """Experiment names picked by ``--only`` (comma-separated names or groups; None: the
+    paper's experiments, :data:`PAPER_GROUPS`; the group ``learners`` runs when named).
 
     Raises:
         ValueError: an unknown name, naming it and the known ones.
     """
     if only is None:
-        return list(EXPERIMENTS)
+        return [n for n, e in EXPERIMENTS.items() if e.group in PAPER_GROUPS]
     items = [s.strip() for s in only.split(",") if s.strip()]
     bad = [s for s in items if s not in EXPERIMENTS and s not in GROUPS]
     if bad or not items:
@@ -202,18 +220,25 @@ def pickplace_analysis(run_dir: str) -> dict:
     c, cost = hist["components"], hist["cost"]
     backend = config_lib.load(os.path.join(run_dir, "config.yaml"), recorded=True).run.backend  # as the run resolved it
     parts = {k: stats.summary(c[k][-1]) for k in ("cost_acc", "cost_avoid", "cost_G", "terminal") if k in c}
+    from envs.pickplace.scene import PickPlaceScene  # the task's own "placed" test
+
+    placed = ([np.asarray(PickPlaceScene.placed(np, {k: v[u] for k, v in c.items()})) > 0.5 for u in range(len(cost))]
+              if all(k in c for k in ("blowup", "dropped_frac", "terminal")) else None)
     return dict(
         sessions=int(cost.shape[1]), updates=int(hist["update"][-1]), trials=int(hist["trials"][-1]), backend=backend,
         initial=stats.summary(cost[0]), final=stats.summary(cost[-1]), curve=_curve(cost),
         F1=_change(c["F1"]), F2=_change(c["F2"]), F3=_change(c["min_y2"]),
         final_parts=parts, acc_share=stats.summary(c["cost_acc"][-1] / np.maximum(cost[-1], 1e-12)),
+        **(dict(placed=stats.count(placed[-1]), placed_per_update=[int(p.sum()) for p in placed]) if placed else {}),
         train_elapsed_s=float(hist["elapsed"][-1]),
     )
 
 
 def analyse(name: str, run_dir: str) -> dict:
     """The analysis of experiment ``name`` (its group's) on a finished run directory."""
-    return grasp_analysis(run_dir) if EXPERIMENTS[name].group == "grasp" else pickplace_analysis(run_dir)
+    e = EXPERIMENTS[name]
+    group = EXPERIMENTS[e.base].group if e.base else e.group
+    return grasp_analysis(run_dir) if group == "grasp" else pickplace_analysis(run_dir)
 
 
 # ---------------------------------------------------------------------------- provenance
@@ -273,7 +298,8 @@ def record(name: str, run_dir: str, result: dict, *, command: str, config: str, 
     from pi2jax import config as config_lib
 
     e = EXPERIMENTS[name]
-    changes = [*((_QUICK_GRASP if e.group == "grasp" else _QUICK_PP,) if quick else e.changes),
+    group = EXPERIMENTS[e.base].group if e.base else e.group
+    changes = [*((_QUICK_GRASP if group == "grasp" else _QUICK_PP,) if quick else e.changes),
                *(o if o.startswith("the run differs") else f"override {o}" for o in extra)]
     saved = config_lib.to_dict(config_lib.load(os.path.join(run_dir, "config.yaml"), recorded=True))
     saved["run"].pop("out_dir", None)
@@ -657,6 +683,55 @@ def _strategies_section(records: dict[str, dict]) -> list[str]:
             *_table(["strategy", "paper", "sessions", "initial cost", "final cost", "F1 (m)", "mean learning curve"], rows)]
 
 
+def _updates_to(curve: Sequence[float], frac: float = 0.1) -> int:
+    """The first update from which the mean learning curve stays within ``frac`` of the way
+    from its final value to its initial one (0: the initial policy already is)."""
+    c = np.asarray(curve, float)
+    tol = frac * abs(c[0] - c[-1])
+    inside = np.abs(c - c[-1]) <= tol
+    outside = np.flatnonzero(~inside)
+    return 0 if outside.size == 0 else int(outside[-1] + 1)
+
+
+def _learners_section(records: dict[str, dict]) -> list[str]:
+    rows = []
+    for b in LEARNER_BASES:
+        if not any(f"{b}_{n}" in records for n in LEARNERS):
+            continue
+        names = [b, *(f"{b}_{n}" for n in LEARNERS)]
+        for name in names:
+            if name not in records or (name != b and b in records and _setup_size(records[b]) != _setup_size(records[name])):
+                continue
+            rec, r = records[name], records[name]["result"]
+            learner = "PI² (the paper's, the config)" if name == b else LEARNERS[name[len(b) + 1:]][0]
+            per_update = rec["run_config"].get("learner", {}).get("n_trials", 0) * len(r.get("contexts", [None]))
+            if "cost" in r:  # grasp
+                final, curve = r["cost"]["learned"], r["trainer_cost"]["curve"]["mean"]
+                success = (f"success {stats.fmt_count(r['success_all'])}; lifting {stats.fmt_count(r['lifted_all'])}"
+                           " (at all 5 positions)")
+            else:
+                final, curve = r["final"], r["curve"]["mean"]
+                success = f"placed {stats.fmt_count(r['placed'])}" if "placed" in r else "-"
+            u = _updates_to(curve)
+            rows.append([b, learner, str(r["sessions"]), _f(final), success, f"{u} ({u * per_update})",
+                         f"{r['train_elapsed_s']:.0f}" if "train_elapsed_s" in r else "-"])
+    if not rows:
+        return []
+    return ["## Learners beyond the paper, on its tasks at the same rollouts", "",
+            "Each of the paper's tasks trained again with another learner (`--only learners`; the overrides are in "
+            "the commands below), the same new trials per update, updates and sessions. Final cost: the noise-free "
+            "cost after the last update (grasp: the analysis' evaluation at the 5 positions; pick-and-place: the "
+            "trainer's). Updates to 90 %: the first update from which the mean learning curve stays within 10 % of "
+            "its final value (of the way from its initial one), with the new rollouts it took.", "",
+            *_table(["task", "learner", "sessions", "final cost", "sessions succeeding", "updates (rollouts) to 90 %",
+                     "training s"], rows)]
+
+
+def _setup_size(rec: dict) -> tuple:
+    r = rec["result"]
+    return r["sessions"], r["updates"], tuple(c for c in rec["changes"] if not c.startswith("learner "))
+
+
 def _commands() -> list[str]:
     rows = [[name, e.paper, f"`python3 train.py {e.config} {' '.join(e.overrides)}`", "; ".join(e.changes) or "none"]
             for name, e in EXPERIMENTS.items()]
@@ -711,7 +786,7 @@ def render(records: dict[str, dict]) -> str:
     """``results.md`` from the published records (:func:`load_records`) alone."""
     lines = [PREAMBLE.format(rel=REL_TOL, cv=CV_MAX, acc=ACC_SHARE_MIN), *_commands(), "## What made each record", "",
              *_provenance_rows(records), *_grasp_section(records), *_pickplace_section(records),
-             *_strategies_section(records), "## Claims of the paper (Sec. IV-C and V-C)", ""]
+             *_strategies_section(records), *_learners_section(records), "## Claims of the paper (Sec. IV-C and V-C)", ""]
     stated = "reproduced with a stated change"
     rows = [[c["id"], c["section"], c["claim"],
              f"**{c['verdict']}**" + (f" ({'; '.join(c['changes'])})" if c["verdict"] == stated else ""),

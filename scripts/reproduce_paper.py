@@ -10,7 +10,9 @@
 The experiments are the table ``pi2jax.results.EXPERIMENTS`` (name -> config, test-mode config,
 overrides, stated changes): grasp_x / grasp_y (Sec. IV-C), pickplace_up / down_sequence
 (Sec. V-C1) and pickplace_up_{shape,goal,greedy} with pickplace_up_sequence (Sec. V-C2);
-``--only`` takes names or the groups grasp, pickplace, strategies. Each is a ``train.py`` run
+``--only`` takes names or the groups grasp, pickplace, strategies, and learners (the grasp
+axes and pick-and-place up trained again with PI^BB, PI^BB-CMA and CMA-ES at the same
+rollouts, ``pi2jax.results.LEARNERS``; run only when named). Each is a ``train.py`` run
 in ``--out/<name>`` (or the directory of ``--run NAME=DIR``). Resumable: a finished run of
 the same config is not trained again, an unfinished one with a checkpoint is resumed, a
 finished run of another config is refused (naming the fields). Every experiment is analysed
@@ -40,7 +42,7 @@ def parse_args(argv):
     ap.add_argument("--out", default="runs/paper", help="folder of the run directories (default runs/paper)")
     ap.add_argument("--quick", action="store_true", help="the test-mode configs (a CPU smoke run)")
     ap.add_argument("--sessions", type=int, default=None, help="sessions per experiment (default: the config's)")
-    ap.add_argument("--only", default=None, help="comma-separated experiments or groups (grasp, pickplace, strategies)")
+    ap.add_argument("--only", default=None, help="comma-separated experiments or groups (grasp, pickplace, strategies, learners)")
     ap.add_argument("--jobs", type=int, default=1, help="experiments at once, each in its own process")
     ap.add_argument("--analyse-only", "--analyze-only", dest="analyse_only", action="store_true",
                     help="no training: analyse the finished runs")

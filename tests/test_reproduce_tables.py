@@ -24,7 +24,13 @@ def test_only_selects_experiments_and_groups():
     assert results.select("grasp") == ["grasp_x", "grasp_y"]
     assert results.select("pickplace") == ["pickplace_up_sequence", "pickplace_down_sequence"]
     assert set(results.select("strategies")) == {f"pickplace_up_{s}" for s in results.STRATEGIES}
-    assert results.select(None) == list(results.EXPERIMENTS)
+    paper = [n for n, e in results.EXPERIMENTS.items() if e.group != "learners"]
+    assert results.select(None) == paper and len(paper) == 7
+    learners = results.select("learners")
+    assert len(learners) == len(results.LEARNER_BASES) * len(results.LEARNERS) and not set(learners) & set(paper)
+    e = results.EXPERIMENTS["grasp_y_pibb_cma"]
+    assert e.base == "grasp_y" and e.config == results.EXPERIMENTS["grasp_y"].config
+    assert e.overrides[:2] == results.EXPERIMENTS["grasp_y"].overrides and "learner.covariance=diagonal" in e.overrides
     with pytest.raises(ValueError, match="grasp_z"):
         results.select("grasp_z")
 
@@ -74,7 +80,10 @@ def test_pickplace_analysis_of_a_run_directory(tmp_path):
     cost = np.array([[0.3, 0.3, 0.3], [0.2, 0.25, 0.22], [0.1, 0.12, 0.11]])
     f1 = np.array([[0.0] * 3, [-0.01, -0.02, 0.0], [-0.02, -0.03, -0.01]])
     y2 = np.array([[0.5] * 3, [0.48] * 3, [0.45, 0.46, 0.44]])
-    comps = dict(F1=f1, F2=-f1, min_y2=y2, cost_acc=0.9 * cost, cost_avoid=0.1 * cost, cost_G=0 * cost, terminal=0 * cost)
+    terminal = np.array([[0.05] * 3, [0.01, 0.03, 0.01], [0.01, 0.01, 0.01]])
+    dropped = np.array([[0.0] * 3, [0.0] * 3, [0.0, 0.0, 0.5]])
+    comps = dict(F1=f1, F2=-f1, min_y2=y2, cost_acc=0.9 * cost, cost_avoid=0.1 * cost, cost_G=0 * cost, terminal=terminal,
+                 blowup=0 * cost, dropped_frac=dropped)
     d = str(tmp_path / "pp")
     _synthetic_pickplace_run(d, cost, comps)
     r = results.pickplace_analysis(d)
@@ -86,6 +95,8 @@ def test_pickplace_analysis_of_a_run_directory(tmp_path):
     assert r["acc_share"]["mean"] == pytest.approx(0.9)
     assert r["curve"]["mean"] == pytest.approx(cost.mean(1))
     assert r["train_elapsed_s"] == 20.0
+    # placed: not dropped and the tube's bottom within 2 cm of the shelf when the release starts
+    assert r["placed_per_update"] == [0, 2, 2] and (r["placed"]["k"], r["placed"]["n"]) == (2, 3)
 
 
 # ---------------------------------------------------------------------------- claims
@@ -215,3 +226,31 @@ def test_rendering_is_a_function_of_the_json_alone(tmp_path):
     results.write_record(d, rec)
     with pytest.raises(ValueError, match="grasp_x.json.*machine"):
         results.load_records(d)
+
+
+def test_learners_section_and_updates_to_converge(tmp_path):
+    assert results._updates_to([0.3, 0.2, 0.1]) == 2
+    assert results._updates_to([0.3, 0.11, 0.1, 0.1]) == 1  # within 10 % of the way from 0.3 to 0.1
+    assert results._updates_to([0.3, 0.3]) == 0
+    records = _paper_like()
+    cfg = {"learner": {"n_trials": 2}}
+    for rec in records.values():
+        rec["run_config"] = cfg
+    records["grasp_x"]["result"]["contexts"] = [[0.0]] * 5
+    records["grasp_x"]["result"]["trainer_cost"]["curve"] = dict(mean=[0.4, 0.08, 0.05], std=[0.0] * 3)
+    g = copy.deepcopy(records["grasp_x"]["result"])
+    g["cost"]["learned"] = _s([0.2] * 6)
+    records["grasp_x_cma_es"] = dict(_rec("grasp_x_cma_es", g, changes=["learner CMA-ES (evosax) instead of PI²"]),
+                                     run_config=cfg)
+    pp = _pp()
+    pp["placed"] = stats.count([True, True, False, True, True])
+    records["pickplace_up_sequence_pibb"] = dict(_rec("pickplace_up_sequence_pibb", pp), run_config=cfg)
+    small = dict(_grasp(n=3), contexts=[[0.0]] * 5)  # another session count: not beside the baseline
+    records["grasp_x_pibb"] = dict(_rec("grasp_x_pibb", small), run_config=cfg)
+    text = results.render(records)
+    section = text[text.index("## Learners beyond the paper"):text.index("## Claims of the paper")]
+    assert "| grasp_x | CMA-ES (evosax) | 6 | 0.200" in section and "| 1 (10) |" in section
+    assert "| pickplace_up_sequence | PI^BB | 5 |" in section and "placed 4 / 5" in section
+    assert "PI^BB |" not in section.split("pickplace_up_sequence")[0]  # grasp_x_pibb left out
+    v = {c["id"]: c["verdict"] for c in results.verdicts(records)}
+    assert set(v.values()) == {"reproduced"}  # the learners' records take no part in the claims
