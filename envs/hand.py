@@ -27,11 +27,31 @@ pressing the hand into the table or a shelf is resisted by the contact, not won 
 Gains: kp = 2000 N/m, kd = 90 N s/m (critically damped for the 1.23 kg hand, time constant
 kd / kp = 45 ms; stable for explicit steps up to 10 ms), kr = 20 N m/rad, dr = 0.4 N m s/rad.
 Position error at 40 N: 2 cm, so the arm tracks the DMP closely in free space.
+
+The WAM arm (``env.arm=wam``). The hand sits at the wrist of a 7-DOF arm after the Barrett WAM
+(``envs/assets/wam.xml``: the WAM's kinematics, joint ranges, link masses, gravity
+compensation, joint damping, torque limits; the sources are in that file), attached by
+:func:`load_model` at a base pose the scene chooses. The same Cartesian law at the palm is
+mapped to joint torques through the palm's Jacobian J = [Jp; Jr] [6, 7] of the arm's joints,
+plus a posture term in J's null space, clipped per joint to the torque limits tau_max:
+
+    F, tau_c = the PD law above with v = Jp qd, w = Jr qd   (no centre-of-mass shift)
+    tau      = clip(Jp^T F + Jr^T tau_c + Nz (kn (q_home - q) - dn qd), -tau_max, tau_max)
+    Nz       = I - J^T (J J^T + lam^2 I)^-1 J
+
+written as ``qfrc_applied`` of the arm's joints (:func:`arm_torques`, both engines). The
+posture term keeps the arm's one redundant degree of freedom (the elbow's swivel) near the
+posture the arm starts in (``q_home``, the inverse kinematics of the initial hand pose,
+:func:`solve_ik`) without acting on the palm (``Nz`` removes what J maps to the palm, up to
+the damping ``lam``); joint damping alone would leave the swivel free to drift into a joint
+limit over a trial. The joints' ranges are MuJoCo limit constraints, so the hand cannot leave
+the arm's workspace, whatever the DMP commands.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import os
 from typing import Any, Mapping, NamedTuple
 
 from .scene_config import ARM_MAX_FORCE, ARM_MAX_TORQUE
@@ -39,7 +59,8 @@ from .scene_config import ARM_MAX_FORCE, ARM_MAX_TORQUE
 import mujoco
 import numpy as np
 
-__all__ = ["FINGER_GEOMS", "HAND_GEOMS", "FINGER_JOINTS", "Arm", "Command", "Ids", "load_model",
+__all__ = ["FINGER_GEOMS", "HAND_GEOMS", "FINGER_JOINTS", "WAM_JOINTS", "WAM_XML", "ARMS", "Arm", "Command", "Ids",
+           "load_model", "solve_ik", "palm_wrench", "arm_torques", "palm_jacobian_native", "reset_qpos",
            "normalize_quat", "reset_values", "wrench", "reset_native", "step_native", "native_command",
            "contact_finger_index", "contact_fingers", "finger_contacts_native", "healthy", "stayed", "arm_of", "lowest_z", "tilt_cos"]
 
@@ -50,6 +71,10 @@ FINGER_JOINTS = ("spread1", "spread2", "f1_flex", "f2_flex", "th_flex")
 # which of the 4 hand DOF [spread, f1 flex, f2 flex, thumb flex] sets each of FINGER_JOINTS
 FINGER_DOF = np.array([0, 0, 1, 2, 3])
 IDENTITY_QUAT = (1.0, 0.0, 0.0, 0.0)
+ARMS = ("free", "wam")
+WAM_XML = os.path.join(os.path.dirname(__file__), "assets", "wam.xml")
+WAM_JOINTS = tuple(f"wam_j{i}" for i in range(1, 8))
+_PREFIX = "wam_attach_"  # names of the copied hand while it is moved under the wrist
 QUAT_EPS = 1e-6  # a DMP quaternion shorter than this is degenerate (the identity is used)
 
 
@@ -62,6 +87,9 @@ class Arm:
         max_torque: bound on the norm of the torque (N m).
         kp, kd: position stiffness (N/m) and damping (N s/m).
         kr, dr: orientation stiffness (N m/rad) and damping (N m s/rad).
+        kn, dn: the WAM's null-space posture stiffness (N m/rad) and damping (N m s/rad).
+        lam: damping of the pseudo-inverse in the null-space projector (its units: those of
+            J, m and 1).
     """
 
     max_force: float = ARM_MAX_FORCE
@@ -70,6 +98,9 @@ class Arm:
     kd: float = 90.0
     kr: float = 20.0
     dr: float = 0.4
+    kn: float = 5.0
+    dn: float = 0.5
+    lam: float = 0.01
 
 
 class Command(NamedTuple):
@@ -88,7 +119,8 @@ class Command(NamedTuple):
 
 
 def load_model(xml_path: str, timestep: float, iterations: int, ls_iterations: int,
-               geoms: Mapping[str, Mapping[str, Any]] | None = None) -> mujoco.MjModel:
+               geoms: Mapping[str, Mapping[str, Any]] | None = None, arm: str = "free",
+               base: tuple | None = None) -> mujoco.MjModel:
     """The C MuJoCo model of a scene with a config's physics time step and solver iterations.
 
     Args:
@@ -97,8 +129,18 @@ def load_model(xml_path: str, timestep: float, iterations: int, ls_iterations: i
         geoms: geom name -> attributes to set before compiling: ``mass`` (kg; the body's
             inertia follows), ``friction`` (sliding coefficient), ``conaffinity`` (int), e.g.
             ``{"bottle": {"mass": 10.0}}``.
+        arm: ``free`` (the hand on its free joint, moved by :func:`wrench`) or ``wam`` (the
+            hand's free joint removed, the hand attached at the wrist of ``wam.xml``'s arm,
+            whose base is put at ``base``).
+        base: ``(pos [3], quat [4])`` of the WAM's base in the world (``arm=wam`` only).
     """
+    if arm not in ARMS:
+        raise ValueError(f"arm must be one of {list(ARMS)}, got {arm!r}")
     spec = mujoco.MjSpec.from_file(xml_path)
+    if arm == "wam":
+        if base is None:
+            raise ValueError("arm=wam needs the base pose of the arm")
+        _attach_wam(spec, *base)
     for name, attrs in (geoms or {}).items():
         g = spec.geom(name)
         if g is None:
@@ -122,10 +164,22 @@ def load_model(xml_path: str, timestep: float, iterations: int, ls_iterations: i
 
 
 class Ids:
-    """Addresses of the hand and of one free object in a scene's model.
+    """Addresses of the hand (on its free joint or at the WAM's wrist) and of one free object.
+
+    Args:
+        m: the model (:func:`load_model`). obj: the object's name.
+        home: ``(pos [3], quat [4])``, the hand's initial pose: with the WAM, the arm's
+            initial joints ``arm_home`` are its inverse kinematics (:func:`solve_ik`, once
+            here); ignored for the free hand.
 
     Attributes:
-        hand_body, hand_qadr, hand_dadr: the hand body, its free joint's qpos / qvel address.
+        arm: ``free`` or ``wam`` (which the model has).
+        hand_body: the hand body. hand_qadr, hand_dadr: its free joint's qpos / qvel address
+            (``None`` with the WAM).
+        arm_qadr, arm_dadr: [7] qpos / qvel addresses of the WAM's joints (empty when free).
+        arm_range: [7, 2] their ranges (rad). torque_limit: [7] their torque limits (N m).
+        arm_home: [7] the joints of the hand's initial pose (``None`` when free or without
+            ``home``).
         finger_qadr: [5] qpos addresses of FINGER_JOINTS.
         finger_of_geom: [ngeom] int 0, 1, 2 for the geoms of finger 1, 2, the thumb, else -1.
         hand_geoms: [7] ids of HAND_GEOMS.
@@ -133,12 +187,25 @@ class Ids:
         obj_rest: [3] the object's position in the model (its perceived position).
     """
 
-    def __init__(self, m: mujoco.MjModel, obj: str):
+    def __init__(self, m: mujoco.MjModel, obj: str, home: tuple | None = None):
         jid = lambda n: _id(m, mujoco.mjtObj.mjOBJ_JOINT, n)
         gid = lambda n: _id(m, mujoco.mjtObj.mjOBJ_GEOM, n)
         self.hand_body = _id(m, mujoco.mjtObj.mjOBJ_BODY, "hand")
-        self.hand_qadr = int(m.jnt_qposadr[jid("hand_free")])
-        self.hand_dadr = int(m.jnt_dofadr[jid("hand_free")])
+        self.arm = "free" if mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "hand_free") >= 0 else "wam"
+        self.hand_qadr = self.hand_dadr = self.arm_home = None
+        if self.arm == "free":
+            self.hand_qadr = int(m.jnt_qposadr[jid("hand_free")])
+            self.hand_dadr = int(m.jnt_dofadr[jid("hand_free")])
+            self.arm_qadr = self.arm_dadr = np.zeros(0, np.int64)
+            self.arm_range, self.torque_limit = np.zeros((0, 2)), np.zeros(0)
+        else:
+            joints = [jid(n) for n in WAM_JOINTS]
+            self.arm_qadr = np.array([m.jnt_qposadr[j] for j in joints])
+            self.arm_dadr = np.array([m.jnt_dofadr[j] for j in joints])
+            self.arm_range = np.array([m.jnt_range[j] for j in joints], float)
+            self.torque_limit = wam_torque_limit()
+            if home is not None:
+                self.arm_home = solve_ik(m, self, *home)
         self.finger_qadr = np.array([m.jnt_qposadr[jid(n)] for n in FINGER_JOINTS])
         self.finger_of_geom = -np.ones(m.ngeom, dtype=np.int32)
         for i, names in enumerate(FINGER_GEOMS):
@@ -152,9 +219,105 @@ class Ids:
         self.obj_rest = np.asarray(m.body_pos[self.obj_body], float).copy()
 
     def reset_index(self) -> np.ndarray:
-        """[19] qpos addresses that :func:`reset_values` fills: hand 7, fingers 5, object 7."""
-        h, o = self.hand_qadr, self.obj_qadr
-        return np.r_[np.arange(h, h + 7), self.finger_qadr, np.arange(o, o + 7)]
+        """[19] qpos addresses that :func:`reset_qpos` fills: the hand's free joint 7 (or the
+        WAM's 7 joints), fingers 5, object 7."""
+        o = self.obj_qadr
+        arm = np.arange(self.hand_qadr, self.hand_qadr + 7) if self.arm == "free" else self.arm_qadr
+        return np.r_[arm, self.finger_qadr, np.arange(o, o + 7)]
+
+
+_WAM_TORQUE_LIMIT = None
+
+
+def wam_torque_limit() -> np.ndarray:
+    """[7] the WAM's joint torque limits (N m), ``wam.xml``'s numeric ``torque_limit``."""
+    global _WAM_TORQUE_LIMIT
+    if _WAM_TORQUE_LIMIT is None:
+        spec = mujoco.MjSpec.from_file(WAM_XML)
+        _WAM_TORQUE_LIMIT = np.array([float(v) for v in spec.numeric("torque_limit").data])
+    return _WAM_TORQUE_LIMIT.copy()
+
+
+def _rotvec_error(xp, target, q):
+    """[..., 3] 2 sin(angle/2) times the axis of the rotation from unit quaternions ``q`` to
+    ``target`` (world frame), on the short way round."""
+    w, u = target[..., :1], target[..., 1:]
+    cw, cu = q[..., :1], -q[..., 1:]
+    ew = w * cw - xp.sum(u * cu, axis=-1, keepdims=True)
+    eu = w * cu + cw * u + _cross(xp, u, cu)
+    return 2.0 * xp.where(ew < 0, -eu, eu)
+
+
+def palm_jacobian_native(m: mujoco.MjModel, d: mujoco.MjData, ids: Ids) -> tuple[np.ndarray, np.ndarray]:
+    """(Jp [3, 7], Jr [3, 7]) of the palm centre (the hand body's origin) over the WAM's
+    joints (``mujoco.mj_jac`` at ``d``'s current kinematics)."""
+    jacp, jacr = np.zeros((3, m.nv)), np.zeros((3, m.nv))
+    mujoco.mj_jac(m, d, jacp, jacr, d.xpos[ids.hand_body], ids.hand_body)
+    return jacp[:, ids.arm_dadr], jacr[:, ids.arm_dadr]
+
+
+def solve_ik(m: mujoco.MjModel, ids: Ids, pos, quat, seeds=None, tol: float = 1e-7, iters: int = 300) -> np.ndarray:
+    """[7] the WAM's joints that put the palm at ``pos`` [3] with orientation ``quat`` [4]:
+    damped least squares (step ``J^T (J J^T + 1e-4 I)^-1 e``, e = position and rotation
+    error) from each of ``seeds`` [S, 7] (default: a few elbow-bent postures), each iterate
+    kept inside the joint ranges; of the solutions that reach the pose, the one farthest
+    from the joint limits (its smallest margin, as a fraction of the joint's range).
+
+    Raises:
+        ValueError: no seed reaches the pose within 1 mm and 0.01 rad (out of reach).
+    """
+    d = mujoco.MjData(m)
+    lo, hi = ids.arm_range[:, 0] + 1e-3, ids.arm_range[:, 1] - 1e-3
+    pos, quat = np.asarray(pos, float), normalize_quat(np, np.asarray(quat, float))
+    if seeds is None:
+        seeds = [[s1, s2, 0.0, s4, 0.0, s6, 0.0] for s1 in (-0.5, 0.0, 0.5) for s2 in (0.3, 0.8)
+                 for s4 in (1.2, 2.0) for s6 in (-0.8, 0.8)]
+    best, best_err = None, np.inf
+    for seed in np.asarray(seeds, float):
+        q = np.clip(seed, lo, hi)
+        for _ in range(iters):
+            d.qpos[ids.arm_qadr] = q
+            mujoco.mj_kinematics(m, d)
+            mujoco.mj_comPos(m, d)
+            e = np.r_[pos - d.xpos[ids.hand_body], _rotvec_error(np, quat, d.xquat[ids.hand_body])]
+            if np.max(np.abs(e)) < tol:
+                break
+            jp, jr = palm_jacobian_native(m, d, ids)
+            j = np.vstack([jp, jr])
+            q = np.clip(q + j.T @ np.linalg.solve(j @ j.T + 1e-4 * np.eye(6), e), lo, hi)
+        d.qpos[ids.arm_qadr] = q
+        mujoco.mj_kinematics(m, d)
+        e = np.r_[pos - d.xpos[ids.hand_body], _rotvec_error(np, quat, d.xquat[ids.hand_body])]
+        reached = np.linalg.norm(e[:3]) < 1e-4 and np.linalg.norm(e[3:]) < 1e-3
+        span = ids.arm_range[:, 1] - ids.arm_range[:, 0]
+        margin = np.min(np.minimum(q - ids.arm_range[:, 0], ids.arm_range[:, 1] - q) / span)
+        err = (np.linalg.norm(e[:3]) + np.linalg.norm(e[3:])) - (10.0 * margin if reached else 0.0)
+        if err < best_err:
+            best, best_err, best_e = q.copy(), err, e
+    if not (np.linalg.norm(best_e[:3]) < 1e-3 and np.linalg.norm(best_e[3:]) < 1e-2):
+        raise ValueError(f"the WAM cannot reach the hand pose {pos.tolist()} (position error "
+                         f"{np.linalg.norm(best_e[:3]):.3g} m)")
+    return best
+
+
+def _attach_wam(spec: mujoco.MjSpec, pos, quat) -> None:
+    """Put ``wam.xml``'s arm at ``pos`` / ``quat`` in ``spec`` and move the scene's hand (its
+    free joint deleted) to the arm's palm site, keeping every name of the hand (its
+    actuators and equality follow it)."""
+    spec.delete(spec.joint("hand_free"))
+    frame = spec.worldbody.add_frame(pos=np.asarray(pos, float), quat=np.asarray(quat, float))
+    frame.attach_body(mujoco.MjSpec.from_file(WAM_XML).body("base"), "wam_", "")
+    spec.copy_during_attach = True  # the hand is moved by copying it and deleting the original
+    old = spec.body("hand")
+    spec.site("wam_palm").attach_body(old, _PREFIX, "")
+    spec.delete(old)
+    for items in (spec.bodies, spec.joints, spec.geoms, spec.sites, spec.actuators, spec.equalities):
+        for e in items:
+            e.name = e.name.removeprefix(_PREFIX)
+    for e in spec.equalities:
+        e.name1, e.name2 = e.name1.removeprefix(_PREFIX), e.name2.removeprefix(_PREFIX)
+    for a in spec.actuators:
+        a.target = a.target.removeprefix(_PREFIX)
 
 
 def _id(m, kind, name: str) -> int:
@@ -182,11 +345,23 @@ def reset_values(xp, hand_pos, hand_quat, fingers, obj_pos):
                            xp.asarray(obj_pos, q.dtype), up])
 
 
+def reset_qpos(xp, ids: Ids, hand_pos, hand_quat, fingers, obj_pos):
+    """[19] qpos values at :meth:`Ids.reset_index`: :func:`reset_values`; with the WAM, its
+    joints ``ids.arm_home`` (the inverse kinematics of the pose ``Ids`` was given, which must
+    be ``hand_pos`` / ``hand_quat``) in place of the hand's free joint."""
+    v = reset_values(xp, hand_pos, hand_quat, fingers, obj_pos)
+    if ids.arm == "free":
+        return v
+    if ids.arm_home is None:
+        raise ValueError("the WAM's initial joints are unknown: build Ids with home=(pos, quat)")
+    return xp.concatenate([xp.asarray(ids.arm_home, v.dtype), v[7:]])
+
+
 def reset_native(m: mujoco.MjModel, d: mujoco.MjData, ids: Ids, hand_pos, hand_quat, fingers, obj_pos) -> None:
     """:func:`envs.hand_mjx.reset_mjx` for C MuJoCo (in place)."""
     mujoco.mj_resetData(m, d)
-    d.qpos[ids.reset_index()] = reset_values(np, np.asarray(hand_pos, float), np.asarray(hand_quat, float),
-                                             np.asarray(fingers, float), np.asarray(obj_pos, float))
+    d.qpos[ids.reset_index()] = reset_qpos(np, ids, np.asarray(hand_pos, float), np.asarray(hand_quat, float),
+                                           np.asarray(fingers, float), np.asarray(obj_pos, float))
     d.ctrl[:] = fingers
     mujoco.mj_forward(m, d)
 
@@ -223,22 +398,63 @@ def wrench(xp, arm: Arm, cmd: Command, qpos7, qvel6, com):
             angular local). com: [..., 3] the hand body's centre of mass (``xipos``).
     """
     pos, q = qpos7[..., :3], qpos7[..., 3:7]
-    force = _clip_norm(xp, arm.kp * (cmd.pos - pos) + arm.kd * (cmd.vel - qvel6[..., :3]), arm.max_force)
-    w, u = cmd.quat[..., :1], cmd.quat[..., 1:]  # error e = q* conj(q), its vector part times sign(e_w)
-    cw, cu = q[..., :1], -q[..., 1:]
-    ew = w * cw - xp.sum(u * cu, axis=-1, keepdims=True)
-    eu = w * cu + cw * u + _cross(xp, u, cu)
-    rot = 2.0 * xp.where(ew < 0, -eu, eu)
-    omega = _rotate(xp, q, qvel6[..., 3:6])
-    torque = _clip_norm(xp, arm.kr * rot - arm.dr * omega, arm.max_torque)
+    force, torque = palm_wrench(xp, arm, cmd, pos, q, qvel6[..., :3], _rotate(xp, q, qvel6[..., 3:6]))
     torque = torque + _cross(xp, pos - com, force)  # the force acts at the palm centre
     return xp.concatenate([force, torque], axis=-1)
 
 
+def palm_wrench(xp, arm: Arm, cmd: Command, pos, quat, vel, omega):
+    """(force [..., 3], torque [..., 3]) at the palm centre, world frame: the bounded PD law
+    of the module docstring at palm position ``pos``, orientation ``quat`` [..., 4], velocity
+    ``vel`` and angular velocity ``omega`` (world)."""
+    force = _clip_norm(xp, arm.kp * (cmd.pos - pos) + arm.kd * (cmd.vel - vel), arm.max_force)
+    rot = _rotvec_error(xp, cmd.quat, quat)  # error e = q* conj(q), its vector part times sign(e_w)
+    torque = _clip_norm(xp, arm.kr * rot - arm.dr * omega, arm.max_torque)
+    return force, torque
+
+
+def _matvec(xp, a, v):
+    """[..., R] the products of matrices ``a`` [..., R, C] with vectors ``v`` [..., C]."""
+    return xp.sum(a * v[..., None, :], axis=-1)
+
+
+def arm_torques(xp, arm: Arm, ids: Ids, cmd: Command, pos, quat, jacp, jacr, q, qd):
+    """[..., 7] the WAM's joint torques (``qfrc_applied`` of its joints) of the Cartesian law
+    at the palm, mapped through the palm's Jacobian, plus the null-space posture term,
+    clipped to the joints' torque limits (module docstring).
+
+    Args:
+        xp: numpy or jax.numpy. arm: gains and limits. ids: the WAM's home posture and
+            torque limits. cmd: the commanded pose and velocity.
+        pos: [..., 3] palm centre. quat: [..., 4] palm orientation.
+        jacp, jacr: [..., 3, 7] the palm centre's translational / rotational Jacobian over
+            the WAM's joints (:func:`palm_jacobian_native`, :func:`envs.hand_mjx.palm_jacobian_mjx`).
+        q, qd: [..., 7] the WAM's joint positions and velocities.
+    """
+    force, torque = palm_wrench(xp, arm, cmd, pos, quat, _matvec(xp, jacp, qd), _matvec(xp, jacr, qd))
+    jt = xp.swapaxes(xp.concatenate([jacp, jacr], axis=-2), -1, -2)  # J^T [..., 7, 6]
+    task = _matvec(xp, jt, xp.concatenate([force, torque], axis=-1))
+    posture = arm.kn * (xp.asarray(ids.arm_home, q.dtype) - q) - arm.dn * qd
+    j = xp.swapaxes(jt, -1, -2)
+    jjt = xp.matmul(j, jt) + (arm.lam ** 2) * xp.eye(6, dtype=q.dtype)
+    y = xp.linalg.solve(jjt, _matvec(xp, j, posture)[..., None])[..., 0]
+    null = posture - _matvec(xp, jt, y)
+    limit = xp.asarray(ids.torque_limit, q.dtype)
+    return xp.clip(task + null, -limit, limit)
+
+
 def step_native(m: mujoco.MjModel, d: mujoco.MjData, ids: Ids, arm: Arm, cmd: Command, n: int) -> None:
     """:func:`envs.hand_mjx.step_mjx` in C MuJoCo (in place); ``cmd`` holds NumPy arrays."""
-    h, v, b = ids.hand_qadr, ids.hand_dadr, ids.hand_body
+    b = ids.hand_body
     d.ctrl[:] = cmd.fingers
+    if ids.arm == "wam":
+        qa, da = ids.arm_qadr, ids.arm_dadr
+        for _ in range(n):
+            jp, jr = palm_jacobian_native(m, d, ids)
+            d.qfrc_applied[da] = arm_torques(np, arm, ids, cmd, d.xpos[b], d.xquat[b], jp, jr, d.qpos[qa], d.qvel[da])
+            mujoco.mj_step(m, d)
+        return
+    h, v = ids.hand_qadr, ids.hand_dadr
     for _ in range(n):
         d.xfrc_applied[b] = wrench(np, arm, cmd, d.qpos[h:h + 7], d.qvel[v:v + 6], d.xipos[b])
         mujoco.mj_step(m, d)

@@ -1,7 +1,7 @@
 """The MJX side of :mod:`envs.hand`: the model on device, the reset, the arm's step and the
 finger contacts of an ``mjx.Data``, each the twin of its C MuJoCo function in ``hand.py``
-and built from the same formulas (:func:`hand.reset_values`, :func:`hand.wrench`,
-:func:`hand.contact_fingers`)."""
+and built from the same formulas (:func:`hand.reset_qpos`, :func:`hand.wrench` for the free
+hand, :func:`hand.arm_torques` for the WAM, :func:`hand.contact_fingers`)."""
 
 from __future__ import annotations
 
@@ -11,11 +11,12 @@ import jax
 import jax.numpy as jnp
 import mujoco
 from mujoco import mjx
+from mujoco.mjx._src import support as mjx_support
 
 from . import hand
 from pi2jax import strict
 
-__all__ = ["put_model", "reset_mjx", "step_mjx", "finger_contacts_mjx"]
+__all__ = ["put_model", "reset_mjx", "step_mjx", "palm_jacobian_mjx", "finger_contacts_mjx"]
 
 
 def put_model(m: mujoco.MjModel, impl: str) -> mjx.Model:
@@ -36,21 +37,39 @@ def put_model(m: mujoco.MjModel, impl: str) -> mjx.Model:
 def reset_mjx(mm: mjx.Model, d0: mjx.Data, ids: hand.Ids, hand_pos, hand_quat, fingers, obj_pos) -> mjx.Data:
     """MJX data at rest: the hand at ``hand_pos`` / ``hand_quat`` with ``fingers`` [4], the
     object upright at ``obj_pos`` [3], servo targets = ``fingers``; forward kinematics run."""
-    q = d0.qpos.at[ids.reset_index()].set(hand.reset_values(jnp, hand_pos, hand_quat, fingers, obj_pos))
+    q = d0.qpos.at[ids.reset_index()].set(hand.reset_qpos(jnp, ids, hand_pos, hand_quat, fingers, obj_pos))
     return mjx.forward(mm, d0.replace(qpos=q, ctrl=jnp.asarray(fingers, q.dtype)))
 
 
 def step_mjx(mm: mjx.Model, d: mjx.Data, ids: hand.Ids, arm: hand.Arm, cmd: hand.Command, n: int) -> mjx.Data:
-    """Command the hand and run ``n`` MJX steps (one DMP step), the arm's wrench renewed
-    every step."""
-    h, v, b = ids.hand_qadr, ids.hand_dadr, ids.hand_body
+    """Command the hand and run ``n`` MJX steps (one DMP step), the arm's wrench (free hand)
+    or joint torques (WAM) renewed every step."""
+    b = ids.hand_body
     d = d.replace(ctrl=cmd.fingers.astype(d.ctrl.dtype))
+    if ids.arm == "wam":
+        qa, da = jnp.asarray(ids.arm_qadr), jnp.asarray(ids.arm_dadr)
+
+        def one_wam(_, dd):
+            jp, jr = palm_jacobian_mjx(mm, dd, ids)
+            tau = hand.arm_torques(jnp, arm, ids, cmd, dd.xpos[b], dd.xquat[b], jp, jr, dd.qpos[qa], dd.qvel[da])
+            return mjx.step(mm, dd.replace(qfrc_applied=dd.qfrc_applied.at[da].set(tau.astype(dd.qpos.dtype))))
+
+        return jax.lax.fori_loop(0, n, one_wam, d)
+    h, v = ids.hand_qadr, ids.hand_dadr
 
     def one(_, dd):
         f = hand.wrench(jnp, arm, cmd, dd.qpos[h:h + 7], dd.qvel[v:v + 6], dd.xipos[b])
         return mjx.step(mm, dd.replace(xfrc_applied=dd.xfrc_applied.at[b].set(f.astype(dd.qpos.dtype))))
 
     return jax.lax.fori_loop(0, n, one, d)
+
+
+def palm_jacobian_mjx(mm: mjx.Model, d: mjx.Data, ids: hand.Ids):
+    """(Jp [3, 7], Jr [3, 7]) of the palm centre over the WAM's joints at ``d``'s kinematics
+    (MJX's ``support.jac``, the twin of :func:`hand.palm_jacobian_native`)."""
+    jacp, jacr = mjx_support.jac(mm, d, d.xpos[ids.hand_body], ids.hand_body)  # [nv, 3] each
+    da = jnp.asarray(ids.arm_dadr)
+    return jacp[da].T, jacr[da].T
 
 
 def finger_contacts_mjx(d: mjx.Data, ids: hand.Ids, contact_dist: float) -> jax.Array:

@@ -1,8 +1,10 @@
 """N C MuJoCo trials of one scene stepped in lockstep: the engine both C MuJoCo backends
 (``envs/grasp/native.py``, ``envs/pickplace/native.py``) step their trials with.
 
-Every DMP step, the arm's wrench (:func:`envs.hand.wrench`) is computed for all N trials
-with one set of NumPy operations per physics step instead of one per trial, so Python's
+Every DMP step, the arm's wrench (:func:`envs.hand.wrench`, free hand) or joint torques
+(:func:`envs.hand.arm_torques`, the WAM; its Jacobians by ``mujoco.mj_jac`` trial by trial) are
+computed for all N trials with one set of NumPy operations per physics step instead of one
+per trial, so Python's
 share of the work shrinks with N; ``mj_step`` then runs trial by trial. The state is read
 through views of each ``MjData``'s arrays, gathered into [N, ...] arrays. Blow-ups are the
 MJX rollout's test (:func:`envs.hand.healthy`) plus C MuJoCo's own instability warnings
@@ -41,8 +43,10 @@ class Lockstep:
         # views of each data's arrays (they stay valid while the data lives): gathering
         # stacks them without an attribute lookup per trial
         self._views = {a: [getattr(d, a) for d in self.datas]
-                       for a in ("qpos", "qvel", "xipos", "geom_xpos", "geom_xmat", "xfrc_applied", "ctrl")}
+                       for a in ("qpos", "qvel", "xipos", "xpos", "xquat", "geom_xpos", "geom_xmat",
+                                 "xfrc_applied", "qfrc_applied", "ctrl")}
         self._h, self._v, self._b = ids.hand_qadr, ids.hand_dadr, ids.hand_body
+        self._jacp, self._jacr = np.zeros((n, 3, m.nv)), np.zeros((n, 3, m.nv))
 
     def reset(self, hand_pos, hand_quat, fingers, obj_starts) -> None:
         """Every trial at rest (:func:`hand.reset_native`), the object at ``obj_starts`` [N, 3]."""
@@ -61,14 +65,31 @@ class Lockstep:
         for c, f in zip(self._views["ctrl"], cmd.fingers):
             c[:] = f
         step = mujoco.mj_step
-        for _ in range(self.cfg.substeps):
-            w = hand.wrench(np, self.arm, cmd, self.gather("qpos", slice(h, h + 7)),
-                            self.gather("qvel", slice(v, v + 6)), self.gather("xipos", b))
-            for d, x, wi in zip(self.datas, self._views["xfrc_applied"], w):
-                x[b] = wi
-                step(m, d)
+        if self.ids.arm == "wam":
+            self._step_wam(cmd)
+        else:
+            for _ in range(self.cfg.substeps):
+                w = hand.wrench(np, self.arm, cmd, self.gather("qpos", slice(h, h + 7)),
+                                self.gather("qvel", slice(v, v + 6)), self.gather("xipos", b))
+                for d, x, wi in zip(self.datas, self._views["xfrc_applied"], w):
+                    x[b] = wi
+                    step(m, d)
         if on_step is not None:
             on_step(m, self.datas[0])
+
+    def _step_wam(self, cmd: hand.Command) -> None:
+        """``substeps`` physics steps of every trial with the WAM's joint torques."""
+        m, b, ids = self.m, self._b, self.ids
+        qa, da = ids.arm_qadr, ids.arm_dadr
+        for _ in range(self.cfg.substeps):
+            for i, d in enumerate(self.datas):
+                mujoco.mj_jac(m, d, self._jacp[i], self._jacr[i], d.xpos[b], b)
+            tau = hand.arm_torques(np, self.arm, ids, cmd, self.gather("xpos", b), self.gather("xquat", b),
+                                   self._jacp[:, :, da], self._jacr[:, :, da], self.gather("qpos", qa),
+                                   self.gather("qvel", da))
+            for d, f, ti in zip(self.datas, self._views["qfrc_applied"], tau):
+                f[da] = ti
+                mujoco.mj_step(m, d)
 
     def healthy(self) -> np.ndarray:
         """[N] :func:`hand.healthy` of every trial, and no instability warning of C MuJoCo."""

@@ -20,12 +20,13 @@ from typing import Literal
 
 from pi2jax import dmp, strict
 
-__all__ = ["SceneConfig", "ARM_MAX_FORCE", "ARM_MAX_TORQUE", "DMP_SCALINGS", "IMPLS"]
+__all__ = ["SceneConfig", "ARM_MAX_FORCE", "ARM_MAX_TORQUE", "ARMS", "DMP_SCALINGS", "IMPLS"]
 
 ARM_MAX_FORCE = 40.0  # N, the order of a Barrett WAM's end-effector force (envs/hand.py)
 ARM_MAX_TORQUE = 5.0  # N m
 DMP_SCALINGS = ("amplitude", "none")
 IMPLS = ("jax", "warp")
+ARMS = ("free", "wam")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -44,6 +45,10 @@ class SceneConfig:
         impl: the MJX implementation ``mjx.put_model`` is given: ``jax`` (any device) or
             ``warp`` (NVIDIA GPUs, needs the ``warp-lang`` package). The C MuJoCo engine
             ignores it.
+        arm: what carries the hand: ``free`` (a free body moved by the bounded wrench at the
+            palm; it reaches any pose) or ``wam`` (the wrist of a 7-DOF Barrett WAM-like arm,
+            ``envs/assets/wam.xml``: the same bounded law at the palm mapped to joint torques,
+            the joints' ranges bound the workspace; ``envs/hand.py``).
         arm_max_force: bound on the norm of the arm's force on the hand (N), ``envs/hand.py``.
         arm_max_torque: bound on the norm of the arm's torque on the hand (N m).
         contact_dist: a finger touches the object when a contact distance is below this (m).
@@ -59,6 +64,7 @@ class SceneConfig:
     solver_iterations: int = 4
     ls_iterations: int = 8
     impl: Literal["jax", "warp"] = "jax"
+    arm: Literal["free", "wam"] = "free"
     arm_max_force: float = ARM_MAX_FORCE
     arm_max_torque: float = ARM_MAX_TORQUE
     contact_dist: float = 1e-3
@@ -68,7 +74,7 @@ class SceneConfig:
 
     def __post_init__(self):
         # strict.from_dict checks the Literal types; a config built in code is checked here
-        for name, allowed in (("dmp_scaling", DMP_SCALINGS), ("impl", IMPLS)):
+        for name, allowed in (("dmp_scaling", DMP_SCALINGS), ("impl", IMPLS), ("arm", ARMS)):
             if getattr(self, name) not in allowed:
                 raise strict.ConfigError(f"env.{name} must be one of {list(allowed)}, got {getattr(self, name)!r}")
         for name in ("dmp_dt", "arm_max_force", "arm_max_torque", "contact_dist", "blowup_dist",

@@ -27,10 +27,19 @@ from .config import DURATION, GraspConfig, quat_pitch
 from pi2jax import dmp
 from pi2jax.types import Rollout
 
-__all__ = ["XML_PATH", "POS", "QUAT", "HAND", "DIM_GROUPS", "COST_TERMS", "Outcome", "GraspScene",
+__all__ = ["XML_PATH", "WAM_BASE", "POS", "QUAT", "HAND", "DIM_GROUPS", "COST_TERMS", "Outcome", "GraspScene",
            "load_model", "lift_success", "tilt_cos"]
 
 XML_PATH = os.path.join(os.path.dirname(__file__), "grasp.xml")
+
+# The WAM's base (env.arm=wam), (pos, quat): on the table 0.85 m behind the perceived bottle,
+# facing it (base x along +x). Its shoulder (0.346 m up) is then 0.68 m from the wrist centre
+# of the demonstrated grasp (palm at (-0.10, 0, 0.08), its normal along +x, the wrist centre
+# 0.12 m behind it), 80 % of the wrist's 0.855 m reach (0.62 .. 0.74 m over the +-6 cm bottle
+# offsets), and 0.45 m from that of the initial pose (palm at (-0.30, 0, 0.25), pitched 120
+# deg), clear of the folded arm's shortest reach (0.26 m); at 0.75 m behind the bottle the
+# initial pose has no posture within the joint ranges (solve_ik fails by 1.8 cm).
+WAM_BASE = (np.array([-0.85, 0.0, 0.0]), np.array([1.0, 0.0, 0.0, 0.0]))
 
 # DMP dimensions (D = 11).
 POS = slice(0, 3)
@@ -75,7 +84,7 @@ def load_model(config: GraspConfig) -> mujoco.MjModel:
     """The C MuJoCo model with the config's time step, solver, bottle mass and friction."""
     bottle = {"mass": config.bottle_mass, "friction": config.bottle_friction}
     return hand.load_model(XML_PATH, config.timestep, config.solver_iterations, config.ls_iterations,
-                           geoms={"bottle": bottle})
+                           geoms={"bottle": bottle}, arm=config.arm, base=WAM_BASE if config.arm == "wam" else None)
 
 
 def lift_success(xp, cfg: GraspConfig, contacts, bottle_rise, upright_cos, rise):
@@ -114,9 +123,9 @@ class GraspScene:
         self.config = c = config
         self.dmp = c.dmp_config(11, DURATION)
         self.mj_model = load_model(c)
-        self.ids = hand.Ids(self.mj_model, "bottle")
-        self.arm = hand.arm_of(c)
         self.x0 = np.r_[c.init_pos, quat_pitch(c.init_pitch), c.init_hand]
+        self.ids = hand.Ids(self.mj_model, "bottle", home=(self.x0[POS], self.x0[QUAT]))
+        self.arm = hand.arm_of(c)
         self.grasp_goal = np.r_[c.grasp_pos, quat_pitch(c.grasp_pitch), c.grasp_spread, [c.grasp_flex] * 3]
         self.preshape = np.r_[self.grasp_goal[:8], [c.preshape_flex] * 3]
         self.bottle_rest = np.asarray(self.ids.obj_rest, float)

@@ -30,11 +30,11 @@ import numpy as np
 from .. import hand
 from .config import PickPlaceConfig
 from .demonstration import demonstration
-from .geometry import avoidance, soft_reach, tube_silhouette
+from .geometry import TUBE_RADIUS, avoidance, soft_reach, tube_silhouette
 from pi2jax import dmp
 from pi2jax.types import Policy, Rollout
 
-__all__ = ["XML_PATH", "HAND_QUAT", "POS", "HAND", "SHELVES", "PLACED_TOL", "DIM_GROUPS", "COST_TERMS",
+__all__ = ["XML_PATH", "HAND_QUAT", "WAM_SHOULDER", "WAM_REACH", "WAM_PALM", "WAM_MARGIN", "wam_base", "POS", "HAND", "SHELVES", "PLACED_TOL", "DIM_GROUPS", "COST_TERMS",
            "Control", "Observation", "Trace", "PickPlaceScene"]
 
 XML_PATH = os.path.join(os.path.dirname(__file__), "pickplace.xml")
@@ -46,6 +46,16 @@ POS = slice(0, 3)
 HAND = slice(3, 7)  # spread, f1 flex, f2 flex, thumb flex
 SHELVES = ("shelf1", "shelf2", "shelf3", "shelf4")
 PLACED_TOL = 0.02  # m: "placed" = tube bottom within this of the target shelf when the release starts
+
+# The WAM (envs/assets/wam.xml): shoulder height above its base, the longest shoulder ->
+# wrist-centre distance, wrist centre -> palm face; the fraction of that reach at which the
+# hand places the tube on the highest and the lowest target (see wam_base)
+WAM_SHOULDER = 0.346
+WAM_REACH = float(np.hypot(0.045, 0.55) + np.hypot(0.045, 0.30))
+WAM_PALM = 0.12
+WAM_MARGIN = 0.95
+WAM_SIDE = 0.25  # m, the base's offset along x from the cupboard's centre (see wam_base)
+WAM_LOWER = 0.035  # m, the shoulder below the middle of the heights used (see wam_base)
 
 # Names and units of the DMP's 7 dimensions, by noise group (``task.dim_groups``): (name,
 # unit, dims), the fields of ``pi2jax.plots.DimGroup``.
@@ -115,12 +125,71 @@ class Trace(NamedTuple):
     terminal: Any
 
 
+def wam_base(config: PickPlaceConfig) -> tuple[np.ndarray, np.ndarray]:
+    """(pos [3], quat [4]) of the WAM's base in front of the cupboard (``env.arm=wam``).
+
+    The paper: "the upper three [shelves] are within the workspace of the robot", and the
+    highest and lowest shelf used are at its edges. The base is placed so that this holds for
+    the demonstrated movements of both directions, with the hand at its fixed orientation
+    (palm normal +y, so the wrist centre is ``WAM_PALM`` = 0.12 m behind the palm face):
+
+    - the highest palm point of either demonstration is ``hi`` = shelf4's top +
+      ``grasp_height`` + ``clearance`` (moving in over shelf4), the lowest ``lo`` = shelf2's
+      top + ``grasp_height`` (placed on shelf2), both with the palm at the grasp depth
+      ``y_g`` = tube axis - tube radius - ``palm_gap``;
+    - the shoulder (the J1 / J2 axes) is ``WAM_LOWER`` = 3.5 cm below the height midway,
+      ``(hi + lo) / 2``, facing the cupboard (base x along +y, so J1 = 0 points at it): the
+      heights a horizontal palm reaches at this distance are not symmetric about the
+      shoulder (the wrist's joint ranges), and were measured with :func:`envs.hand.solve_ik`
+      (bisection over the palm height at the grasp depth: 0.959 .. 2.092 m with the shoulder
+      at the midway 1.490 m: 6.2 cm above hi, 0.9 cm short of lo), so lowering it by half
+      the difference centres them on the heights used;
+    - it stands ``WAM_SIDE`` = 0.25 m to the side (x) of the cupboard's centre, so that the
+      rest pose (``rest_pos``, 0.42 m in front of the grasp) is not inside the folded arm's
+      shortest reach (0.26 m from the shoulder to the wrist centre at J4 = 3.1 rad);
+    - it stands back from the wrist centre at those two points (``y_g - 0.12``) by the
+      distance that puts both at ``WAM_MARGIN`` = 95 % of the wrist's reach (0.855 m):
+      ``sqrt((0.95 * 0.855)^2 - 0.25^2 - ((hi - lo) / 2)^2)``.
+
+    With the defaults: hi = 2.03 m, lo = 0.95 m, the shoulder at (0.25, -0.598, 1.455) m,
+    the base 1.109 m up (a pedestal); the palm reaches about 2.5 cm beyond hi and below lo
+    at the grasp depth (``tests/test_arm.py``). Shelf1's top (0.30 m) is far out of reach.
+    """
+    tops = _shelf_tops()
+    hi = tops[3] + config.grasp_height + config.clearance
+    lo = tops[1] + config.grasp_height
+    tube_y = _tube_rest()[1]
+    wrist_y = tube_y - TUBE_RADIUS - config.palm_gap - WAM_PALM
+    half = (hi - lo) / 2.0
+    reach = WAM_MARGIN * WAM_REACH
+    if not half ** 2 + WAM_SIDE ** 2 < reach ** 2:
+        raise ValueError(f"the shelves used ({lo:.3f} .. {hi:.3f} m) are farther apart than the WAM reaches")
+    back = np.sqrt(reach ** 2 - WAM_SIDE ** 2 - half ** 2)
+    pos = np.array([WAM_SIDE, wrist_y - back, (hi + lo) / 2.0 - WAM_LOWER - WAM_SHOULDER])
+    quat = np.array([np.cos(np.pi / 4), 0.0, 0.0, np.sin(np.pi / 4)])  # yaw +90 deg: base x -> world +y
+    return pos, quat
+
+
+def _shelf_tops() -> np.ndarray:
+    """[4] the tops of shelf1 .. shelf4 in ``pickplace.xml`` (m)."""
+    spec = mujoco.MjSpec.from_file(XML_PATH)
+    return np.array([spec.geom(n).pos[2] + spec.geom(n).size[2] for n in SHELVES])
+
+
+def _tube_rest() -> np.ndarray:
+    """[3] the tube's centre in ``pickplace.xml``."""
+    return np.asarray(mujoco.MjSpec.from_file(XML_PATH).body("tube").pos, float)
+
+
 def load_model(config: PickPlaceConfig) -> mujoco.MjModel:
     """The C MuJoCo model: the config's time step and solver; the hand collides with the
     source and the target board only (the third is out of its way: 28 hand-shelf contact
-    slots in MJX instead of 42)."""
+    slots in MJX instead of 42); with ``arm=wam`` the hand at the WAM's wrist, its base at
+    :func:`wam_base`."""
     away = {"shelf2" if config.direction == "up" else "shelf4": {"conaffinity": 0}}
-    return hand.load_model(XML_PATH, config.timestep, config.solver_iterations, config.ls_iterations, geoms=away)
+    base = wam_base(config) if config.arm == "wam" else None
+    return hand.load_model(XML_PATH, config.timestep, config.solver_iterations, config.ls_iterations, geoms=away,
+                           arm=config.arm, base=base)
 
 
 class PickPlaceScene:
@@ -138,7 +207,7 @@ class PickPlaceScene:
         self.config = c = config
         self.dmp = c.dmp_config(7, c.duration)
         self.mj_model = m = load_model(c)
-        self.ids = hand.Ids(m, "tube")
+        self.ids = hand.Ids(m, "tube", home=(np.asarray(c.rest_pos, float), HAND_QUAT))
         self.arm = hand.arm_of(c)
         shelves = []
         for n in SHELVES:
