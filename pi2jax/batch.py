@@ -126,6 +126,11 @@ def session_update(task, cfg: LearnerConfig, state: LearnerState, contexts=None)
     contexts = task.contexts if contexts is None else contexts
     per_trial = jax.vmap(tasks.checked_rollout(task), in_axes=(None, 0))  # over contexts C
     r = jax.vmap(per_trial, in_axes=(0, None))(samples.policy, contexts)  # immediate [K, C, P, T]
+    return _tell_rollouts(cfg, state, samples, r)
+
+
+def _tell_rollouts(cfg: LearnerConfig, state: LearnerState, samples, r) -> tuple[LearnerState, jax.Array]:
+    """``tell`` from the rollouts [K, C] of the K samples: expected costs over C, then tell."""
     costs = learner.expected_costs(Costs(immediate=r.immediate, terminal=r.terminal), axis=1)
     return learner.tell(state, samples, costs, cfg), _explore_cost(costs)
 
@@ -146,15 +151,25 @@ def session_update_evaluating(task, cfg: LearnerConfig, state: LearnerState,
     """
     samples, next_state = learner.ask(state, cfg)
     contexts = task.contexts if contexts is None else contexts
-    both = jax.tree.map(lambda k, p: jnp.concatenate([k, p[None]]), samples.policy, state.policy)  # [K + 1]
+    both = _with_current(samples, state)
     per_trial = jax.vmap(tasks.checked_rollout(task), in_axes=(None, 0))  # over contexts C
     r = jax.vmap(per_trial, in_axes=(0, None))(both, contexts)  # immediate [K + 1, C, P, T]
-    costs = learner.expected_costs(Costs(immediate=r.immediate[:-1], terminal=r.terminal[:-1]), axis=1)
-    next_state = learner.tell(next_state, samples, costs, cfg)
+    return _tell_evaluating(cfg, state, next_state, samples, r)
+
+
+def _with_current(samples, state: LearnerState) -> Policy:
+    """The K sampled policies and the session's current one: [K + 1]."""
+    return jax.tree.map(lambda k, p: jnp.concatenate([k, p[None]]), samples.policy, state.policy)
+
+
+def _tell_evaluating(cfg, state, next_state, samples, r) -> tuple[LearnerState, jax.Array, Evaluation]:
+    """:func:`session_update_evaluating` after its rollouts r [K + 1, C]."""
+    head = jax.tree.map(lambda a: a[:-1], r)
+    next_state, explore = _tell_rollouts(cfg, next_state, samples, head)
     per_context = jnp.sum(r.immediate[-1], axis=(1, 2)) + jnp.sum(r.terminal[-1], axis=1)  # [C]
     control = jnp.sum(learner.policy_control_cost(state.policy, cfg))
     evaluation = _evaluation(per_context, control, {k: v[-1] for k, v in r.metrics.items()})
-    return next_state, _explore_cost(costs), evaluation
+    return next_state, explore, evaluation
 
 
 def init_sessions(key: jax.Array, policy: Policy, noise, cfg: LearnerConfig, n_sessions: int) -> LearnerState:
@@ -260,13 +275,92 @@ def batched(task, cfg: LearnerConfig, policy: Policy, noise, n_sessions: int, sh
                      contexts=contexts)
 
 
+def _staged_batched(task, stages, cfg: LearnerConfig, policy: Policy, noise, n_sessions: int,
+                    sharding=None) -> Functions:
+    """:func:`batched` for a task whose C MuJoCo rollout comes in stages
+    (``native_prepare`` -> ``native_host`` -> ``native_finish``, :class:`pi2jax.types.HasNativeStages`).
+
+    Each of ``evaluate``, ``update`` and ``update_evaluating`` is two jitted programs with the
+    host's C MuJoCo batch between them, rather than one program holding a host callback:
+    JAX's persistent compilation cache never stores a program with a host callback, so this
+    way a second run of the same config compiles nothing. The numbers are those of
+    :func:`batched` over ``native_rollout`` (the same functions, the same order).
+    """
+    shard = {} if sharding is None else dict(out_shardings=sharding)
+    caps = tasks.check(task)
+    contexts = jnp.asarray(task.contexts)
+    over_s = lambda f: jax.vmap(f, in_axes=(0, None))  # noqa: E731
+    prep_c = jax.vmap(stages.prepare, in_axes=(None, 0))  # one policy, contexts C
+    prep_kc = jax.vmap(prep_c, in_axes=(0, None))  # policies [K], contexts C
+
+    def finish(p, c, a, b):
+        return tasks.check_rollout(task, stages.finish(p, c, a, b), caps)
+
+    fin_c = jax.vmap(finish, in_axes=(None, 0, 0, 0))
+    fin_kc = jax.vmap(fin_c, in_axes=(0, None, 0, 0))
+
+    def ask(s, c):
+        samples, nxt = learner.ask(s, cfg)
+        return samples, nxt, prep_kc(samples.policy, c)
+
+    def ask_evaluating(s, c):
+        samples, nxt = learner.ask(s, cfg)
+        return samples, nxt, prep_kc(_with_current(samples, s), c)
+
+    over_s4 = lambda f, n: jax.vmap(f, in_axes=(0,) * n + (None,))  # noqa: E731
+    jit = lambda f: jax.jit(f, **shard)  # noqa: E731
+    ev_a = jit(over_s(lambda s, c: prep_c(s.policy, c)))
+    ev_b = jit(over_s4(lambda s, a, b, c: _evaluation(*_per_context(cfg, s.policy, fin_c(s.policy, c, a, b))), 3))
+    up_a = jit(over_s(ask))
+    up_b = jit(over_s4(lambda nxt, smp, a, b, c: _tell_rollouts(cfg, nxt, smp, fin_kc(smp.policy, c, a, b)), 4))
+    ue_a = jit(over_s(ask_evaluating))
+    ue_b = jit(over_s4(lambda s, nxt, smp, a, b, c: _tell_evaluating(
+        cfg, s, nxt, smp, fin_kc(_with_current(smp, s), c, a, b)), 5))
+    host = lambda a: stages.host(jax.device_get(a))  # noqa: E731
+
+    def evaluate(states):
+        a = ev_a(states, contexts)
+        return ev_b(states, a, host(a), contexts)
+
+    def update(states):
+        samples, nxt, a = up_a(states, contexts)
+        return up_b(nxt, samples, a, host(a), contexts)
+
+    def update_evaluating(states):
+        samples, nxt, a = ue_a(states, contexts)
+        return ue_b(states, nxt, samples, a, host(a), contexts)
+
+    init = jax.jit(lambda seed: init_sessions(jax.random.key(seed), policy, noise, cfg, n_sessions), **shard)
+    return Functions(init=init, evaluate=evaluate, update=update, update_evaluating=update_evaluating,
+                     programs={"evaluate": (ev_a, ev_b), "update": (up_a, up_b),
+                               "update_evaluating": (ue_a, ue_b)},
+                     contexts=contexts)
+
+
+def _per_context(cfg, policy: Policy, r) -> tuple[jax.Array, jax.Array, dict]:
+    """:func:`context_rollouts`' result from the rollouts r [C] of ``policy``."""
+    per_context = jnp.sum(r.immediate, axis=(1, 2)) + jnp.sum(r.terminal, axis=1)  # [C]
+    return per_context, jnp.sum(learner.policy_control_cost(policy, cfg)), dict(r.metrics)
+
+
+class NativeStages(NamedTuple):
+    """The C MuJoCo rollout of a task in three stages (:class:`pi2jax.types.HasNativeStages`)."""
+
+    prepare: Callable
+    host: Callable
+    finish: Callable
+
+
 class _NativeView:
     """A task whose ``rollout`` is its C MuJoCo one (``run.backend=native``); every other
-    attribute is the task's."""
+    attribute is the task's. ``stages``: its :class:`NativeStages`, or None."""
 
     def __init__(self, task):
         self._task = task
-        self.rollout = tasks.capabilities(task).native_rollout
+        caps = tasks.capabilities(task)
+        self.rollout = caps.native_rollout
+        self.stages = (NativeStages(task.native_prepare, task.native_host, task.native_finish)
+                       if caps.native_stages else None)
 
     def __getattr__(self, name):
         return getattr(self._task, name)
@@ -313,7 +407,9 @@ def functions(exp: Experiment) -> Functions:
         rc = exp.config.run
         sharding = session_sharding(rc.devices, rc.n_sessions)
         task = backend_task(exp.task, backend)
-        _COMPILED[key] = batched(task, exp.learner, exp.policy, exp.noise, rc.n_sessions, sharding)
+        stages = getattr(task, "stages", None) if isinstance(task, _NativeView) else None
+        make = batched if stages is None else (lambda *a: _staged_batched(task, stages, *a[1:]))
+        _COMPILED[key] = make(task, exp.learner, exp.policy, exp.noise, rc.n_sessions, sharding)
     return _COMPILED[key]
 
 

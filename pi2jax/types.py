@@ -181,6 +181,31 @@ class HasNativeRollout(Protocol):
 
 
 @runtime_checkable
+class HasNativeStages(Protocol):
+    """``native_rollout`` in three stages, so that the trainer's programs hold no host
+    callback (JAX's persistent compilation cache stores no program that has one):
+
+    * ``native_prepare(policy, context) -> pytree``: JAX, one trial (vmapped): what the
+      host needs (e.g. the DMP's commands);
+    * ``native_host(prepared) -> pytree``: NumPy, the prepared inputs of a whole batch with
+      any leading axes ([S, K, C, ...]): the C MuJoCo trials, the same leading axes out;
+    * ``native_finish(policy, context, prepared, hosted) -> Rollout``: JAX, one trial, as
+      ``rollout``.
+
+    ``native_rollout`` must equal ``native_finish(p, c, a, pure_callback(native_host, a))``
+    with ``a = native_prepare(p, c)``. A task has all three or none."""
+
+    def native_prepare(self, policy: Policy, context: jax.Array) -> Any: ...
+
+    def native_host(self, prepared: Any) -> Any: ...
+
+    def native_finish(self, policy: Policy, context: jax.Array, prepared: Any, hosted: Any) -> Rollout: ...
+
+
+NATIVE_STAGES = ("native_prepare", "native_host", "native_finish")
+
+
+@runtime_checkable
 class HasNativeReplay(Protocol):
     """``native_replay(policy, context, on_step=None)``: one trial in C MuJoCo calling
     ``on_step(mj_model, mj_data)`` after every control step (``--render``); returns a dict
@@ -199,6 +224,7 @@ OPTIONAL_CAPABILITIES: dict[str, type] = {
     "trajectory": HasTrajectory,
     "native_rollout": HasNativeRollout,
     "native_replay": HasNativeReplay,
+    **{name: HasNativeStages for name in NATIVE_STAGES},
 }
 
 
@@ -215,7 +241,8 @@ class Capabilities(NamedTuple):
         success_declared: whether the task declares ``success_metric`` (None included).
         cost_terms: the declared cost terms, or None (undeclared: inferred from names).
         dim_groups: :class:`DimGroup` per noise group, or None.
-        plot, trajectory, native_rollout, native_replay: the bound methods, or None.
+        plot, trajectory, native_rollout, native_replay, native_prepare, native_host,
+            native_finish: the bound methods, or None.
     """
 
     name: str
@@ -228,6 +255,14 @@ class Capabilities(NamedTuple):
     trajectory: Callable | None = None
     native_rollout: Callable | None = None
     native_replay: Callable | None = None
+    native_prepare: Callable | None = None
+    native_host: Callable | None = None
+    native_finish: Callable | None = None
+
+    @property
+    def native_stages(self) -> bool:
+        """Whether the task's C MuJoCo rollout comes in stages (:class:`HasNativeStages`)."""
+        return self.native_prepare is not None
 
     def success_name(self, metric_names) -> str | None:
         """The success metric among ``metric_names``: the declared one, else ``success``

@@ -97,6 +97,30 @@ def test_backend_is_resolved_and_refused_as_documented(exp):
         config_lib.load(GRASP, ["run.backend=warp"])
 
 
+def _leaves(tree):
+    return [np.asarray(jax.random.key_data(a) if jnp.issubdtype(a.dtype, jax.dtypes.prng_key) else a)
+            for a in jax.tree.leaves(tree)]
+
+
+def test_staged_programs_equal_the_callback_ones_and_hold_no_host_callback():
+    """The trainer's native programs run the C MuJoCo batch between two jitted halves
+    (cacheable); they give what one program with the host callback gives, bitwise."""
+    e = config_lib.build(config_lib.load(GRASP, ["run.backend=native"]))
+    view = batch.backend_task(e.task, "native")
+    assert view.stages is not None and batch.tasks.capabilities(e.task).native_stages
+    staged = batch.functions(e)
+    callback = batch.batched(view, e.learner, e.policy, e.noise, e.config.run.n_sessions)
+    states = staged.init(0)
+    for name in ("update", "evaluate", "update_evaluating"):
+        a, b = getattr(staged, name)(states), getattr(callback, name)(states)
+        for x, y in zip(_leaves(a), _leaves(b)):
+            np.testing.assert_array_equal(x, y, err_msg=name)
+    first, second = staged.programs["update"]
+    text = first.lower(states, staged.contexts).as_text()
+    assert "callback" not in text.lower()
+    assert "callback" in callback.programs["update"].lower(states, callback.contexts).as_text().lower()
+
+
 @pytest.mark.slow  # three training runs
 def test_trainer_learns_resumes_bitwise_and_evaluates_with_it(tmp_path):
     over = ["run.backend=native", "run.plots=false"]

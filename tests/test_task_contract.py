@@ -123,6 +123,10 @@ def test_an_initial_policy_of_the_wrong_shape_is_one_line_exit_2(tmp_path, capsy
     (dict(plot="plot.png"), r"plot is a str; it must be a method \(run_dir, history\)"),
     (dict(native_rollout=1.0), r"native_rollout is a float; it must be a method"),
     (dict(config={"dt": 0.01}), r"config is a dict; it must be a dataclass instance"),
+    (dict(native_rollout=lambda p, c: None, native_prepare=lambda p, c: p),
+     r"has native_prepare but not native_host, native_finish: a staged C MuJoCo rollout needs all of"),
+    (dict(native_prepare=lambda p, c: p, native_host=lambda a: a, native_finish=lambda p, c, a, b: None),
+     r"has the native rollout stages but no native_rollout"),
 ])
 def test_a_malformed_optional_capability_is_named(edits, needle):
     name = register(f"contract_opt_{abs(hash(needle))}", **edits)
@@ -204,7 +208,7 @@ def test_the_scenes_keep_the_contract_and_their_capabilities():
     for name in ("grasp", "pickplace"):
         caps = tasks.capabilities(tasks.make(name))  # checked: whatever a scene declares is well formed
         assert caps.config is not None and caps.native_replay is not None and caps.plot is not None, name
-        assert caps.native_rollout is not None, name
+        assert caps.native_rollout is not None and caps.native_stages, name
     grasp = tasks.capabilities(tasks.make("grasp"))  # its success flag: declared, or the metric named so
     assert grasp.success_name(["success", "terminal"]) == "success"
 

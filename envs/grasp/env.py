@@ -207,19 +207,34 @@ class GraspTask:
         :meth:`NativeGrasp.outcomes` that steps them in lockstep on all cores. The callback
         runs in the trainer's process, so this rollout is for CPU programs (``run.backend``).
         """
-        self.native.start()  # at trace time: the workers boot while the program compiles
-        traj = self.trajectory(policy)
-        f = traj.x.dtype
+        prepared = self.native_prepare(policy, context)
+        f = prepared[0].dtype
         shapes = Outcome(ok=jax.ShapeDtypeStruct((), jnp.bool_), per_finger=jax.ShapeDtypeStruct((3,), f),
                          lift=jax.ShapeDtypeStruct((), f), upright_cos=jax.ShapeDtypeStruct((), f),
                          lowest_z=jax.ShapeDtypeStruct((), f))
-        context = jnp.asarray(context, f)
-        outcome = jax.pure_callback(self._native_outcomes, shapes, traj.x, traj.xd, context,
-                                    vmap_method="broadcast_all")
-        return self.costs_from_outcome(traj, outcome)
+        outcome = jax.pure_callback(self.native_host, shapes, prepared, vmap_method="broadcast_all")
+        return self.native_finish(policy, context, prepared, outcome)
+
+    def native_prepare(self, policy: Policy, context: jax.Array) -> tuple:
+        """First stage of :meth:`native_rollout` (JAX, one trial): the DMP's commands
+        (x, xd [T, D]) and the context [3] the host simulates."""
+        self.native.start()  # at trace time: the workers boot while the program compiles
+        traj = self.trajectory(policy)
+        return traj.x, traj.xd, jnp.asarray(context, traj.x.dtype)
+
+    def native_host(self, prepared) -> Outcome:
+        """Second stage (NumPy, a whole batch): the trials of ``prepared`` (x, xd
+        [..., T, D], context [..., 3]) in C MuJoCo, stepped in lockstep on all cores."""
+        return self._native_outcomes(*prepared)
+
+    def native_finish(self, policy: Policy, context: jax.Array, prepared, outcome) -> Rollout:
+        """Last stage (JAX, one trial): the costs of the trial's outcome, as :meth:`rollout`'s."""
+        del context, prepared
+        return self.costs_from_outcome(self.trajectory(policy), Outcome(*outcome))
 
     def _native_outcomes(self, x, xd, context) -> Outcome:
         """Host side of :meth:`native_rollout`: x, xd [..., T, D], context [..., 3]."""
+        self.native.start()
         lead = np.shape(x)[:-2]
         n = int(np.prod(lead, dtype=int))
         flat = lambda a: np.reshape(np.asarray(a), (n,) + np.shape(a)[len(lead):])  # noqa: E731

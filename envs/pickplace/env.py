@@ -199,19 +199,36 @@ class PickPlaceTask:
         vmapped in the engine); the costs are :meth:`costs_from_trace` in JAX, as for MJX.
         The callback runs in the trainer's process, so this rollout is for CPU programs.
         """
-        del context  # a single context
-        self.native.start()  # at trace time: the workers boot while the program compiles
+        prepared = self.native_prepare(policy, context)
         f = policy.theta.dtype
         rows, d = 2 * self.dmp.n_steps, self.dmp.n_dims
         sd = lambda *shape: jax.ShapeDtypeStruct(shape, f)  # noqa: E731
         shapes = Trace(cost=sd(rows), G=sd(rows), x=sd(rows, d), target=sd(rows, 3), tube=sd(rows, 7),
                        avoid=sd(rows, 3), dist=sd(rows), acc=sd(rows), held=sd(rows),
                        ok=jax.ShapeDtypeStruct((), jnp.bool_), terminal=sd())
-        tr = jax.pure_callback(self._native_traces, shapes, policy.theta, policy.goal, vmap_method="broadcast_all")
-        return self.costs_from_trace(tr, policy)
+        tr = jax.pure_callback(self.native_host, shapes, prepared, vmap_method="broadcast_all")
+        return self.native_finish(policy, context, prepared, tr)
+
+    def native_prepare(self, policy: Policy, context: jax.Array | None = None) -> tuple:
+        """First stage of :meth:`native_rollout` (JAX, one trial): the policy (theta
+        [P, D, B], goal [P, D]); the engine integrates the DMPs in the closed loop itself."""
+        del context  # a single context
+        self.native.start()  # at trace time: the workers boot while the program compiles
+        return policy.theta, policy.goal
+
+    def native_host(self, prepared) -> Trace:
+        """Second stage (NumPy, a whole batch): the trials of ``prepared`` (theta
+        [..., P, D, B], goal [..., P, D]) in C MuJoCo, in lockstep on all cores."""
+        return self._native_traces(*prepared)
+
+    def native_finish(self, policy: Policy, context, prepared, trace) -> Rollout:
+        """Last stage (JAX, one trial): the costs of the trial's trace, as :meth:`rollout`'s."""
+        del context, prepared
+        return self.costs_from_trace(Trace(*trace), policy)
 
     def _native_traces(self, theta, goal) -> Trace:
         """Host side of :meth:`native_rollout`: theta [..., P, D, B], goal [..., P, D]."""
+        self.native.start()
         lead = np.shape(theta)[:-3]
         n = int(np.prod(lead, dtype=int))
         flat = lambda a: np.reshape(np.asarray(a), (n,) + np.shape(a)[len(lead):])  # noqa: E731

@@ -29,7 +29,7 @@ import numpy as np
 
 from pi2jax import dmp
 from pi2jax.strict import ConfigError
-from pi2jax.types import OPTIONAL_CAPABILITIES, Capabilities, DimGroup, Rollout, Task
+from pi2jax.types import NATIVE_STAGES, OPTIONAL_CAPABILITIES, Capabilities, DimGroup, Rollout, Task
 
 __all__ = [
     "ENTRY_POINT_GROUP",
@@ -136,6 +136,9 @@ _SIGNATURES = {  # of the optional methods (pi2jax.types)
     "trajectory": "(policy) -> dmp.Trajectory",
     "native_rollout": "(policy, context) -> Rollout, as rollout",
     "native_replay": "(policy, context, on_step=None) -> dict",
+    "native_prepare": "(policy, context) -> pytree",
+    "native_host": "(prepared batch) -> pytree",
+    "native_finish": "(policy, context, prepared, hosted) -> Rollout",
 }
 
 
@@ -224,7 +227,15 @@ def check(task: Any, name: str | None = None) -> Capabilities:
     for attr in ("initial_policy", "rollout"):
         if not callable(values[attr]):
             raise TaskError(f"{who}: {attr} is {_kind(values[attr])}; it must be {REQUIRED[attr]}")
-    return Capabilities(name=values["name"], **_optional(task, who, tuple(groups)))
+    optional = _optional(task, who, tuple(groups))
+    stages = [a for a in NATIVE_STAGES if a in optional]
+    if stages and len(stages) < len(NATIVE_STAGES):
+        missing = [a for a in NATIVE_STAGES if a not in optional]
+        raise TaskError(f"{who} has {', '.join(stages)} but not {', '.join(missing)}: a staged C MuJoCo rollout "
+                        f"needs all of {', '.join(NATIVE_STAGES)}")
+    if stages and "native_rollout" not in optional:
+        raise TaskError(f"{who} has the native rollout stages but no native_rollout {_SIGNATURES['native_rollout']}")
+    return Capabilities(name=values["name"], **optional)
 
 
 def _optional(task: Any, who: str, groups: tuple[int, ...]) -> dict[str, Any]:
