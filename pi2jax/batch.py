@@ -41,6 +41,8 @@ __all__ = [
     "functions",
     "resolve_backend",
     "backend_task",
+    "native_stages",
+    "context_costs",
     "memory_estimate",
     "check_memory",
 ]
@@ -310,7 +312,7 @@ def _staged_batched(task, stages, cfg: LearnerConfig, policy: Policy, noise, n_s
     over_s4 = lambda f, n: jax.vmap(f, in_axes=(0,) * n + (None,))  # noqa: E731
     jit = lambda f: jax.jit(f, **shard)  # noqa: E731
     ev_a = jit(over_s(lambda s, c: prep_c(s.policy, c)))
-    ev_b = jit(over_s4(lambda s, a, b, c: _evaluation(*_per_context(cfg, s.policy, fin_c(s.policy, c, a, b))), 3))
+    ev_b = jit(over_s4(lambda s, a, b, c: _evaluation(*context_costs(cfg, s.policy, fin_c(s.policy, c, a, b))), 3))
     up_a = jit(over_s(ask))
     up_b = jit(over_s4(lambda nxt, smp, a, b, c: _tell_rollouts(cfg, nxt, smp, fin_kc(smp.policy, c, a, b)), 4))
     ue_a = jit(over_s(ask_evaluating))
@@ -337,7 +339,7 @@ def _staged_batched(task, stages, cfg: LearnerConfig, policy: Policy, noise, n_s
                      contexts=contexts)
 
 
-def _per_context(cfg, policy: Policy, r) -> tuple[jax.Array, jax.Array, dict]:
+def context_costs(cfg, policy: Policy, r) -> tuple[jax.Array, jax.Array, dict]:
     """:func:`context_rollouts`' result from the rollouts r [C] of ``policy``."""
     per_context = jnp.sum(r.immediate, axis=(1, 2)) + jnp.sum(r.terminal, axis=1)  # [C]
     return per_context, jnp.sum(learner.policy_control_cost(policy, cfg)), dict(r.metrics)
@@ -364,6 +366,12 @@ class _NativeView:
 
     def __getattr__(self, name):
         return getattr(self._task, name)
+
+
+def native_stages(task) -> NativeStages | None:
+    """The :class:`NativeStages` of a task as :func:`backend_task` gives it for the native
+    backend, or None (the MJX task, or a native rollout that is not staged)."""
+    return task.stages if isinstance(task, _NativeView) else None
 
 
 def resolve_backend(task, backend: str) -> str:
@@ -407,7 +415,7 @@ def functions(exp: Experiment) -> Functions:
         rc = exp.config.run
         sharding = session_sharding(rc.devices, rc.n_sessions)
         task = backend_task(exp.task, backend)
-        stages = getattr(task, "stages", None) if isinstance(task, _NativeView) else None
+        stages = native_stages(task)
         make = batched if stages is None else (lambda *a: _staged_batched(task, stages, *a[1:]))
         _COMPILED[key] = make(task, exp.learner, exp.policy, exp.noise, rc.n_sessions, sharding)
     return _COMPILED[key]

@@ -98,8 +98,31 @@ def per_context_evaluation(task, cfg: LearnerConfig, policy: Policy) -> ContextE
 
 
 def batched_per_context(task, cfg: LearnerConfig) -> Callable[[Policy], ContextEvaluation]:
-    """Jitted ``policies [S, ...] -> ContextEvaluation`` with ``cost [S, C]``, metrics [S, C]."""
-    return jax.jit(jax.vmap(lambda p: per_context_evaluation(task, cfg, p)))
+    """Jitted ``policies [S, ...] -> ContextEvaluation`` with ``cost [S, C]``, metrics [S, C].
+
+    For a task run in C MuJoCo in stages (``batch.backend_task(task, "native")`` of a task
+    with :class:`pi2jax.types.HasNativeStages`), two jitted programs with the host's batch
+    between them, as the trainer's (cacheable: no host callback inside)."""
+    stages = batch.native_stages(task)
+    if stages is None:
+        return jax.jit(jax.vmap(lambda p: per_context_evaluation(task, cfg, p)))
+    caps = tasks.check(task)
+    contexts = jnp.asarray(task.contexts)
+    prepare = jax.jit(jax.vmap(lambda p: jax.vmap(stages.prepare, in_axes=(None, 0))(p, contexts)))
+
+    def finish(p, a, b):
+        one = lambda c, aa, bb: tasks.check_rollout(task, stages.finish(p, c, aa, bb), caps)  # noqa: E731
+        per_context, control, metrics = batch.context_costs(cfg, p, jax.vmap(one)(contexts, a, b))
+        metrics["control_cost"] = jnp.broadcast_to(control, per_context.shape)
+        return ContextEvaluation(cost=per_context + control, metrics=metrics)
+
+    finish_all = jax.jit(jax.vmap(finish))
+
+    def run(policies: Policy) -> ContextEvaluation:
+        a = prepare(policies)
+        return finish_all(policies, a, stages.host(jax.device_get(a)))
+
+    return run
 
 
 # ---------------------------------------------------------------------------- run directory

@@ -115,6 +115,10 @@ def test_staged_programs_equal_the_callback_ones_and_hold_no_host_callback():
         a, b = getattr(staged, name)(states), getattr(callback, name)(states)
         for x, y in zip(_leaves(a), _leaves(b)):
             np.testing.assert_array_equal(x, y, err_msg=name)
+    ev_staged = evaluate.batched_per_context(view, e.learner)(states.policy)
+    ev_callback = jax.jit(jax.vmap(lambda p: evaluate.per_context_evaluation(view, e.learner, p)))(states.policy)
+    for x, y in zip(_leaves(ev_staged), _leaves(ev_callback)):
+        np.testing.assert_array_equal(x, y)
     first, second = staged.programs["update"]
     text = first.lower(states, staged.contexts).as_text()
     assert "callback" not in text.lower()
