@@ -63,12 +63,16 @@ def _bottle(task) -> tuple[float, float]:
 def palm_paths(task, policies: Sequence[Policy]) -> np.ndarray:
     """[N, T + L, 3] commanded palm position of each policy: the DMP (T steps), then the
     scripted lift (L steps) that raises the last DMP pose by ``lift_height``."""
-    out = []
-    for pol in policies:
+    import jax
+    import jax.numpy as jnp
+
+    def one(pol):
         traj = task.trajectory(pol).x  # [T, D]
         lift, _ = task.lift_commands(traj[-1])  # [L, 3], the task's own lift profile
-        out.append(np.concatenate([np.asarray(traj[:, :3]), np.asarray(lift)]))
-    return np.stack(out)
+        return jnp.concatenate([traj[:, :3], lift])
+
+    batch = jax.tree.map(lambda *a: jnp.stack([jnp.asarray(x) for x in a]), *policies)
+    return np.asarray(jax.jit(jax.vmap(one))(batch))  # one program for all N
 
 
 def plot_paths(task, initial: Policy, learned: Sequence[Policy], path: str, title: str = "") -> str:
