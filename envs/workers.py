@@ -78,6 +78,7 @@ class Pool:
     """
 
     MIN_PER_WORKER = 4  # smaller batches are simulated in-process
+    _running: list["Pool"] = []  # pools with live processes (at most one: see start)
 
     def __init__(self, engine: str, config: Any, workers: int | None = None):
         self.engine, self.config = engine, config
@@ -85,13 +86,23 @@ class Pool:
         self._procs: list[_Worker] = []
 
     def start(self) -> None:
-        """Start the worker processes (once; each boots in the background)."""
+        """Start the worker processes (once; each boots in the background).
+
+        Another pool's processes are ended first: each pool uses every core, and an idle
+        one only holds memory (a process per core, each with its model), which a process
+        that trains one experiment after another (``scripts/reproduce_paper.py``) would
+        otherwise pile up. An ended pool starts again when it is next used."""
         if not self._procs and self.workers > 1:
+            for other in [p for p in Pool._running if p is not self]:
+                other.close()
             self._procs = [_Worker(self.engine, self.config) for _ in range(self.workers)]
+            Pool._running.append(self)
             atexit.register(self.close)
 
     def close(self) -> None:
         """End the worker processes (they are started again when needed)."""
+        if self in Pool._running:
+            Pool._running.remove(self)
         procs, self._procs = self._procs, []
         for w in procs:
             w.close()

@@ -149,3 +149,23 @@ def test_the_run_records_the_backend_it_resolved(tmp_path):
     train(f"{REPO}/configs/test_viapoint.yaml", out_dir=tmp_path / "toy", overrides=["run.n_updates=1", "run.plots=false"])
     assert config_lib.load(f"{REPO}/configs/test_viapoint.yaml").run.backend == "auto"  # the default
     assert yaml.safe_load((tmp_path / "toy" / "config.yaml").read_text())["run"]["backend"] == "mjx"
+
+
+def test_one_worker_pool_runs_at_a_time(exp):
+    """A process that makes one engine after another (experiments in a row) keeps the
+    processes of the last one only; an ended pool starts again when it is used."""
+    a, b = NativeGrasp(exp.task, workers=2), NativeGrasp(exp.task, workers=2)
+    try:
+        a.start()
+        assert len(a.pool._procs) == 2
+        b.start()
+        assert a.pool._procs == [] and len(b.pool._procs) == 2
+        traj = exp.task.trajectory(exp.policy)
+        x = np.repeat(np.asarray(traj.x, float)[None], 8, 0)
+        xd = np.repeat(np.asarray(traj.xd, float)[None], 8, 0)
+        ctx = np.zeros((8, 3))
+        out = a.outcomes(x, xd, ctx)  # restarts a, ends b
+        assert len(a.pool._procs) == 2 and b.pool._procs == [] and np.all(np.isfinite(out.lift))
+    finally:
+        a.close()
+        b.close()
