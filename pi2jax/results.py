@@ -78,19 +78,22 @@ EXPERIMENTS: dict[str, Experiment] = {
                                        ("env.direction=up", f"learner.strategy={s}", "run.backend=auto"))
        for s in ("shape", "goal", "greedy")},
 }
-# learners beyond the paper on the paper's tasks, at the same rollouts: name -> (label, overrides)
-LEARNERS: dict[str, tuple[str, tuple[str, ...]]] = {
-    "pibb": ("PI^BB", ("learner.weighting=pibb",)),
-    "pibb_cma": ("PI^BB-CMA (diagonal)", ("learner.weighting=pibb", "learner.covariance=diagonal",
-                                          "learner.covariance_rate=0.3")),
-    "cma_es": ("CMA-ES (evosax)", ("learner.optimizer=cma_es", "learner.reuse=none", "learner.n_reuse=0")),
-}
+# learners beyond the paper on the paper's tasks, at the same rollouts (and the paper's PI²
+# without its reuse of trials, Sec. IV-D a): name -> (label, overrides, base experiments)
 LEARNER_BASES = ("grasp_x", "grasp_y", "pickplace_up_sequence")
+LEARNERS: dict[str, tuple[str, tuple[str, ...], tuple[str, ...]]] = {
+    "pibb": ("PI^BB", ("learner.weighting=pibb",), LEARNER_BASES),
+    "pibb_cma": ("PI^BB-CMA (diagonal)", ("learner.weighting=pibb", "learner.covariance=diagonal",
+                                          "learner.covariance_rate=0.3"), LEARNER_BASES),
+    "cma_es": ("CMA-ES (evosax)", ("learner.optimizer=cma_es", "learner.reuse=none", "learner.n_reuse=0"),
+               LEARNER_BASES),
+    "no_reuse": ("PI², no reuse of trials", ("learner.reuse=none", "learner.n_reuse=0"), ("pickplace_up_sequence",)),
+}
 EXPERIMENTS.update({
     f"{b}_{name}": EXPERIMENTS[b]._replace(group="learners", paper=f"{EXPERIMENTS[b].paper}, learner {label}",
                                          overrides=(*EXPERIMENTS[b].overrides, *ov), base=b,
                                          changes=(f"learner {label} instead of PI²",))
-    for b in LEARNER_BASES for name, (label, ov) in LEARNERS.items()})
+    for name, (label, ov, bases) in LEARNERS.items() for b in bases})
 GROUPS = ("grasp", "pickplace", "strategies", "learners")
 PAPER_GROUPS = ("grasp", "pickplace", "strategies")  # what runs when no --only is given
 STRATEGIES = ("shape", "goal", "greedy", "sequence")
@@ -696,9 +699,9 @@ def _updates_to(curve: Sequence[float], frac: float = 0.1) -> int:
 def _learners_section(records: dict[str, dict]) -> list[str]:
     rows = []
     for b in LEARNER_BASES:
-        if not any(f"{b}_{n}" in records for n in LEARNERS):
+        names = [b, *(f"{b}_{n}" for n, (_, _, bases) in LEARNERS.items() if b in bases)]
+        if not any(n in records for n in names[1:]):
             continue
-        names = [b, *(f"{b}_{n}" for n in LEARNERS)]
         for name in names:
             if name not in records or (name != b and b in records and _setup_size(records[b]) != _setup_size(records[name])):
                 continue

@@ -12,7 +12,8 @@ overrides, stated changes): grasp_x / grasp_y (Sec. IV-C), pickplace_up / down_s
 (Sec. V-C1) and pickplace_up_{shape,goal,greedy} with pickplace_up_sequence (Sec. V-C2);
 ``--only`` takes names or the groups grasp, pickplace, strategies, and learners (the grasp
 axes and pick-and-place up trained again with PI^BB, PI^BB-CMA and CMA-ES at the same
-rollouts, ``pi2jax.results.LEARNERS``; run only when named). Each is a ``train.py`` run
+rollouts, and pick-and-place without the reuse of trials, ``pi2jax.results.LEARNERS``; run
+only when named). Each is a ``train.py`` run
 in ``--out/<name>`` (or the directory of ``--run NAME=DIR``). Resumable: a finished run of
 the same config is not trained again, an unfinished one with a checkpoint is resumed, a
 finished run of another config is refused (naming the fields). Every experiment is analysed

@@ -27,7 +27,8 @@ def test_only_selects_experiments_and_groups():
     paper = [n for n, e in results.EXPERIMENTS.items() if e.group != "learners"]
     assert results.select(None) == paper and len(paper) == 7
     learners = results.select("learners")
-    assert len(learners) == len(results.LEARNER_BASES) * len(results.LEARNERS) and not set(learners) & set(paper)
+    assert len(learners) == sum(len(b) for _, _, b in results.LEARNERS.values()) and not set(learners) & set(paper)
+    assert "pickplace_up_sequence_no_reuse" in learners and "grasp_x_no_reuse" not in learners
     e = results.EXPERIMENTS["grasp_y_pibb_cma"]
     assert e.base == "grasp_y" and e.config == results.EXPERIMENTS["grasp_y"].config
     assert e.overrides[:2] == results.EXPERIMENTS["grasp_y"].overrides and "learner.covariance=diagonal" in e.overrides
