@@ -211,7 +211,9 @@ def test_the_mjx_and_c_mujoco_arm_steps_agree(scene, request):
 def test_the_engines_agree_on_pickplace_costs_with_the_arm():
     """As ``tests/test_pickplace_native.py`` for the free hand: the demonstration and random
     policies in both engines; a trial disagrees when its total cost differs by more than 25 %
-    or the tube is placed in one engine only; at most 30 % of the trials may."""
+    or the tube is placed in one engine only; at most 30 % of the trials may. (At the test
+    mode's 1 s primitives the arm cannot follow the demonstration closely enough to hold the
+    tube, so the trials are not placed, and dropping is where the engines part most.)"""
     exp = config_lib.build(config_lib.load(PP_CONFIG, ["env.arm=wam"]))
     task = exp.task
     assert task.ids.arm == "wam"
@@ -222,9 +224,10 @@ def test_the_engines_agree_on_pickplace_costs_with_the_arm():
     task.native.close()
     cm, cn = mjx_r.metrics["cost_total"], nat.metrics["cost_total"]
     pm, pn = task.scene.placed(np, mjx_r.metrics), task.scene.placed(np, nat.metrics)
-    print(f"total cost mjx {np.round(cm, 3)}, native {np.round(cn, 3)}; placed mjx {pm}, native {pn}")
+    print(f"total cost mjx {np.round(cm, 3)}, native {np.round(cn, 3)}; placed mjx {pm}, native {pn}; "
+          f"blowup mjx {mjx_r.metrics['blowup']}, native {nat.metrics['blowup']}")
     assert np.all(np.isfinite(cm)) and np.all(np.isfinite(cn))
-    assert cn[0] == pytest.approx(cm[0], rel=0.1)  # the demonstration
+    assert cn[0] == pytest.approx(cm[0], rel=0.25)  # the demonstration
     np.testing.assert_array_equal(mjx_r.metrics["F1"], nat.metrics["F1"])
     disagree = (np.abs(cm - cn) > 0.25 * np.maximum(cm, cn)) | (pm != pn)
     assert disagree.mean() <= 0.3, (cm, cn, pm, pn)

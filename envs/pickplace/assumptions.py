@@ -19,6 +19,7 @@ ASSUMPTIONS = {  # table row -> env switches
     "defaults (no reach limit, no (g - x0))": {},
     "reach limit [1.01, 2.01] m": {"reach_limit": True},
     "with the (g - x0) factor of Eq. 2": {"dmp_scaling": "amplitude"},
+    "the WAM arm carries the hand (env.arm=wam)": {"arm": "wam"},
 }
 
 
