@@ -94,7 +94,18 @@ EXPERIMENTS.update({
                                          overrides=(*EXPERIMENTS[b].overrides, *ov), base=b,
                                          changes=(f"learner {label} instead of PI²",))
     for name, (label, ov, bases) in LEARNERS.items() for b in bases})
-GROUPS = ("grasp", "pickplace", "strategies", "learners")
+# the pick-and-place experiments again with the hand on the WAM-like arm (envs/assets/wam.xml),
+# whose joint limits give the workspace the paper's cupboard sits at the edge of; the bound
+# on the palm force is raised from the free hand's 40 N so that the arm's joint torque limits
+# bound its effort (at 40 N the arm's own inertia makes the palm lag 13-20 cm in the lift)
+ARM_SUFFIX = "_wam"
+ARM_OVERRIDES = ("env.arm=wam", "env.arm_max_force=150")
+PICKPLACE_NAMES = tuple(n for n, e in EXPERIMENTS.items() if e.group in ("pickplace", "strategies"))
+EXPERIMENTS.update({
+    f"{n}{ARM_SUFFIX}": EXPERIMENTS[n]._replace(group="arm", paper=f"{EXPERIMENTS[n].paper}, on the WAM arm",
+                                              overrides=(*EXPERIMENTS[n].overrides, *ARM_OVERRIDES), base=n)
+    for n in PICKPLACE_NAMES})
+GROUPS = ("grasp", "pickplace", "strategies", "learners", "arm")
 PAPER_GROUPS = ("grasp", "pickplace", "strategies")  # what runs when no --only is given
 STRATEGIES = ("shape", "goal", "greedy", "sequence")
 PROVENANCE_FIELDS = ("command", "git_commit", "git_dirty", "machine", "date", "versions", "jax_backend")
@@ -656,7 +667,13 @@ def _grasp_section(records: dict[str, dict]) -> list[str]:
     return ["## Grasping under uncertainty (Sec. IV-C, Fig. 9-10)", "", *_table(head, rows)]
 
 
-def _pickplace_section(records: dict[str, dict]) -> list[str]:
+def arm_records(records: dict[str, dict]) -> dict[str, dict]:
+    """The records of the ``arm`` group under their base experiments' names, so that the
+    tables and claims of the paper's pick-and-place read them as they read the free hand's."""
+    return {n: records[n + ARM_SUFFIX] for n in PICKPLACE_NAMES if n + ARM_SUFFIX in records}
+
+
+def _pickplace_section(records: dict[str, dict], title: str = "") -> list[str]:
     pp = {a: records[a]["result"] for a in ("pickplace_up_sequence", "pickplace_down_sequence") if a in records}
     if not pp:
         return []
@@ -671,19 +688,37 @@ def _pickplace_section(records: dict[str, dict]) -> list[str]:
         rows.append([label, *(x for a in pp for x in ("", _f(pp[a][key])))])
     for part in ("cost_acc", "cost_avoid", "cost_G", "terminal"):
         rows.append([f"final cost part {part}", *(x for a in pp for x in ("", _f(pp[a]["final_parts"].get(part))))])
-    return ["## Pick-and-place with PI²SEQ (Sec. V-C1, Fig. 13-14)", "", *_table(head, rows)]
+    if all("placed" in pp[a] for a in pp):
+        rows.append(["sessions placing the tube", *(x for a in pp for x in ("", stats.fmt_count(pp[a]["placed"])))])
+    return [f"## Pick-and-place with PI²SEQ (Sec. V-C1, Fig. 13-14){title}", "", *_table(head, rows)]
 
 
-def _strategies_section(records: dict[str, dict]) -> list[str]:
+def _strategies_section(records: dict[str, dict], title: str = "") -> list[str]:
     st = {s: records[f"pickplace_up_{s}"]["result"] for s in STRATEGIES if f"pickplace_up_{s}" in records}
     if not st:
         return []
     paper = {"shape": "goal unchanged", "goal": "grasps lower", "greedy": "jumps over 1.0, grasps higher",
              "sequence": "lowest mean and variance"}
     rows = [[s, paper[s], str(r["sessions"]), _f(r["initial"]), _f(r["final"]), _f(r["F1"], signed=True),
+             stats.fmt_count(r["placed"]) if "placed" in r else "-",
              " ".join(f"{v:.3f}" for v in r["curve"]["mean"])] for s, r in st.items()]
-    return ["## Learning strategies, moving up (Sec. V-C2, Fig. 15)", "",
-            *_table(["strategy", "paper", "sessions", "initial cost", "final cost", "F1 (m)", "mean learning curve"], rows)]
+    return [f"## Learning strategies, moving up (Sec. V-C2, Fig. 15){title}", "",
+            *_table(["strategy", "paper", "sessions", "initial cost", "final cost", "F1 (m)", "placed",
+                     "mean learning curve"], rows)]
+
+
+def _arm_sections(records: dict[str, dict]) -> list[str]:
+    arm = arm_records(records)
+    if not arm:
+        return []
+    title = " — on the WAM arm (`env.arm=wam`)"
+    lines = [*_pickplace_section(arm, title), *_strategies_section(arm, title),
+             f"## Claims of pick-and-place{title}", "",
+             "The claims of Sec. V-C, their rules applied to the runs on the arm (whose joint limits make the "
+             "workspace the paper's cupboard sits at the edge of; [physics.md](physics.md#the-wam-arm-envarmwam)).", ""]
+    rows = [[c["id"], c["claim"], f"**{c['verdict']}**", c["measurement"]]
+            for c in verdicts(arm) if c["id"][0] in "PS"]
+    return lines + _table(["", "claim", "verdict on the arm", "measurement"], rows)
 
 
 def _updates_to(curve: Sequence[float], frac: float = 0.1) -> int:
@@ -774,6 +809,19 @@ def headline(records: dict[str, dict]) -> str:
         ranked = sorted(st, key=lambda s: st[s]["final"]["mean"])
         rows.append(["strategies, moving up (Sec. V-C2)", "final cost, lowest first", "PI²SEQ lowest mean and variance",
                      " < ".join(f"{s} {st[s]['final']['mean']:.3f} ± {st[s]['final']['std']:.3f}" for s in ranked)])
+    arm = arm_records(records)
+    for d in ("up", "down"):
+        a = f"pickplace_{d}_sequence"
+        if a in arm:
+            r = arm[a]["result"]
+            placed = f"; placed {stats.fmt_count(r['placed'])}" if "placed" in r else ""
+            rows.append([f"the same on the WAM arm (`env.arm=wam`), {d}", "F1, F2, F3 (m)", paper[d],
+                         ", ".join(f"{r[f]['mean']:+.3f} ± {r[f]['std']:.3f}" for f in ("F1", "F2", "F3")) + placed])
+    st = {s: arm[f"pickplace_up_{s}"]["result"] for s in STRATEGIES if f"pickplace_up_{s}" in arm}
+    if st:
+        ranked = sorted(st, key=lambda s: st[s]["final"]["mean"])
+        rows.append(["strategies on the WAM arm, moving up", "final cost, lowest first", "PI²SEQ lowest mean and variance",
+                     " < ".join(f"{s} {st[s]['final']['mean']:.3f} ± {st[s]['final']['std']:.3f}" for s in ranked)])
     counts: dict[str, int] = {}
     for c in verdicts(records):
         counts[c["verdict"]] = counts.get(c["verdict"], 0) + 1
@@ -781,15 +829,27 @@ def headline(records: dict[str, dict]) -> str:
     lines = [HEADLINE_BEGIN, *_table(["experiment", "measure", "paper", "ours"], rows),
              f"Sessions per experiment: {', '.join(sizes)}; μ ± σ over sessions [95 % bootstrap interval]; counts "
              "[95 % Wilson interval]. Claims of the paper: "
-             + ", ".join(f"{n} {v}" for v, n in sorted(counts.items(), key=lambda kv: -kv[1])) + ".", HEADLINE_END]
+             + ", ".join(f"{n} {v}" for v, n in sorted(counts.items(), key=lambda kv: -kv[1])) + "."
+             + (f" On the arm, the {sum(_arm_counts(arm).values())} pick-and-place claims: " + ", ".join(
+                 f"{n} {v}" for v, n in sorted(_arm_counts(arm).items(), key=lambda kv: -kv[1])) + "." if arm else ""),
+             HEADLINE_END]
     return "\n".join(lines)
+
+
+def _arm_counts(arm: dict[str, dict]) -> dict[str, int]:
+    counts: dict[str, int] = {}
+    for c in verdicts(arm):
+        if c["id"][0] in "PS":
+            counts[c["verdict"]] = counts.get(c["verdict"], 0) + 1
+    return counts
 
 
 def render(records: dict[str, dict]) -> str:
     """``results.md`` from the published records (:func:`load_records`) alone."""
     lines = [PREAMBLE.format(rel=REL_TOL, cv=CV_MAX, acc=ACC_SHARE_MIN), *_commands(), "## What made each record", "",
              *_provenance_rows(records), *_grasp_section(records), *_pickplace_section(records),
-             *_strategies_section(records), *_learners_section(records), "## Claims of the paper (Sec. IV-C and V-C)", ""]
+             *_strategies_section(records), *_arm_sections(records), *_learners_section(records),
+             "## Claims of the paper (Sec. IV-C and V-C)", ""]
     stated = "reproduced with a stated change"
     rows = [[c["id"], c["section"], c["claim"],
              f"**{c['verdict']}**" + (f" ({'; '.join(c['changes'])})" if c["verdict"] == stated else ""),

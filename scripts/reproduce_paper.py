@@ -13,7 +13,8 @@ overrides, stated changes): grasp_x / grasp_y (Sec. IV-C), pickplace_up / down_s
 ``--only`` takes names or the groups grasp, pickplace, strategies, and learners (the grasp
 axes and pick-and-place up trained again with PI^BB, PI^BB-CMA and CMA-ES at the same
 rollouts, and pick-and-place without the reuse of trials, ``pi2jax.results.LEARNERS``; run
-only when named). Each is a ``train.py`` run
+only when named), and arm (the pick-and-place experiments with the hand on the WAM-like arm,
+``env.arm=wam``, ``pi2jax.results.ARM_OVERRIDES``; run only when named). Each is a ``train.py`` run
 in ``--out/<name>`` (or the directory of ``--run NAME=DIR``). Resumable: a finished run of
 the same config is not trained again, an unfinished one with a checkpoint is resumed, a
 finished run of another config is refused (naming the fields). Every experiment is analysed
@@ -43,7 +44,7 @@ def parse_args(argv):
     ap.add_argument("--out", default="runs/paper", help="folder of the run directories (default runs/paper)")
     ap.add_argument("--quick", action="store_true", help="the test-mode configs (a CPU smoke run)")
     ap.add_argument("--sessions", type=int, default=None, help="sessions per experiment (default: the config's)")
-    ap.add_argument("--only", default=None, help="comma-separated experiments or groups (grasp, pickplace, strategies, learners)")
+    ap.add_argument("--only", default=None, help="comma-separated experiments or groups (grasp, pickplace, strategies, learners, arm)")
     ap.add_argument("--jobs", type=int, default=1, help="experiments at once, each in its own process")
     ap.add_argument("--analyse-only", "--analyze-only", dest="analyse_only", action="store_true",
                     help="no training: analyse the finished runs")

@@ -24,7 +24,7 @@ def test_only_selects_experiments_and_groups():
     assert results.select("grasp") == ["grasp_x", "grasp_y"]
     assert results.select("pickplace") == ["pickplace_up_sequence", "pickplace_down_sequence"]
     assert set(results.select("strategies")) == {f"pickplace_up_{s}" for s in results.STRATEGIES}
-    paper = [n for n, e in results.EXPERIMENTS.items() if e.group != "learners"]
+    paper = [n for n, e in results.EXPERIMENTS.items() if e.group in results.PAPER_GROUPS]
     assert results.select(None) == paper and len(paper) == 7
     learners = results.select("learners")
     assert len(learners) == sum(len(b) for _, _, b in results.LEARNERS.values()) and not set(learners) & set(paper)
@@ -255,3 +255,24 @@ def test_learners_section_and_updates_to_converge(tmp_path):
     assert "PI^BB |" not in section.split("pickplace_up_sequence")[0]  # grasp_x_pibb left out
     v = {c["id"]: c["verdict"] for c in results.verdicts(records)}
     assert set(v.values()) == {"reproduced"}  # the learners' records take no part in the claims
+
+
+def test_the_arm_records_are_tabled_and_judged_as_the_free_hand_s():
+    records = _paper_like()
+    assert results.select("arm") == [n + results.ARM_SUFFIX for n in results.PICKPLACE_NAMES]
+    e = results.EXPERIMENTS["pickplace_up_goal_wam"]
+    assert e.base == "pickplace_up_goal" and "env.arm=wam" in e.overrides and e.group == "arm"
+    plain = results.render(records)
+    assert "## Claims of pick-and-place — on the WAM arm" not in plain
+    for n in results.PICKPLACE_NAMES:  # the arm's records: the same, except moving down keeps F1 at 0
+        r = copy.deepcopy(records[n]["result"])
+        if n == "pickplace_down_sequence":
+            r["F1"] = _s([0.0] * 5)
+        records[n + results.ARM_SUFFIX] = _rec(n + results.ARM_SUFFIX, r)
+    text = results.render(records)
+    section = text[text.index("## Claims of pick-and-place — on the WAM arm"):text.index("## Claims of the paper")]
+    assert "| P3 | moving down, F1 increases | **not reproduced** |" in section and "| G1 |" not in section
+    assert section.count("**reproduced**") == 15
+    assert {c["verdict"] for c in results.verdicts(records)} == {"reproduced"}  # the paper's claims: free hand
+    head = results.headline(records)
+    assert "the same on the WAM arm (`env.arm=wam`), up" in head and "16 pick-and-place claims: 15 reproduced" in head
