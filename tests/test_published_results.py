@@ -35,7 +35,7 @@ def test_every_record_has_its_provenance(path):
         assert key in rec, key
     r = rec["result"]
     assert r["sessions"] >= 1 and r["updates"] >= 1
-    final = r["cost"]["learned"] if rec["group"] == "grasp" else r["final"]
+    final = r["cost"]["learned"] if "cost" in r else r["final"]  # grasp analysis, else pick-and-place
     assert len(final["values"]) == r["sessions"] and final["method"] == "bootstrap"
 
 
