@@ -533,3 +533,4 @@ def lowest_z(xp, geom_xpos, geom_xmat, geom_size, ids: Ids):
     axis_z = geom_xmat[..., g, 2, 2] if geom_xmat.ndim == geom_xpos.ndim + 1 else geom_xmat[..., g, 8]
     half, radius = geom_size[g, 1], geom_size[g, 0]
     return xp.min(geom_xpos[..., g, 2] - xp.abs(axis_z) * half - radius, axis=-1)
+

@@ -41,14 +41,17 @@ Axis letters: ``C`` contexts, ``P`` primitives (1), ``T`` DMP steps, ``L`` lift 
 
 from __future__ import annotations
 
-from typing import Any, Callable, Mapping
+from typing import TYPE_CHECKING, Any, Callable, Mapping
 
 import jax
 import jax.numpy as jnp
 import numpy as np
-from mujoco import mjx
 
-from .. import hand, hand_mjx
+if TYPE_CHECKING:  # mujoco.mjx is imported where an MJX rollout is traced (LazyMjx)
+    from mujoco import mjx
+
+from .. import hand
+from ..mjx_lazy import LazyMjx, mjx_side
 from .config import ROBUST_GRASP, GraspConfig, quat_pitch
 from .native import NativeGrasp
 from .scene import (COST_TERMS, DIM_GROUPS, HAND, POS, QUAT, XML_PATH, GraspScene, Outcome, lift_success,
@@ -60,7 +63,7 @@ __all__ = ["GraspConfig", "GraspTask", "make", "ROBUST_GRASP", "XML_PATH", "quat
            "load_model", "lift_success", "tilt_cos"]
 
 
-class GraspTask:
+class GraspTask(LazyMjx):
     """The grasping task: one trial in one context per :meth:`rollout` call.
 
     Attributes:
@@ -92,13 +95,12 @@ class GraspTask:
         self.config = config
         self.scene = s = GraspScene(config)
         self.dmp, self.mj_model, self.ids, self.arm = s.dmp, s.mj_model, s.ids, s.arm
-        self.mjx_model = hand_mjx.put_model(self.mj_model, config.impl)
+        self._check_impl()  # the MJX model itself is built on first use (LazyMjx)
         self.contexts = jnp.asarray(s.contexts)
         self.x0 = jnp.asarray(s.x0)
         self.preshape = jnp.asarray(s.preshape)
         self.grasp_goal = jnp.asarray(s.grasp_goal)
         self.bottle_rest = jnp.asarray(s.bottle_rest)  # perceived position, resting height
-        self._data0 = mjx.make_data(self.mjx_model)
         self.lift_rise, self.lift_rate = s.lift_rise, s.lift_rate  # [L] each, NumPy (not traced)
         self._native = None
 
@@ -127,18 +129,18 @@ class GraspTask:
     def reset(self, context: jax.Array) -> mjx.Data:
         """Initial physics state: hand at the DMP start, bottle at perceived + ``context`` [3]."""
         x0 = self.x0
-        return hand_mjx.reset_mjx(self.mjx_model, self._data0, self.ids, x0[POS], x0[QUAT], x0[HAND],
+        return mjx_side().reset_mjx(self.mjx_model, self._data0, self.ids, x0[POS], x0[QUAT], x0[HAND],
                               self.bottle_rest + context)
 
     def physics_step(self, d: mjx.Data, x: jax.Array, vel: jax.Array) -> mjx.Data:
         """One DMP step: the arm towards palm pose ``x[0:7]`` with velocity ``vel`` [3], the
         servos towards ``x[7:11]``, ``substeps`` MJX steps."""
         cmd = hand.Command(x[POS], hand.normalize_quat(jnp, x[QUAT]), vel, x[HAND])
-        return hand_mjx.step_mjx(self.mjx_model, d, self.ids, self.arm, cmd, self.config.substeps)
+        return mjx_side().step_mjx(self.mjx_model, d, self.ids, self.arm, cmd, self.config.substeps)
 
     def finger_contacts(self, d: mjx.Data) -> jax.Array:
         """[3] 1.0 where finger 1, finger 2, the thumb touch the bottle, else 0.0."""
-        return hand_mjx.finger_contacts_mjx(d, self.ids, self.config.contact_dist)
+        return mjx_side().finger_contacts_mjx(d, self.ids, self.config.contact_dist)
 
     def bottle_pos(self, d: mjx.Data) -> jax.Array:
         """[3] bottle centre."""

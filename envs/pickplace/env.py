@@ -43,14 +43,17 @@ Axis letters: ``P`` = 2 primitives, ``T`` DMP steps per primitive, ``D`` = 7 dim
 
 from __future__ import annotations
 
-from typing import Any, Callable, Mapping
+from typing import TYPE_CHECKING, Any, Callable, Mapping
 
 import jax
 import jax.numpy as jnp
 import numpy as np
-from mujoco import mjx
 
-from .. import hand, hand_mjx
+if TYPE_CHECKING:  # mujoco.mjx is imported where an MJX rollout is traced (LazyMjx)
+    from mujoco import mjx
+
+from .. import hand
+from ..mjx_lazy import LazyMjx, mjx_side
 from .config import PickPlaceConfig
 from .geometry import TUBE_HALF, TUBE_RADIUS, avoidance, soft_reach, tube_silhouette
 from .native import NativePickPlace
@@ -63,7 +66,7 @@ __all__ = ["PickPlaceConfig", "PickPlaceTask", "Trace", "Control", "make", "XML_
            "avoidance", "tube_silhouette", "soft_reach", "TUBE_HALF", "TUBE_RADIUS"]
 
 
-class PickPlaceTask:
+class PickPlaceTask(LazyMjx):
     """Pick-and-place with PI²SEQ: one trial per :meth:`rollout` call (see module doc).
 
     Attributes:
@@ -96,12 +99,11 @@ class PickPlaceTask:
         self.config = config
         self.scene = s = PickPlaceScene(config)
         self.dmp, self.mj_model, self.ids, self.arm = s.dmp, s.mj_model, s.ids, s.arm
-        self.mjx_model = hand_mjx.put_model(s.mj_model, config.impl)
+        self._check_impl()  # the MJX model itself is built on first use (LazyMjx)
         self.contexts = jnp.zeros((1, 1))
         self.shelves_np, self.shelves = s.shelves_np, jnp.asarray(s.shelves_np)
         self.tube_start, self.source_top, self.target_top = s.tube_start, s.source_top, s.target_top
         self.x_rest, self.g_demo = s.x_rest, s.g_demo
-        self._data0 = mjx.make_data(self.mjx_model)
         self._native = None
 
     # ------------------------------------------------------------------ policy and control (the scene's)
@@ -135,18 +137,18 @@ class PickPlaceTask:
         """Initial physics state: the hand at rest, the tube on the centre shelf."""
         del context
         x = jnp.asarray(self.x_rest)
-        return hand_mjx.reset_mjx(self.mjx_model, self._data0, self.ids, x[POS], jnp.asarray(HAND_QUAT),
+        return mjx_side().reset_mjx(self.mjx_model, self._data0, self.ids, x[POS], jnp.asarray(HAND_QUAT),
                                   x[HAND], jnp.asarray(self.tube_start))
 
     def physics_step(self, d: mjx.Data, target: jax.Array, vel: jax.Array, ctrl: jax.Array) -> mjx.Data:
         """The arm towards palm position ``target`` [3] (velocity ``vel`` [3]) at the fixed
         orientation, the servos towards ``ctrl`` [4]; ``substeps`` MJX steps (one DMP step)."""
         cmd = hand.Command(target, jnp.asarray(HAND_QUAT, target.dtype), vel, ctrl)
-        return hand_mjx.step_mjx(self.mjx_model, d, self.ids, self.arm, cmd, self.config.substeps)
+        return mjx_side().step_mjx(self.mjx_model, d, self.ids, self.arm, cmd, self.config.substeps)
 
     def finger_contacts(self, d: mjx.Data) -> jax.Array:
         """[3] 1.0 where finger 1, finger 2, the thumb touch the tube, else 0.0."""
-        return hand_mjx.finger_contacts_mjx(d, self.ids, self.config.contact_dist)
+        return mjx_side().finger_contacts_mjx(d, self.ids, self.config.contact_dist)
 
     def tube_pose(self, d) -> jax.Array:
         """[7] the tube's qpos (MJX or C MuJoCo data)."""
