@@ -2,8 +2,10 @@
 """Whole-process time of ``train.py`` on a config, cold (empty compilation cache) and warm
 (the same config again), and how many programs each run compiled.
 
-A program compiled is one new entry in JAX's persistent cache (``run.cache_dir``), so the
-warm run's count shows whether a second run of the same config compiles anything. Each
+A program compiled is one that JAX's persistent cache (``run.cache_dir``) did not serve: the
+"cache miss" lines of ``jax._src.compiler``'s debug log (``JAX_DEBUG_LOG_MODULES``), which
+also count the programs JAX compiles but never stores (those holding a host callback), so
+the warm run's count shows whether a second run of the same config compiles anything. Each
 run is a fresh process with its own run directory; the cache lives in a temporary
 directory unless ``--cache-dir`` is given.
 
@@ -31,23 +33,20 @@ TARGETS = {  # config: (cold s, warm s); None: no target
 }
 
 
-def entries(cache: str) -> int:
-    """Compiled programs in a JAX cache directory (one ``*-cache`` file each)."""
-    if not os.path.isdir(cache):
-        return 0
-    return sum(1 for name in os.listdir(cache) if name.endswith("-cache"))
+MISS = "PERSISTENT COMPILATION CACHE MISS"  # jax._src.compiler's debug line for a program it compiles
 
 
 def run_once(config: str, cache: str, out: str, overrides: list[str]) -> tuple[float, int]:
     env = {k: v for k, v in os.environ.items() if k != "JAX_COMPILATION_CACHE_DIR"}
-    before = entries(cache)
+    env["JAX_DEBUG_LOG_MODULES"] = "jax._src.compiler"
     t0 = time.perf_counter()
     proc = subprocess.run([sys.executable, os.path.join(REPO, "train.py"), config, "--out-dir", out, "--quiet",
-                           f"run.cache_dir={cache}", *overrides], cwd=REPO, env=env, capture_output=True, text=True)
+                           "--verbose", f"run.cache_dir={cache}", *overrides], cwd=REPO, env=env,
+                          capture_output=True, text=True)
     wall = time.perf_counter() - t0
     if proc.returncode != 0:
         raise SystemExit(f"train.py failed ({proc.returncode}): {proc.stderr.strip()[-2000:]}")
-    return wall, entries(cache) - before
+    return wall, (proc.stdout + proc.stderr).count(MISS)
 
 
 def main(argv=None) -> int:
