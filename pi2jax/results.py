@@ -802,8 +802,9 @@ def headline(records: dict[str, dict]) -> str:
         a = f"pickplace_{d}_sequence"
         if a in records:
             r = records[a]["result"]
+            placed = f"; placed {stats.fmt_count(r['placed'])}" if "placed" in r else ""
             rows.append([f"pick-and-place {d}, PI²SEQ (Sec. V-C1)", "F1, F2, F3 (m)", paper[d],
-                         ", ".join(f"{r[f]['mean']:+.3f} ± {r[f]['std']:.3f}" for f in ("F1", "F2", "F3"))])
+                         ", ".join(f"{r[f]['mean']:+.3f} ± {r[f]['std']:.3f}" for f in ("F1", "F2", "F3")) + placed])
     st = {s: records[f"pickplace_up_{s}"]["result"] for s in STRATEGIES if f"pickplace_up_{s}" in records}
     if st:
         ranked = sorted(st, key=lambda s: st[s]["final"]["mean"])
