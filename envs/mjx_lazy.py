@@ -25,9 +25,12 @@ class LazyMjx:
     @property
     def mjx_model(self):
         if self._mjx_model_ is None:
+            import jax
+
             from . import hand_mjx
 
-            self._mjx_model_ = hand_mjx.put_model(self.mj_model, self.config.impl)
+            with jax.ensure_compile_time_eval():  # concrete arrays, also when first read inside a trace
+                self._mjx_model_ = hand_mjx.put_model(self.mj_model, self.config.impl)
         return self._mjx_model_
 
     @mjx_model.setter
@@ -37,9 +40,12 @@ class LazyMjx:
     @property
     def _data0(self):
         if self._data0_ is None:
+            import jax
             from mujoco import mjx
 
-            self._data0_ = mjx.make_data(self.mjx_model)
+            model = self.mjx_model
+            with jax.ensure_compile_time_eval():
+                self._data0_ = mjx.make_data(model)
         return self._data0_
 
     @_data0.setter
