@@ -797,32 +797,9 @@ def headline(records: dict[str, dict]) -> str:
             rows.append([f"grasp, uncertainty along {axis} (Sec. IV-C)", "cost initial → learned; sessions lifting at all 5",
                          "0.42 → 0.04; 6 / 6",
                          f"{r['cost']['initial']['mean']:.3f} → {_f(r['cost']['learned'])}; {stats.fmt_count(r['lifted_all'])}"])
-    paper = {"up": "all three decrease", "down": "increase, increase, decrease"}
-    for d in ("up", "down"):
-        a = f"pickplace_{d}_sequence"
-        if a in records:
-            r = records[a]["result"]
-            placed = f"; placed {stats.fmt_count(r['placed'])}" if "placed" in r else ""
-            rows.append([f"pick-and-place {d}, PI²SEQ (Sec. V-C1)", "F1, F2, F3 (m)", paper[d],
-                         ", ".join(f"{r[f]['mean']:+.3f} ± {r[f]['std']:.3f}" for f in ("F1", "F2", "F3")) + placed])
-    st = {s: records[f"pickplace_up_{s}"]["result"] for s in STRATEGIES if f"pickplace_up_{s}" in records}
-    if st:
-        ranked = sorted(st, key=lambda s: st[s]["final"]["mean"])
-        rows.append(["strategies, moving up (Sec. V-C2)", "final cost, lowest first", "PI²SEQ lowest mean and variance",
-                     " < ".join(f"{s} {st[s]['final']['mean']:.3f} ± {st[s]['final']['std']:.3f}" for s in ranked)])
     arm = arm_records(records)
-    for d in ("up", "down"):
-        a = f"pickplace_{d}_sequence"
-        if a in arm:
-            r = arm[a]["result"]
-            placed = f"; placed {stats.fmt_count(r['placed'])}" if "placed" in r else ""
-            rows.append([f"the same on the WAM arm (`env.arm=wam`), {d}", "F1, F2, F3 (m)", paper[d],
-                         ", ".join(f"{r[f]['mean']:+.3f} ± {r[f]['std']:.3f}" for f in ("F1", "F2", "F3")) + placed])
-    st = {s: arm[f"pickplace_up_{s}"]["result"] for s in STRATEGIES if f"pickplace_up_{s}" in arm}
-    if st:
-        ranked = sorted(st, key=lambda s: st[s]["final"]["mean"])
-        rows.append(["strategies on the WAM arm, moving up", "final cost, lowest first", "PI²SEQ lowest mean and variance",
-                     " < ".join(f"{s} {st[s]['final']['mean']:.3f} ± {st[s]['final']['std']:.3f}" for s in ranked)])
+    rows += _pickplace_headline(records, "pick-and-place {d}, PI²SEQ (Sec. V-C1)", "strategies, moving up (Sec. V-C2)")
+    rows += _pickplace_headline(arm, "the same on the WAM arm (`env.arm=wam`), {d}", "strategies on the WAM arm, moving up")
     counts: dict[str, int] = {}
     for c in verdicts(records):
         counts[c["verdict"]] = counts.get(c["verdict"], 0) + 1
@@ -835,6 +812,25 @@ def headline(records: dict[str, dict]) -> str:
                  f"{n} {v}" for v, n in sorted(_arm_counts(arm).items(), key=lambda kv: -kv[1])) + "." if arm else ""),
              HEADLINE_END]
     return "\n".join(lines)
+
+
+def _pickplace_headline(records: dict[str, dict], label: str, strategies: str) -> list[list[str]]:
+    """The headline's pick-and-place rows (F1-F3 up and down, the strategies' ranking)."""
+    paper = {"up": "all three decrease", "down": "increase, increase, decrease"}
+    rows = []
+    for d in ("up", "down"):
+        a = f"pickplace_{d}_sequence"
+        if a in records:
+            r = records[a]["result"]
+            placed = f"; placed {stats.fmt_count(r['placed'])}" if "placed" in r else ""
+            rows.append([label.format(d=d), "F1, F2, F3 (m)", paper[d],
+                         ", ".join(f"{r[f]['mean']:+.3f} ± {r[f]['std']:.3f}" for f in ("F1", "F2", "F3")) + placed])
+    st = {s: records[f"pickplace_up_{s}"]["result"] for s in STRATEGIES if f"pickplace_up_{s}" in records}
+    if st:
+        ranked = sorted(st, key=lambda s: st[s]["final"]["mean"])
+        rows.append([strategies, "final cost, lowest first", "PI²SEQ lowest mean and variance",
+                     " < ".join(f"{s} {st[s]['final']['mean']:.3f} ± {st[s]['final']['std']:.3f}" for s in ranked)])
+    return rows
 
 
 def _arm_counts(arm: dict[str, dict]) -> dict[str, int]:
