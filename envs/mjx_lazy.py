@@ -18,6 +18,12 @@ class LazyMjx:
     _mjx_model_ = None
     _data0_ = None
 
+    def prepare_mjx(self) -> None:
+        """Build the MJX model and data now: ``pi2jax.batch.backend_task`` calls it for the
+        MJX backend, so that they are built before, not while, the trainer's programs are
+        traced."""
+        _ = self._data0
+
     def _check_impl(self) -> None:
         if self.config.impl != "jax":
             _ = self.mjx_model

@@ -392,8 +392,15 @@ def resolve_backend(task, backend: str) -> str:
 
 
 def backend_task(task, backend: str):
-    """The task as the simulator ``backend`` runs it (:func:`resolve_backend`)."""
-    return _NativeView(task) if resolve_backend(task, backend) == "native" else task
+    """The task as the simulator ``backend`` runs it (:func:`resolve_backend`). For MJX, a
+    task that builds its device model on first use (``prepare_mjx``) builds it here, before
+    any program is traced."""
+    if resolve_backend(task, backend) == "native":
+        return _NativeView(task)
+    prepare = getattr(task, "prepare_mjx", None)
+    if callable(prepare):
+        prepare()
+    return task
 
 
 _COMPILED: dict[Any, Functions] = {}

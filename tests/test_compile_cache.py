@@ -3,6 +3,7 @@ replaces a cache the process already chose, and makes a second run of the same c
 compile nothing."""
 
 import os
+import re
 import subprocess
 import sys
 
@@ -62,12 +63,18 @@ def test_grasp_along_x_and_y_is_one_program(backend):
     from pi2jax import batch
 
     texts = []
-    for over in (["env.axis=x"], ["env.axis=y", "env.offsets=[-0.05,0.0,0.05,0.01,0.02]"]):
+    # x is lowered twice: a first lowering in a process differs from later ones (JAX shares
+    # private functions such as isclose between the programs it has lowered); a train.py
+    # run of x and one of y are fresh processes with the same history, so here y is
+    # compared with x lowered after the same history
+    for over in (["env.axis=x"], ["env.axis=x"], ["env.axis=y", "env.offsets=[-0.05,0.0,0.05,0.01,0.02]"]):
         exp = config_lib.build(config_lib.load(f"{REPO}/configs/test_grasp.yaml", [*over, f"run.backend={backend}"]))
         fns = batch.batched(batch.backend_task(exp.task, backend), exp.learner, exp.policy, exp.noise, 2)
         states = jax.eval_shape(fns.init, 0)
         texts.append(fns.programs["update"].lower(states, fns.contexts).as_text())
-    assert texts[0] == texts[1]
+    # and the numbers JAX gives private functions (@_take_55) count what it lowered before
+    texts = [re.sub(r"@([A-Za-z_][\w.]*?)_\d+\b", r"@\1", t) for t in texts]
+    assert texts[1] == texts[2]
 
 
 def test_no_cache_flag_is_the_null_override():
