@@ -92,9 +92,7 @@ def context_rollouts(task, cfg: LearnerConfig, policy: Policy, contexts=None) ->
     """
     contexts = task.contexts if contexts is None else contexts
     r = jax.vmap(tasks.checked_rollout(task), in_axes=(None, 0))(policy, contexts)  # immediate [C, P, T]
-    per_context = jnp.sum(r.immediate, axis=(1, 2)) + jnp.sum(r.terminal, axis=1)  # [C]
-    control = jnp.sum(learner.policy_control_cost(policy, cfg))
-    return per_context, control, dict(r.metrics)
+    return context_costs(cfg, policy, r)
 
 
 def evaluate_policy(task, cfg: LearnerConfig, policy: Policy, contexts=None) -> Evaluation:
@@ -423,8 +421,8 @@ def functions(exp: Experiment) -> Functions:
         sharding = session_sharding(rc.devices, rc.n_sessions)
         task = backend_task(exp.task, backend)
         stages = native_stages(task)
-        make = batched if stages is None else (lambda *a: _staged_batched(task, stages, *a[1:]))
-        _COMPILED[key] = make(task, exp.learner, exp.policy, exp.noise, rc.n_sessions, sharding)
+        args = (exp.learner, exp.policy, exp.noise, rc.n_sessions, sharding)
+        _COMPILED[key] = batched(task, *args) if stages is None else _staged_batched(task, stages, *args)
     return _COMPILED[key]
 
 

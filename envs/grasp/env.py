@@ -211,7 +211,7 @@ class GraspTask(LazyMjx):
         runs in the trainer's process, so this rollout is for CPU programs (``run.backend``).
         """
         prepared = self.native_prepare(policy, context)
-        f = prepared[0].dtype
+        f = prepared[0].x.dtype
         shapes = Outcome(ok=jax.ShapeDtypeStruct((), jnp.bool_), per_finger=jax.ShapeDtypeStruct((3,), f),
                          lift=jax.ShapeDtypeStruct((), f), upright_cos=jax.ShapeDtypeStruct((), f),
                          lowest_z=jax.ShapeDtypeStruct((), f))
@@ -219,21 +219,22 @@ class GraspTask(LazyMjx):
         return self.native_finish(policy, context, prepared, outcome)
 
     def native_prepare(self, policy: Policy, context: jax.Array) -> tuple:
-        """First stage of :meth:`native_rollout` (JAX, one trial): the DMP's commands
-        (x, xd [T, D]) and the context [3] the host simulates."""
+        """First stage of :meth:`native_rollout` (JAX, one trial): the DMP trajectory (the
+        host simulates its x, xd [T, D]; the costs read it again) and the context [3]."""
         self.native.start()  # at trace time: the workers boot while the program compiles
         traj = self.trajectory(policy)
-        return traj.x, traj.xd, jnp.asarray(context, traj.x.dtype)
+        return traj, jnp.asarray(context, traj.x.dtype)
 
     def native_host(self, prepared) -> Outcome:
-        """Second stage (NumPy, a whole batch): the trials of ``prepared`` (x, xd
-        [..., T, D], context [..., 3]) in C MuJoCo, stepped in lockstep on all cores."""
-        return self._native_outcomes(*prepared)
+        """Second stage (NumPy, a whole batch): the trials of ``prepared`` (trajectories
+        [..., T, D], contexts [..., 3]) in C MuJoCo, stepped in lockstep on all cores."""
+        traj, context = prepared
+        return self._native_outcomes(traj.x, traj.xd, context)
 
     def native_finish(self, policy: Policy, context: jax.Array, prepared, outcome) -> Rollout:
         """Last stage (JAX, one trial): the costs of the trial's outcome, as :meth:`rollout`'s."""
-        del context, prepared
-        return self.costs_from_outcome(self.trajectory(policy), Outcome(*outcome))
+        del policy, context
+        return self.costs_from_outcome(prepared[0], Outcome(*outcome))
 
     def _native_outcomes(self, x, xd, context) -> Outcome:
         """Host side of :meth:`native_rollout`: x, xd [..., T, D], context [..., 3]."""
