@@ -157,15 +157,21 @@ def test_the_null_space_term_does_not_act_on_the_palm_and_both_array_modules_agr
 def test_the_mjx_jacobian_is_mj_jac(pickplace):
     from mujoco import mjx
 
-    m, ids = pickplace.mj_model, pickplace.ids
+    from mujoco.mjx._src import smooth
+
+    m, ids, mm = pickplace.mj_model, pickplace.ids, pickplace.mjx_model
     d = mujoco.MjData(m)
     rng = np.random.default_rng(1)
+
+    @jax.jit
+    def jacobian(dx):  # the kinematics the Jacobian reads (xpos, subtree_com, cdof), then it
+        return hand_mjx.palm_jacobian_mjx(mm, smooth.com_pos(mm, smooth.kinematics(mm, dx)), ids)
+
     for _ in range(3):
         d.qpos[ids.arm_qadr] = rng.uniform(ids.arm_range[:, 0], ids.arm_range[:, 1])
         mujoco.mj_forward(m, d)
         jp, jr = hand.palm_jacobian_native(m, d, ids)
-        dx = mjx.forward(pickplace.mjx_model, mjx.put_data(m, d))
-        jpx, jrx = hand_mjx.palm_jacobian_mjx(pickplace.mjx_model, dx, ids)
+        jpx, jrx = jacobian(mjx.put_data(m, d))
         np.testing.assert_allclose(np.asarray(jpx), jp, atol=1e-5)
         np.testing.assert_allclose(np.asarray(jrx), jr, atol=1e-5)
 
