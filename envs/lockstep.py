@@ -45,6 +45,7 @@ class Lockstep:
         self._views = {a: [getattr(d, a) for d in self.datas]
                        for a in ("qpos", "qvel", "xipos", "xpos", "xquat", "geom_xpos", "geom_xmat",
                                  "xfrc_applied", "qfrc_applied", "ctrl")}
+        self._warnings = [d.warning.number for d in self.datas]  # views too: [mjNWARNING] counts
         self._h, self._v, self._b = ids.hand_qadr, ids.hand_dadr, ids.hand_body
         self._jacp, self._jacr = np.zeros((n, 3, m.nv)), np.zeros((n, 3, m.nv))
 
@@ -55,7 +56,9 @@ class Lockstep:
 
     def gather(self, attr: str, sl=slice(None)) -> np.ndarray:
         """[N, ...] ``data.<attr>[sl]`` of every trial."""
-        return np.stack(self._views[attr])[(slice(None),) + (sl if isinstance(sl, tuple) else (sl,))]
+        # np.array of a list of equal-shaped arrays: the same copy as np.stack, in a third of
+        # the time (this runs ~20 times per DMP step)
+        return np.array(self._views[attr])[(slice(None),) + (sl if isinstance(sl, tuple) else (sl,))]
 
     def step(self, cmd: hand.Command, on_step: Callable | None = None) -> None:
         """One DMP step of every trial: the servos told ``cmd.fingers`` [N, 4], then
@@ -93,7 +96,7 @@ class Lockstep:
 
     def healthy(self) -> np.ndarray:
         """[N] :func:`hand.healthy` of every trial, and no instability warning of C MuJoCo."""
-        warned = np.array([d.warning.number[BAD_WARNINGS].any() for d in self.datas])
+        warned = np.array(self._warnings)[:, BAD_WARNINGS].any(axis=1)
         cfg = self.cfg
         return hand.healthy(np, self.gather("qpos"), self.gather("qvel"), cfg.max_qpos, cfg.max_speed) & ~warned
 
