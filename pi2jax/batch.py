@@ -391,12 +391,12 @@ def resolve_backend(task, backend: str) -> str:
 
 def backend_task(task, backend: str):
     """The task as the simulator ``backend`` runs it (:func:`resolve_backend`). For MJX, a
-    task that builds its device model on first use (``prepare_mjx``) builds it here, before
-    any program is traced."""
+    task that builds its device model on first use (``prepare_mjx``,
+    :class:`pi2jax.types.HasPrepareMjx`) builds it here, before any program is traced."""
     if resolve_backend(task, backend) == "native":
         return _NativeView(task)
-    prepare = getattr(task, "prepare_mjx", None)
-    if callable(prepare):
+    prepare = tasks.capabilities(task).prepare_mjx
+    if prepare is not None:
         prepare()
     return task
 

@@ -214,6 +214,15 @@ class HasNativeReplay(Protocol):
     def native_replay(self, policy: Policy, context: jax.Array, on_step: Callable | None = None) -> dict: ...
 
 
+@runtime_checkable
+class HasPrepareMjx(Protocol):
+    """``prepare_mjx()``: build what the task's MJX rollout needs (its device model and
+    data) now. A task that builds them on first use has it; the MJX backend calls it before
+    the trainer's programs are traced, so that they are built once, outside any trace."""
+
+    def prepare_mjx(self) -> None: ...
+
+
 # attribute name -> its protocol; pi2jax.tasks checks each one a task has
 OPTIONAL_CAPABILITIES: dict[str, type] = {
     "config": HasConfig,
@@ -225,6 +234,7 @@ OPTIONAL_CAPABILITIES: dict[str, type] = {
     "native_rollout": HasNativeRollout,
     "native_replay": HasNativeReplay,
     **{name: HasNativeStages for name in NATIVE_STAGES},
+    "prepare_mjx": HasPrepareMjx,
 }
 
 
@@ -242,7 +252,7 @@ class Capabilities(NamedTuple):
         cost_terms: the declared cost terms, or None (undeclared: inferred from names).
         dim_groups: :class:`DimGroup` per noise group, or None.
         plot, trajectory, native_rollout, native_replay, native_prepare, native_host,
-            native_finish: the bound methods, or None.
+            native_finish, prepare_mjx: the bound methods, or None.
     """
 
     name: str
@@ -258,6 +268,7 @@ class Capabilities(NamedTuple):
     native_prepare: Callable | None = None
     native_host: Callable | None = None
     native_finish: Callable | None = None
+    prepare_mjx: Callable | None = None
 
     @property
     def native_stages(self) -> bool:

@@ -122,6 +122,7 @@ def test_an_initial_policy_of_the_wrong_shape_is_one_line_exit_2(tmp_path, capsy
     (dict(dim_groups=(("a", ("x", "y")),)), r"dim_groups\[0\] is .*; it must be \(name: str, unit: str, dims"),
     (dict(plot="plot.png"), r"plot is a str; it must be a method \(run_dir, history\)"),
     (dict(native_rollout=1.0), r"native_rollout is a float; it must be a method"),
+    (dict(prepare_mjx=True), r"prepare_mjx is a bool; it must be a method \(\) -> None"),
     (dict(config={"dt": 0.01}), r"config is a dict; it must be a dataclass instance"),
     (dict(native_rollout=lambda p, c: None, native_prepare=lambda p, c: p),
      r"has native_prepare but not native_host, native_finish: a staged C MuJoCo rollout needs all of"),
@@ -209,6 +210,7 @@ def test_the_scenes_keep_the_contract_and_their_capabilities():
         caps = tasks.capabilities(tasks.make(name))  # checked: whatever a scene declares is well formed
         assert caps.config is not None and caps.native_replay is not None and caps.plot is not None, name
         assert caps.native_rollout is not None and caps.native_stages, name
+        assert caps.prepare_mjx is not None, name  # they build their MJX model on first use
     grasp = tasks.capabilities(tasks.make("grasp"))  # its success flag: declared, or the metric named so
     assert grasp.success_name(["success", "terminal"]) == "success"
 

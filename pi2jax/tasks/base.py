@@ -139,6 +139,7 @@ _SIGNATURES = {  # of the optional methods (pi2jax.types)
     "native_prepare": "(policy, context) -> pytree",
     "native_host": "(prepared batch) -> pytree",
     "native_finish": "(policy, context, prepared, hosted) -> Rollout",
+    "prepare_mjx": "() -> None",
 }
 
 
