@@ -21,6 +21,27 @@ if "xla_cpu_enable_concurrency_optimized_scheduler" not in _os.environ.get("XLA_
         _os.environ.get("XLA_FLAGS", "") + " --xla_cpu_enable_concurrency_optimized_scheduler=false"
     ).strip()
 
+
+
+def _jaxlib_version() -> str:
+    try:
+        from importlib.metadata import version
+
+        return version("jaxlib")
+    except Exception:  # noqa: BLE001  (not installed as a distribution: leave XLA's defaults)
+        return ""
+
+
+# XLA's CPU fusion emitters (the default of jaxlib 0.10) compile the MJX programs here
+# 25-40 % slower than XLA's older emitters, and some run far slower: MJX's forward
+# kinematics of the 7-joint arm (env.arm=wam) took 15 ms a call against 0.6 ms, a
+# pick-and-place rollout 80 s against 1 s (jaxlib 0.10.2, bench/bench_targets.py's notes in
+# docs/benchmarks.md). Turn them off on the jaxlib line this was measured with (later lines
+# may not know the flag, and XLA refuses unknown flags), unless the user set the flag.
+# Float32 results differ from the fusion emitters' in the last bits (another operation order).
+if _jaxlib_version().startswith("0.10.") and "xla_cpu_use_fusion_emitters" not in _os.environ.get("XLA_FLAGS", ""):
+    _os.environ["XLA_FLAGS"] = (_os.environ.get("XLA_FLAGS", "") + " --xla_cpu_use_fusion_emitters=false").strip()
+
 from pi2jax import dmp, exploration, learner, pi2, strict, tasks, types  # noqa: E402
 from pi2jax.exploration import Noise, Schedule  # noqa: E402
 from pi2jax.learner import (  # noqa: E402

@@ -552,6 +552,7 @@ def session_record(first_update: int, simulator: str, devices: list[str], platfo
         "versions": versions(),
         "git": git_state(),
         "jax_backend": platform_name,
+        "xla_flags": os.environ.get("XLA_FLAGS", ""),
         "devices": devices,
         "simulator": simulator,
     }
