@@ -22,7 +22,6 @@ if "xla_cpu_enable_concurrency_optimized_scheduler" not in _os.environ.get("XLA_
     ).strip()
 
 
-
 def _jaxlib_version() -> str:
     try:
         from importlib.metadata import version
@@ -33,9 +32,9 @@ def _jaxlib_version() -> str:
 
 
 # XLA's CPU fusion emitters (the default of jaxlib 0.10) compile the MJX programs here
-# 25-40 % slower than XLA's older emitters, and some run far slower: MJX's forward
-# kinematics of the 7-joint arm (env.arm=wam) took 15 ms a call against 0.6 ms, a
-# pick-and-place rollout 80 s against 1 s (jaxlib 0.10.2, bench/bench_targets.py's notes in
+# 11-38 % slower than XLA's older emitters, and run some far slower: MJX's forward
+# kinematics of the 7-joint arm (env.arm=wam) took 14.8 ms a call against 0.8 ms, its
+# pick-and-place rollout 59 s against 0.65 s (jaxlib 0.10.2; bench/bench_xla_flags.py,
 # docs/benchmarks.md). Turn them off on the jaxlib line this was measured with (later lines
 # may not know the flag, and XLA refuses unknown flags), unless the user set the flag.
 # Float32 results differ from the fusion emitters' in the last bits (another operation order).
