@@ -164,7 +164,7 @@ def test_the_mjx_jacobian_is_mj_jac(pickplace):
     rng = np.random.default_rng(1)
 
     @jax.jit
-    def jacobian(dx):  # the kinematics the Jacobian reads (xpos, subtree_com, cdof), then it
+    def jacobian(dx):  # only the kinematics the Jacobian reads (xpos, subtree_com, cdof), then the Jacobian
         return hand_mjx.palm_jacobian_mjx(mm, smooth.com_pos(mm, smooth.kinematics(mm, dx)), ids)
 
     for _ in range(3):
