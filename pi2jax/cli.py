@@ -382,7 +382,7 @@ def _run(a, config, overrides, prog: str, sig: Signals) -> int:
     try:
         from pi2jax.checkpoint import CheckpointError
         from pi2jax.strict import ConfigError
-        from pi2jax.trainer import RunDirError, check_run, format_check, train
+        from pi2jax.trainer import Diverged, RunDirError, check_run, format_check, train
 
         _bind_early_modules()
         sig.stop_if_signalled(None, created=False)  # a safe point: after the imports (seconds)
@@ -421,6 +421,9 @@ def _run(a, config, overrides, prog: str, sig: Signals) -> int:
         except (ConfigError, RunDirError) as e:
             print(f"{prog}: error: {printable(_one_line(e))}", file=sys.stderr)
             return 2
+        except Diverged as e:
+            print(f"{prog}: error: {printable(_one_line(e))}", file=sys.stderr)
+            return 1
         except CheckpointError as e:
             detail = f"\n{e.detail}" if a.verbose and getattr(e, "detail", None) else ""
             hint = " (--verbose for the detail)" if not a.verbose and getattr(e, "detail", None) else ""

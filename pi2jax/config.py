@@ -18,7 +18,9 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
+import errno
 import os
+import stat
 import typing
 from typing import Any, Literal, Mapping, NamedTuple, Sequence
 
@@ -97,12 +99,22 @@ LearnerSection = _section_of(
 )
 
 
+# The largest noise magnitude (standard deviation): its variance, which the learner computes
+# (Eq. 11's covariance, the decay of the variance), must be a float32.
+NOISE_LIMIT = float(np.sqrt(np.finfo(np.float32).max))
+
+
 def _check_noise(name: str, values: _NoiseValues) -> None:
     flat = [v for row in values for v in (row if isinstance(row, tuple) else (row,))]
     for v in flat:
         if not np.isfinite(v) or v < 0:
             raise ConfigError(
                 f"exploration.{name}: noise magnitudes must be finite and >= 0, got {strict.short_repr(v)}"
+            )
+        if v > NOISE_LIMIT:
+            raise ConfigError(
+                f"exploration.{name}: noise magnitude {strict.short_repr(v)} is too large: its variance overflows "
+                f"float32 (at most {NOISE_LIMIT:.4g})"
             )
 
 
@@ -263,6 +275,10 @@ def _named_schedule(data: Mapping[str, Any]) -> Mapping[str, Any]:
 
 def parse_overrides(items: Sequence[str]) -> list[tuple[str, Any]]:
     """``["learner.n_trials=20", ...]`` -> ``[("learner.n_trials", 20), ...]``, values parsed as YAML."""
+    total = sum(len(item) for item in items if isinstance(item, str))
+    if total > OVERRIDES_LIMIT:
+        raise ConfigError(f"the overrides hold {total} characters, more than the {OVERRIDES_LIMIT} they may hold "
+                          "together; put large settings in a config file")
     out = []
     for item in items:
         key, sep, value = item.partition("=")
@@ -302,10 +318,30 @@ def apply_overrides(data: Mapping[str, Any], overrides: Sequence[str] | Sequence
     return data
 
 
+CONFIG_LIMIT = 1 << 20  # bytes of a config file (the largest example is about 2 kB); larger is refused unread
+OVERRIDES_LIMIT = 1 << 20  # characters of all overrides together, likewise
+
+
 def _read_text(path: str) -> str:
+    """A config file's text: a regular file (opened so that a named pipe cannot block) of at
+    most :data:`CONFIG_LIMIT` bytes, refused before it is read otherwise."""
     try:
-        with open(path, encoding="utf-8") as f:
-            return f.read()
+        fd = os.open(path, os.O_RDONLY | os.O_CLOEXEC | getattr(os, "O_NONBLOCK", 0))
+        with os.fdopen(fd, "rb") as f:
+            st = os.fstat(fd)
+            if stat.S_ISDIR(st.st_mode):
+                raise IsADirectoryError(errno.EISDIR, "Is a directory")
+            if not stat.S_ISREG(st.st_mode):
+                raise ConfigError(f"config file {strict.short_repr(path)} is not a regular file (a pipe or device)")
+            if st.st_size > CONFIG_LIMIT:
+                raise ConfigError(f"config file {strict.short_repr(path)} holds {st.st_size} bytes, more than the "
+                                  f"{CONFIG_LIMIT} a config may hold; refused unread")
+            os.set_blocking(fd, True)
+            data = f.read(CONFIG_LIMIT + 1)
+        if len(data) > CONFIG_LIMIT:
+            raise ConfigError(f"config file {strict.short_repr(path)} holds more than the {CONFIG_LIMIT} bytes a "
+                              "config may hold; refused")
+        return data.decode("utf-8")
     except FileNotFoundError:
         raise ConfigError(f"config file {strict.short_repr(path)} does not exist") from None
     except IsADirectoryError:
@@ -335,11 +371,20 @@ def as_recorded(data: Mapping[str, Any]) -> dict:
 
 
 def load(path: str | os.PathLike, overrides: Sequence[str] = (), *, recorded: bool = False) -> ExperimentConfig:
-    """Read a YAML config, apply ``key=value`` overrides, validate it strictly (``recorded``:
-    a run's own saved config, read with :func:`as_recorded`)."""
+    """Read a YAML config (at most :data:`CONFIG_LIMIT` bytes), apply ``key=value``
+    overrides, validate it strictly (``recorded``: a run's own saved config, read with
+    :func:`as_recorded`)."""
     path = os.fspath(path)
+    return loads(_read_text(path), path, overrides, recorded=recorded)
+
+
+def loads(text: str, path: str, overrides: Sequence[str] = (), *, recorded: bool = False) -> ExperimentConfig:
+    """:func:`load` of a config's text (``path``: where it came from, for messages)."""
+    if len(text) > CONFIG_LIMIT:
+        raise ConfigError(f"{strict.clip(path)}: holds {len(text)} characters, more than the {CONFIG_LIMIT} a "
+                          "config may hold; refused unread")
     try:
-        data = strict.parse_yaml(_read_text(path))
+        data = strict.parse_yaml(text)
     except yaml.YAMLError as e:
         raise ConfigError(f"{strict.clip(path)}: not valid YAML: {strict.yaml_problem(e)}") from None
     if data is None:
@@ -349,6 +394,38 @@ def load(path: str | os.PathLike, overrides: Sequence[str] = (), *, recorded: bo
             f"{strict.clip(path)}: a config must be a mapping of sections (name, env, ...), got a {type(data).__name__}"
         )
     return from_mapping(apply_overrides(as_recorded(data) if recorded else data, overrides))
+
+
+# Fields that name places on this machine: the user's (command line, environment, their
+# own config file), never a run directory's. A run's stored value is not obeyed on resume,
+# --evaluate or --render (:func:`for_this_machine`).
+MACHINE_FIELDS = (("run", "cache_dir"),)
+
+
+def for_this_machine(saved: Mapping[str, Any], overrides: Sequence[str] = ()) -> tuple[dict, list[str]]:
+    """A run's stored config with each of :data:`MACHINE_FIELDS` set to this process's
+    choice: its override if one is given, else the field's default. A run directory may come
+    from anyone, and a path in it (the compilation cache: native programs that the process
+    loads and runs) must not choose what this process reads, writes or executes.
+
+    Returns:
+        (the config as a dict, one message per stored value not obeyed).
+    """
+    given = {key for key, _ in parse_overrides(overrides)}
+    out = {k: (dict(v) if isinstance(v, Mapping) else v) for k, v in saved.items()}
+    notes = []
+    for section, field in MACHINE_FIELDS:
+        sec = out.setdefault(section, {})
+        if not isinstance(sec, dict):
+            continue
+        default = getattr(RunConfig(), field) if section == "run" else None
+        stored = sec.get(field, default)
+        sec[field] = default
+        if f"{section}.{field}" not in given and stored != default:
+            notes.append(f"{section}.{field}={strict.short_repr(stored, 80)} of the run's config.yaml is not used: a "
+                         f"run directory does not choose paths of this machine ({section}.{field}={default!r} is; "
+                         f"give {section}.{field}=... to choose)")
+    return out, notes
 
 
 _ORDER = ("name", "env", "learner", "exploration", "run")

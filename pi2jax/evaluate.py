@@ -28,11 +28,9 @@ Axis letters: ``S`` sessions, ``C`` contexts, ``P`` primitives, ``D`` DMP dims, 
 from __future__ import annotations
 
 import argparse
-import io
 import math
 import os
 import sys
-import zipfile
 from typing import Any, Callable, NamedTuple, Sequence
 
 import jax
@@ -137,6 +135,7 @@ class LoadedRun(NamedTuple):
         learned: the final policies of the S sessions (theta [S, P, D, B], goal [S, P, D]).
         updates: [S] update count of each final policy.
         overrides: the overrides as given.
+        notes: what the user should know (a stored value not obeyed), one line each.
     """
 
     run_dir: str
@@ -144,6 +143,7 @@ class LoadedRun(NamedTuple):
     learned: Policy
     updates: np.ndarray
     overrides: tuple[str, ...]
+    notes: tuple[str, ...] = ()
 
 
 def _changed_keys(base: dict, overrides: Sequence[str]) -> list[str]:
@@ -162,18 +162,24 @@ def load_run(run_dir: str | os.PathLike, overrides: Sequence[str] = ()) -> Loade
     """Read a run's ``config.yaml`` and ``final_policy.npz`` (read-only) and rebuild its
     experiment with ``overrides``.
 
+    The run directory may come from anyone: what names places on this machine
+    (``run.cache_dir``) is taken from ``overrides`` or the defaults, never from the run's
+    config (:func:`pi2jax.config.for_this_machine`), and ``config.yaml`` must be the config
+    the run was trained with (that of its latest checkpoint): one edited by hand (another
+    task, other contexts) is refused; change the evaluation with overrides instead.
+
     Raises:
-        EvaluateError: no such run, or it has no final policy (not finished).
+        EvaluateError: no such run, it has no final policy (not finished), its files are
+            links or damaged, or its config.yaml is not the one it was trained with.
         ConfigError: a bad override (named by the config layer), another task, or a change of
             the policy shape (P, D, B), naming the overrides responsible.
     """
     run_dir = os.path.abspath(os.fspath(run_dir))
-    cfg_path = os.path.join(run_dir, CONFIG_FILE)
-    pol_path = os.path.join(run_dir, FINAL_POLICY_FILE)
+    rd = RunDir(run_dir)
     if not os.path.isdir(run_dir):
         raise EvaluateError(f"cannot evaluate {run_dir}: no such directory")
     try:
-        has_config, has_policy = (safe_io.check_entry(p, "file") for p in (cfg_path, pol_path))
+        has_config, has_policy = (safe_io.check_entry(p, "file") for p in (rd.config_path, rd.final_policy_path))
     except safe_io.UnsafePath as e:
         raise EvaluateError(f"cannot evaluate {run_dir}: {e.strerror}") from None
     if not has_config:
@@ -184,7 +190,11 @@ def load_run(run_dir: str | os.PathLike, overrides: Sequence[str] = ()) -> Loade
             f"finish it with --resume {run_dir})"
         )
     overrides = tuple(overrides)
-    saved = config_lib.to_dict(config_lib.load(cfg_path, recorded=True))
+    try:
+        saved, notes = rd.config_for_this_machine(overrides)
+    except RunDirError as e:
+        raise EvaluateError(f"cannot evaluate {run_dir}: {e}") from None
+    _check_trained_config(rd, saved)
     data = config_lib.apply_overrides(saved, overrides)
     cfg = config_lib.from_mapping(data)
     compile_cache.enable(cfg.run.cache_dir)
@@ -195,8 +205,8 @@ def load_run(run_dir: str | os.PathLike, overrides: Sequence[str] = ()) -> Loade
             f"{exp.config.env['name']!r} is not supported"
         )
     want = tuple(np.shape(exp.policy.theta))
-    theta, goal, updates = _read_final_policy(pol_path, exp.config.run.n_sessions * int(np.prod(want)))
-    if theta.ndim != 4 or theta.shape[1:] != want or goal.shape[1:] != want[:2]:
+    theta, goal, updates = _read_final_policy(rd, exp.config.run.n_sessions * int(np.prod(want)))
+    if theta.shape[1:] != want or goal.shape[1:] != want[:2]:
         changed = _changed_keys(saved, overrides)
         who = ", ".join(changed) if changed else "the current task code"
         raise ConfigError(
@@ -206,30 +216,54 @@ def load_run(run_dir: str | os.PathLike, overrides: Sequence[str] = ()) -> Loade
         )
     dtype = jnp.asarray(exp.policy.theta).dtype
     learned = Policy(theta=jnp.asarray(theta, dtype), goal=jnp.asarray(goal, dtype))
-    return LoadedRun(run_dir=run_dir, experiment=exp, learned=learned, updates=updates, overrides=overrides)
+    return LoadedRun(run_dir=run_dir, experiment=exp, learned=learned, updates=updates, overrides=overrides,
+                     notes=tuple(notes))
 
 
-def _read_final_policy(path: str, n_theta: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """theta, goal and update of ``final_policy.npz``, read without following a link and
-    with a bound on its size (``n_theta``: the values a run of this config holds in theta).
+def _check_trained_config(rd: RunDir, saved: dict) -> None:
+    """Refuse a ``config.yaml`` that differs from the config of the run's latest checkpoint
+    (what trained the final policy) in a field that acts on the learning or the task
+    (anything but :data:`pi2jax.resume.FREE`): evaluating the policy as another task or
+    in edited contexts would report numbers of an experiment that never ran.
+
+    A run without checkpoints (made by hand, or copied without them) is evaluated as its
+    config.yaml says."""
+    from pi2jax import resume as resume_lib
+    from pi2jax.checkpoint import CheckpointError, Checkpoints
+
+    if not safe_io.check_entry(rd.checkpoint_dir, "dir"):
+        return
+    try:
+        with Checkpoints(rd.checkpoint_dir, create=False) as ckpts:
+            step = ckpts.latest()
+            if step is None:
+                return
+            trained = config_lib.as_recorded(ckpts.saved_config(step))
+    except CheckpointError as e:
+        raise EvaluateError(f"cannot evaluate {rd.path}: {e}") from None
+    edited = {k: v for k, v in resume_lib.diff(trained, saved).items()
+              if k not in resume_lib.FREE and k not in ("run.backend",)}
+    if edited:
+        raise EvaluateError(
+            f"cannot evaluate {rd.path}: its {CONFIG_FILE} is not the config its checkpoint {step} was trained "
+            f"with ({resume_lib.listed(dict(list(edited.items())[:3]))}{' ...' if len(edited) > 3 else ''}); "
+            f"restore it, and evaluate other settings with overrides (key=value)"
+        )
+
+
+def _read_final_policy(rd: RunDir, n_theta: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """theta, goal and update of ``final_policy.npz`` (:meth:`RunDir.read_final_policy`;
+    ``n_theta``: the values a run of this config holds in theta).
 
     Raises:
         EvaluateError: the file is a link, too large, or not a final policy (one line).
     """
-    limit = 64 * n_theta + (1 << 20)  # float64 theta + goal + noise, far below it
     try:
-        data = safe_io.read_bytes(path, limit)
-        with np.load(io.BytesIO(data), allow_pickle=False) as z:
-            theta, goal = np.asarray(z["theta"]), np.asarray(z["goal"])
-            updates = np.asarray(z["update"]) if "update" in z else np.full(theta.shape[0], -1)
-    except OSError as e:
-        raise EvaluateError(f"cannot evaluate {os.path.dirname(path)}: {e.strerror or e}") from None
-    except (ValueError, KeyError, EOFError, zipfile.BadZipFile) as e:
-        raise EvaluateError(f"cannot evaluate {os.path.dirname(path)}: {FINAL_POLICY_FILE} is damaged "
-                            f"({type(e).__name__}: {' '.join(str(e).split())[:200]})") from None
-    if theta.dtype.kind != "f" or goal.dtype.kind != "f" or theta.ndim < 1 or goal.ndim < 1 or len(goal) != len(theta):
-        raise EvaluateError(f"cannot evaluate {os.path.dirname(path)}: {FINAL_POLICY_FILE} is damaged "
-                            f"(theta {theta.dtype}{list(theta.shape)}, goal {goal.dtype}{list(goal.shape)})")
+        got = rd.read_final_policy(max(4 * n_theta, 1 << 16))
+    except (OSError, RunDirError) as e:
+        raise EvaluateError(f"cannot evaluate {rd.path}: {getattr(e, 'strerror', None) or e}") from None
+    theta, goal = got["theta"], got["goal"]
+    updates = got["update"] if "update" in got else np.full(theta.shape[0], -1)
     return theta, goal, updates
 
 
@@ -317,6 +351,7 @@ def evaluate_loaded(run: LoadedRun, threshold: float = SUCCESS_THRESHOLD) -> dic
             for c in range(cost.shape[1])
         ],
         "all_contexts": {"initial": kind(init_rows, None), "learned": kind(learned_rows, None)},
+        "notes": list(run.notes),
     }
     return report
 
@@ -392,6 +427,8 @@ def main(argv: Sequence[str] | None = None, prog: str = "pi2jax.evaluate") -> in
     except (ConfigError, EvaluateError) as e:
         print(f"{prog}: error: {e}", file=sys.stderr)
         return 2
+    for note in report.get("notes", ()):
+        print(f"{prog}: warning: {note}", file=sys.stderr)
     print(format_report(report))
     if "json" in report:
         print(f"\nwritten: {report['json']}\n         {report['csv']}")

@@ -100,6 +100,8 @@ def _parse_row(line: str) -> tuple[dict | None, str | None]:
         row = json.loads(line)
     except (json.JSONDecodeError, UnicodeDecodeError, RecursionError):
         return None, "not JSON"
+    except ValueError:  # an integer of more digits than Python converts (sys.get_int_max_str_digits)
+        return None, "a number too long to be a metric"
     if not isinstance(row, dict) or isinstance(row.get("update"), bool) or not isinstance(row.get("update"), int):
         return None, "not a metrics row (no integer 'update')"
     if not isinstance(row.get("cost"), list):
@@ -138,6 +140,8 @@ def row_problem(row: dict, shape: MetricsShape) -> str | None:
     for key in ("trials",):
         if not isinstance(row.get(key), int) or isinstance(row.get(key), bool):
             return f"{key!r} is missing or not an integer"
+        if not 0 <= row[key] < 2**53:  # a count of trials, exact as a float
+            return f"{key!r} is {str(row[key])[:40]}, outside 0..2**53"
     why = _vector(row, "cost", s, "sessions")
     if why:
         return why

@@ -42,7 +42,6 @@ from __future__ import annotations
 import io
 import os
 import warnings
-import zipfile
 from typing import Any, Sequence
 
 import matplotlib
@@ -458,18 +457,18 @@ def dmp_paths(initial, learned, path: str, title: str = "", groups: Sequence[Dim
 
 def _final_policy(run_dir: str, n_values: int) -> tuple[np.ndarray, np.ndarray] | None:
     """theta [S, P, D, B] and goal [S, P, D] of ``final_policy.npz``, or None if it is absent
-    (read without following a link, at most about ``n_values`` float64 values)."""
-    path = os.path.join(run_dir, "final_policy.npz")
-    if not os.path.lexists(path):
-        return None
+    (:meth:`pi2jax.run_dir.RunDir.read_final_policy`: never through a link, bounded)."""
+    from pi2jax.run_dir import RunDir, RunDirError
+
     try:
-        data = safe_io.read_bytes(path, 16 * n_values + (1 << 20))
-        with np.load(io.BytesIO(data), allow_pickle=False) as z:
-            return np.asarray(z["theta"]), np.asarray(z["goal"])
+        got = RunDir(run_dir).read_final_policy(max(n_values, 1 << 16))
+    except FileNotFoundError:
+        return None
+    except RunDirError as e:
+        raise ValueError(str(e)) from None
     except OSError as e:
         raise ValueError(f"cannot read final_policy.npz: {e.strerror or e}") from None
-    except (ValueError, KeyError, zipfile.BadZipFile, EOFError) as e:
-        raise ValueError(f"final_policy.npz is damaged ({type(e).__name__}: {' '.join(str(e).split())[:200]})") from None
+    return got["theta"], got["goal"]
 
 
 def _trajectory_jobs(run_dir: str, history: dict[str, Any], task: Any, title: str) -> list:

@@ -29,6 +29,7 @@ import io
 import json
 import os
 import platform
+import re
 import shutil
 import socket
 import subprocess
@@ -40,9 +41,10 @@ import numpy as np
 
 from pi2jax import config as config_lib
 from pi2jax import safe_io
-from pi2jax.config import ExperimentConfig
+from pi2jax.config import ConfigError, ExperimentConfig
 from pi2jax.metrics import METRICS_FILE, MetricsRead, MetricsShape, RunDirError, load_history, read_metrics, write_csv
 from pi2jax.safe_io import UnsafePath, write_atomic
+from pi2jax.signals import printable
 
 __all__ = [
     "RunDirError",
@@ -69,11 +71,20 @@ FINAL_POLICY_FILE = "final_policy.npz"
 LOCK_FILE = ".lock"
 CSV_FILE = "metrics.csv"
 META_FILE = "meta.json"
+METRICS_UNSHARE_LIMIT = 1 << 30  # bytes of a hard-linked metrics.jsonl copied (reading it bounds it lower)
 META_LIMIT = 4 << 20  # bytes of meta.json read back (a session's record is about 1 kB)
 # entries the tools write into a run directory: each must be what it is named for, never a link
 FILES = (CONFIG_FILE, METRICS_FILE, CSV_FILE, FINAL_POLICY_FILE, LOCK_FILE, META_FILE)
 DIRS = (CHECKPOINT_DIR, "eval", "render")
 LEFTOVER_AGE_S = 60.0  # a leftover without its lock is removed only when older than this
+# what checkpoints/ of a run holds: steps, steps set aside (damaged / incomplete), orbax's temporaries
+STEP_ENTRY = re.compile(r"^\d+(\.(damaged|incomplete)(-\d+)?|\.orbax-checkpoint-tmp-.*)?$")
+# other entries a run's writers make: backups of the metrics, temporaries of atomic writes
+_RUN_EXTRA = re.compile(r"^(.+\.png|metrics\.jsonl\.\d{8}T\d{6}\.bak|.+\.tmp-\d+)$")
+
+
+def _written_by_a_run(name: str) -> bool:
+    return name in FILES or name in DIRS or bool(_RUN_EXTRA.match(name))
 
 
 def _why_not_creatable(path: str) -> str | None:
@@ -116,8 +127,44 @@ class RunDir:
 
     def is_run(self) -> bool:
         """Whether the directory holds a pi2jax run (``config.yaml`` and ``checkpoints/``,
-        neither of them a symlink)."""
+        neither of them a symlink). Enough to resume or evaluate it (which check its files
+        one by one); replacing it takes :meth:`why_not_a_run`."""
         return _lexists(self.config_path) and _lexists(self.checkpoint_dir)
+
+    def why_not_a_run(self) -> str | None:
+        """Why the directory is not recognisably a pi2jax run, or None if it is one.
+
+        A run holds only what pi2jax writes (:data:`FILES`, :data:`DIRS`, ``*.png``,
+        ``metrics.jsonl.*.bak``, temporaries of its writers); its ``config.yaml`` is a pi2jax
+        config; ``checkpoints/`` holds only step directories (``3``, ``3.damaged``,
+        ``3.incomplete``, orbax's ``3.orbax-checkpoint-tmp-*``); and it has a ``.lock``,
+        ``meta.json`` or ``metrics.jsonl``. ``--overwrite`` replaces nothing else: a folder
+        of a project that happens to hold a ``config.yaml`` and a ``checkpoints/`` is not a
+        run. Nothing is opened but ``config.yaml`` (bounded, never through a link).
+        """
+        if not self.is_run():
+            return f"it has no {CONFIG_FILE} and {CHECKPOINT_DIR}/"
+        try:
+            names = sorted(os.listdir(self.path))
+            steps = sorted(os.listdir(self.checkpoint_dir))
+        except OSError as e:
+            return f"it cannot be listed ({e.strerror})"
+        foreign = [n for n in names if not _written_by_a_run(n)]
+        if foreign:
+            more = f" and {len(foreign) - 1} more" if len(foreign) > 1 else ""
+            return f"it holds {printable(foreign[0], 80)}{more}, which pi2jax does not write"
+        strange = [n for n in steps if not STEP_ENTRY.match(n)]
+        if strange:
+            more = f" and {len(strange) - 1} more" if len(strange) > 1 else ""
+            return (f"its {CHECKPOINT_DIR}/ holds {printable(strange[0], 80)}{more}, which is not a checkpoint "
+                    "step of pi2jax")
+        if not any(_lexists(os.path.join(self.path, n)) for n in (LOCK_FILE, META_FILE, METRICS_FILE)):
+            return f"it has none of {LOCK_FILE}, {META_FILE}, {METRICS_FILE}"
+        try:
+            self.read_config()
+        except (ConfigError, OSError) as e:
+            return f"its {CONFIG_FILE} is not a pi2jax config ({printable(' '.join(str(e).split()), 160)})"
+        return None
 
     def check_entries(self) -> None:
         """Refuse a run directory whose known entries are links or of the wrong kind (a
@@ -177,8 +224,9 @@ class RunDir:
                 self._raise_if_locked()
             if not overwrite:
                 raise RunDirError(f"{p} exists and is not empty; pass --resume to continue it or --overwrite to replace it")
-            if not self.is_run():
-                raise RunDirError(f"refusing to overwrite {p}: it does not hold a pi2jax run")
+            why = self.why_not_a_run()
+            if why is not None:
+                raise RunDirError(f"refusing to overwrite {p}: it is not a pi2jax run ({why}); nothing was changed")
         why = _why_not_creatable(p) if not os.path.isdir(p) else _why_not_creatable(os.path.join(p, "x"))
         if why:
             raise RunDirError(f"cannot create the run directory {p}: {why}")
@@ -329,15 +377,19 @@ class RunDir:
             return
         with RunDir(self.path) as previous:
             previous.lock()  # nobody else writes the run we replace
+            why = previous.why_not_a_run()  # again, locked: it may have changed since check_new
+            if why is not None:
+                raise RunDirError(f"refusing to overwrite {self.path}: it is not a pi2jax run ({why}); nothing was changed")
             trash = tempfile.mkdtemp(prefix=f".{os.path.basename(self.path)}.old-", dir=os.path.dirname(self.path))
-            os.rename(self.path, os.path.join(trash, "run"))
+            write_atomic(os.path.join(trash, REPLACEMENT_FILE), _identity(tmp) + "\n")
+            os.rename(self.path, os.path.join(trash, "run"))  # set aside, not deleted, until the new run is in
             try:
                 self._rename_into_place(tmp)
             except BaseException:
                 os.rename(os.path.join(trash, "run"), self.path)  # put the old run back
+                shutil.rmtree(trash, ignore_errors=True)  # only the replacement note is left in it
                 raise
-            finally:
-                shutil.rmtree(trash, ignore_errors=True)
+            shutil.rmtree(trash, ignore_errors=True)  # the new run is in place: the old one goes
 
     def _rename_into_place(self, tmp: str) -> None:
         try:
@@ -352,8 +404,34 @@ class RunDir:
 
     def read_config(self) -> ExperimentConfig:
         """The run's ``config.yaml``, strictly validated (a field it predates that changed its
-        default takes the value the run was made with, ``config.RECORDED_BEFORE``)."""
-        return config_lib.load(self.config_path, recorded=True)
+        default takes the value the run was made with, ``config.RECORDED_BEFORE``); read
+        never through a link, at most ``config.CONFIG_LIMIT`` bytes.
+
+        Raises:
+            ConfigError: not a valid config, or too large.
+            RunDirError: ``config.yaml`` is a link or not a regular file.
+            OSError: it cannot be read.
+        """
+        try:
+            data = safe_io.read_bytes(self.config_path, config_lib.CONFIG_LIMIT)
+        except UnsafePath as e:
+            raise RunDirError(f"{self.path}: {e.strerror}") from None
+        except OSError as e:
+            if e.errno == errno.EFBIG:
+                raise ConfigError(f"{self.config_path} holds more than the {config_lib.CONFIG_LIMIT} bytes a config "
+                                  "may hold; refused unread") from None
+            raise
+        try:
+            text = data.decode("utf-8")
+        except UnicodeDecodeError as e:
+            raise ConfigError(f"{self.config_path} is not UTF-8 text (byte {e.start})") from None
+        return config_lib.loads(text, self.config_path, recorded=True)
+
+    def config_for_this_machine(self, overrides=()) -> tuple[dict, list[str]]:
+        """The run's config as a dict, with the fields that name places on this machine
+        (``run.cache_dir``) set by this process, not by the run directory
+        (:func:`pi2jax.config.for_this_machine`); and one message per stored value not obeyed."""
+        return config_lib.for_this_machine(config_lib.to_dict(self.read_config()), overrides)
 
     def write_config(self, cfg: ExperimentConfig) -> None:
         write_atomic(self.config_path, config_lib.dump(cfg))
@@ -374,6 +452,8 @@ class RunDir:
             return {"sessions": []}, f"{META_FILE} was missing: the sessions before this one are not recorded"
         except UnsafePath as e:
             raise RunDirError(f"{self.path}: {e.strerror}") from None
+        except RecursionError:
+            return {"sessions": []}, f"{META_FILE} could not be read (nested too deeply): it is written anew"
         except (OSError, ValueError) as e:
             why = getattr(e, "strerror", None) or " ".join(str(e).split())[:120]
             return {"sessions": []}, f"{META_FILE} could not be read ({why}): it is written anew"
@@ -439,13 +519,44 @@ class RunDir:
         write_atomic(self.metrics_path, "".join(json.dumps(r) + "\n" for r in kept))
         return kept, notes
 
+    def unshare(self) -> list[str]:
+        """Give the files a run appends to (``metrics.jsonl``) a name of their own: a file
+        with other hard links (a run copied with ``cp -al``, a link to a file outside the
+        run) is copied into a fresh file that replaces it, so the rows appended next reach
+        this run only; the other names keep the old content. ``.lock`` is refused instead
+        (:meth:`lock`); every other file of a run is replaced by a rename, never written in
+        place.
+
+        Returns:
+            One message per file unshared.
+        """
+        notes = []
+        try:
+            links = os.lstat(self.metrics_path).st_nlink
+        except FileNotFoundError:
+            return notes
+        if links > 1:
+            write_atomic(self.metrics_path, safe_io.read_bytes(self.metrics_path, METRICS_UNSHARE_LIMIT))
+            notes.append(f"{METRICS_FILE} had {links - 1} other hard link{'s' * (links > 2)} (a copy made with "
+                         "cp -al, or a link to a file elsewhere): it is now a file of its own, the others keep their rows")
+        return notes
+
     def append_metrics(self, row: dict) -> None:
-        """Append one row and flush it (a kill loses at most the row being written)."""
+        """Append one row and flush it (a kill loses at most the row being written).
+
+        Raises:
+            RunDirError: ``metrics.jsonl`` is a link, not a regular file, or has other hard
+                links (their other names may lie outside the run; :meth:`unshare` first).
+        """
         if self._metrics_file is None:
             try:
                 fd = safe_io.open_file(self.metrics_path, os.O_WRONLY | os.O_APPEND | os.O_CREAT)
             except UnsafePath as e:
                 raise RunDirError(f"{self.path}: {e.strerror}") from None
+            if os.fstat(fd).st_nlink > 1:
+                os.close(fd)
+                raise RunDirError(f"{self.metrics_path} has other hard links (their names may lie outside the run); "
+                                  "refusing to append to it")
             self._metrics_file = os.fdopen(fd, "a")
         self._metrics_file.write(json.dumps(row) + "\n")
         self._metrics_file.flush()
@@ -455,6 +566,44 @@ class RunDir:
         path = os.path.join(self.path, CSV_FILE)
         write_csv(load_history(self.path), path)
         return path
+
+    def read_final_policy(self, max_values: int) -> dict[str, np.ndarray]:
+        """``final_policy.npz``, the one reader of it: theta [S, P, D, B], goal [S, P, D] and,
+        where present, update [S], noise_shape / noise_goal [S, P, D]; read as
+        :func:`pi2jax.safe_io.read_npz` does (no link, bounded, headers checked before
+        allocation, no pickle, floats finite).
+
+        Args:
+            max_values: the most values theta may hold (the run's S x P x D x B, with room).
+
+        Raises:
+            FileNotFoundError: there is none (the run has not finished).
+            RunDirError: a link, too large, or not a final policy (one line, naming it).
+        """
+        wanted = {"theta": ("f", 4), "goal": ("f", 3), "update": ("iu", 1), "noise_shape": ("f", 3),
+                  "noise_goal": ("f", 3)}
+        where = self.final_policy_path
+        try:
+            got = safe_io.read_npz(where, wanted, max_values, limit=16 * max_values + (1 << 20))
+        except FileNotFoundError:
+            raise
+        except UnsafePath as e:
+            raise RunDirError(f"{self.path}: {e.strerror}") from None
+        except OSError as e:
+            raise RunDirError(f"{where}: {e.strerror or e}") from None
+        except ValueError as e:
+            raise RunDirError(f"{where} is damaged: {e}") from None
+        for name in ("theta", "goal"):
+            if name not in got:
+                raise RunDirError(f"{where} is damaged: it holds no {name}")
+        s = got["theta"].shape[0]
+        for name in ("goal", "update", "noise_shape", "noise_goal"):
+            if name in got and got[name].shape[0] != s:
+                raise RunDirError(f"{where} is damaged: {name} has {got[name].shape[0]} sessions, theta {s}")
+        if got["goal"].shape[1:] != got["theta"].shape[1:3]:
+            raise RunDirError(f"{where} is damaged: goal {list(got['goal'].shape)} does not fit theta "
+                              f"{list(got['theta'].shape)}")
+        return got
 
     def save_final_policy(self, states) -> None:
         """``final_policy.npz``: theta [S, P, D, B], goal [S, P, D], noise [S, P, D], update [S]."""
@@ -597,10 +746,32 @@ def _abandoned(directory: str, lock_rel: str) -> bool:
         os.close(fd)
 
 
+REPLACEMENT_FILE = "replacement"  # in .NAME.old-*/: the device and inode of the run that replaces it
+
+
+def _identity(path: str) -> str:
+    st = os.lstat(path)
+    return f"{st.st_dev}:{st.st_ino}"
+
+
+def _replaced(path: str, old: str) -> bool:
+    """Whether the run set aside in ``old`` (``.NAME.old-*``) by an ``--overwrite`` of
+    ``path`` has its replacement in place: ``path`` is the very directory (device and
+    inode, recorded in ``old/replacement`` before the swap) that the overwrite moved in.
+    An overwrite stopped between setting the old run aside and moving the new one in
+    leaves the old run as the only copy: it is kept (and a resume of ``path`` points at it)."""
+    try:
+        recorded = safe_io.read_bytes(os.path.join(old, REPLACEMENT_FILE), 64).decode().strip()
+        return recorded == _identity(path)
+    except (OSError, UnicodeDecodeError):
+        return False
+
+
 def remove_leftovers(path: str | os.PathLike) -> list[str]:
     """Remove what a killed creation or ``--overwrite`` of run directory ``path`` left
     beside it (``.NAME.tmp-*``, ``.NAME.old-*``) and inside it (``*.tmp-PID`` files),
-    when no live process holds their lock. Only entries named after ``path`` are touched;
+    when no live process holds their lock. A run set aside by an ``--overwrite`` is
+    removed only once its replacement is in place (:func:`_replaced`). Only entries named after ``path`` are touched;
     ``shutil.rmtree`` never follows a link.
 
     Returns:
@@ -619,7 +790,7 @@ def remove_leftovers(path: str | os.PathLike) -> list[str]:
             continue
         if n.startswith(f".{name}.tmp-"):
             lock_rel = LOCK_FILE
-        elif n.startswith(f".{name}.old-"):
+        elif n.startswith(f".{name}.old-") and _replaced(path, full):
             lock_rel = os.path.join("run", LOCK_FILE)
         else:
             continue

@@ -12,9 +12,14 @@ removes anything outside the directory it is given.
 from __future__ import annotations
 
 import errno
+import io
 import os
 import re
 import stat
+import zipfile
+import zlib
+
+import numpy as np
 
 __all__ = [
     "UnsafePath",
@@ -24,6 +29,7 @@ __all__ = [
     "write_atomic",
     "ensure_dir",
     "remove_stale_temporaries",
+    "read_npz",
 ]
 
 TMP_SUFFIX = re.compile(r"^(?P<name>.+)\.tmp-(?P<pid>\d+)$")
@@ -214,3 +220,83 @@ def remove_stale_temporaries(directory: str | os.PathLike) -> list[str]:
         except OSError:
             continue
     return removed
+
+
+_NPY_HEADER_LIMIT = 1 << 16  # bytes of an .npy header (numpy writes under 200)
+
+
+def read_npz(path: str | os.PathLike, arrays: dict[str, tuple[str, int]], max_elements: int,
+             limit: int) -> dict[str, np.ndarray]:
+    """Named arrays of an ``.npz`` file, read without trusting it: never through a link, at
+    most ``limit`` bytes on disk, every member's uncompressed size and ``.npy`` header
+    (dtype, rank, shape) checked before anything is allocated, no pickle, floats finite.
+
+    Args:
+        path: the file.
+        arrays: ``{name: (kinds, ndim)}`` of the arrays wanted: ``kinds`` the dtype kinds
+            accepted (``"f"``, ``"iu"``), ``ndim`` the rank. A name missing from the file is
+            missing from the result; other members are not read.
+        max_elements: the most elements any one array may hold.
+        limit: the most bytes the file may hold.
+
+    Raises:
+        UnsafePath: a link or not a regular file.
+        OSError: larger than ``limit``, or unreadable.
+        ValueError: not an npz file, or a member that is not what it must be (one line,
+            naming the member).
+    """
+    data = read_bytes(path, limit)
+    try:
+        zf = zipfile.ZipFile(io.BytesIO(data))
+    except (zipfile.BadZipFile, EOFError, ValueError) as e:
+        raise ValueError(f"not an npz file ({' '.join(str(e).split())[:120]})") from None
+    out = {}
+    with zf:
+        members = {info.filename: info for info in zf.infolist()}
+        for name, (kinds, ndim) in arrays.items():
+            info = members.get(f"{name}.npy")
+            if info is None:
+                continue
+            out[name] = _read_npy(zf, info, name, kinds, ndim, max_elements)
+    return out
+
+
+def _read_npy(zf: zipfile.ZipFile, info: zipfile.ZipInfo, name: str, kinds: str, ndim: int,
+              max_elements: int) -> np.ndarray:
+    most = max_elements * 16 + _NPY_HEADER_LIMIT
+    if info.file_size > most:
+        raise ValueError(f"{name} unpacks to {info.file_size} bytes, more than the {most} it can hold")
+    try:
+        with zf.open(info) as f:
+            version = np.lib.format.read_magic(f)
+            if version == (1, 0):
+                shape, fortran, dtype = np.lib.format.read_array_header_1_0(f, max_header_size=_NPY_HEADER_LIMIT)
+            elif version in ((2, 0), (3, 0)):
+                shape, fortran, dtype = np.lib.format.read_array_header_2_0(f, max_header_size=_NPY_HEADER_LIMIT)
+            else:
+                raise ValueError(f"npy format version {version} is not supported")
+            if dtype.hasobject or dtype.kind not in kinds:
+                raise ValueError(f"its dtype is {dtype}, not {'/'.join(_KIND_NAMES.get(k, k) for k in kinds)}")
+            if len(shape) != ndim:
+                raise ValueError(f"it has shape {list(shape)}, not {ndim} axes")
+            n = 1
+            for d in shape:
+                n *= int(d)
+            if n > max_elements:
+                raise ValueError(f"its header claims shape {list(shape)} ({n} values), more than the {max_elements} "
+                                 "it can hold")
+            nbytes = n * dtype.itemsize
+            raw = f.read(nbytes + 1)
+    except (zipfile.BadZipFile, EOFError, OSError, zlib.error) as e:
+        raise ValueError(f"{name} is damaged ({type(e).__name__}: {' '.join(str(e).split())[:120]})") from None
+    except ValueError as e:
+        raise ValueError(f"{name}: {' '.join(str(e).split())[:200]}") from None
+    if len(raw) != nbytes:
+        raise ValueError(f"{name} holds {len(raw)} bytes of data, its header says {nbytes}")
+    a = np.frombuffer(raw, dtype=dtype).reshape(shape, order="F" if fortran else "C").copy()
+    if dtype.kind == "f" and not np.all(np.isfinite(a)):
+        raise ValueError(f"{name} holds {int(np.sum(~np.isfinite(a)))} non-finite values (NaN or infinite)")
+    return a
+
+
+_KIND_NAMES = {"f": "floating point", "i": "integer", "u": "unsigned integer"}

@@ -27,7 +27,12 @@ class ConfigError(ValueError):
     """A configuration value or key is invalid; the message names the field."""
 
 
+class _OutOfRange(ConfigError):
+    """A value of the right type beyond what the computation's dtype holds."""
+
+
 INT_LIMIT = 2**31  # ints are int32 inside jitted code
+FLOAT_LIMIT = 3.4028234663852886e38  # float32's largest: floats are float32 inside jitted code
 REPR_LIMIT = 200  # characters of a value quoted in a message
 # What aliases may add to a document: an alias repeats the whole node its anchor names, so
 # nine levels of nine aliases (a 712-byte file) would expand to 9**9 values. A real config
@@ -62,11 +67,16 @@ def _coerce(value: Any, tp: Any, where: str) -> Any:
         options = [a for a in args if a is not type(None)]
         if len(options) == 1:  # Optional[X]: X's own message
             return _coerce(value, options[0], where)
+        out_of_range = None
         for a in options:
             try:
                 return _coerce(value, a, where)
+            except _OutOfRange as e:  # of the right type but too large: that is what to say
+                out_of_range = out_of_range or e
             except ConfigError:
                 continue
+        if out_of_range is not None:
+            raise out_of_range
         wanted = " or ".join(_describe(a) for a in options) + (" or null" if type(None) in args else "")
         raise ConfigError(f"{where}: expected {wanted}, got {short_repr(value)}")
     if dataclasses.is_dataclass(tp):
@@ -122,7 +132,7 @@ def _coerce_scalar(value: Any, tp: Any, where: str) -> Any:
         if isinstance(value, bool) or not isinstance(value, int):
             raise ConfigError(f"{where}: expected an integer, got {short_repr(value)}")
         if not -INT_LIMIT <= value < INT_LIMIT:
-            raise ConfigError(f"{where}: {short_repr(value)} is out of range (integers must lie in [-2**31, 2**31))")
+            raise _OutOfRange(f"{where}: {short_repr(value)} is out of range (integers must lie in [-2**31, 2**31))")
         return value
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
@@ -133,6 +143,9 @@ def _coerce_scalar(value: Any, tp: Any, where: str) -> Any:
             value = math.inf
         if not math.isfinite(value):
             raise ConfigError(f"{where}: expected a finite number, got {short_repr(value)}")
+        if abs(value) > FLOAT_LIMIT:
+            raise _OutOfRange(f"{where}: {short_repr(value)} is out of range (numbers must lie within float32's "
+                              f"±{FLOAT_LIMIT:.4g})")
         return value
     if tp is str:
         if not isinstance(value, str):

@@ -53,6 +53,7 @@ __all__ = [
     "Functions",
     "RunDirError",
     "Interrupted",
+    "Diverged",
     "evaluate_policy",
     "session_update",
     "init_sessions",
@@ -265,13 +266,21 @@ def _resume(config, overrides: Sequence[str], rd: RunDir, sig: Signals, say, pro
     readable checkpoint (a damaged newest one is set aside and the previous one used)."""
     rd.check_existing()
     yaml_cfg = rd.read_config()
-    cfg = _as_config(yaml_cfg if config is None else config, overrides)
+    if config is None:  # the run's own config: the paths of this machine are not its to choose
+        stored, notes = rd.config_for_this_machine(overrides)
+        for note in notes:
+            say(f"warning: {note}")
+        cfg = _as_config(stored, overrides)
+    else:
+        cfg = _as_config(config, overrides)
     exp = _build(cfg, rd.path)  # the config is accepted before the lock is taken
     rd.lock()
     if rd.read_config() != yaml_cfg:
         raise RunDirError(f"{rd.path}: its config.yaml changed while the resume was being checked; try again")
     rd.check_entries()
     rd.check_writable()
+    for note in rd.unshare():
+        say(note)
     for name in remove_leftovers(rd.path):
         say(f"removed {name} (left by a writer that was stopped)")
     for msg in set_aside_incomplete(rd.checkpoint_dir):
@@ -380,10 +389,28 @@ def _restore(exp, rd, ckpts, yaml_cfg, overrides, say) -> _Run:
 # ---------------------------------------------------------------------------- loop and finish
 
 
+class Diverged(RuntimeError):
+    """The noise-free cost of a session is not finite: its policy diverged (exploration far
+    too large for the task, say). Training stops before the row is written; the
+    checkpoints before it stay."""
+
+
 def _record(run: _Run, update: int, ev, explore, update_time, elapsed) -> dict:
-    """One metrics row: per-session costs, components, noise, goals, timing."""
+    """One metrics row: per-session costs, components, noise, goals, timing.
+
+    Raises:
+        Diverged: a session's noise-free cost is NaN or infinite (nothing is written: a
+            metrics row must hold finite costs)."""
     ev = jax.device_get(ev)
     cost = np.asarray(ev.cost, dtype=float)
+    bad = np.flatnonzero(~np.isfinite(cost))
+    if bad.size:
+        noise = np.asarray(run.states.noise.shape[0], dtype=float).max()
+        raise Diverged(
+            f"update {update}: the noise-free cost of session {int(bad[0])} is {cost[bad[0]]} "
+            f"({bad.size} of {cost.size} sessions not finite): the policy diverged (largest shape noise now "
+            f"{noise:.3g}); the run stops here, its checkpoints before this update are kept; start it anew with "
+            "smaller exploration.shape_noise / goal_noise")
     states = run.states
     as_list = lambda x: np.asarray(x, dtype=float).tolist()  # noqa: E731
     return {

@@ -257,14 +257,23 @@ def test_leftovers_of_killed_writers_are_cleaned_by_the_next_owner(tmp_path):
         os.utime(d, (old, old))
     fd = os.open(live / ".lock", os.O_RDWR)
     fcntl.flock(fd, fcntl.LOCK_EX)  # a writer still alive
+    orphan = tmp_path / ".run.old-orphan"  # an overwrite stopped before its new run was in: the only copy
+    (orphan / "run").mkdir(parents=True)
+    (orphan / "run" / "config.yaml").write_text("name: old\n")
+    os.utime(orphan, (old, old))
     try:
         out.mkdir()
+        (out / "config.yaml").write_text("name: new\n")
+        (out / "checkpoints").mkdir()
+        st = os.lstat(out)
+        (trash / "replacement").write_text(f"{st.st_dev}:{st.st_ino}\n")  # the run that replaced it is in place
         (out / "metrics.csv.tmp-999999999").write_text("half")
         removed = remove_leftovers(out)
     finally:
         os.close(fd)
     assert sorted(map(os.path.basename, removed)) == [".run.old-dead", ".run.tmp-dead", "metrics.csv.tmp-999999999"]
     assert live.is_dir() and other.is_dir()
+    assert (orphan / "run" / "config.yaml").read_text() == "name: old\n"
 
 
 def test_resume_after_a_stopped_overwrite_points_at_the_run_set_aside(tmp_path):
