@@ -7,6 +7,12 @@ FIFO, a device or a directory), and is read with a size bound. Writes go to a fr
 temporary file (``O_EXCL``, never an existing path) that is renamed into place; a rename
 replaces a symlink itself, never its target. Nothing here writes, truncates, renames or
 removes anything outside the directory it is given.
+
+A directory in use can be held open (:func:`open_dir`) and written relative to its
+descriptor (``write_atomic(..., dir_fd=)``), so a swap of its name for a link cannot send a
+write elsewhere; :func:`replaced` says whether its path still leads to the directory held.
+A whole tree (a run's ``checkpoints/``) is checked with :func:`check_tree`: a bounded walk
+by ``lstat`` only (a FIFO is never opened) that refuses any link, FIFO, socket or device.
 """
 
 from __future__ import annotations
@@ -15,10 +21,16 @@ import errno
 import os
 import re
 import stat
+import sys
 
 __all__ = [
     "UnsafePath",
     "check_entry",
+    "check_tree",
+    "open_dir",
+    "replaced",
+    "held_path",
+    "whereabouts",
     "open_file",
     "read_bytes",
     "write_atomic",
@@ -27,6 +39,9 @@ __all__ = [
 ]
 
 TMP_SUFFIX = re.compile(r"^(?P<name>.+)\.tmp-(?P<pid>\d+)$")
+TREE_MAX_ENTRIES = 10_000  # entries :func:`check_tree` walks at most (a run's checkpoints hold ~30 a step)
+TREE_MAX_DEPTH = 16  # directories it descends at most (orbax's deepest files are 4 below a step)
+PROC_FD = "/proc/self/fd" if sys.platform.startswith("linux") and os.path.isdir("/proc/self/fd") else None
 
 
 class UnsafePath(OSError):
@@ -70,6 +85,147 @@ def check_entry(path: str | os.PathLike, kind: str = "file") -> bool:
         want = "a directory" if kind == "dir" else "a regular file"
         raise UnsafePath(errno.EINVAL, f"{path} is {_describe(mode)}, not {want}; refusing to use it")
     return True
+
+
+def open_dir(path: str | os.PathLike, dir_fd: int | None = None, label: str | None = None,
+             follow: bool = False) -> int:
+    """Open a directory to hold it, without following a symlink in the last component.
+
+    Args:
+        path: the directory (relative to ``dir_fd`` when given).
+        dir_fd: a directory descriptor ``path`` is relative to, or None.
+        label: the path in messages (default ``path``).
+        follow: follow a symlink in the last component too (a path the user named, such
+            as a run directory given as ``runs/latest``).
+
+    Returns:
+        The descriptor (``O_RDONLY | O_DIRECTORY``, close-on-exec).
+
+    Raises:
+        UnsafePath: ``path`` is a symlink or not a directory (never opened: a FIFO cannot hang).
+        OSError: as ``os.open`` (missing, no permission, ...).
+    """
+    path = os.fspath(path)
+    flags = os.O_RDONLY | os.O_DIRECTORY | os.O_CLOEXEC | getattr(os, "O_NONBLOCK", 0) | (0 if follow else os.O_NOFOLLOW)
+    try:
+        return os.open(path, flags, dir_fd=dir_fd)
+    except OSError as e:
+        if e.errno not in (errno.ELOOP, errno.ENOTDIR):
+            raise
+        try:
+            what = _describe(os.stat(path, dir_fd=dir_fd, follow_symlinks=False).st_mode)
+        except OSError:
+            what = "a symbolic link" if e.errno == errno.ELOOP else "not a directory"
+        raise UnsafePath(e.errno, f"{label or path} is {what}, not a directory; refusing to use it") from None
+
+
+def replaced(fd: int, path: str | os.PathLike) -> str | None:
+    """Whether ``path`` no longer leads to the directory held open as ``fd``.
+
+    Every component of ``path`` is resolved, so a parent directory swapped for a link is
+    found as well as the last component; a link that still leads to the directory held
+    is no replacement (whatever is written through it lands there).
+
+    Returns:
+        None if ``path`` leads to that very directory, else what it is now ("a symbolic
+        link", "another directory", "missing", ...).
+    """
+    try:
+        if os.path.samestat(os.stat(path), os.fstat(fd)):
+            return None
+    except FileNotFoundError:
+        pass
+    except OSError as e:
+        return f"unreadable: {e.strerror}"
+    try:
+        mode = os.lstat(path).st_mode
+    except FileNotFoundError:
+        return "missing"
+    except OSError as e:
+        return f"unreadable: {e.strerror}"
+    if stat.S_ISREG(mode):
+        return "a file"
+    return "another directory" if stat.S_ISDIR(mode) else _describe(mode)
+
+
+def held_path(fd: int) -> str | None:
+    """Where the directory held as ``fd`` is now (it may have been renamed), or None where
+    that cannot be told (no ``/proc``) or it was removed."""
+    if PROC_FD is None:
+        return None
+    try:
+        where = os.readlink(f"{PROC_FD}/{fd}")
+    except OSError:
+        return None
+    return None if where.endswith(" (deleted)") or not where.startswith("/") else where
+
+
+def whereabouts(fd: int, what: str) -> str:
+    """The end of a message saying where ``what`` (e.g. "the checkpoints saved") is, in
+    the directory held as ``fd``: there ``, now PATH``, there under a name that cannot be
+    told, or removed with it."""
+    try:
+        if os.fstat(fd).st_nlink == 0:
+            return f"{what} were in the directory held, which was removed"
+    except OSError:
+        pass
+    where = held_path(fd)
+    return f"{what} are in the directory held, " + (f"now {where}" if where else "renamed (its new name cannot be told here)")
+
+
+def check_tree(fd: int, label: str, max_entries: int | None = None, max_depth: int | None = None) -> int:
+    """Refuse a directory tree holding anything but regular files and real directories.
+
+    The walk goes by ``lstat`` relative to each directory's descriptor (``fstatat``): a
+    link is never followed, a FIFO, socket or device never opened, and a directory is
+    opened with ``O_NOFOLLOW | O_DIRECTORY`` only after ``lstat`` said it is one. It is
+    bounded in entries and depth, so a huge or deep tree is refused quickly.
+
+    Args:
+        fd: the tree's top directory, held open (not closed here).
+        label: its path, in messages.
+        max_entries, max_depth: the bounds (default :data:`TREE_MAX_ENTRIES`,
+            :data:`TREE_MAX_DEPTH`).
+
+    Returns:
+        The number of entries walked.
+
+    Raises:
+        UnsafePath: naming the first entry that is not a regular file or a directory, or
+            the bound passed.
+    """
+    max_entries = TREE_MAX_ENTRIES if max_entries is None else max_entries
+    max_depth = TREE_MAX_DEPTH if max_depth is None else max_depth
+    count = 0
+
+    def walk(dfd: int, rel: str, depth: int) -> None:
+        nonlocal count
+        with os.scandir(dfd) as it:
+            names = sorted(e.name for e in it)
+        for name in names:
+            count += 1
+            where = f"{label}/{rel}{name}"
+            if count > max_entries:
+                raise UnsafePath(errno.E2BIG, f"{label} holds more than {max_entries} entries; refusing to walk it")
+            try:
+                mode = os.stat(name, dir_fd=dfd, follow_symlinks=False).st_mode
+            except FileNotFoundError:  # removed meanwhile
+                continue
+            if stat.S_ISREG(mode):
+                continue
+            if not stat.S_ISDIR(mode):
+                raise UnsafePath(errno.EINVAL, f"{where} is {_describe(mode)}; refusing to use it")
+            if depth >= max_depth:
+                raise UnsafePath(errno.ELOOP, f"{where} is nested more than {max_depth} directories deep "
+                                              f"in {label}; refusing to walk it")
+            child = open_dir(name, dir_fd=dfd, label=where)
+            try:
+                walk(child, f"{rel}{name}/", depth + 1)
+            finally:
+                os.close(child)
+
+    walk(fd, "", 0)
+    return count
 
 
 def open_file(path: str | os.PathLike, flags: int = os.O_RDONLY, mode: int = 0o644) -> int:
@@ -126,40 +282,49 @@ def read_bytes(path: str | os.PathLike, limit: int) -> bytes:
         os.close(fd)
 
 
-def _fresh_temporary(path: str) -> tuple[str, int]:
+def _fresh_temporary(path: str, dir_fd: int | None = None) -> tuple[str, int]:
     tmp = f"{path}.tmp-{os.getpid()}"
     try:
-        os.unlink(tmp)  # a leftover of this PID (or a planted link): unlink never follows
+        os.unlink(tmp, dir_fd=dir_fd)  # a leftover of this PID (or a planted link): unlink never follows
     except FileNotFoundError:
         pass
     except IsADirectoryError:
         raise UnsafePath(errno.EISDIR, f"{tmp} is a directory; remove it to write {path}") from None
-    return tmp, os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW | os.O_CLOEXEC, 0o644)
+    flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW | os.O_CLOEXEC
+    return tmp, os.open(tmp, flags, 0o644, dir_fd=dir_fd)
 
 
-def write_atomic(path: str | os.PathLike, data: str | bytes) -> None:
+def write_atomic(path: str | os.PathLike, data: str | bytes, dir_fd: int | None = None) -> None:
     """Write a file so that it is either the old or the complete new one, even after a kill.
 
     The data go to a new ``<path>.tmp-<pid>`` (created exclusively, so no existing file or
     link is written through), are synced, and renamed over ``path``.
+
+    Args:
+        path: the file; with ``dir_fd``, relative to that directory (held open, so the
+            write lands in it whatever happens to its name meanwhile).
 
     Raises:
         UnsafePath: ``path`` is a directory (or its temporary name is one).
         OSError: the write failed (no space, read-only, file-size limit, ...).
     """
     path = os.fspath(path)
-    if os.path.isdir(path) and not os.path.islink(path):
+    try:
+        is_dir = stat.S_ISDIR(os.stat(path, dir_fd=dir_fd, follow_symlinks=False).st_mode)
+    except FileNotFoundError:
+        is_dir = False
+    if is_dir:
         raise UnsafePath(errno.EISDIR, f"{path} is a directory, not a regular file; refusing to replace it")
-    tmp, fd = _fresh_temporary(path)
+    tmp, fd = _fresh_temporary(path, dir_fd)
     try:
         with os.fdopen(fd, "wb") as f:
             f.write(data.encode() if isinstance(data, str) else data)
             f.flush()
             os.fsync(f.fileno())
-        os.replace(tmp, path)
+        os.replace(tmp, path, src_dir_fd=dir_fd, dst_dir_fd=dir_fd)
     except BaseException:
         try:
-            os.unlink(tmp)
+            os.unlink(tmp, dir_fd=dir_fd)
         except OSError:
             pass
         raise
