@@ -10,6 +10,18 @@ removed when the directory is opened again.
 Arrays are stored without device shardings and restored as NumPy arrays, so a checkpoint
 made on a GPU restores on a CPU. Typed PRNG keys are stored as their ``key_data``
 (uint32) and rewrapped with the template's key implementation, bitwise.
+
+Checkpoints may come from anyone, and the directory may be swapped while a run uses it.
+:class:`Checkpoints` holds the directory open (``O_NOFOLLOW``) and, before orbax opens
+anything, walks the whole tree (:func:`check_tree`: every step directory and every file
+orbax reads, by ``lstat`` only, bounded): a link, FIFO, socket or device anywhere is
+refused with :class:`UnsafeCheckpoints` naming it (planted, not damage: nothing is set aside,
+followed or removed). Orbax is given ``/proc/self/fd/<fd>`` where ``/proc`` exists, so it
+always works in the directory held, whatever happens to its name; elsewhere the real
+path. Either way the path is checked to still lead to the directory held, and the tree
+walked again, before and after every save (orbax's clean-up of old steps included),
+restore and listing: a swap stops the run with one line instead of letting orbax write,
+read or delete outside.
 """
 
 from __future__ import annotations
@@ -21,9 +33,16 @@ import jax
 import numpy as np
 import orbax.checkpoint as ocp
 
-__all__ = ["CheckpointError", "to_arrays", "from_arrays", "Checkpoints", "set_aside_incomplete"]
+from pi2jax import safe_io
+from pi2jax.metrics import RunDirError
+from pi2jax.safe_io import UnsafePath
+
+__all__ = ["CheckpointError", "UnsafeCheckpoints", "to_arrays", "from_arrays", "Checkpoints", "check_tree",
+           "set_aside_incomplete"]
 
 METADATA_FILE = "_CHECKPOINT_METADATA"  # orbax writes it into every finalised step directory
+# where a process's open descriptors are paths (Linux); None: orbax gets the real path
+PROC_FD = safe_io.PROC_FD
 
 
 class CheckpointError(RuntimeError):
@@ -40,6 +59,16 @@ class CheckpointError(RuntimeError):
         super().__init__(message)
         self.detail = detail
         self.damaged = damaged
+
+
+class UnsafeCheckpoints(RunDirError, CheckpointError):
+    """The checkpoint directory is refused: a link, FIFO, socket or device in its tree (or
+    too large or deep a tree), or its path no longer leads to the directory held.
+
+    A :class:`~pi2jax.metrics.RunDirError` (the command line's exit 2, ``error:``) and a
+    :class:`CheckpointError` that is not ``damaged`` (a resume never sets the step aside:
+    what was planted is refused, not taken for damage).
+    """
 
 
 def set_aside_incomplete(directory: str | os.PathLike) -> list[str]:
@@ -143,30 +172,96 @@ def from_arrays(arrays: dict[str, np.ndarray], template: Any) -> Any:
 class Checkpoints:
     """The checkpoints of one run directory (an ``ocp.CheckpointManager``, saving synchronously).
 
+    The directory is held open for the life of the object; see the module's docstring for
+    the checks made around every use.
+
     Args:
         directory: where the step directories live (created if missing and ``create``).
         keep: how many of the latest checkpoints to keep.
         create: create ``directory`` if it is missing; otherwise it must exist.
+        fd: the directory already held open (e.g. opened relative to the run directory's
+            descriptor, :meth:`pi2jax.run_dir.RunDir.checkpoints_fd`); it is closed by
+            :meth:`close`. None: ``directory`` is opened here (never through a link).
+
+    Raises:
+        CheckpointError: ``directory`` is missing (without ``create``).
+        UnsafeCheckpoints: it is a link or not a directory, or its tree holds a link, FIFO,
+            socket or device, or is too large or deep to walk (the message names it).
     """
 
-    def __init__(self, directory: str | os.PathLike, keep: int = 2, create: bool = True):
+    def __init__(self, directory: str | os.PathLike, keep: int = 2, create: bool = True, *, fd: int | None = None):
         self.directory = os.path.abspath(os.fspath(directory))
-        if not create and not os.path.isdir(self.directory):
-            raise CheckpointError(f"no checkpoint directory {self.directory}")
-        options = ocp.CheckpointManagerOptions(
-            max_to_keep=keep,
-            create=create,
-            enable_async_checkpointing=False,
-            cleanup_tmp_directories=True,  # partial saves of a killed run
-        )
-        self._manager = ocp.CheckpointManager(
-            self.directory,
-            options=options,
-            item_handlers={"state": ocp.PyTreeCheckpointHandler(), "config": ocp.JsonCheckpointHandler()},
-        )
+        self._fd = self._open(create) if fd is None else fd
+        self._manager = None
+        try:
+            self._check()  # before orbax opens anything: its constructor reads every step's metadata
+            options = ocp.CheckpointManagerOptions(
+                max_to_keep=keep,
+                create=False,  # the directory exists: it is held
+                enable_async_checkpointing=False,
+                cleanup_tmp_directories=True,  # partial saves of a killed run
+            )
+            self._manager = ocp.CheckpointManager(
+                self._orbax_path(),
+                options=options,
+                item_handlers={"state": ocp.PyTreeCheckpointHandler(), "config": ocp.JsonCheckpointHandler()},
+            )
+            self._check()
+        except BaseException:
+            self.close()
+            raise
+
+    # ------------------------------------------------------------------ the directory held
+
+    def _open(self, create: bool) -> int:
+        try:
+            if create:
+                os.makedirs(os.path.dirname(self.directory), exist_ok=True)
+                safe_io.ensure_dir(self.directory)
+            return safe_io.open_dir(self.directory)
+        except FileNotFoundError:
+            raise CheckpointError(f"no checkpoint directory {self.directory}") from None
+        except UnsafePath as e:
+            raise UnsafeCheckpoints(e.strerror) from None
+
+    def _orbax_path(self) -> str:
+        """``/proc/self/fd/<fd>`` (the directory held, whatever its name) where it is that
+        directory, else the real path (checked around each use by :meth:`_check`)."""
+        if PROC_FD is not None:
+            proc = f"{PROC_FD}/{self._fd}"
+            try:
+                if os.path.samestat(os.stat(proc), os.fstat(self._fd)):
+                    return proc
+            except OSError:
+                pass
+        return self.directory
+
+    def _check(self, doing: str = "the run was using it") -> None:
+        """Refuse a directory whose path no longer leads to the one held, or whose tree
+        holds anything but regular files and directories.
+
+        Args:
+            doing: what was being done, in the message.
+
+        Raises:
+            UnsafeCheckpoints: one line naming the path or the entry.
+        """
+        now = safe_io.replaced(self._fd, self.directory)
+        if now is not None:
+            raise UnsafeCheckpoints(f"{self.directory} was replaced while {doing} (now {now}); stopping: "
+                                    + safe_io.whereabouts(self._fd, "the checkpoints saved"))
+        try:
+            check_tree(self._fd, self.directory)
+        except UnsafePath as e:
+            raise UnsafeCheckpoints(e.strerror) from None
 
     def steps(self) -> list[int]:
-        """Steps of the complete checkpoints, ascending."""
+        """Steps of the complete checkpoints, ascending.
+
+        Raises:
+            UnsafeCheckpoints: as :meth:`_check`.
+        """
+        self._check()
         self._manager.reload()
         return sorted(self._manager.all_steps())
 
@@ -180,8 +275,11 @@ class Checkpoints:
 
         Raises:
             CheckpointError: the save failed (disk full, permissions, ...).
+            UnsafeCheckpoints: the directory was replaced, or holds a link, FIFO, ... (before
+                or after the save).
         """
         arrays = to_arrays(state)
+        self._check(f"saving checkpoint step {step}")  # orbax's clean-up of old steps runs inside save
         try:
             self._manager.save(
                 int(step),
@@ -194,6 +292,7 @@ class Checkpoints:
                 f"saving checkpoint step {step} in {self.directory} failed ({type(e).__name__}: {_first_line(e)})",
                 detail=f"{type(e).__name__}: {e}",
             ) from e
+        self._check(f"saving checkpoint step {step}")
         if int(step) not in self.steps():
             raise CheckpointError(f"checkpoint step {step} in {self.directory} was not committed")
 
@@ -206,6 +305,8 @@ class Checkpoints:
         Raises:
             CheckpointError: the step is missing or damaged, or does not fit ``template``
                 (the message names the step and the entry).
+            UnsafeCheckpoints: the directory was replaced, or holds a link, FIFO, ... (before
+                or after the read).
         """
         if step not in self.steps():
             raise CheckpointError(f"no complete checkpoint step {step} in {self.directory} (have {self.steps()})")
@@ -226,6 +327,7 @@ class Checkpoints:
                 f"checkpoint step {step} in {self.directory} is damaged or unreadable ({type(e).__name__})",
                 detail=f"{type(e).__name__}: {e}", damaged=True,
             ) from e
+        self._check(f"restoring checkpoint step {step}")  # what was read came from the directory held
         try:
             state = from_arrays(arrays, template)
         except CheckpointError as e:
@@ -237,7 +339,9 @@ class Checkpoints:
 
         Raises:
             CheckpointError: the step is missing or its config is unreadable.
+            UnsafeCheckpoints: as :meth:`_check`.
         """
+        self._check(f"reading checkpoint step {step}")
         try:
             return dict(self._manager.restore(step, args=ocp.args.Composite(config=ocp.args.JsonRestore())).config)
         except Exception as e:  # noqa: BLE001 - orbax raises many kinds for damaged files
@@ -253,22 +357,58 @@ class Checkpoints:
         Returns:
             The new path.
         """
-        path = os.path.join(self.directory, str(int(step)))
-        target = f"{path}.damaged"
-        if os.path.lexists(target):
+        self._check()
+        name = str(int(step))
+        target = f"{name}.damaged"
+        try:
+            os.stat(target, dir_fd=self._fd, follow_symlinks=False)
             target = f"{target}-{os.getpid()}"
-        os.rename(path, target)  # renames a link itself, never its target
+        except FileNotFoundError:
+            pass
+        # in the directory held; renames a link itself, never its target
+        os.rename(name, target, src_dir_fd=self._fd, dst_dir_fd=self._fd)
         self._manager.reload()
-        return target
+        return os.path.join(self.directory, target)
 
     def close(self) -> None:
-        self._manager.close()
+        """Close orbax's manager and release the directory held."""
+        if self._manager is not None:
+            self._manager.close()
+            self._manager = None
+        if self._fd is not None:
+            os.close(self._fd)
+            self._fd = None
 
     def __enter__(self):
         return self
 
     def __exit__(self, *exc):
         self.close()
+
+
+def check_tree(directory: int | str | os.PathLike, label: str | None = None) -> int:
+    """Refuse a checkpoint directory holding anything but regular files and directories,
+    found by a bounded walk that never follows a link nor opens a FIFO
+    (:func:`pi2jax.safe_io.check_tree`).
+
+    Args:
+        directory: the directory, held open (a descriptor) or its path (opened here,
+            never through a link).
+        label: its path in messages (default: ``directory`` itself).
+
+    Returns:
+        The number of entries walked.
+
+    Raises:
+        UnsafePath: naming the entry (or the bound passed).
+    """
+    if isinstance(directory, int):
+        return safe_io.check_tree(directory, label or str(directory))
+    fd = safe_io.open_dir(directory)
+    try:
+        return safe_io.check_tree(fd, label or os.fspath(directory))
+    finally:
+        os.close(fd)
 
 
 def _first_line(e: BaseException, limit: int = 200) -> str:
