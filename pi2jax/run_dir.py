@@ -14,9 +14,16 @@ Metrics rows are appended and flushed one per update; reading them is :mod:`pi2j
 Nothing in a run directory is trusted to point where its name says (:mod:`pi2jax.safe_io`):
 its files and folders are used only if they are what they are named for (a regular file, a
 real directory), never through a symlink, so nothing outside the directory is read,
-written, truncated, renamed or removed. Leftovers of a creation or an ``--overwrite`` that
-was killed (``.NAME.tmp-*``, ``.NAME.old-*`` beside the directory, ``*.tmp-PID`` inside)
-are removed by the next run that owns the name.
+written, truncated, renamed or removed. Nothing under ``checkpoints/``, however deep, may
+be a link, FIFO, socket or device (:func:`pi2jax.safe_io.check_tree`). The writer holds the
+directory open from :meth:`RunDir.lock` / :meth:`RunDir.create` to :meth:`RunDir.close`:
+its files are written relative to that descriptor, ``checkpoints/`` is opened relative to
+it (:meth:`RunDir.checkpoints_fd`), and before each write :meth:`RunDir.check_held` makes
+sure the path still leads to the directory held; a run whose directory was renamed and
+replaced (by a link, another directory) stops with one line saying where its files are,
+instead of writing into whatever the name leads to now. Leftovers of a creation or an
+``--overwrite`` that was killed (``.NAME.tmp-*``, ``.NAME.old-*`` beside the directory,
+``*.tmp-PID`` inside) are removed by the next run that owns the name.
 """
 
 from __future__ import annotations
@@ -110,6 +117,7 @@ class RunDir:
         self.final_policy_path = os.path.join(self.path, FINAL_POLICY_FILE)
         self.meta_path = os.path.join(self.path, META_FILE)
         self._lock_fd: int | None = None
+        self._dir_fd: int | None = None  # the directory itself, held while locked (writer)
         self._metrics_file = None
 
     # ------------------------------------------------------------------ state and checks
@@ -122,7 +130,8 @@ class RunDir:
     def check_entries(self) -> None:
         """Refuse a run directory whose known entries are links or of the wrong kind (a
         directory where ``metrics.csv`` belongs, a symlinked ``checkpoints/`` or ``.lock``,
-        a link inside ``checkpoints/``), before anything is compiled or written.
+        a link, FIFO, socket or device anywhere under ``checkpoints/``), before anything is
+        compiled or written.
 
         Raises:
             RunDirError: naming the entry.
@@ -135,11 +144,12 @@ class RunDir:
             for name in sorted(os.listdir(self.path)):
                 if name.endswith(".png"):
                     safe_io.check_entry(os.path.join(self.path, name), "file")
-            if os.path.isdir(self.checkpoint_dir):
-                for name in sorted(os.listdir(self.checkpoint_dir)):
-                    if os.path.islink(os.path.join(self.checkpoint_dir, name)):
-                        raise UnsafePath(0, f"{os.path.join(self.checkpoint_dir, name)} is a symbolic link; "
-                                            "refusing to use it")
+            if os.path.isdir(self.checkpoint_dir):  # every entry, however deep (lstat only: no FIFO opened)
+                fd = safe_io.open_dir(self.checkpoint_dir)
+                try:
+                    safe_io.check_tree(fd, self.checkpoint_dir)
+                finally:
+                    os.close(fd)
         except UnsafePath as e:
             raise RunDirError(f"{self.path}: {e.strerror}") from None
 
@@ -235,15 +245,23 @@ class RunDir:
         if self._lock_fd is not None:
             return
         lock_path = os.path.join(self.path, LOCK_FILE)
-        fd = self._try_lock(lock_path)
+        dir_fd = self._open_dir(self.path)
         try:
-            same = os.fstat(fd).st_ino == os.lstat(lock_path).st_ino
+            fd = self._try_lock(lock_path)
+        except BaseException:
+            os.close(dir_fd)
+            raise
+        try:
+            held = os.stat(LOCK_FILE, dir_fd=dir_fd, follow_symlinks=False)
+            same = os.path.samestat(os.fstat(fd), os.lstat(lock_path)) and os.path.samestat(os.fstat(fd), held)
         except OSError:
             same = False
         if not same:  # replaced by an --overwrite between open and lock
             os.close(fd)
+            os.close(dir_fd)
             raise RunDirError(f"{self.path} was replaced by another run while locking it; try again")
         self._hold(fd)
+        self._dir_fd = dir_fd
 
     def lock_shared(self) -> None:
         """A shared lock for a reader (``--evaluate``): refused while a run writes the
@@ -276,13 +294,72 @@ class RunDir:
         self._lock_fd = fd
 
     def close(self) -> None:
-        """Close the metrics file and release the lock."""
+        """Close the metrics file, release the lock and the directory held."""
         if self._metrics_file is not None:
             self._metrics_file.close()
             self._metrics_file = None
         if self._lock_fd is not None:
             os.close(self._lock_fd)  # releases the flock
             self._lock_fd = None
+        if self._dir_fd is not None:
+            os.close(self._dir_fd)
+            self._dir_fd = None
+
+    # ------------------------------------------------------------------ the directory held
+
+    def _open_dir(self, path: str) -> int:
+        try:
+            return safe_io.open_dir(path, follow=True)  # the path the user named may be a link (runs/latest)
+        except UnsafePath as e:
+            raise RunDirError(f"cannot use {self.path}: {e.strerror}") from None
+        except OSError as e:
+            raise RunDirError(f"cannot open the run directory {self.path}: {e.strerror}") from None
+
+    def check_held(self, writing: str = "it") -> None:
+        """Make sure the run directory's path still leads to the directory this writer holds
+        (locked or created); a reader, or a directory not held, passes.
+
+        Args:
+            writing: what is about to be written (a file name), in the message.
+
+        Raises:
+            RunDirError: one line: the path was renamed and replaced (now a link, another
+                directory, nothing), and where the run's files are now when that can be told.
+        """
+        if self._dir_fd is None:
+            return
+        now = safe_io.replaced(self._dir_fd, self.path)
+        if now is None:
+            return
+        raise RunDirError(f"{self.path} was replaced while the run was writing {writing} (now {now}); stopping: "
+                          + safe_io.whereabouts(self._dir_fd, "the run's files and its last checkpoint"))
+
+    def checkpoints_fd(self) -> int | None:
+        """``checkpoints/`` opened relative to the directory held (never through a link), for
+        :class:`pi2jax.checkpoint.Checkpoints` to hold; None when no directory is held (the
+        caller opens it by its path).
+
+        Raises:
+            RunDirError: the directory was replaced, or ``checkpoints/`` is a link or missing.
+        """
+        if self._dir_fd is None:
+            return None
+        self.check_held(f"{CHECKPOINT_DIR}/")
+        try:
+            return safe_io.open_dir(CHECKPOINT_DIR, dir_fd=self._dir_fd, label=self.checkpoint_dir)
+        except UnsafePath as e:
+            raise RunDirError(f"{self.path}: {e.strerror}") from None
+        except OSError as e:
+            raise RunDirError(f"cannot open {self.checkpoint_dir}: {e.strerror}") from None
+
+    def _write(self, name: str, data: str | bytes) -> None:
+        """``write_atomic`` of the run's file ``name``: into the directory held (relative to
+        its descriptor), once :meth:`check_held` passed; by path when none is held."""
+        self.check_held(name)
+        if self._dir_fd is None:
+            write_atomic(os.path.join(self.path, name), data)
+        else:
+            write_atomic(name, data, dir_fd=self._dir_fd)
 
     def __enter__(self):
         return self
@@ -313,6 +390,7 @@ class RunDir:
         try:
             fd = self._try_lock(os.path.join(tmp, LOCK_FILE))  # first: a locked leftover is never removed
             self._hold(fd)
+            self._dir_fd = self._open_dir(tmp)  # held: the run directory once renamed into place
             write_atomic(os.path.join(tmp, CONFIG_FILE), config_lib.dump(cfg))
             if meta is not None:
                 write_atomic(os.path.join(tmp, META_FILE), _meta_text(meta))
@@ -356,7 +434,7 @@ class RunDir:
         return config_lib.load(self.config_path, recorded=True)
 
     def write_config(self, cfg: ExperimentConfig) -> None:
-        write_atomic(self.config_path, config_lib.dump(cfg))
+        self._write(CONFIG_FILE, config_lib.dump(cfg))
 
     def read_meta(self) -> tuple[dict, str | None]:
         """``meta.json`` of the run, or a fresh one without sessions when it is missing or
@@ -383,7 +461,7 @@ class RunDir:
 
     def write_meta(self, meta: dict) -> None:
         """Replace ``meta.json`` atomically (never through a link)."""
-        write_atomic(self.meta_path, _meta_text(meta))
+        self._write(META_FILE, _meta_text(meta))
 
     def metrics(self, shape: MetricsShape | None = None) -> MetricsRead:
         """The run's metrics rows (checked against ``shape`` when given; :func:`read_metrics`)."""
@@ -453,6 +531,7 @@ class RunDir:
     def write_metrics_csv(self) -> str:
         """``metrics.csv`` in long format from ``metrics.jsonl``; returns its path."""
         path = os.path.join(self.path, CSV_FILE)
+        self.check_held(CSV_FILE)
         write_csv(load_history(self.path), path)
         return path
 
@@ -467,7 +546,7 @@ class RunDir:
             noise_goal=np.asarray(states.noise.goal),
             update=np.asarray(states.update),
         )
-        write_atomic(self.final_policy_path, buf.getvalue())
+        self._write(FINAL_POLICY_FILE, buf.getvalue())
 
 
 def _meta_text(meta: dict) -> str:

@@ -91,13 +91,16 @@ class _Run:
 
     def save(self, update: int) -> None:
         if self.ckpts is not None:
+            self.rd.check_held(f"checkpoint {update}")  # the run directory itself, then checkpoints/ (ckpts)
             self.ckpts.save(update, self.states, config_lib.to_dict(self.exp.config))
 
     def emit(self, row: dict) -> None:
-        """Keep one metrics row: appended to ``metrics.jsonl``, or in memory."""
+        """Keep one metrics row: appended to ``metrics.jsonl`` (once the run directory is
+        found to be still the one held), or in memory."""
         if self.rd is None:
             self.rows.append(row)
         else:
+            self.rd.check_held(run_dir_lib.METRICS_FILE)
             self.rd.append_metrics(row)
 
     def end_session(self, status: str) -> None:
@@ -208,7 +211,7 @@ def _start(exp: Experiment, rd: RunDir, sig: Signals, create: bool, overwrite: b
     else:
         rd.write_config(exp.config)
         rd.write_meta(meta)
-    ckpts = Checkpoints(rd.checkpoint_dir, keep=exp.config.run.keep_checkpoints)
+    ckpts = Checkpoints(rd.checkpoint_dir, keep=exp.config.run.keep_checkpoints, fd=rd.checkpoints_fd())
     try:
         run = _first_update(exp, rd, ckpts, sig, say, progress_fn)
         run.meta = meta
@@ -279,7 +282,7 @@ def _resume(config, overrides: Sequence[str], rd: RunDir, sig: Signals, say, pro
     meta, note = rd.read_meta()
     if note:
         say(note)
-    ckpts = Checkpoints(rd.checkpoint_dir, keep=cfg.run.keep_checkpoints, create=False)
+    ckpts = Checkpoints(rd.checkpoint_dir, keep=cfg.run.keep_checkpoints, create=False, fd=rd.checkpoints_fd())
     try:
         if ckpts.latest() is None:
             ckpts.close()
@@ -458,11 +461,13 @@ def _updates(run: _Run, sig: Signals, bar, say, progress_fn) -> int:
 def _finish(run: _Run, sig: Signals, say) -> dict[str, Any]:
     """Final policy, history, ``metrics.csv``, plots (skipped if a signal came meanwhile)."""
     run.rd.save_final_policy(run.states)
+    run.rd.check_held(run_dir_lib.METRICS_FILE)  # read back by its path
     history = load_history(run.rd.path)
     run.rd.write_metrics_csv()
     update = int(np.asarray(run.states.update).max())
     if run.exp.config.run.plots:
         sig.stop_if_signalled(update)
+        run.rd.check_held("the plots")  # plots are written by their paths
         for msg in plots.write_all(run.rd.path, history, run.exp.task, title=run.exp.config.name):
             say(msg)
     run.end_session("done")
