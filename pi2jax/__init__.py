@@ -98,6 +98,7 @@ _LAZY = {
     "evaluate": ("pi2jax.evaluate", None),
     "render": ("pi2jax.render", None),
     "stats": ("pi2jax.stats", None),
+    "report": ("pi2jax.report", None),
     "load_run": ("pi2jax.evaluate", "load_run"),
     "evaluate_run": ("pi2jax.evaluate", "evaluate_run"),
     "ExperimentConfig": ("pi2jax.config", "ExperimentConfig"),

@@ -47,6 +47,7 @@ resume:
 outputs (in the run directory):
   config.yaml, metrics.jsonl, metrics.csv, checkpoints/, final_policy.npz, *.png, .lock,
   meta.json (versions, git commit, command, devices, host, start / end of each session),
+  report.html (one self-contained page of all of it; --report RUN writes it anew),
   eval/ (--evaluate), render/ (--render)
   One process at a time writes a run directory (a second one is refused with the PID).
 
@@ -61,6 +62,7 @@ before a run:
 after a run (see --evaluate --help, --render --help):
   python train.py --evaluate runs/grasp_x [env.offsets=[-0.05,0.05] ...]   per-context table
   python train.py --render runs/grasp_x [--session N] [overrides]           MP4 + PNG strip
+  python train.py --report runs/grasp_x                                     report.html anew
 
 tasks (env.name), found through the "pi2jax.tasks" entry points:
   {tasks}
@@ -308,7 +310,7 @@ def main(argv=None, prog: str = "train.py", *, caught=(), previous=None, until_e
 
 def _main(argv, prog: str, sig: Signals) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
-    for flag, module in (("--evaluate", "pi2jax.evaluate"), ("--render", "pi2jax.render")):
+    for flag, module in (("--evaluate", "pi2jax.evaluate"), ("--render", "pi2jax.render"), ("--report", "pi2jax.report")):
         if flag in argv:  # a finished run's evaluation / rendering: their own argument parsers
             import importlib
 

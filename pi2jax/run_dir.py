@@ -3,7 +3,7 @@
 A run directory holds ``config.yaml`` (the resolved config that ran), ``metrics.jsonl`` (one
 JSON row per update), ``checkpoints/`` (orbax, :mod:`pi2jax.checkpoint`),
 ``final_policy.npz``, ``meta.json`` (provenance: one record per session of work on the run,
-:func:`session_record`), plots, and ``.lock``. One process at a time writes a run directory:
+:func:`session_record`), plots, ``report.html`` (:mod:`pi2jax.report`) and ``.lock``. One process at a time writes a run directory:
 :meth:`RunDir.lock` takes an exclusive ``fcntl.flock`` on ``.lock`` (holding the writer's
 PID) for the whole run; the OS releases it when the process ends, also on SIGKILL. A new run
 directory appears atomically: it is filled in a temporary sibling and renamed into place, so
@@ -78,10 +78,11 @@ FINAL_POLICY_FILE = "final_policy.npz"
 LOCK_FILE = ".lock"
 CSV_FILE = "metrics.csv"
 META_FILE = "meta.json"
+REPORT_FILE = "report.html"  # pi2jax.report
 METRICS_UNSHARE_LIMIT = 1 << 30  # bytes of a hard-linked metrics.jsonl copied (reading it bounds it lower)
 META_LIMIT = 4 << 20  # bytes of meta.json read back (a session's record is about 1 kB)
 # entries the tools write into a run directory: each must be what it is named for, never a link
-FILES = (CONFIG_FILE, METRICS_FILE, CSV_FILE, FINAL_POLICY_FILE, LOCK_FILE, META_FILE)
+FILES = (CONFIG_FILE, METRICS_FILE, CSV_FILE, FINAL_POLICY_FILE, LOCK_FILE, META_FILE, REPORT_FILE)
 DIRS = (CHECKPOINT_DIR, "eval", "render")
 LEFTOVER_AGE_S = 60.0  # a leftover without its lock is removed only when older than this
 # what checkpoints/ of a run holds: steps, steps set aside (damaged / incomplete), orbax's temporaries

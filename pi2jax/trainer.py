@@ -498,6 +498,10 @@ def _finish(run: _Run, sig: Signals, say) -> dict[str, Any]:
         for msg in plots.write_all(run.rd.path, history, run.exp.task, title=run.exp.config.name):
             say(msg)
     run.end_session("done")
+    from pi2jax import report  # after end_session: the page shows this session as done
+
+    for msg in report.write_quietly(run.rd):
+        say(msg)
     sig.stop_if_signalled(update, complete=True)
     say(f"done: {run.rd.path} (update {update}, cost {history['cost'][-1].mean():.5g})")
     return history
