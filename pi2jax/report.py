@@ -420,7 +420,8 @@ def _paths_section(run: _Run) -> list[Any]:
 
 def _eval_rows(rep: dict) -> list[list[Any]]:
     rows = []
-    entries = [(c.get("index"), c.get("label"), c) for c in rep.get("contexts", []) if isinstance(c, dict)]
+    contexts = rep.get("contexts") if isinstance(rep.get("contexts"), list) else []
+    entries = [(c.get("index"), c.get("label"), c) for c in contexts if isinstance(c, dict)]
     success = rep.get("success_metric")
     if isinstance(rep.get("all_contexts"), dict):
         entries.append(("all", "mean over contexts" + (" (success counted at every context)" if isinstance(
@@ -431,7 +432,8 @@ def _eval_rows(rep: dict) -> list[list[Any]]:
             continue
 
         def stat(kind: dict, q: str | None, key: str):
-            s = kind.get("cost") if q is None else (kind.get("metrics") or {}).get(q)
+            m = kind.get("metrics") if isinstance(kind.get("metrics"), dict) else {}
+            s = kind.get("cost") if q is None else m.get(q)
             return s.get(key) if isinstance(s, dict) else None
 
         lc = f"{_g(stat(learned, None, 'mean'))} ± {_g(stat(learned, None, 'std'), 2)}"
@@ -472,7 +474,10 @@ def _eval_section(run: _Run) -> list[Any]:
         if isinstance(success, str):
             t = rep.get("success_threshold")
             head += [f"initial {success}", f"learned {success} (mean)", f"sessions with {success} ≥ {_g(t, 3)}"]
-        out.append(_table(head, _eval_rows(rep), num_from=2))
+        try:
+            out.append(_table(head, _eval_rows(rep), num_from=2))
+        except Exception as e:  # noqa: BLE001  (a damaged report from anyone: the page is still made)
+            out.append(_note(f"Its table could not be read ({type(e).__name__}: {e})."))
     return out
 
 
