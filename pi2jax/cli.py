@@ -47,7 +47,7 @@ resume:
 outputs (in the run directory):
   config.yaml, metrics.jsonl, metrics.csv, checkpoints/, final_policy.npz, *.png, .lock,
   meta.json (versions, git commit, command, devices, host, start / end of each session),
-  eval/ (--evaluate), render/ (--render)
+  eval/ (--evaluate), render/ (--render), tensorboard/ and wandb/ (run.loggers)
   One process at a time writes a run directory (a second one is refused with the PID).
 
 before a run:

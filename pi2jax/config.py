@@ -55,6 +55,7 @@ _NoiseValues = tuple[float, ...] | tuple[tuple[float, ...], ...]
 _FROM_TASK = ("dmp", "n_primitives")  # LearnerConfig fields the task fixes
 EVALUATION_MODES = ("separate", "fused")  # run.evaluation
 BACKENDS = ("auto", "mjx", "native")  # run.backend
+LOGGER_NAMES = ("tensorboard", "wandb")  # run.loggers (pi2jax.loggers.LOGGERS)
 
 
 def _learner_post_init(self) -> None:
@@ -176,6 +177,11 @@ class RunConfig:
             ``$XDG_CACHE_HOME/pi2jax/xla`` (``~/.cache/pi2jax/xla``), a path is used as
             given, ``null`` turns it off (``--no-cache``). A cache already chosen in the
             process (``JAX_COMPILATION_CACHE_DIR``, ``jax.config``) is left as it is.
+        loggers: experiment trackers that get every metrics row too (the scalars of
+            ``metrics.jsonl``: ``cost/mean``, ``components/<name>``, ...), writing into the
+            run directory: ``tensorboard`` (``RUN_DIR/tensorboard/``, the ``tensorboard``
+            extra), ``wandb`` (offline unless ``WANDB_MODE`` is set, ``RUN_DIR/wandb/``, the
+            ``wandb`` extra); ``[]`` (the default): none. Free to change on resume.
     """
 
     n_updates: int = 50
@@ -191,8 +197,15 @@ class RunConfig:
     evaluation: Literal["separate", "fused"] = "separate"
     backend: Literal["auto", "mjx", "native"] = "auto"
     cache_dir: str | None = "auto"
+    loggers: tuple[str, ...] = ()
 
     def __post_init__(self):
+        for i, name in enumerate(self.loggers):
+            if name not in LOGGER_NAMES:
+                raise ConfigError(f"run.loggers[{i}]: {strict.short_repr(name)} is not a logger; "
+                                  f"run.loggers takes {list(LOGGER_NAMES)}")
+        if len(set(self.loggers)) != len(self.loggers):
+            raise ConfigError(f"run.loggers names a logger twice: {list(self.loggers)}")
         if self.backend not in BACKENDS:
             raise ConfigError(f"run.backend must be one of {BACKENDS}, got {strict.short_repr(self.backend)}")
         if self.evaluation not in EVALUATION_MODES:

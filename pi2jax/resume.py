@@ -5,7 +5,7 @@ A checkpoint stores the config it was made with. A resume compares three configs
 (``config.yaml`` or a given file, plus overrides). Fields split three ways:
 
 * free (:data:`FREE`): they steer the run, not the learning (``run.n_updates`` to extend it,
-  checkpoints, plots, devices);
+  checkpoints, plots, devices, loggers);
 * without effect (:data:`NO_EFFECT`): ``run.seed`` and ``exploration.*`` set the initial PRNG
   keys and noise magnitudes, which the checkpoint restores, so a change is refused;
 * the rest (learner and env settings) act on the updates that follow: allowed when given as
@@ -25,7 +25,8 @@ from pi2jax.config import ConfigError, Experiment, ExperimentConfig
 __all__ = ["FREE", "NO_EFFECT", "diff", "listed", "check_resume_config", "saved_experiment", "state_shaping_changes"]
 
 FREE = ("name", "run.n_updates", "run.checkpoint_every", "run.keep_checkpoints", "run.out_dir",
-        "run.plots", "run.devices", "run.distributed", "run.log_every", "run.evaluation", "run.cache_dir")
+        "run.plots", "run.devices", "run.distributed", "run.log_every", "run.evaluation", "run.cache_dir",
+        "run.loggers")
 NO_EFFECT = ("run.seed", "exploration.")
 
 

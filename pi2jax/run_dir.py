@@ -82,7 +82,7 @@ METRICS_UNSHARE_LIMIT = 1 << 30  # bytes of a hard-linked metrics.jsonl copied (
 META_LIMIT = 4 << 20  # bytes of meta.json read back (a session's record is about 1 kB)
 # entries the tools write into a run directory: each must be what it is named for, never a link
 FILES = (CONFIG_FILE, METRICS_FILE, CSV_FILE, FINAL_POLICY_FILE, LOCK_FILE, META_FILE)
-DIRS = (CHECKPOINT_DIR, "eval", "render")
+DIRS = (CHECKPOINT_DIR, "eval", "render", "tensorboard", "wandb")  # the last two: run.loggers
 LEFTOVER_AGE_S = 60.0  # a leftover without its lock is removed only when older than this
 # what checkpoints/ of a run holds: steps, steps set aside (damaged / incomplete), orbax's temporaries
 STEP_ENTRY = re.compile(r"^\d+(\.(damaged|incomplete)(-\d+)?|\.orbax-checkpoint-tmp-.*)?$")

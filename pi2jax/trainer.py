@@ -27,6 +27,7 @@ import numpy as np
 
 from pi2jax import batch, compile_cache, plots, stats, resume as resume_lib
 from pi2jax import config as config_lib
+from pi2jax import loggers as loggers_lib
 from pi2jax import run_dir as run_dir_lib
 from pi2jax.batch import (  # noqa: F401  (re-exported: bench/ and scripts/ use them from here)
     Evaluation,
@@ -81,6 +82,7 @@ class _Run:
     ahead: tuple | None = None
     meta: dict | None = None  # meta.json; its last session is this one
     rows: list | None = None  # in memory: the metrics rows
+    loggers: list | None = None  # run.loggers, made at the first row this session writes
 
     @property
     def fused(self) -> bool:
@@ -103,6 +105,15 @@ class _Run:
         else:
             self.rd.check_held(run_dir_lib.METRICS_FILE)
             self.rd.append_metrics(row)
+            if self.loggers is None:
+                self.loggers = loggers_lib.make_loggers(self.exp.config.run.loggers, self.rd.path, row["update"],
+                                                        config_lib.to_dict(self.exp.config))
+            for logger in self.loggers:
+                logger.log(row["update"], row)
+
+    def close_loggers(self) -> None:
+        loggers, self.loggers = self.loggers or [], []
+        loggers_lib.close_all(loggers)
 
     def end_session(self, status: str) -> None:
         """Record in ``meta.json`` how this session of work ended."""
@@ -154,6 +165,7 @@ def _build(cfg: ExperimentConfig, run_dir: str | None, cache: bool = True) -> Ex
     if cache:
         compile_cache.enable(cfg.run.cache_dir)  # before anything compiles (the task's own set-up too)
     exp = config_lib.build(cfg)
+    loggers_lib.check_available(cfg.run.loggers)  # a missing package: the extra to install
     backend = batch.resolve_backend(exp.task, cfg.run.backend)  # recorded as resolved: what ran
     run = dataclasses.replace(exp.config.run, out_dir=run_dir, backend=backend)
     exp = exp._replace(config=dataclasses.replace(exp.config, run=run))
@@ -239,9 +251,13 @@ def _first_update(exp: Experiment, rd: RunDir | None, ckpts, sig: Signals, say, 
     run = _Run(exp, rd, ckpts, fns, states, start=0, elapsed0=0.0, rows=[] if rd is None else None)
     row = _record(run, 0, _evaluate_current(run), None, None, time.perf_counter() - t0)
     sig.stop_if_signalled(None, created=rd is not None)
-    run.emit(row)
-    _report(run, 0, row, say, progress_fn, checkpoint=False)
-    run.save(0)
+    try:
+        run.emit(row)
+        _report(run, 0, row, say, progress_fn, checkpoint=False)
+        run.save(0)
+    except BaseException:
+        _close_quietly(run)
+        raise
     run.elapsed0 = row["elapsed"]
     return run
 
@@ -583,8 +599,18 @@ def train(
                 history = _finish(run, sig, say)
             except BaseException as e:
                 _end_quietly(run, _status_of(e))
+                _close_quietly(run)
                 raise
+            run.close_loggers()
     return run.states, history
+
+
+def _close_quietly(run: _Run) -> None:
+    """Close the loggers without hiding the failure being raised."""
+    try:
+        run.close_loggers()
+    except Exception:
+        pass
 
 
 def _end_quietly(run: _Run, status: str) -> None:
@@ -606,6 +632,9 @@ def _train_in_memory(config, overrides, resume, overwrite, handle_signals, progr
     if config is None:
         raise ConfigError("a config is needed to start a run")
     cfg = _as_config(config, overrides)
+    if cfg.run.loggers:
+        raise ConfigError(f"run.loggers={list(cfg.run.loggers)} write into a run directory, and in_memory=True has "
+                          "none: pass progress_fn to send the rows elsewhere")
     cfg = dataclasses.replace(cfg, run=dataclasses.replace(cfg.run, out_dir=None))
     exp = _build(cfg, None, cache=False)
     for line in exp.warnings:
@@ -668,6 +697,7 @@ def check_run(config, out_dir=None, *, overrides: Sequence[str] = (), overwrite:
     where = out_dir if out_dir is not None else cfg.run.out_dir
     rd = RunDir(where) if where is not None else None
     exp = config_lib.build(cfg)
+    loggers_lib.check_available(cfg.run.loggers)
     rc = exp.config.run
     simulator = batch.resolve_backend(exp.task, rc.backend)
     if not rc.distributed:
