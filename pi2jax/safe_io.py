@@ -22,6 +22,9 @@ __all__ = [
     "open_file",
     "read_bytes",
     "write_atomic",
+    "write_atomic_all",
+    "check_outputs",
+    "failure",
     "ensure_dir",
     "remove_stale_temporaries",
 ]
@@ -44,6 +47,8 @@ def _describe(mode: int) -> str:
         return "a device"
     if stat.S_ISSOCK(mode):
         return "a socket"
+    if stat.S_ISREG(mode):
+        return "a regular file"
     return "not a regular file"
 
 
@@ -163,6 +168,84 @@ def write_atomic(path: str | os.PathLike, data: str | bytes) -> None:
         except OSError:
             pass
         raise
+
+
+def write_atomic_all(files) -> None:
+    """:func:`write_atomic` for several files that belong together (a report's JSON and CSV):
+    every one is written to its temporary first, and they are renamed into place only once
+    all are complete, so a failure (no space, file-size limit) leaves every file as it was.
+
+    Args:
+        files: ``(path, data)`` pairs.
+
+    Raises:
+        UnsafePath: a path is a directory (or its temporary name is one).
+        OSError: a write failed; its ``filename`` is the file that could not be written.
+    """
+    staged = []
+    try:
+        for path, data in files:
+            path = os.fspath(path)
+            if os.path.isdir(path) and not os.path.islink(path):
+                raise UnsafePath(errno.EISDIR, f"{path} is a directory, not a regular file; refusing to replace it")
+            try:
+                tmp, fd = _fresh_temporary(path)
+            except UnsafePath:
+                raise
+            except OSError as e:
+                e.filename, e.filename2 = path, None
+                raise
+            staged.append((tmp, path))
+            try:
+                with os.fdopen(fd, "wb") as f:
+                    f.write(data.encode() if isinstance(data, str) else data)
+                    f.flush()
+                    os.fsync(f.fileno())
+            except OSError as e:
+                e.filename, e.filename2 = path, None
+                raise
+        for tmp, path in staged:
+            os.replace(tmp, path)
+    except BaseException:
+        for tmp, _ in staged:
+            try:
+                os.unlink(tmp)
+            except OSError:
+                pass
+        raise
+
+
+def check_outputs(directory: str | os.PathLike, names) -> None:
+    """Refuse, before anything is computed, what would keep a command from writing the
+    files ``names`` into ``directory`` (created if missing) with :func:`write_atomic`: a
+    link or an entry of another kind where the directory or a file belongs, or a directory
+    (the parent, if it is missing) that cannot be written. Nothing is written.
+
+    Raises:
+        UnsafePath: a link, or an entry of the wrong kind (named).
+        OSError: no permission, or a read-only file system (``filename``: the directory).
+    """
+    directory = os.fspath(directory)
+    where = directory if check_entry(directory, "dir") else os.path.dirname(directory)
+    for name in names:
+        check_entry(os.path.join(directory, name), "file")
+    try:
+        read_only = bool(os.statvfs(where).f_flag & os.ST_RDONLY)
+    except OSError:
+        read_only = False
+    if read_only:
+        raise OSError(errno.EROFS, "Read-only file system", where)
+    if not os.access(where, os.W_OK | os.X_OK):  # also an immutable directory, for root
+        raise OSError(errno.EACCES, "no permission to write in it", where)
+
+
+def failure(e: OSError) -> str:
+    """An I/O failure in words, naming the file: ``cannot write PATH: No space left on device``."""
+    what = e.strerror or " ".join(str(e).split()) or type(e).__name__
+    if e.errno == errno.EFBIG and "limit" not in what:
+        what += " (the file-size limit: ulimit -f)"
+    where = os.fsdecode(e.filename) if isinstance(e.filename, (str, bytes)) else None
+    return f"cannot write {where}: {what}" if where else what
 
 
 def ensure_dir(path: str | os.PathLike) -> str:
