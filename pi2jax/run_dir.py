@@ -218,11 +218,9 @@ class RunDir:
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
-            holder = os.pread(fd, 32, 0).decode(errors="replace").strip() or "unknown"
+            holder = _holder(fd)
             os.close(fd)
-            raise RunDirError(
-                f"{self.path} is in use by another run (PID {holder}); wait for it to end or stop it first"
-            ) from None
+            raise RunDirError(f"{self.path} is in use by {holder}; wait for it to end or stop it first") from None
         return fd
 
     def lock(self) -> None:
@@ -267,7 +265,7 @@ class RunDir:
         except BlockingIOError:
             holder = os.pread(fd, 32, 0).decode(errors="replace").strip() or "unknown"
             os.close(fd)
-            raise RunDirError(f"{self.path} is being written by a run (PID {holder}); evaluate it when that run ends") from None
+            raise RunDirError(f"{self.path} is being written by a run (PID {holder}); try again when that run ends") from None
         self._lock_fd = fd
 
     def _hold(self, fd: int) -> None:
@@ -556,6 +554,30 @@ def session_record(first_update: int, simulator: str, devices: list[str], platfo
         "devices": devices,
         "simulator": simulator,
     }
+
+
+def _holder(fd: int) -> str:
+    """Who holds the lock that ``fd``'s exclusive ``flock`` was refused: a run (the PID it
+    wrote into ``.lock``), or, when a shared lock can be taken beside it, readers (an
+    evaluation or a render, which write nothing into ``.lock``: the PID there is a writer's
+    that has ended), named by their PIDs where ``/proc/locks`` lists them."""
+    try:
+        fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+    except BlockingIOError:
+        return f"another run (PID {os.pread(fd, 32, 0).decode(errors='replace').strip() or 'unknown'})"
+    fcntl.flock(fd, fcntl.LOCK_UN)
+    st, pids = os.fstat(fd), set()
+    inode = f"{os.major(st.st_dev):02x}:{os.minor(st.st_dev):02x}:{st.st_ino}"
+    try:  # "1: FLOCK  ADVISORY  READ  1234 fd:01:5678 0 EOF" (a waiter's line has "->" in the second field)
+        with open("/proc/locks", "rb") as f:
+            for line in f.read(1 << 20).decode(errors="replace").splitlines():
+                part = line.split()
+                if part[1:2] == ["FLOCK"] and part[3:4] == ["READ"] and part[5:6] == [inode] and part[4].isdigit():
+                    pids.add(int(part[4]))
+    except OSError:
+        pass
+    named = f", PID {', '.join(map(str, sorted(pids - {0})))}" if pids - {0} else ""
+    return f"an evaluation or render (shared lock{named})"
 
 
 def _lexists(path: str) -> bool:

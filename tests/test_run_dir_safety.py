@@ -291,7 +291,7 @@ def test_evaluate_refuses_a_run_being_written(copy):
             evaluate.evaluate_run(copy, write=False)
     with RunDir(copy) as reader:
         reader.lock_shared()
-        with pytest.raises(RunDirError, match="in use by another run"):
+        with pytest.raises(RunDirError, match=f"in use by an evaluation or render \\(shared lock, PID {os.getpid()}\\)"):
             resume(copy, [f"run.n_updates={N + 1}"])
 
 
