@@ -83,12 +83,23 @@ LOG_X_UPDATES = 200  # an update axis is (sym)logarithmic beyond this many updat
 
 
 def save(fig, path: str, dpi: int = 100) -> str:
-    """Lay out, write as PNG and close ``fig``; returns ``path``."""
+    """Lay out, write as PNG and close ``fig``; returns ``path``.
+
+    Raises:
+        OSError: the file could not be written (full disk, file-size limit, ...); its
+            ``filename`` is ``path``.
+    """
     fig.tight_layout()
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=dpi)
     plt.close(fig)
-    safe_io.write_atomic(path, buf.getvalue())  # replaces a planted link, never writes through it
+    try:
+        safe_io.write_atomic(path, buf.getvalue())  # replaces a planted link, never writes through it
+    except safe_io.UnsafePath:
+        raise
+    except OSError as e:
+        e.filename, e.filename2 = os.fspath(path), None  # the plot, not its temporary
+        raise
     return path
 
 
@@ -507,10 +518,15 @@ def write_all(run_dir: str, history: dict[str, Any], task: Any = None, title: st
 
     Goal plots are written only when a goal changed (:func:`goals_changed`); the DMP
     trajectory plots where the task has ``trajectory`` and the run its ``final_policy.npz``.
-    A failing plot does not fail the run: it is reported in the returned messages.
+    A plot that cannot be drawn does not fail the run: it is reported in the returned
+    messages. One that cannot be written is a failure of the run (as any of its files).
 
     Returns:
         Messages for the log (one per failure); empty if all went well.
+
+    Raises:
+        OSError: a file in ``run_dir`` could not be written (no space, file-size limit,
+            ...); its ``filename`` names it.
     """
     d = np.shape(history["goal"])[-1]
     jobs = [
@@ -532,6 +548,8 @@ def write_all(run_dir: str, history: dict[str, Any], task: Any = None, title: st
             fn(os.path.join(run_dir, name))
         except Exception as e:  # noqa: BLE001
             plt.close("all")
+            if _unwritten(e, run_dir):
+                raise
             messages.append(f"warning: plot {name} failed: {type(e).__name__}: {e}")
     hook = getattr(task, "plot", None)
     if callable(hook):
@@ -539,5 +557,13 @@ def write_all(run_dir: str, history: dict[str, Any], task: Any = None, title: st
             hook(run_dir, history)
         except Exception as e:  # noqa: BLE001
             plt.close("all")
+            if _unwritten(e, run_dir):
+                raise
             messages.append(f"warning: {getattr(task, 'name', 'task')}.plot failed: {type(e).__name__}: {e}")
     return messages
+
+
+def _unwritten(e: BaseException, run_dir: str) -> bool:
+    """Whether ``e`` is a file of ``run_dir`` that could not be written (:func:`save`)."""
+    name = getattr(e, "filename", None) if isinstance(e, OSError) else None
+    return isinstance(name, str) and os.path.dirname(os.path.abspath(name)) == os.path.abspath(run_dir)
