@@ -5,7 +5,8 @@ written; ``--verbose`` adds the underlying detail of a checkpoint error (and let
 orbax and XLA log). SIGINT / SIGTERM are handled from the first line of :func:`main` to the
 exit by one regime (:mod:`pi2jax.signals`): a signal sets a flag, checked after the
 imports, between the steps of the run and at the end; the process then exits with
-128 + signum and one line that says what exists on disk.
+128 + signum and one line that says what exists on disk. ``--evaluate`` and ``--render``
+run under the same regime (their line says which of their files were written).
 
 Imports only the standard library (``pi2jax.signals`` and ``pi2jax.run_cli`` included):
 ``train.py`` loads it before the package ``pi2jax`` (which imports JAX), so arguments are
@@ -24,7 +25,7 @@ import sys
 import traceback
 
 from pi2jax.run_cli import OneLineParser
-from pi2jax.signals import Interrupted, Signals, printable
+from pi2jax.signals import Interrupted, Signals, printable, stdout_closed, stdout_gone
 
 __all__ = ["EPILOG", "main", "parse_args", "console_main", "path_problem", "packaged_configs", "versions_text",
            "show_config"]
@@ -48,7 +49,8 @@ outputs (in the run directory):
   config.yaml, metrics.jsonl, metrics.csv, checkpoints/, final_policy.npz, *.png, .lock,
   meta.json (versions, git commit, command, devices, host, start / end of each session),
   eval/ (--evaluate), render/ (--render)
-  One process at a time writes a run directory (a second one is refused with the PID).
+  One process at a time writes a run directory (a second one is refused with the PID);
+  --evaluate and --render read it under a shared lock (refused while a run writes it).
 
 before a run:
   python train.py --check configs/grasp_x.yaml     what the run would do (sizes, trials,
@@ -75,8 +77,10 @@ exit status:
   before anything is written; 130 / 143 stopped by Ctrl-C / SIGTERM, at any moment from
   start-up to the exit, with one line that says what was written and which command
   continues (a checkpoint is saved first once the first one exists; a second signal
-  stops at once). Every refusal and failure is one line on stderr (--verbose: the
-  detail of a checkpoint error, and the log lines of absl / orbax / XLA).
+  stops at once; --evaluate / --render: which of their files were written); 141 stdout
+  closed by its reader (| head): nothing more printed. Every refusal and failure is one
+  line on stderr (--verbose: the detail of a checkpoint error, and the log lines of
+  absl / orbax / XLA).
 """
 
 
@@ -291,15 +295,20 @@ def main(argv=None, prog: str = "train.py", *, caught=(), previous=None, until_e
             signal that comes after ``main`` has returned still ends the process with
             128 + signum and one line (else the handlers found are restored).
     """
-    sig = Signals.for_command(prog, caught=caught, previous=previous)  # first: from here a signal sets a flag
+    sig = Signals.for_command(prog, caught=caught, previous=previous, exits=until_exit)  # first: a signal sets a flag
     try:
         try:
             status = _main(argv, prog, sig)
+            sys.stdout.flush()  # a reader that has gone is found here, not at the exit
         except SystemExit as e:  # argparse: --help (0) or a refusal (2, its line printed)
             status = e.code if isinstance(e.code, int) else (0 if e.code is None else 2)
         except Interrupted as e:
             sig.report(e.message(prog))
             status = 128 + e.signum
+        except BrokenPipeError:  # stdout piped into a reader that stopped (--check | head -0)
+            if not stdout_gone():
+                raise
+            status = stdout_closed()
     except BaseException:
         sig.restore()
         raise
@@ -308,14 +317,15 @@ def main(argv=None, prog: str = "train.py", *, caught=(), previous=None, until_e
 
 def _main(argv, prog: str, sig: Signals) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
-    for flag, module in (("--evaluate", "pi2jax.evaluate"), ("--render", "pi2jax.render")):
+    for flag, module, what in (("--evaluate", "pi2jax.evaluate", "evaluation"), ("--render", "pi2jax.render", "render")):
         if flag in argv:  # a finished run's evaluation / rendering: their own argument parsers
             import importlib
 
-            sig.stop_if_signalled(None, created=False)
-            sig.restore()  # they handle signals their own way
+            sig.note(f"before the {what} started (nothing written); run the same command again")
+            sig.check()
             argv.remove(flag)
-            return importlib.import_module(module).main(argv, prog=f"{prog} {flag}")
+            # under this regime to the exit: they say at their safe points what a stop leaves
+            return importlib.import_module(module).main(argv, prog=f"{prog} {flag}", signals=sig)
     a, config, overrides = parse_args(argv, prog)
     if a.resume is not None:
         sig.runs_in(a.resume, resume=True)
@@ -340,7 +350,9 @@ def _quiet_libraries(verbose: bool) -> None:
         pass
     else:
         absl_logging.set_verbosity(absl_logging.FATAL)
-    for name in ("absl", "orbax", "asyncio"):  # asyncio: orbax's unretrieved read errors
+    # asyncio: orbax's unretrieved read errors; matplotlib.font_manager: a font cache it could
+    # not save (full disk, file-size limit), which costs only the time to build it again
+    for name in ("absl", "orbax", "asyncio", "matplotlib.font_manager"):
         logging.getLogger(name).setLevel(logging.CRITICAL)
     import warnings
 
@@ -388,7 +400,7 @@ def _run(a, config, overrides, prog: str, sig: Signals) -> int:
         sig.stop_if_signalled(None, created=False)  # a safe point: after the imports (seconds)
         def log(msg: str) -> None:  # --quiet keeps the warnings (a checkpoint set aside, rows dropped)
             if not a.quiet or msg.startswith("warning:"):
-                print(msg, file=sys.stderr, flush=True)
+                print(printable(msg), file=sys.stderr, flush=True)  # a path's newline escaped
 
         try:
             if a.list_configs:
@@ -427,6 +439,8 @@ def _run(a, config, overrides, prog: str, sig: Signals) -> int:
             print(f"{prog}: checkpoint error: {printable(_one_line(e))}{hint}{detail}", file=sys.stderr)
             return 1
     except OSError as e:
+        if isinstance(e, BrokenPipeError) and stdout_gone():
+            raise  # not a failure of the run: main ends quietly
         return _failure(prog, sig, _os_error(e), e.filename, e.filename2)
     except UnicodeError as e:  # before ValueError: a path that cannot be encoded
         return _failure(prog, sig, f"a path cannot be encoded ({e.reason})", None)

@@ -15,8 +15,9 @@ import re
 from typing import Sequence
 
 from pi2jax import safe_io
+from pi2jax.signals import printable
 
-__all__ = ["EVAL_DIR", "eval_name", "format_report", "write_report"]
+__all__ = ["EVAL_DIR", "eval_name", "format_report", "report_paths", "write_report"]
 
 EVAL_DIR = "eval"
 
@@ -68,7 +69,7 @@ def _block(title: str, entry: dict, report: dict) -> list[str]:
 def format_report(report: dict) -> str:
     """The printed table: one block per context, then the mean over all contexts."""
     lines = [
-        f"evaluation of {report['run_dir']} ({report['task']}, {report['n_sessions']} sessions, "
+        f"evaluation of {printable(report['run_dir'])} ({report['task']}, {report['n_sessions']} sessions, "
         + (f"{report['backend']} physics, " if "backend" in report else "") +
         f"final updates {sorted(set(report['final_updates']))})"
         + (f" with {' '.join(report['overrides'])}" if report["overrides"] else " with the run's config"),
@@ -95,11 +96,22 @@ def _csv_text(report: dict) -> str:
     return buf.getvalue()
 
 
-def write_report(report: dict) -> tuple[str, str]:
-    """Write ``RUN_DIR/eval/<name>.json`` and ``.csv``; returns both paths."""
-    out = os.path.join(report["run_dir"], EVAL_DIR)
-    safe_io.ensure_dir(out)  # never through a link: nothing is written outside the run
-    stem = os.path.join(out, eval_name(report["overrides"]))
-    safe_io.write_atomic(stem + ".json", json.dumps(report, indent=1, default=float) + "\n")
-    safe_io.write_atomic(stem + ".csv", _csv_text(report))
+def report_paths(run_dir: str, overrides: Sequence[str]) -> tuple[str, str]:
+    """``RUN_DIR/eval/<name>.json`` and ``.csv`` of an evaluation with ``overrides``."""
+    stem = os.path.join(run_dir, EVAL_DIR, eval_name(overrides))
     return stem + ".json", stem + ".csv"
+
+
+def write_report(report: dict) -> tuple[str, str]:
+    """Write ``RUN_DIR/eval/<name>.json`` and ``.csv`` (both or neither: a failure leaves
+    the files as they were); returns both paths.
+
+    Raises:
+        UnsafePath: ``eval/`` or a file is a link or of another kind.
+        OSError: a file could not be written (its ``filename``).
+    """
+    safe_io.ensure_dir(os.path.join(report["run_dir"], EVAL_DIR))  # never through a link
+    json_path, csv_path = report_paths(report["run_dir"], report["overrides"])
+    safe_io.write_atomic_all([(json_path, json.dumps(report, indent=1, default=float) + "\n"),
+                              (csv_path, _csv_text(report))])
+    return json_path, csv_path

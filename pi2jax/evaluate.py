@@ -42,7 +42,8 @@ import numpy as np
 from pi2jax import config as config_lib
 from pi2jax import batch, compile_cache, stats, tasks
 from pi2jax.config import ConfigError, Experiment
-from pi2jax.eval_report import EVAL_DIR, eval_name, format_report, write_report
+from pi2jax.eval_report import EVAL_DIR, eval_name, format_report, report_paths, write_report
+from pi2jax.signals import Signals, Unhandled, command, printable
 from pi2jax.learner import LearnerConfig, Policy
 from pi2jax import safe_io
 from pi2jax.run_dir import CONFIG_FILE, FINAL_POLICY_FILE, RunDir, RunDirError  # the run directory's own names
@@ -327,14 +328,23 @@ def evaluate_run(
     *,
     threshold: float = SUCCESS_THRESHOLD,
     write: bool = True,
+    signals: Signals | None = None,
 ) -> dict:
     """Evaluate the initial and the S final policies of a run in every context.
+
+    The run is read under its shared lock (:meth:`RunDir.lock_shared`: refused while a run
+    writes it), and with ``write`` its ``eval/`` is checked before anything is compiled: a
+    link, an entry of another kind or a directory that cannot be written is refused, naming
+    it.
 
     Args:
         run_dir: a finished run (``config.yaml``, ``final_policy.npz``).
         overrides: ``dotted.key=value`` strings applied to the run's config.
         threshold: success level counted per context (``success >= threshold``).
-        write: write ``RUN_DIR/eval/<name>.json`` and ``.csv``.
+        write: write ``RUN_DIR/eval/<name>.json`` and ``.csv`` (both or neither).
+        signals: the command line's regime (:mod:`pi2jax.signals`): it is told at each step
+            what a stop would leave, and a signal that came raises
+            :class:`~pi2jax.signals.Interrupted` at the next safe point (None: not handled).
 
     Returns:
         The report: ``contexts`` (per context: ``context``, ``label``, ``initial`` /
@@ -343,18 +353,41 @@ def evaluate_run(
         ``n_success`` counts sessions above the threshold at every context), ``quantities``,
         ``env`` (resolved), ``overrides``, ``final_updates`` [S]; plus ``json`` / ``csv``
         paths when written.
+
+    Raises:
+        EvaluateError: not a finished run, in use by a run, or a file of ``eval/`` that is
+            unsafe or cannot be written (one line naming it); ConfigError: a bad override.
     """
     if not (isinstance(threshold, (int, float)) and math.isfinite(threshold)):
         raise EvaluateError(f"--threshold must be a finite number, got {threshold!r}")
+    sig = signals if signals is not None else Unhandled()
+    path = os.path.abspath(os.fspath(run_dir))
+    shown = printable(path)
+    sig.note(f"while evaluating {shown} (nothing written); run the same command again")
+    json_path, csv_path = report_paths(path, overrides)
     try:
         with RunDir(run_dir) as rd:
             rd.lock_shared()  # no run writes it while it is read (nor starts to)
-            report = evaluate_loaded(load_run(run_dir, overrides), threshold)
+            with sig.at_once():  # reads only: a signal, even in a blocked open, ends it at once
+                run = load_run(run_dir, overrides)
+            if write:  # before anything is compiled
+                safe_io.check_outputs(os.path.dirname(json_path), [os.path.basename(json_path),
+                                                                    os.path.basename(csv_path)])
+            report = evaluate_loaded(run, threshold)
+            sig.check()
             if write:
+                sig.note(f"while writing {printable(json_path)} and {printable(csv_path)} (each is its previous "
+                         "version or the new one, whole); run the same command again")
                 report["json"], report["csv"] = write_report(report)
+                sig.note(f"after the evaluation of {shown} was written ({printable(json_path)}, "
+                         f"{printable(csv_path)}); nothing is left to do")
+            sig.check()
     except (RunDirError, safe_io.UnsafePath) as e:
-        raise EvaluateError(f"cannot evaluate {run_dir}: {getattr(e, 'strerror', None) or e}") from None
+        raise EvaluateError(f"cannot evaluate {path}: {getattr(e, 'strerror', None) or e}") from None
+    except OSError as e:
+        raise EvaluateError(f"cannot evaluate {path}: {safe_io.failure(e)}") from None
     return report
+
 
 
 HELP = """\
@@ -366,8 +399,11 @@ policy, in every context of the run's config or of dotted overrides, e.g.
 Prints a table per context (cost, success and every metric of the task: mean ± std and
 [min, max] over sessions; sessions with success >= 0.9) and writes it as JSON and CSV into
 RUN_DIR/eval/<name derived from the overrides>. The run's own files are never modified.
-Overrides that change the policy shape (DMP dims or kernels, P, the task) are refused.
-Exit status: 0 done; 2 bad overrides or not a finished run directory.
+Overrides that change the policy shape (DMP dims or kernels, P, the task) are refused, and
+so is a run that is being trained (it is read under its shared lock).
+Exit status: 0 done; 2 bad overrides, not a finished run directory, a run being trained,
+or a file of eval/ that is a link, of another kind or cannot be written (one line naming
+it; nothing written); 130 / 143 stopped by Ctrl-C / SIGTERM (one line: what was written).
 """
 
 
@@ -381,22 +417,30 @@ def _finite(text: str) -> float:
     return value
 
 
-def main(argv: Sequence[str] | None = None, prog: str = "pi2jax.evaluate") -> int:
-    """CLI: ``RUN_DIR [key=value ...] [--threshold X] [--no-write]``; returns the exit status."""
+def main(argv: Sequence[str] | None = None, prog: str = "pi2jax.evaluate", *, signals: Signals | None = None,
+         until_exit: bool = False) -> int:
+    """CLI: ``RUN_DIR [key=value ...] [--threshold X] [--no-write]``; returns the exit status.
+
+    SIGINT / SIGTERM end it with 128 + signum and one line that says what was written, under
+    ``signals`` (``train.py --evaluate``: the command line's regime) or a regime of its own
+    (``until_exit``: the caller exits right after, as ``python -m pi2jax.evaluate``).
+    """
+    if signals is None:
+        return command(prog, lambda sig: main(argv, prog, signals=sig), until_exit=until_exit)
     p = run_parser(prog, HELP)
     p.add_argument("--threshold", type=_finite, default=SUCCESS_THRESHOLD, help="success level counted (default 0.9)")
     p.add_argument("--no-write", action="store_true", help="print only; write nothing into RUN_DIR/eval/")
     a = parse_run_args(p, argv)
     try:
-        report = evaluate_run(a.run_dir, a.overrides, threshold=a.threshold, write=not a.no_write)
+        report = evaluate_run(a.run_dir, a.overrides, threshold=a.threshold, write=not a.no_write, signals=signals)
     except (ConfigError, EvaluateError) as e:
-        print(f"{prog}: error: {e}", file=sys.stderr)
+        print(f"{prog}: error: {printable(str(e))}", file=sys.stderr)
         return 2
     print(format_report(report))
     if "json" in report:
-        print(f"\nwritten: {report['json']}\n         {report['csv']}")
+        print(f"\nwritten: {printable(report['json'])}\n         {printable(report['csv'])}")
     return 0
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(main(until_exit=True))

@@ -29,19 +29,25 @@ The camera, frame grabbing, labels and the video / strip composition are
 
 from __future__ import annotations
 
+import argparse
 import contextlib
 import importlib
+import io
 import json
+import math
 import os
 import subprocess
 import sys
+import tempfile
 from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from pi2jax.eval_report import eval_name
+from pi2jax import safe_io
+from pi2jax.eval_report import eval_name, report_paths
 from pi2jax.render_frames import FrameGrabber, RenderError, _label, _strip, write_video
 from pi2jax.run_cli import parse_run_args, run_parser
+from pi2jax.signals import Signals, Unhandled, command, printable, stdout_gone
 
 __all__ = [
     "RenderError",
@@ -185,28 +191,50 @@ def render_run(
     shadows: bool = False,
     mjx: bool = True,
     log: Callable[[str], None] | None = print,
+    signals: Signals | None = None,
 ) -> dict:
     """Render the initial and the learned policy of ``session`` in every context.
+
+    The run is read under its shared lock (refused while a run writes it, as
+    :func:`pi2jax.evaluate.evaluate_run`), and its files are opened as
+    :mod:`pi2jax.safe_io` opens them: ``render/`` and the three files it gets (and
+    ``eval/`` for the MJX evaluation) are checked before anything is replayed (a link, an
+    entry of another kind, a directory that cannot be written is refused, naming it), the
+    MJX evaluation's JSON is read without following a link, bounded, and refused if
+    damaged, and the outputs are written atomically (never through an existing path).
 
     Args:
         run_dir: a finished run.
         overrides: dotted overrides of the run's config (contexts, env fields).
         session: which session's final policy.
-        fps: target frame rate; every ``round(1 / (fps * dmp.dt))``-th DMP step is drawn and
-            the video runs in real time at the resulting rate.
+        fps: target frame rate, finite and above 0; every ``round(1 / (fps * dmp.dt))``-th
+            DMP step is drawn and the video runs in real time at the resulting rate.
         width, height: size of one panel (the video is two panels wide).
         camera: a named camera of the scene; default "overview" (then "side") if the scene
             has one, else a free camera.
         shadows: draw shadows (slow with software OpenGL).
         mjx: also report the MJX evaluation's success (reads or writes ``RUN_DIR/eval/``).
         log: progress messages (None: silent).
+        signals: the command line's regime (:mod:`pi2jax.signals`): told at each step what a
+            stop would leave; a signal that came raises :class:`~pi2jax.signals.Interrupted`
+            at the next safe point (between contexts, before the writes; None: not handled).
 
     Returns:
         dict with ``mp4``, ``png``, ``json`` paths and ``contexts``: per context ``label``,
         ``native`` {initial, learned} (the native results' scalars) and ``mjx_success``
         {initial, learned}.
+
+    Raises:
+        RenderError: rendering is not possible, or a file of the run is unsafe, damaged or
+            cannot be written (one line naming it); EvaluateError, ConfigError: as
+            :func:`pi2jax.evaluate.load_run`.
     """
+    if isinstance(fps, bool) or not isinstance(fps, (int, float)) or not math.isfinite(fps) or fps <= 0:
+        raise RenderError(f"--fps must be a finite number above 0, got {fps!r}")
     say = log or (lambda msg: None)
+    sig = signals if signals is not None else Unhandled()
+    path = os.path.abspath(os.fspath(run_dir))
+    sig.note(f"while rendering {printable(path)} (nothing written); run the same command again")
     # Checks in the order a user can act on: the run and what its task can do (a native replay,
     # a scene), then the encoder (pip), then the OpenGL backend (system libraries). The backend
     # is chosen first all the same, since MuJoCo fixes it at import; its failure is kept until
@@ -216,29 +244,55 @@ def render_run(
     except RenderError as e:
         backend, no_gl = None, e
     with _gl_disabled(no_gl is not None):
-        from pi2jax import evaluate
+        from pi2jax import evaluate  # after the backend is set: imports MuJoCo
+        from pi2jax.run_dir import RunDir, RunDirError
+    try:
+        with RunDir(run_dir) as rd:
+            rd.lock_shared()  # no run writes it while it is read (nor starts to)
+            with sig.at_once():  # reads only: a signal, even in a blocked open, ends it at once
+                run = evaluate.load_run(run_dir, overrides)
+            task = run.experiment.task
+            _replay_hook(task)
+            policies = (("initial", run.experiment.policy), ("learned", _session_policy(run, session)))
+            stem = _stem(path, overrides, session)  # the files, before anything is replayed
+            safe_io.check_outputs(os.path.dirname(stem), [os.path.basename(stem) + e for e in OUTPUTS])
+            mjx_success = _read_mjx_success(run, session, sig) if mjx else None
+            imageio = _encoder()
+            if no_gl is not None:
+                raise no_gl
+            every = max(1, int(round(1.0 / (fps * task.dmp.dt))))
+            fps_out = 1.0 / (every * task.dmp.dt)
+            if mjx_success is _MISSING:
+                mjx_success = _evaluate_mjx(run, session, say, sig)
 
-        run = evaluate.load_run(run_dir, overrides)  # after the backend is set: imports MuJoCo
-    task = run.experiment.task
-    _replay_hook(task)
-    policies = (("initial", run.experiment.policy), ("learned", _session_policy(run, session)))
-    imageio = _encoder()
-    if no_gl is not None:
-        raise no_gl
-    every = max(1, int(round(1.0 / (fps * task.dmp.dt))))
-    fps_out = 1.0 / (every * task.dmp.dt)
-    mjx_success = _mjx_success(run, session, say) if mjx else None
+            def grabber() -> FrameGrabber:
+                return FrameGrabber(every, width, height, camera, shadows)
 
-    def grabber() -> FrameGrabber:
-        return FrameGrabber(every, width, height, camera, shadows)
+            results, videos = [], []
+            for c, ctx in enumerate(np.asarray(task.contexts)):
+                sig.check()  # between contexts: a replay takes seconds
+                row, panels = _render_context(task, c, ctx, policies, grabber, mjx_success, session, say)
+                results.append(row)
+                videos.append(panels)
+            sig.check()
+            extra = {"session": session, "gl_backend": backend, "fps": fps_out}
+            summary = _write_outputs(imageio, run, extra, results, videos, say, sig)
+            sig.check()
+            return summary
+    except (RunDirError, safe_io.UnsafePath) as e:
+        raise RenderError(f"cannot render {path}: {getattr(e, 'strerror', None) or e}") from None
+    except OSError as e:
+        if isinstance(e, BrokenPipeError) and stdout_gone():
+            raise  # its log lines' reader has gone (| head): the command ends quietly
+        raise RenderError(f"cannot render {path}: {safe_io.failure(e)}") from None
 
-    results, videos = [], []
-    for c, ctx in enumerate(np.asarray(task.contexts)):
-        row, panels = _render_context(task, c, ctx, policies, grabber, mjx_success, session, say)
-        results.append(row)
-        videos.append(panels)
-    extra = {"session": session, "gl_backend": backend, "fps": fps_out}
-    return _write_outputs(imageio, run, extra, results, videos, say)
+
+OUTPUTS = (".mp4", ".png", ".json")
+
+
+def _stem(run_dir: str, overrides: Sequence[str], session: int) -> str:
+    """``RUN_DIR/render/<name>__session<N>``, the outputs' path without their extension."""
+    return os.path.join(run_dir, RENDER_DIR, f"{eval_name(overrides)}__session{session}")
 
 
 @contextlib.contextmanager
@@ -267,28 +321,112 @@ def _session_policy(run, session: int):
     return type(run.experiment.policy)(*(np.asarray(a[session]) for a in run.learned))
 
 
-def _mjx_success(run, session: int, say: Callable[[str], None]) -> list[tuple] | None:
+_MISSING = object()  # no MJX evaluation of the run as it is in eval/: one is made
+
+
+def _mjx_success(run, session: int, say: Callable[[str], None], sig=None) -> list[tuple] | None:
     """Per context the MJX success (initial, learned of ``session``) from ``RUN_DIR/eval/``,
-    evaluated (and written there) first if missing or stale; None: the task has no success."""
+    evaluated (and written there) first if missing or stale; None: the task has no success.
+
+    Raises:
+        RenderError: the evaluation's JSON is a link, not a regular file, too large or
+            damaged, or ``eval/`` cannot be written (one line naming it; nothing written).
+    """
+    found = _read_mjx_success(run, session, sig)
+    return _evaluate_mjx(run, session, say, sig) if found is _MISSING else found
+
+
+def _read_mjx_success(run, session: int, sig=None):
+    """:func:`_mjx_success` from the evaluation in ``RUN_DIR/eval/``, read without following
+    a link and with a bound on its size; ``_MISSING`` if there is none or it is stale (the
+    run went on since), after checking that ``eval/`` can take the one to be made.
+
+    Raises:
+        RenderError: a link or not a regular file, too large, damaged (``--evaluate``
+            writes it anew), or ``eval/`` cannot be written (one line naming it).
+    """
+    sig = sig if sig is not None else Unhandled()
+    json_path, csv_path = report_paths(run.run_dir, run.overrides)
+    n_contexts = len(np.asarray(run.experiment.task.contexts))
+    n_sessions = int(np.shape(run.learned.theta)[0])
+    limit = (1 << 20) + 64 * 1024 * (n_sessions + 1) * n_contexts  # a report: a few numbers per session and context
+    try:
+        safe_io.check_entry(os.path.dirname(json_path), "dir")
+        with sig.at_once():  # a read: a signal, even in a blocked open, ends it at once
+            data = safe_io.read_bytes(json_path, limit)
+    except FileNotFoundError:
+        data = None
+    except safe_io.UnsafePath as e:
+        raise RenderError(f"cannot render {run.run_dir}: {e.strerror}") from None
+    except OSError as e:
+        raise RenderError(f"cannot render {run.run_dir}: cannot read {json_path}: {e.strerror or e}") from None
+    if data is not None:
+        try:
+            report = json.loads(data)
+            if not isinstance(report, dict):
+                raise ValueError(f"it holds {type(report).__name__}, not a report")
+            if report.get("final_updates") == np.asarray(run.updates).tolist():
+                return _success_pairs(report, n_contexts, session)
+        except (ValueError, TypeError, KeyError, IndexError, AttributeError, RecursionError) as e:
+            why = " ".join(str(e).split())[:160]
+            again = " ".join(["--evaluate", run.run_dir, *run.overrides])
+            raise RenderError(f"cannot render {run.run_dir}: {json_path} is damaged ({type(e).__name__}: {why}); "
+                              f"write it anew ({again}) or remove it") from None
+    try:  # the evaluation to be made must be writable, before anything is compiled
+        safe_io.check_outputs(os.path.dirname(json_path), [os.path.basename(json_path), os.path.basename(csv_path)])
+    except safe_io.UnsafePath as e:
+        raise RenderError(f"cannot render {run.run_dir}: {e.strerror}") from None
+    except OSError as e:
+        raise RenderError(f"cannot render {run.run_dir}: cannot write the MJX evaluation into {e.filename}: "
+                          f"{e.strerror}") from None
+    return _MISSING
+
+
+def _evaluate_mjx(run, session: int, say: Callable[[str], None], sig=None) -> list[tuple] | None:
+    """The MJX evaluation of the run, written to ``RUN_DIR/eval/``, as :func:`_mjx_success`."""
     from pi2jax import evaluate  # imported by render_run once the backend is set
 
-    path = os.path.join(run.run_dir, evaluate.EVAL_DIR, evaluate.eval_name(run.overrides) + ".json")
-    report = None
-    if os.path.isfile(path):
-        with open(path) as f:
-            report = json.load(f)
-        if report.get("final_updates") != np.asarray(run.updates).tolist():
-            report = None  # the run went on since: evaluate again
-    if report is None:
-        say("MJX evaluation (compiles on first use) ...")
-        report = evaluate.evaluate_loaded(run)
+    sig = sig if sig is not None else Unhandled()
+    json_path, csv_path = report_paths(run.run_dir, run.overrides)
+    say("MJX evaluation (compiles on first use) ...")
+    report = evaluate.evaluate_loaded(run)
+    sig.check()
+    sig.note(f"while writing {printable(json_path)} and {printable(csv_path)} (each is its previous version or the "
+             "new one, whole; nothing in render/); run the same command again")
+    try:
         report["json"], report["csv"] = evaluate.write_report(report)
-    if "success" not in report["quantities"]:
+    except safe_io.UnsafePath as e:
+        raise RenderError(f"cannot render {run.run_dir}: {e.strerror}") from None
+    except OSError as e:
+        raise RenderError(f"cannot render {run.run_dir}: {safe_io.failure(e)}") from None
+    sig.note(f"while rendering {printable(run.run_dir)} (the MJX evaluation written: {printable(json_path)}, "
+             f"{printable(csv_path)}; nothing in render/); run the same command again")
+    return _success_pairs(report, len(np.asarray(run.experiment.task.contexts)), session)
+
+
+def _success_pairs(report: dict, n_contexts: int, session: int) -> list[tuple[float, float]] | None:
+    """(initial, learned of ``session``) MJX success per context of an evaluation report;
+    None if it has no ``success``.
+
+    Raises:
+        ValueError, TypeError, KeyError, IndexError: the report is not one of this run.
+    """
+    quantities = report["quantities"]
+    if not isinstance(quantities, list):
+        raise TypeError("quantities is not a list")
+    if "success" not in quantities:
         return None
-    return [
-        (c["initial"]["metrics"]["success"]["values"][0], c["learned"]["metrics"]["success"]["values"][session])
-        for c in report["contexts"]
-    ]
+    contexts = report["contexts"]
+    if not isinstance(contexts, list) or len(contexts) != n_contexts:
+        raise ValueError(f"{len(contexts) if isinstance(contexts, list) else 'no list of'} contexts; the run has "
+                         f"{n_contexts}")
+    out = []
+    for c in contexts:
+        pair = (c["initial"]["metrics"]["success"]["values"][0], c["learned"]["metrics"]["success"]["values"][session])
+        if not all(isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for x in pair):
+            raise ValueError(f"a success value is {pair!r}, not a finite number")
+        out.append((float(pair[0]), float(pair[1])))
+    return out
 
 
 def _replay_frames(task, policy, ctx, grabber: Callable[[], FrameGrabber]) -> tuple[list[np.ndarray], dict]:
@@ -325,16 +463,24 @@ def _render_context(task, c: int, ctx, policies, grabber, mjx_success, session: 
     return row, panels
 
 
-def _write_outputs(imageio, run, extra: dict, results: list[dict], videos: list[dict], say) -> dict:
+def _write_outputs(imageio, run, extra: dict, results: list[dict], videos: list[dict], say, sig=None) -> dict:
     """Write the MP4, the PNG strip (the context where learning changed the native success
-    most) and the JSON summary into ``RUN_DIR/render/``; returns the summary."""
+    most) and the JSON summary into ``RUN_DIR/render/``; returns the summary.
+
+    The video is encoded into a private temporary directory, the strip into memory; the three
+    files are then written with :func:`pi2jax.safe_io.write_atomic_all` (each a fresh
+    temporary renamed into place, all or none): a link, FIFO or file planted at their names
+    is replaced, never written through, and ``render/`` is never followed if it is a link.
+
+    Raises:
+        UnsafePath: ``render/`` or an output is a link or of another kind.
+        OSError: a file could not be written (its ``filename``).
+    """
+    sig = sig if sig is not None else Unhandled()
     out_dir = os.path.join(run.run_dir, RENDER_DIR)
-    os.makedirs(out_dir, exist_ok=True)
-    stem = os.path.join(out_dir, f"{eval_name(run.overrides)}__session{extra['session']}")
-    write_video(imageio, stem + ".mp4", videos, extra["fps"])
+    stem = _stem(run.run_dir, run.overrides, extra["session"])
     gain = [(r["native"]["learned"].get("success", 0.0) - r["native"]["initial"].get("success", 0.0)) for r in results]
     best = int(np.argmax(gain))
-    imageio.imwrite(stem + ".png", _strip(videos[best]["initial"], videos[best]["learned"]))
     summary = {
         "run_dir": run.run_dir,
         "overrides": list(run.overrides),
@@ -345,10 +491,38 @@ def _write_outputs(imageio, run, extra: dict, results: list[dict], videos: list[
         "png": stem + ".png",
         "json": stem + ".json",
     }
-    with open(stem + ".json", "w") as f:
-        json.dump(summary, f, indent=1)
-    say(f"written: {summary['mp4']}\n         {summary['png']}\n         {summary['json']}")
+    video = _video_bytes(imageio, videos, extra["fps"], os.path.basename(stem) + ".mp4")
+    strip = _png_bytes(_strip(videos[best]["initial"], videos[best]["learned"]))
+    shown = ", ".join(printable(summary[k]) for k in ("mp4", "png", "json"))
+    sig.check()
+    sig.note(f"while writing {shown} (each is its previous version or the new one, whole); run the same command again")
+    safe_io.ensure_dir(out_dir)  # never through a link: nothing is written outside the run
+    safe_io.write_atomic_all([(summary["mp4"], video), (summary["png"], strip),
+                              (summary["json"], json.dumps(summary, indent=1) + "\n")])
+    sig.note(f"after the render of {printable(run.run_dir)} was written ({shown}); nothing is left to do")
+    say("written: " + "\n         ".join(printable(summary[k]) for k in ("mp4", "png", "json")))
     return summary
+
+
+def _video_bytes(imageio, videos: list[dict], fps: float, name: str) -> bytes:
+    """The MP4 of ``videos``, encoded by ffmpeg into a temporary directory of this process
+    (made private: ffmpeg opens its output by name, and follows a link there)."""
+    with tempfile.TemporaryDirectory(prefix="pi2jax-render-") as tmp:
+        path = os.path.join(tmp, name)
+        try:
+            write_video(imageio, path, videos, fps)
+        except OSError as e:
+            raise RenderError(f"encoding the video failed ({path}): {e.strerror or e}") from None
+        with open(path, "rb") as f:
+            return f.read()
+
+
+def _png_bytes(image: np.ndarray) -> bytes:
+    from PIL import Image
+
+    buf = io.BytesIO()
+    Image.fromarray(image).save(buf, format="PNG")
+    return buf.getvalue()
 
 
 HELP = """\
@@ -360,18 +534,40 @@ native twin) and drawn offscreen with mujoco.Renderer, e.g.
 Writes RUN_DIR/render/<name>__session<N>.mp4 (about 30 frames/s, real time), a PNG strip of
 5 frames (initial on top, learned below) and a JSON with the native success beside the MJX
 evaluation's. Needs an offscreen OpenGL backend (MUJOCO_GL=egl, else osmesa is tried) and
-the render extra (pip install -e ".[render]": imageio, imageio-ffmpeg).
-Exit status: 0 done; 2 bad overrides, not a finished run, or rendering not possible here.
+the render extra (pip install -e ".[render]": imageio, imageio-ffmpeg). A run that is being
+trained is refused (it is read under its shared lock).
+Exit status: 0 done; 2 bad overrides or arguments, not a finished run, a run being trained,
+rendering not possible here, or a file of render/ or eval/ that is a link, of another kind,
+damaged or cannot be written (one line naming it; nothing written); 130 / 143 stopped by
+Ctrl-C / SIGTERM (one line: what was written).
 """
 
 
-def main(argv: Sequence[str] | None = None, prog: str = "pi2jax.render") -> int:
-    """CLI: ``RUN_DIR [--session N] [key=value ...]``; returns the exit status."""
+def _fps(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not math.isfinite(value) or value <= 0:
+        raise argparse.ArgumentTypeError(f"expected a finite number above 0, got {text!r}")
+    return value
+
+
+def main(argv: Sequence[str] | None = None, prog: str = "pi2jax.render", *, signals: Signals | None = None,
+         until_exit: bool = False) -> int:
+    """CLI: ``RUN_DIR [--session N] [key=value ...]``; returns the exit status.
+
+    SIGINT / SIGTERM end it with 128 + signum and one line that says what was written, under
+    ``signals`` (``train.py --render``: the command line's regime) or a regime of its own
+    (``until_exit``: the caller exits right after, as ``python -m pi2jax.render``).
+    """
+    if signals is None:
+        return command(prog, lambda sig: main(argv, prog, signals=sig), until_exit=until_exit)
     p = run_parser(prog, HELP)
     p.add_argument("--session", type=int, default=0, help="which session's final policy (default 0)")
     p.add_argument("--camera", default=None, help="a named camera of the scene (default: overview, else free)")
     p.add_argument("--shadows", action="store_true", help="draw shadows (slow with software OpenGL)")
-    p.add_argument("--fps", type=float, default=30.0, help="target frames per second (default 30)")
+    p.add_argument("--fps", type=_fps, default=30.0, help="target frames per second, above 0 (default 30)")
     p.add_argument("--no-mjx", action="store_true", help="skip the MJX evaluation beside the native success")
     a = parse_run_args(p, argv)
     from pi2jax.evaluate import EvaluateError  # imports no MuJoCo: the backend is chosen first
@@ -379,13 +575,12 @@ def main(argv: Sequence[str] | None = None, prog: str = "pi2jax.render") -> int:
 
     try:
         render_run(a.run_dir, a.overrides, session=a.session, fps=a.fps, camera=a.camera, shadows=a.shadows,
-                   mjx=not a.no_mjx,
-                   log=lambda msg: print(msg, flush=True))
+                   mjx=not a.no_mjx, log=lambda msg: print(msg, flush=True), signals=signals)
     except (ConfigError, RenderError, EvaluateError) as e:
-        print(f"{prog}: error: {e}", file=sys.stderr)
+        print(f"{prog}: error: {printable(str(e))}", file=sys.stderr)
         return 2
     return 0
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(main(until_exit=True))

@@ -24,6 +24,7 @@ Imports only the standard library: ``train.py`` loads it before anything heavy.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import os
 import shlex
@@ -32,7 +33,8 @@ import sys
 import threading
 from typing import Any, Iterable, Mapping
 
-__all__ = ["Interrupted", "Signals", "Stage", "describe", "printable"]
+__all__ = ["Interrupted", "Signals", "Stage", "describe", "printable", "stdout_gone", "stdout_closed",
+           "command", "Unhandled"]
 
 _HANDLED = (signal.SIGINT, signal.SIGTERM)
 # the run directory's files (pi2jax.run_dir; not imported here: it imports JAX)
@@ -49,6 +51,9 @@ class Stage:
         exists: the run directory exists as this run's (created, or taken over by a resume).
         update: the update of its latest checkpoint (None: none yet).
         complete: every update done and every output written.
+        note: for a command that reads a finished run (``--evaluate``, ``--render``): what a
+            stop now leaves, the end of its line (``"while evaluating RUN (nothing written); ..."``);
+            set, it replaces the training run's account above.
     """
 
     target: str | None = None
@@ -56,6 +61,7 @@ class Stage:
     exists: bool = False
     update: int | None = None
     complete: bool = False
+    note: str | None = None
 
 
 def printable(text: str, limit: int | None = None) -> str:
@@ -74,6 +80,8 @@ def _arg(path: str) -> str:
 def describe(signum: int, stage: Stage, prog: str = "train.py") -> str:
     """The one line that says where a stop by ``signum`` left the run (``stage``)."""
     name = signal.Signals(signum).name
+    if stage.note is not None:
+        return f"stopped by {name} {stage.note}"
     d = _arg(stage.target) if stage.target else "RUNDIR"
     if not stage.exists:
         if stage.resume and stage.target:
@@ -100,7 +108,7 @@ def _locked_by_this_process(run_dir: str) -> bool:
 def _describe_at_once(signum: int, stage: Stage, prog: str) -> str:
     """A second signal, between two checks: the stage recorded may lag behind the disk."""
     name = signal.Signals(signum).name
-    if stage.complete:
+    if stage.complete or stage.note is not None:  # a note is kept true at every moment
         return describe(signum, stage, prog)
     if stage.target and (stage.exists or stage.resume or _locked_by_this_process(stage.target)):
         d = _arg(stage.target)
@@ -161,6 +169,8 @@ class Signals:
         self._exiting = False  # the command returned: any signal acts at once
         self._exit_status = 0
         self._reported = False  # the line of a stop was printed
+        self._owns_process = False  # the caller exits after the command (at_once may end the process)
+        self._at_once = False  # inside at_once(): a first signal ends the process
 
     # ------------------------------------------------------------------ the flag
 
@@ -184,6 +194,35 @@ class Signals:
         """The run directory this run writes (it may not exist yet) and whether it is resumed."""
         self._set_stage(dataclasses.replace(self.stage, target=os.path.abspath(os.fspath(run_dir)), resume=resume))
 
+    def note(self, text: str) -> None:
+        """For a command that reads a finished run: what a stop at this moment leaves on disk,
+        the end of its line (``"while evaluating RUN (nothing written); run the same command
+        again"``). Keep it true at every moment: a second signal prints it as it is."""
+        self._set_stage(dataclasses.replace(self.stage, note=text))
+
+    def check(self) -> None:
+        """Raise :class:`Interrupted` (its line: the :meth:`note`) if a signal came."""
+        if self.signum is not None:
+            raise Interrupted(self.signum, stage=self.stage)
+
+    @contextlib.contextmanager
+    def at_once(self):
+        """Within: a signal ends the process at once (its line, exit 128 + signum), for code
+        that writes nothing and may block in a system call (an open of a named pipe, a hung
+        file system), which Python retries after a handler that only sets a flag. Only in the
+        regime of a command whose caller exits after it (``for_command(exits=True)``);
+        elsewhere a signal sets the flag as usual. A signal that came before is raised on
+        entry (:meth:`check`)."""
+        self.check()
+        if not (self._owns_process and self._installed):
+            yield
+            return
+        self._at_once = True
+        try:
+            yield
+        finally:
+            self._at_once = False
+
     def stop_if_signalled(self, update: int | None, *, created: bool = True, complete: bool = False) -> None:
         """Record where the run stands and raise :class:`Interrupted` if a signal came.
 
@@ -206,7 +245,8 @@ class Signals:
             return
         if self._signum is None and not self._exiting:
             self._signum = signum
-            return
+            if not self._at_once:
+                return
         self._stop_now(signum)
 
     def _stop_now(self, signum: int) -> None:
@@ -232,15 +272,19 @@ class Signals:
     # ------------------------------------------------------------------ the command line
 
     @classmethod
-    def for_command(cls, prog: str, caught: Iterable[int] = (), previous: Mapping[int, Any] | None = None) -> Signals:
+    def for_command(cls, prog: str, caught: Iterable[int] = (), previous: Mapping[int, Any] | None = None, *,
+                    exits: bool = False) -> Signals:
         """The regime of a command line, installed now (from the first line of its ``main``).
 
         Args:
             prog: the command's name, in its messages.
             caught: signals recorded before (``train.py`` records them while it imports).
             previous: the handlers to restore (default: those found now).
+            exits: the caller exits right after the command (``train.py``): inside
+                :meth:`at_once` a signal may end the process.
         """
         self = cls(True, prog=prog)
+        self._owns_process = exits
         if _on_main_thread():
             for s in _HANDLED:
                 found = signal.signal(s, self._handle)
@@ -294,3 +338,76 @@ class Signals:
         if self._root is None:
             for s, h in self._old.items():
                 signal.signal(s, h)
+
+
+# ---------------------------------------------------------------------------- the commands that read a run
+
+
+class Unhandled:
+    """What a library call that handles no signal uses in place of a :class:`Signals`
+    regime (``evaluate_run(signals=None)``): notes, checks and :meth:`at_once` do nothing."""
+
+    def note(self, text: str) -> None:
+        pass
+
+    def check(self) -> None:
+        pass
+
+    def at_once(self):
+        return contextlib.nullcontext()
+
+
+def stdout_gone() -> bool:
+    """Whether stdout is a pipe whose reader has gone (``train.py --check | head -0``)."""
+    import select
+
+    try:
+        poller = select.poll()
+        poller.register(sys.stdout.fileno(), select.POLLOUT)
+        return any(ev & (select.POLLERR | select.POLLHUP) for _, ev in poller.poll(0))
+    except (OSError, ValueError, AttributeError):  # no poll, no stdout
+        return False
+
+
+def stdout_closed() -> int:
+    """The end of a command whose stdout lost its reader: stdout goes to /dev/null (so that
+    nothing more fails on it, the flush at the exit included) and the status is the
+    conventional one of a process ended by a closed pipe, 128 + SIGPIPE (141); nothing is
+    printed (the reader asked for no more)."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        try:
+            os.dup2(devnull, sys.stdout.fileno())
+        finally:
+            os.close(devnull)
+    except (OSError, ValueError, AttributeError):
+        pass
+    return 128 + signal.SIGPIPE
+
+
+def command(prog: str, body, *, until_exit: bool = False) -> int:
+    """Run ``body(sig)`` (it returns the exit status) under a command's regime
+    (:meth:`Signals.for_command`): a stop is its one line and 128 + signum, a stdout
+    without reader :func:`stdout_closed`. ``SystemExit`` (argparse: ``--help``, a refusal)
+    passes through, the handlers put back.
+
+    Args:
+        until_exit: the caller exits right after (``python -m pi2jax.evaluate``): see
+            :meth:`Signals.exit_status`.
+    """
+    sig = Signals.for_command(prog, exits=until_exit)
+    try:
+        try:
+            status = body(sig)
+            sys.stdout.flush()
+        except Interrupted as e:
+            sig.report(e.message(prog))
+            status = 128 + e.signum
+        except BrokenPipeError:
+            if not stdout_gone():
+                raise
+            status = stdout_closed()
+    except BaseException:
+        sig.restore()
+        raise
+    return sig.exit_status(status, until_exit=until_exit)

@@ -44,7 +44,7 @@ from pi2jax.learner import LearnerState
 from pi2jax.run_dir import CHECKPOINT_DIR as CHECKPOINT_DIR_NAME
 from pi2jax.metrics import history_of_rows
 from pi2jax.run_dir import MetricsShape, RunDir, RunDirError, load_history, remove_leftovers
-from pi2jax.signals import Interrupted, Signals
+from pi2jax.signals import Interrupted, Signals, printable
 from pi2jax.tasks import TaskError
 
 __all__ = [
@@ -533,7 +533,7 @@ def train(
     """
     if resume and overwrite:
         raise RunDirError("resume and overwrite exclude each other: resume continues a run, overwrite replaces it")
-    say = log or (lambda msg: None)
+    say = (lambda msg: log(printable(msg))) if log else (lambda msg: None)  # a path's newline escaped
     if in_memory:
         return _train_in_memory(config, overrides, resume, overwrite, handle_signals, progress, say, progress_fn)
     with Signals(handle_signals) as sig:
@@ -602,19 +602,19 @@ def _run_dir_status(rd: RunDir | None, overwrite: bool) -> tuple[str, str | None
     """(what a new run would find at ``rd``, the refusal it would meet or None)."""
     if rd is None:
         return "not set (run.out_dir is null): give --out-dir DIR to run", None
-    p = rd.path
+    p = printable(rd.path)  # a path's newline escaped in the summary
     try:
         rd.check_new(overwrite)
     except RunDirError as e:
         if rd.is_run():
             steps = _checkpoint_steps(rd)
             held = f"{len(steps)} checkpoint{'s' * (len(steps) != 1)}" + (f", latest update {steps[-1]}" if steps else "")
-            return f"{p}: an existing run ({held}); a new run would be refused: {e}", str(e)
-        return f"{p}: a new run would be refused: {e}", str(e)
-    if os.path.isdir(p) and os.listdir(p):
+            return f"{p}: an existing run ({held}); a new run would be refused: {printable(str(e))}", str(e)
+        return f"{p}: a new run would be refused: {printable(str(e))}", str(e)
+    if os.path.isdir(rd.path) and os.listdir(rd.path):
         steps = _checkpoint_steps(rd)
         return f"{p}: an existing run ({len(steps)} checkpoints); --overwrite replaces it", None
-    return f"{p}: new" + (" (an empty directory)" if os.path.isdir(p) else ""), None
+    return f"{p}: new" + (" (an empty directory)" if os.path.isdir(rd.path) else ""), None
 
 
 def check_run(config, out_dir=None, *, overrides: Sequence[str] = (), overwrite: bool = False) -> dict[str, Any]:
