@@ -641,8 +641,21 @@ Exit status: 0 written; 1 it could not be written; 2 not a run directory.
 """
 
 
-def main(argv: Sequence[str] | None = None, prog: str = "pi2jax.report") -> int:
-    """CLI: ``RUN_DIR``; returns the exit status (one line on stderr for a refusal)."""
+def main(argv: Sequence[str] | None = None, prog: str = "pi2jax.report", signals=None) -> int:
+    """CLI: ``RUN_DIR``; returns the exit status (one line on stderr for a refusal).
+
+    ``signals``: the command line's regime (:class:`pi2jax.signals.Signals`): a stop while
+    the page is made ends the command at once with its line (nothing is written until the
+    page is complete, then atomically)."""
+    if signals is not None:
+        signals.note(f"while the report of {printable(argv[0] if argv else '', 200)} was made ({REPORT_FILE} left "
+                     "as it was); run the same command again")
+        with signals.at_once():
+            return _main(argv, prog)
+    return _main(argv, prog)
+
+
+def _main(argv: Sequence[str] | None, prog: str) -> int:
     p = OneLineParser(prog=prog, description=HELP)
     p.add_argument("run_dir", metavar="RUN_DIR")
     a = p.parse_args(sys.argv[1:] if argv is None else argv)
