@@ -242,6 +242,10 @@ def _check_trained_config(rd: RunDir, saved: dict) -> None:
             trained = config_lib.as_recorded(ckpts.saved_config(step))
     except CheckpointError as e:
         raise EvaluateError(f"cannot evaluate {rd.path}: {e}") from None
+    try:  # with the defaults of fields added since (config.yaml is read with them too)
+        trained = config_lib.to_dict(config_lib.from_mapping(trained))
+    except ConfigError:
+        pass  # compared as saved: its fields that config.yaml lacks show as differences
     edited = {k: v for k, v in resume_lib.diff(trained, saved).items()
               if k not in resume_lib.FREE and k not in ("run.backend",)}
     if edited:
