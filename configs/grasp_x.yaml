@@ -13,6 +13,9 @@ name: grasp_x
 env:
   name: grasp
   axis: x
+  # Eq. 2's (g - x0) factor, as in the paper: the palm's y and quaternion x, z start at their
+  # goals, so only the goal noise shapes them (none drops the factor)
+  dmp_scaling: amplitude
 learner:
   n_trials: 2
   strategy: sequence

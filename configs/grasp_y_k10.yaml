@@ -8,6 +8,9 @@ name: grasp_y_k10
 env:
   name: grasp
   axis: y
+  # Eq. 2's (g - x0) factor, as in the paper: the palm's y and quaternion x, z start at their
+  # goals, so only the goal noise shapes them (none drops the factor)
+  dmp_scaling: amplitude
 learner:
   n_trials: 10
   strategy: sequence

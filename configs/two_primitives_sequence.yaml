@@ -3,6 +3,9 @@
 name: two_primitives_sequence
 env:
   name: two_primitives
+  # Eq. 2's (g - x0) factor, as in the paper: y starts and ends at 0, so only the goal noise
+  # shapes it (none drops the factor)
+  dmp_scaling: amplitude
 learner:
   n_trials: 10
   strategy: sequence

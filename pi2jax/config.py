@@ -545,29 +545,43 @@ def build(cfg: ExperimentConfig) -> Experiment:
             )
     noise = _noise(cfg.exploration, groups, p)
     resolved = dataclasses.replace(cfg, env=_resolved_env(task, cfg.env))
-    found = amplitude_warnings(task, policy, noise, resolved.env)
+    found = amplitude_warnings(task, policy, noise, resolved.env, given=cfg.env)
     return Experiment(config=resolved, task=task, learner=lcfg, policy=policy, noise=noise, warnings=found)
 
 
-def amplitude_warnings(task: tasks.Task, policy: Policy, noise: Noise, env: Mapping[str, Any]) -> tuple[str, ...]:
-    """The zero-amplitude check of :func:`pi2jax.dmp.amplitude_warning` for a built task.
+def amplitude_warnings(task: tasks.Task, policy: Policy, noise: Noise, env: Mapping[str, Any],
+                       given: Mapping[str, Any] | None = None) -> tuple[str, ...]:
+    """The zero-amplitude check of :func:`pi2jax.dmp.zero_amplitude_dims` for a built task,
+    as one short line, or none.
 
     A task's starts are the first sample of its ``trajectory`` capability (each primitive's
     x0); a task without one is not checked. The fix is named by the task's own config key
-    (``env.dmp_scaling``) where its config has one.
+    (``env.dmp_scaling``) where its config has one. A config that states that key
+    (``given``: the env section as written, overrides included) has made the choice: it is
+    not warned about (the paper's own setups keep Eq. 2's factor on purpose).
     """
     if task.dmp.scaling != "amplitude":
+        return ()
+    key = next((k for k in ("dmp_scaling", "scaling") if k in env), "dmp_scaling")
+    if given is not None and key in given:
         return ()
     caps = tasks.capabilities(task)
     if caps.trajectory is None:
         return ()
     x = np.asarray(jax.jit(caps.trajectory)(policy).x)
     starts = x[:, 0] if x.ndim == 3 else x[0]  # [P, T, D] or [T, D] (one primitive)
+    found = dmp.zero_amplitude_dims(task.dmp, starts, policy.goal, noise.shape)
+    if not found:
+        return ()
     names = None
     if caps.dim_groups:
         names = tuple(f"{g.name} {d}" for g in caps.dim_groups for d in g.dims)
         names = names if len(names) == task.dmp.n_dims else None
-    key = next((k for k in ("dmp_scaling", "scaling") if k in env), "dmp_scaling")
-    msg = dmp.amplitude_warning(task.dmp, starts, policy.goal, noise.shape, dim_names=names,
-                                field=f"env.{key}", goal_noise=noise.goal)
-    return () if msg is None else (msg,)
+    names = names or tuple(f"d{d}" for d in range(task.dmp.n_dims))
+    dims = list(dict.fromkeys(names[d] for _, d in found))  # each dimension once, whatever the primitive
+    shown = ", ".join(dims[:4]) + (f" and {len(dims) - 4} more" if len(dims) > 4 else "")
+    goal_noise = np.broadcast_to(np.asarray(noise.goal, float), np.shape(policy.goal))
+    explored = any(goal_noise[p, d] > 0 for p, d in found)
+    what = "shaped only through the goal noise" if explored else "unshapeable"
+    return (f"warning: env.{key}: amplitude (the default, Eq. 2) leaves {shown} {what} (g - x0 ~ 0); "
+            f"state none to shape them, or amplitude to keep Eq. 2",)

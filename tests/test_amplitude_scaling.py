@@ -200,14 +200,15 @@ def test_start_equal_to_goal_learns_only_without_scaling_and_the_warning_says_so
     out = {}
     for scaling in SCALINGS:
         exp = config_lib.build(config_lib.from_mapping({
-            "name": "t", "env": {"name": "reach_obstacle", "dmp_scaling": scaling},
+            "name": "t", "env": {"name": "reach_obstacle", **({"dmp_scaling": scaling} if scaling == "none" else {})},
             "exploration": {"shape_noise": [20.0]}}))
         assert len(exp.warnings) <= 1  # config.build runs the check; the trainer and --check print it
         warning = exp.warnings[0] if exp.warnings else None
         paths, metrics = _learn(exp.task, Noise(jnp.asarray(exp.noise.shape), jnp.asarray(exp.noise.goal)), 40, 3)
         out[scaling] = (warning, paths, metrics)
     warning, paths, metrics = out["amplitude"]
-    assert warning is not None and "point position y (x0 = 0, g = 0" in warning and "env.dmp_scaling: none" in warning
+    # amplitude by default (stated, it is a choice: no warning, tests/test_first_hour.py)
+    assert warning is not None and "point position y unshapeable" in warning and "env.dmp_scaling" in warning
     assert np.all(paths[..., 1] == 0)  # y never leaves the line: its noise had no effect
     assert np.all(metrics["success"] == 0)
     warning, paths, metrics = out["none"]

@@ -125,8 +125,8 @@ def test_check_prints_the_zero_amplitude_warning(tmp_path, capsys):
                    "run: {n_updates: 2, n_sessions: 1}\n")
     status, text, err = run_cli(capsys, cfg, "--check", "--no-cache")
     assert status == 0, err
-    assert text.splitlines()[-1].startswith("warning: the DMP forcing term is scaled by (g - x0)")
-    assert "point position y" in text and "env.dmp_scaling: none" in text
+    assert text.splitlines()[-1].startswith("warning: env.dmp_scaling: amplitude (the default, Eq. 2)")
+    assert "point position y" in text and "state none" in text
     status, text, err = run_cli(capsys, cfg, "--check", "--no-cache", "env.dmp_scaling=none")
     assert status == 0, err
     assert "warning" not in text
