@@ -17,12 +17,14 @@ not an override) is refused: it would silently change the rest of the run.
 
 from __future__ import annotations
 
+import os
 from typing import Any, Mapping, Sequence
 
 from pi2jax import config as config_lib
 from pi2jax.config import ConfigError, Experiment, ExperimentConfig
 
-__all__ = ["FREE", "NO_EFFECT", "diff", "listed", "check_resume_config", "saved_experiment", "state_shaping_changes"]
+__all__ = ["FREE", "NO_EFFECT", "diff", "listed", "check_same_task", "check_resume_config", "saved_experiment",
+           "state_shaping_changes"]
 
 FREE = ("name", "run.n_updates", "run.checkpoint_every", "run.keep_checkpoints", "run.out_dir",
         "run.plots", "run.devices", "run.distributed", "run.log_every", "run.evaluation", "run.cache_dir",
@@ -49,6 +51,26 @@ def diff(a: Mapping, b: Mapping) -> dict[str, tuple[Any, Any]]:
 def listed(changes: Mapping[str, tuple[Any, Any]]) -> str:
     """``"field: old -> new; ..."``."""
     return "; ".join(f"{k}: {a!r} -> {b!r}" for k, (a, b) in changes.items())
+
+
+def check_same_task(run_dir: str, run_cfg: ExperimentConfig, cfg: ExperimentConfig, source: Any = None) -> None:
+    """Refuse a config of another task than the run's, first and in one line: any other
+    difference (noise, groups, sizes) follows from it.
+
+    Args:
+        run_dir: the run directory (for messages).
+        run_cfg: the run's ``config.yaml``.
+        cfg: the config given to continue it (overrides applied).
+        source: where ``cfg`` came from (a path is named).
+    """
+    have, want = run_cfg.env["name"], cfg.env["name"]
+    if have == want:
+        return
+    where = f"{os.fspath(source)} is" if isinstance(source, (str, os.PathLike)) else "the config given is"
+    raise ConfigError(
+        f"cannot resume {run_dir}: it is a {have!r} run (env.name={have!r}) and {where} a {want!r} config "
+        f"(env.name={want!r}); resume it with a {have!r} config, or with none (its own config.yaml)"
+    )
 
 
 def check_resume_config(run_dir: str, step: int, ckpt_cfg: dict, yaml_cfg: ExperimentConfig | None,

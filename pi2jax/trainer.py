@@ -292,6 +292,7 @@ def _resume(config, overrides: Sequence[str], rd: RunDir, sig: Signals, say, pro
         cfg = _as_config(stored, overrides)
     else:
         cfg = _as_config(config, overrides)
+        resume_lib.check_same_task(rd.path, yaml_cfg, cfg, config)  # before anything more specific
     exp = _build(cfg, rd.path)  # the config is accepted before the lock is taken
     rd.lock()
     if rd.read_config() != yaml_cfg:
@@ -340,11 +341,11 @@ def _resume_without_checkpoint(exp: Experiment, rd: RunDir, sig: Signals, say, p
 
 def _check_against(exp, rd, step, ckpt_cfg, yaml_cfg, overrides) -> dict:
     """Refuse a config that cannot continue checkpoint ``step``; return the changes it makes."""
-    changes = resume_lib.check_resume_config(rd.path, step, ckpt_cfg, yaml_cfg, exp, overrides)
     shaping = resume_lib.state_shaping_changes(resume_lib.saved_experiment(ckpt_cfg, step), exp)
-    if shaping:
+    if shaping:  # first: another experiment altogether, whatever else differs
         raise ConfigError(f"cannot resume {rd.path}: the config changes the shape of the learner state: "
                           + "; ".join(shaping))
+    changes = resume_lib.check_resume_config(rd.path, step, ckpt_cfg, yaml_cfg, exp, overrides)
     if step > exp.config.run.n_updates:
         raise ConfigError(f"run.n_updates={exp.config.run.n_updates} is below the update of the latest checkpoint ({step})")
     return changes
