@@ -193,10 +193,29 @@ def _values(name: str, value: Any) -> np.ndarray | None:
     return a
 
 
+_ELITENESS_DEFAULT = 10.0
+
+
+def _canonical(value: Any) -> Any:
+    """A concrete scalar (Python int or float, NumPy or JAX scalar, 0-d array) as a Python
+    float; anything else (None, a tracer, an array of a sweep) as it is."""
+    if value is None or _is_tracer(value) or isinstance(value, bool) or np.ndim(value) != 0:
+        return value
+    if isinstance(value, (numbers.Real, np.generic, np.ndarray, jax.Array)):
+        return float(value)
+    return value
+
+
 @dataclasses.dataclass(frozen=True)
 class LearnerConfig:
     """Settings of the learner: a pytree (see the module docstring) and, with concrete
     values, hashable (so it may also be a static argument).
+
+    Scalar leaves given from Python (an int, a NumPy or JAX scalar, a 0-d array) are stored
+    as Python floats, so equal values make equal configs and share one compiled program
+    (``jnp.float32(5.0)`` would otherwise be a strongly typed argument, ``5.0`` a weakly
+    typed one: two programs). The other fields are static: tracing one (``vmap`` over
+    ``n_trials``) is refused with a message that says so.
 
     Attributes:
         dmp: DMP settings shared by all primitives (gives T, B and the kernels).
@@ -207,7 +226,10 @@ class LearnerConfig:
             update, Section IV-B1) or ``importance`` (importance mixing, Section IV-D).
         n_reuse: trials kept by ``best``.
         eliteness: h of the normalised exponent (Eq. 8), used when ``temperature`` is None.
-        temperature: explicit lambda of Eq. 8, or None.
+        temperature: explicit lambda of Eq. 8, or None. Eq. 8 takes one of the two: a
+            temperature beside an eliteness other than its default (10) is refused rather
+            than the eliteness silently ignored (so is a traced eliteness under a given
+            temperature: a sweep of h that would return identical rows).
         decay: gamma in (0, 1], exploration decays as ``gamma^u`` (Section IV-D); a named
             :class:`~pi2jax.exploration.Schedule` (``exponential``, ``cosine``, ``linear``;
             in YAML a mapping, e.g. ``{schedule: cosine, steps: 20, end: 0.1}``); or any
@@ -245,7 +267,7 @@ class LearnerConfig:
     strategy: Literal["shape", "goal", "greedy", "sequence"] = "sequence"
     reuse: Literal["none", "best", "importance"] = "none"
     n_reuse: int = 0
-    eliteness: float = 10.0
+    eliteness: float = _ELITENESS_DEFAULT
     temperature: float | None = None
     decay: float | Schedule | Callable[[jax.Array], jax.Array] = 0.9
     decay_of: Literal["std", "variance"] = "variance"
@@ -259,6 +281,13 @@ class LearnerConfig:
     optimizer: Literal["pi2", "cma_es", "sep_cma_es", "simple_es"] = "pi2"
 
     def __post_init__(self):
+        for f in dataclasses.fields(self):
+            if f.name not in TRACEABLE + ("decay",) and _is_tracer(getattr(self, f.name)):
+                raise ValueError(
+                    f"{f.name} is a static field of LearnerConfig (it fixes shapes or branches): it cannot be traced "
+                    f"(jit argument, vmap); build one config per value in Python (a loop, or a static argument "
+                    f"of jit); the traceable fields are {', '.join(TRACEABLE)} and a numeric decay"
+                )
         if self.strategy not in pi2.STRATEGIES:
             raise ValueError(f"strategy must be one of {pi2.STRATEGIES}, got {self.strategy!r}")
         if self.reuse not in REUSE_MODES:
@@ -298,6 +327,27 @@ class LearnerConfig:
             raise ValueError(
                 f"optimizer={self.optimizer!r} adapts its own search distribution: it needs reuse='none', "
                 "covariance='decay' and weighting='pi2' (the defaults)"
+            )
+        self._refuse_ignored_eliteness()
+        for name in TRACEABLE + (() if callable(self.decay) else ("decay",)):
+            object.__setattr__(self, name, _canonical(getattr(self, name)))
+
+    def _refuse_ignored_eliteness(self) -> None:
+        """Eq. 8 takes lambda from ``temperature`` when one is given, else from ``eliteness``:
+        both given (an eliteness other than its default, or a traced one under a concrete
+        temperature, i.e. a sweep of h) is refused, not one silently ignored."""
+        if self.temperature is None:
+            return
+        h = self.eliteness
+        if _is_tracer(h):
+            conflict = not _is_tracer(self.temperature)
+        else:
+            conflict = not np.all(np.asarray(h, dtype=float) == _ELITENESS_DEFAULT)
+        if conflict:
+            shown = "<traced>" if _is_tracer(h) else repr(_canonical(h))
+            raise ValueError(
+                f"eliteness={shown} is ignored beside temperature={_canonical(self.temperature)!r}: Eq. 8 takes lambda "
+                f"from the temperature when one is given; give one of them (temperature=None to use the eliteness)"
             )
 
     def _check(self, name: str, value: Any, ok: Callable[[np.ndarray], Any], want: str) -> np.ndarray | None:

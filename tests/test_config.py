@@ -86,8 +86,10 @@ def test_learner_section_is_derived_from_learner_config():
 
 
 def test_yaml_floats_without_a_dot_and_duplicate_keys(tmp_path):
-    cfg = C.load(TEST_CONFIG, ["learner.eliteness=2e1", "learner.temperature=1e30"])
-    assert cfg.learner.eliteness == 20.0 and cfg.learner.temperature == 1e30
+    cfg = C.load(TEST_CONFIG, ["learner.eliteness=2e1"])
+    assert cfg.learner.eliteness == 20.0
+    cfg = C.load(TEST_CONFIG, ["learner.temperature=1e30"])  # beside eliteness: refused (tests/test_first_hour.py)
+    assert cfg.learner.temperature == 1e30
     path = tmp_path / "c.yaml"
     path.write_text(open(TEST_CONFIG).read() + "name: again\n")
     with pytest.raises(ConfigError, match="duplicate key 'name'"):
