@@ -41,7 +41,7 @@ def strategy(name: str, n_trials: int, n_params: int):
         import evosax.algorithms as algorithms
     except ImportError as e:
         raise ImportError(
-            f"optimizer={name!r} needs evosax: pip install -e \".[baselines]\" (or pip install evosax)"
+            f"optimizer={name!r} needs evosax: pip install -e \".[baselines]\" -c constraints.txt (or pip install evosax)"
         ) from e
     cls = getattr(algorithms, EVOSAX_NAMES[name])
     with jax.ensure_compile_time_eval():  # its constructor makes arrays: concrete, even when first built under jit

@@ -28,7 +28,7 @@ from pi2jax.run_cli import OneLineParser
 from pi2jax.signals import Interrupted, Signals, printable, stdout_closed, stdout_gone
 
 __all__ = ["EPILOG", "main", "parse_args", "console_main", "path_problem", "packaged_configs", "versions_text",
-           "show_config"]
+           "show_config", "plain_text"]
 
 EPILOG = """\
 overrides:
@@ -203,6 +203,19 @@ def _config_path(value: str) -> str:
     return found or value
 
 
+def _closest_config(value: str) -> str | None:
+    """The installed example config whose name is closest to a config that does not exist
+    (``grasp_xx``, ``configs/grasp_xx.yaml``), or None."""
+    import difflib
+
+    if os.path.exists(value):
+        return None
+    stem = os.path.basename(value)
+    stem = stem[: -len(".yaml")] if stem.endswith(".yaml") else stem
+    close = difflib.get_close_matches(stem, list(packaged_configs()), n=1)
+    return close[0] if close else None
+
+
 def versions_text() -> str:
     """One line per package: pi2jax, jax, jaxlib, mujoco, mujoco-mjx (installed metadata,
     nothing imported), and Python."""
@@ -247,10 +260,19 @@ def parse_args(argv, prog: str = "train.py"):
                    help="print the versions of pi2jax, JAX, jaxlib, MuJoCo, MJX and Python")
     p.add_argument("--no-cache", action="store_true",
                    help="no persistent compilation cache (run.cache_dir=null; default: under ~/.cache/pi2jax)")
+    # taken by _main before this parser (each has its own: --evaluate --help, ...); listed so
+    # that the usage line and the options name them
+    p.add_argument("--evaluate", metavar="RUN_DIR", help="evaluate a finished run per context (--evaluate --help)")
+    p.add_argument("--render", metavar="RUN_DIR", help="render a finished run to MP4 + PNG (--render --help)")
+    p.add_argument("--report", metavar="RUN_DIR", help="write RUN_DIR/report.html anew (--report --help)")
     a = p.parse_intermixed_args(argv)  # options and key=value overrides in any order
     config, overrides = None, list(a.args)
     if overrides and "=" not in overrides[0]:
         config = _config_path(overrides.pop(0))
+        close = _closest_config(config)
+        if close is not None:
+            p.error(f"config file {printable(config, 120)!r} does not exist; did you mean {close!r}? "
+                    "(--list-configs lists the installed ones)")
     for o in overrides:
         if "=" not in o:
             p.error(f"expected a dotted.key=value override, got {o!r} (only one config file is allowed)")
@@ -535,6 +557,16 @@ def _attribute_docs(cls: type) -> dict[str, str]:
     return out
 
 
+def plain_text(text: str) -> str:
+    """A docstring's reStructuredText as a terminal shows it: ``:role:`~a.b.Name``` as
+    ``Name`` (``a.b.Name`` without the tilde), double backticks as single ones."""
+    import re
+
+    text = re.sub(r":[a-z]+:`(~?)([^`]+)`", lambda m: f"`{m.group(2).rsplit('.', 1)[-1] if m.group(1) else m.group(2)}`",
+                  text)
+    return text.replace("``", "`")
+
+
 def _value_text(v) -> str:
     if v is None:
         return "null"
@@ -579,7 +611,7 @@ def _field_lines(section: str, cls: type, values, defaults, docs: dict[str, str]
         elif default is dataclasses.MISSING and value is not dataclasses.MISSING:
             text += "   (required)"
         lines.append(text)
-        meaning = docs.get(f.name, "(not documented)")
+        meaning = plain_text(docs.get(f.name, "(not documented)"))
         lines += textwrap.wrap(meaning, 96, initial_indent="      ", subsequent_indent="      ")
     return lines
 

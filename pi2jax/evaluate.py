@@ -217,8 +217,49 @@ def load_run(run_dir: str | os.PathLike, overrides: Sequence[str] = ()) -> Loade
         )
     dtype = jnp.asarray(exp.policy.theta).dtype
     learned = Policy(theta=jnp.asarray(theta, dtype), goal=jnp.asarray(goal, dtype))
+    notes = list(notes) + _outside_trained_contexts(saved, exp, overrides)
     return LoadedRun(run_dir=run_dir, experiment=exp, learned=learned, updates=updates, overrides=overrides,
                      notes=tuple(notes))
+
+
+CONTEXT_TOL = 1e-6  # relative to the trained range per dimension (1 where it is a point)
+
+
+def _outside_trained_contexts(saved: dict, exp: Experiment, overrides: Sequence[str]) -> list[str]:
+    """One line where an evaluation context lies outside the trained contexts' range: per
+    dimension of ``task.contexts`` (flattened), the trained [min, max] against the
+    evaluated ones, with :data:`CONTEXT_TOL` of slack. Checked only where an ``env.``
+    override may have moved them (the trained task is built again for it)."""
+    env = [key for key, _ in config_lib.parse_overrides(overrides) if key.startswith("env.")]
+    if not env:
+        return []
+    try:
+        trained = config_lib.build(config_lib.from_mapping(saved)).task
+    except ConfigError:
+        return []
+    old = np.asarray(trained.contexts, dtype=float).reshape(len(trained.contexts), -1)
+    new = np.asarray(exp.task.contexts, dtype=float).reshape(len(exp.task.contexts), -1)
+    if old.shape[1] != new.shape[1] or not (np.all(np.isfinite(old)) and np.all(np.isfinite(new))):
+        return []
+    lo, hi = old.min(axis=0), old.max(axis=0)
+    slack = CONTEXT_TOL * np.where(hi > lo, hi - lo, 1.0)
+    out = [d for d in range(old.shape[1]) if new[:, d].min() < lo[d] - slack[d] or new[:, d].max() > hi[d] + slack[d]]
+    if not out:
+        return []
+    ranges = "; ".join(f"dimension {d}: [{new[:, d].min():.4g}, {new[:, d].max():.4g}] against the trained "
+                       f"[{lo[d]:.4g}, {hi[d]:.4g}]" for d in out[:3]) + (" ..." if len(out) > 3 else "")
+    given = printable(" ".join(o for o in overrides if o.partition("=")[0] in env), 200)
+    return [f"the evaluation contexts lie outside the range the run was trained on ({ranges}; {given}): "
+            "the learned policy is extrapolated there"]
+
+
+def refuse_a_config_file(run_dir: str | os.PathLike, verb: str, error: type[Exception]) -> None:
+    """Raise ``error`` where ``run_dir`` is a file (a config given instead of its run): the
+    message says so and which commands train it, then evaluate the run."""
+    given = os.fspath(run_dir)
+    if os.path.isfile(given):
+        raise error(f"cannot {verb} {printable(given)}: it is a config file, not a run directory; train it first "
+                    f"(train.py {printable(given)}), then {verb} the run it writes (train.py --{verb} RUN_DIR)")
 
 
 def _check_trained_config(rd: RunDir, saved: dict) -> None:
@@ -399,6 +440,7 @@ def evaluate_run(
     path = os.path.abspath(os.fspath(run_dir))
     shown = printable(path)
     sig.note(f"while evaluating {shown} (nothing written); run the same command again")
+    refuse_a_config_file(run_dir, "evaluate", EvaluateError)
     json_path, csv_path = report_paths(path, overrides)
     try:
         with RunDir(run_dir) as rd:

@@ -138,7 +138,7 @@ def _encoder():
     except ImportError as e:
         raise RenderError(
             f"writing MP4 needs imageio and imageio-ffmpeg ({e}); install the render extra: "
-            f'python3 -m pip install -e ".[render]"'
+            f'python3 -m pip install -e ".[render]" -c constraints.txt'
         ) from None
     return imageio
 
@@ -189,7 +189,7 @@ def render_run(
     height: int = 352,
     camera: str | None = None,
     shadows: bool = False,
-    mjx: bool = True,
+    mjx: bool | None = None,
     log: Callable[[str], None] | None = print,
     signals: Signals | None = None,
 ) -> dict:
@@ -213,7 +213,8 @@ def render_run(
         camera: a named camera of the scene; default "overview" (then "side") if the scene
             has one, else a free camera.
         shadows: draw shadows (slow with software OpenGL).
-        mjx: also report the MJX evaluation's success (reads or writes ``RUN_DIR/eval/``).
+        mjx: also report the MJX evaluation's success (reads or writes ``RUN_DIR/eval/``);
+            None: on an accelerator, not on a CPU (:func:`default_mjx`).
         log: progress messages (None: silent).
         signals: the command line's regime (:mod:`pi2jax.signals`): told at each step what a
             stop would leave; a signal that came raises :class:`~pi2jax.signals.Interrupted`
@@ -232,6 +233,7 @@ def render_run(
     if isinstance(fps, bool) or not isinstance(fps, (int, float)) or not math.isfinite(fps) or fps <= 0:
         raise RenderError(f"--fps must be a finite number above 0, got {fps!r}")
     say = log or (lambda msg: None)
+    mjx = default_mjx() if mjx is None else mjx
     sig = signals if signals is not None else Unhandled()
     path = os.path.abspath(os.fspath(run_dir))
     sig.note(f"while rendering {printable(path)} (nothing written); run the same command again")
@@ -246,6 +248,7 @@ def render_run(
     with _gl_disabled(no_gl is not None):
         from pi2jax import evaluate  # after the backend is set: imports MuJoCo
         from pi2jax.run_dir import RunDir, RunDirError
+    evaluate.refuse_a_config_file(run_dir, "render", RenderError)
     try:
         with RunDir(run_dir) as rd:
             rd.lock_shared()  # no run writes it while it is read (nor starts to)
@@ -534,13 +537,23 @@ native twin) and drawn offscreen with mujoco.Renderer, e.g.
 Writes RUN_DIR/render/<name>__session<N>.mp4 (about 30 frames/s, real time), a PNG strip of
 5 frames (initial on top, learned below) and a JSON with the native success beside the MJX
 evaluation's. Needs an offscreen OpenGL backend (MUJOCO_GL=egl, else osmesa is tried) and
-the render extra (pip install -e ".[render]": imageio, imageio-ffmpeg). A run that is being
-trained is refused (it is read under its shared lock).
+the render extra (pip install -e ".[render]" -c constraints.txt: imageio, imageio-ffmpeg). A
+run that is being trained is refused (it is read under its shared lock). On a CPU the MJX
+evaluation beside the native success is left out unless --mjx is given (it compiles for
+minutes there); on a GPU it is made unless --no-mjx is given.
 Exit status: 0 done; 2 bad overrides or arguments, not a finished run, a run being trained,
 rendering not possible here, or a file of render/ or eval/ that is a link, of another kind,
 damaged or cannot be written (one line naming it; nothing written); 130 / 143 stopped by
 Ctrl-C / SIGTERM (one line: what was written).
 """
+
+
+def default_mjx() -> bool:
+    """Whether ``--render`` adds the MJX evaluation when neither ``--mjx`` nor ``--no-mjx``
+    is given: on an accelerator, not on a CPU (its compilation takes minutes there)."""
+    import jax
+
+    return jax.default_backend() != "cpu"
 
 
 def _fps(text: str) -> float:
@@ -568,14 +581,22 @@ def main(argv: Sequence[str] | None = None, prog: str = "pi2jax.render", *, sign
     p.add_argument("--camera", default=None, help="a named camera of the scene (default: overview, else free)")
     p.add_argument("--shadows", action="store_true", help="draw shadows (slow with software OpenGL)")
     p.add_argument("--fps", type=_fps, default=30.0, help="target frames per second, above 0 (default 30)")
-    p.add_argument("--no-mjx", action="store_true", help="skip the MJX evaluation beside the native success")
+    which = p.add_mutually_exclusive_group()
+    which.add_argument("--mjx", action="store_true", default=None,
+                       help="also report the MJX evaluation's success (the default on a GPU or TPU)")
+    which.add_argument("--no-mjx", action="store_true",
+                       help="skip the MJX evaluation beside the native success (the default on a CPU, where it "
+                            "compiles for minutes)")
     a = parse_run_args(p, argv)
     from pi2jax.evaluate import EvaluateError  # imports no MuJoCo: the backend is chosen first
     from pi2jax.strict import ConfigError
 
+    mjx = True if a.mjx else False if a.no_mjx else default_mjx()
+    if not (a.mjx or a.no_mjx or mjx):
+        print("the MJX evaluation is left out on a CPU (it compiles for minutes): --mjx adds it", flush=True)
     try:
         render_run(a.run_dir, a.overrides, session=a.session, fps=a.fps, camera=a.camera, shadows=a.shadows,
-                   mjx=not a.no_mjx, log=lambda msg: print(msg, flush=True), signals=signals)
+                   mjx=mjx, log=lambda msg: print(msg, flush=True), signals=signals)
     except (ConfigError, RenderError, EvaluateError) as e:
         print(f"{prog}: error: {printable(str(e))}", file=sys.stderr)
         return 2
