@@ -667,6 +667,9 @@ def _main(argv: Sequence[str] | None, prog: str) -> int:
     path = a.run_dir
     if not path.strip() or "\0" in path:
         return fail("RUN_DIR must be a run directory path", 2)
+    if os.path.isfile(path):
+        return fail(f"cannot report on {path}: it is a config file, not a run directory; train it first "
+                    f"(train.py {path}), then report on the run it writes (train.py --report RUN_DIR)", 2)
     try:
         with RunDir(path) as rd:
             if not os.path.isdir(rd.path):

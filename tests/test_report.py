@@ -200,3 +200,11 @@ def test_a_run_without_plots_gets_a_report_without_figures(tmp_path):
     assert "No figures" in text and "run.plots=false" in text
     assert "Summary" in page.headings and page.tables["first-last"]
     assert RunDir(run).why_not_a_run() is None  # report.html is a file a run writes (--overwrite accepts it)
+
+
+def test_report_of_a_config_file_says_it_is_one(capsys):
+    from toyrun import TEST_CONFIG
+
+    assert cli.main(["--report", TEST_CONFIG]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "it is a config file, not a run directory" in err
