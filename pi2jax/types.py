@@ -13,7 +13,7 @@ Axis letters: ``C`` contexts, ``P`` primitives, ``T`` time steps, ``D`` DMP dime
 
 from __future__ import annotations
 
-from typing import Any, Callable, NamedTuple, Protocol, runtime_checkable
+from typing import Any, Callable, Mapping, NamedTuple, Protocol, runtime_checkable
 
 import jax
 
@@ -27,6 +27,9 @@ __all__ = [
     "HasConfig",
     "HasMetricRoles",
     "HasDimGroups",
+    "HasMetricUnits",
+    "HasPlotReplaces",
+    "GENERIC_PLOTS",
     "HasPlot",
     "HasTrajectory",
     "HasNativeRollout",
@@ -147,6 +150,31 @@ class HasMetricRoles(Protocol):
 
 
 @runtime_checkable
+class HasMetricUnits(Protocol):
+    """``metric_units``: ``{metric name: unit}`` for the ``Rollout.metrics`` entries, shown on
+    the axes of the metrics plot, e.g. ``{"bottle_lift": "m", "success": "score 0-1",
+    "contact_f1": "fraction of lift steps"}``; a metric it does not name is labelled
+    "no unit declared"."""
+
+    metric_units: Mapping[str, str]
+
+
+@runtime_checkable
+class HasPlotReplaces(Protocol):
+    """``plot_replaces``: names of the generic figures of :mod:`pi2jax.plots`
+    (:data:`GENERIC_PLOTS`) that the task's own ``plot`` draws better (e.g. its motion paths
+    with the scene drawn in: ``("dmp_paths",)``); ``write_all`` leaves those out, so a run
+    has one figure of each thing. Needs ``plot``."""
+
+    plot_replaces: tuple[str, ...]
+
+
+# the figures of pi2jax.plots.write_all, by name (the file is NAME.png), that a task may replace
+GENERIC_PLOTS = ("learning_curve", "cost_components", "metrics", "goals", "goals_plane", "dmp_trajectories",
+                 "dmp_paths")
+
+
+@runtime_checkable
 class HasDimGroups(Protocol):
     """``dim_groups``: one :class:`DimGroup` (or ``(name, unit, dims)``) per entry of
     ``noise_groups``, each with as many dims as that group, for the goal plots' labels."""
@@ -229,6 +257,8 @@ OPTIONAL_CAPABILITIES: dict[str, type] = {
     "success_metric": HasMetricRoles,
     "cost_terms": HasMetricRoles,
     "dim_groups": HasDimGroups,
+    "metric_units": HasMetricUnits,
+    "plot_replaces": HasPlotReplaces,
     "plot": HasPlot,
     "trajectory": HasTrajectory,
     "native_rollout": HasNativeRollout,
@@ -251,6 +281,8 @@ class Capabilities(NamedTuple):
         success_declared: whether the task declares ``success_metric`` (None included).
         cost_terms: the declared cost terms, or None (undeclared: inferred from names).
         dim_groups: :class:`DimGroup` per noise group, or None.
+        metric_units: ``{metric: unit}`` (a dict), or None.
+        plot_replaces: the :data:`GENERIC_PLOTS` the task's ``plot`` replaces, or None.
         plot, trajectory, native_rollout, native_replay, native_prepare, native_host,
             native_finish, prepare_mjx: the bound methods, or None.
     """
@@ -269,6 +301,8 @@ class Capabilities(NamedTuple):
     native_host: Callable | None = None
     native_finish: Callable | None = None
     prepare_mjx: Callable | None = None
+    metric_units: dict[str, str] | None = None
+    plot_replaces: tuple[str, ...] | None = None
 
     @property
     def native_stages(self) -> bool:

@@ -54,7 +54,7 @@ from .. import hand
 from ..mjx_lazy import LazyMjx, mjx_side
 from .config import ROBUST_GRASP, GraspConfig, quat_pitch
 from .native import NativeGrasp
-from .scene import (COST_TERMS, DIM_GROUPS, HAND, POS, QUAT, XML_PATH, GraspScene, Outcome, lift_success,
+from .scene import (COST_TERMS, DIM_GROUPS, METRIC_UNITS, HAND, POS, QUAT, XML_PATH, GraspScene, Outcome, lift_success,
                     load_model, tilt_cos)
 from pi2jax import dmp, strict
 from pi2jax.types import Policy, Rollout
@@ -75,6 +75,9 @@ class GraspTask(LazyMjx):
         dim_groups: names and units of the dims of each noise group (plots).
         cost_terms: the metrics that are additive terms of the cost (plots).
         success_metric: "success", Eq. 24's score in [0, 1].
+        metric_units: the unit of each metric (plots).
+        plot_replaces: ("dmp_paths",): :meth:`plot`'s ``paths.png`` draws the palm paths
+            with the bottle at every offset.
         scene: the scene without MJX (:class:`envs.grasp.scene.GraspScene`), shared with
             the C MuJoCo engine.
         x0: [D] initial state of the DMP.
@@ -90,6 +93,8 @@ class GraspTask(LazyMjx):
     dim_groups = DIM_GROUPS
     cost_terms = COST_TERMS
     success_metric = "success"
+    metric_units = METRIC_UNITS
+    plot_replaces = ("dmp_paths",)
 
     def __init__(self, config: GraspConfig):
         self.config = config

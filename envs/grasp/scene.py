@@ -27,7 +27,7 @@ from .config import DURATION, GraspConfig, quat_pitch
 from pi2jax import dmp
 from pi2jax.types import Rollout
 
-__all__ = ["XML_PATH", "WAM_BASE", "POS", "QUAT", "HAND", "DIM_GROUPS", "COST_TERMS", "Outcome", "GraspScene",
+__all__ = ["XML_PATH", "WAM_BASE", "POS", "QUAT", "HAND", "DIM_GROUPS", "COST_TERMS", "METRIC_UNITS", "Outcome", "GraspScene",
            "load_model", "lift_success", "tilt_cos"]
 
 XML_PATH = os.path.join(os.path.dirname(__file__), "grasp.xml")
@@ -56,6 +56,20 @@ DIM_GROUPS = (
 # the metrics that are additive terms of the cost (``task.cost_terms``): Eq. 23's
 # acceleration cost and Eq. 24's terminal cost
 COST_TERMS = ("acc_cost", "terminal")
+# the unit of every metric of :meth:`GraspScene.costs_from_outcome` (``task.metric_units``,
+# the axes of the metrics plot)
+METRIC_UNITS = {
+    "success": "score 0-1, Eq. 24",
+    "terminal": "no unit, 1 - success",
+    "acc_cost": "no unit",
+    "contact_f1": "fraction of lift steps",
+    "contact_f2": "fraction of lift steps",
+    "contact_thumb": "fraction of lift steps",
+    "bottle_lift": "m",
+    "lifted": "1 = lifted upright, else 0",
+    "blowup": "1 = physics blew up, else 0",
+    "lowest_hand_z": "m above the table",
+}
 
 tilt_cos = hand.tilt_cos
 

@@ -57,7 +57,7 @@ from ..mjx_lazy import LazyMjx, mjx_side
 from .config import PickPlaceConfig
 from .geometry import TUBE_HALF, TUBE_RADIUS, avoidance, soft_reach, tube_silhouette
 from .native import NativePickPlace
-from .scene import (COST_TERMS, DIM_GROUPS, HAND, HAND_QUAT, PLACED_TOL, POS, XML_PATH, Control, PickPlaceScene,
+from .scene import (COST_TERMS, DIM_GROUPS, METRIC_UNITS, HAND, HAND_QUAT, PLACED_TOL, POS, XML_PATH, Control, PickPlaceScene,
                     Trace)
 from pi2jax import dmp, strict
 from pi2jax.types import Policy, Rollout
@@ -81,6 +81,9 @@ class PickPlaceTask(LazyMjx):
         cost_terms: the metrics that are additive terms of the cost (plots).
         success_metric: None (the rollout's metrics hold no success flag; the replay's
             ``placed`` is one).
+        metric_units: the unit of each metric (plots).
+        plot_replaces: ("dmp_paths",): :meth:`plot`'s ``paths.png`` draws the end-effector
+            paths with the shelves and the avoidance-active steps.
         contexts: [1, 1] a single context.
         ids: addresses of hand and tube (``envs/hand.Ids``). arm: the arm's gains and limits.
         mj_model: the C MuJoCo model; mjx_model: the same on device (``env.impl``).
@@ -94,6 +97,8 @@ class PickPlaceTask(LazyMjx):
     dim_groups = DIM_GROUPS
     cost_terms = COST_TERMS
     success_metric = None  # the rollout has none; native_replay reports "placed"
+    metric_units = METRIC_UNITS
+    plot_replaces = ("dmp_paths",)
 
     def __init__(self, config: PickPlaceConfig):
         self.config = config

@@ -34,7 +34,7 @@ from .geometry import TUBE_RADIUS, avoidance, soft_reach, tube_silhouette
 from pi2jax import dmp
 from pi2jax.types import Policy, Rollout
 
-__all__ = ["XML_PATH", "HAND_QUAT", "WAM_SHOULDER", "WAM_REACH", "WAM_PALM", "WAM_MARGIN", "wam_base", "POS", "HAND", "SHELVES", "PLACED_TOL", "DIM_GROUPS", "COST_TERMS",
+__all__ = ["XML_PATH", "HAND_QUAT", "WAM_SHOULDER", "WAM_REACH", "WAM_PALM", "WAM_MARGIN", "wam_base", "POS", "HAND", "SHELVES", "PLACED_TOL", "DIM_GROUPS", "COST_TERMS", "METRIC_UNITS",
            "Control", "Observation", "Trace", "PickPlaceScene"]
 
 XML_PATH = os.path.join(os.path.dirname(__file__), "pickplace.xml")
@@ -65,6 +65,21 @@ DIM_GROUPS = (
 )
 # the metrics that are additive terms of the cost (``task.cost_terms``, Eq. 26)
 COST_TERMS = ("cost_G", "cost_avoid", "cost_acc", "terminal")
+# the unit of every metric of :meth:`PickPlaceScene.costs_from_trace` (``task.metric_units``,
+# the axes of the metrics plot)
+METRIC_UNITS = {
+    "cost_total": "no unit",
+    "cost_G": "no unit",
+    "cost_avoid": "no unit",
+    "cost_acc": "no unit",
+    "terminal": "m, tube bottom to shelf top",
+    "dropped_frac": "fraction of transport steps",
+    "avoid_active_frac": "fraction of DMP 2 steps",
+    "F1": "m",
+    "F2": "m",
+    "min_y2": "m",
+    "blowup": "1 = physics blew up, else 0",
+}
 
 
 class Control(NamedTuple):

@@ -29,7 +29,7 @@ import numpy as np
 
 from pi2jax import dmp
 from pi2jax.strict import ConfigError
-from pi2jax.types import NATIVE_STAGES, OPTIONAL_CAPABILITIES, Capabilities, DimGroup, Rollout, Task
+from pi2jax.types import GENERIC_PLOTS, NATIVE_STAGES, OPTIONAL_CAPABILITIES, Capabilities, DimGroup, Rollout, Task
 
 __all__ = [
     "ENTRY_POINT_GROUP",
@@ -229,6 +229,9 @@ def check(task: Any, name: str | None = None) -> Capabilities:
         if not callable(values[attr]):
             raise TaskError(f"{who}: {attr} is {_kind(values[attr])}; it must be {REQUIRED[attr]}")
     optional = _optional(task, who, tuple(groups))
+    if optional.get("plot_replaces") and "plot" not in optional:
+        raise TaskError(f"{who}: plot_replaces names {', '.join(optional['plot_replaces'])} but the task has no "
+                        f"plot {_SIGNATURES['plot']} to draw them")
     stages = [a for a in NATIVE_STAGES if a in optional]
     if stages and len(stages) < len(NATIVE_STAGES):
         missing = [a for a in NATIVE_STAGES if a not in optional]
@@ -260,6 +263,16 @@ def _optional(task: Any, who: str, groups: tuple[int, ...]) -> dict[str, Any]:
             v = tuple(v)
         elif attr == "dim_groups":
             v = _dim_groups(v, who, groups)
+        elif attr == "metric_units":
+            if not isinstance(v, Mapping) or not all(isinstance(k, str) and isinstance(u, str) for k, u in v.items()):
+                raise TaskError(f"{who}: metric_units is {_kind(v) if not isinstance(v, Mapping) else repr(v)[:200]}; "
+                                "it must be a dict {metric name: unit str}")
+            v = dict(v)
+        elif attr == "plot_replaces":
+            if isinstance(v, str) or not isinstance(v, (tuple, list)) or not all(n in GENERIC_PLOTS for n in v):
+                raise TaskError(f"{who}: plot_replaces is {v!r}; it must be a tuple of names among "
+                                f"{', '.join(GENERIC_PLOTS)}")
+            v = tuple(v)
         elif not callable(v):
             raise TaskError(f"{who}: {attr} is {_kind(v)}; it must be a method {_SIGNATURES[attr]}")
         out[attr] = v

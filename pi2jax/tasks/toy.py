@@ -114,6 +114,8 @@ class PointTask:
 
     noise_groups = (2,)
     dim_groups = (DimGroup("point position", "", ("x", "y")),)  # a position: pi2jax.plots draws its paths
+    metric_units = {"acc": "no unit", "via": "no unit", "target": "no unit", "obstacle": "no unit",
+                    "success": "1 = never inside the disc, else 0"}
 
     def __init__(self, config: PointConfig, name: str = "viapoint"):
         self.config = config
