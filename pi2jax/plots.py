@@ -1,12 +1,16 @@
 """Plots of a run's history (matplotlib, Agg backend, PNG files).
 
-* ``learning_curve.png`` - evaluation cost of every session over updates and their
-  mu +- sigma (paper Figs. 9, 13, 15). Where the costs span more than 1.5 decades (and are
-  all > 0) the cost axis is logarithmic, and the line and band are the geometric mean
-  ``exp(mean log c)`` and ``exp(mean log c +- std log c)``: mu +- sigma of the log cost,
-  positive and finite wherever the costs are (an arithmetic mu - sigma can be < 0, which a
-  log axis cannot show). Runs longer than 200 updates get a log update axis too (symlog, so
-  update 0 stays on it). :func:`band` computes either band.
+* ``learning_curve.png`` - evaluation cost of every session over updates, their mean and
+  the band of the middle 80 % of sessions (paper Figs. 9, 13, 15 draw mu +- sigma). Where the
+  costs span more than 1.5 decades (and are all > 0) the cost axis is logarithmic and the
+  line is the geometric mean ``exp(mean log c)``. Runs longer than 200 updates get a log
+  update axis too (symlog, so update 0 stays on it). :func:`band` computes the line and band.
+
+Every band is the 10-90 % quantile range over sessions (:data:`BAND`), never mu +- sigma: a
+quantile of the sessions' values lies within their range, so a band of costs that are >= 0
+never goes below 0 and one of a success score in [0, 1] never leaves [0, 1] (mu -+ sigma of
+three sessions of which one fails does both), and it is the same band on a log axis. The
+legend or title of every figure says so (:func:`band_label`).
 * ``dmp_trajectories.png`` - the DMP trajectory of every dimension over time, initial
   (dashed) vs learned (thin: each session; thick: their mean), one panel per DMP dimension
   and per primitive of the sequence: for every task with a ``trajectory(policy)`` method
@@ -15,19 +19,23 @@
   3-D also x-z), for each dim group of 2 or 3 dims whose name says it is a position
   (``"... position"``, e.g. ``("palm position", "m", ("x", "y", "z"))``); no such group, no
   path plot.
-* ``cost_components.png`` - the total cost and its additive terms, mu +- sigma over sessions
-  (Fig. 9 right); ``metrics.png`` - every other metric of the task (success, contact
-  fractions, distances, ...), one panel each, so no two units share an axis.
-* ``goals.png`` - the goal over updates relative to its initial value, mu +- sigma over
+* ``cost_components.png`` - the total cost and its additive terms, mean and band over
+  sessions (Fig. 9 right); ``metrics.png`` - every other metric of the task (success, contact
+  fractions, distances, ...), one panel each, so no two units share an axis, each with the
+  unit the task declares (``metric_units``).
+* ``goals.png`` - the goal over updates relative to its initial value, mean and band over
   sessions (Fig. 14), one panel per primitive and noise group (position, orientation,
   joints: each with its own unit); ``goals_plane.png`` for 2-D / 3-D goals: the goal
   trajectories of all sessions in the plane (Fig. 10). Neither is written when the goal
   never changed (shape-only learning).
 
 Names and units come from the optional task capabilities of :mod:`pi2jax.types`:
-``dim_groups`` (one :class:`DimGroup` per noise group) and ``cost_terms`` (names of the
-metrics that are additive cost terms); without them groups are numbered and cost terms
-guessed (see :func:`cost_terms`).
+``dim_groups`` (one :class:`DimGroup` per noise group), ``cost_terms`` (names of the
+metrics that are additive cost terms) and ``metric_units``; without them groups are
+numbered, cost terms guessed (see :func:`cost_terms`) and metrics labelled "no unit
+declared". Costs are weighted sums of terms of different units: their axes say "no unit".
+A task whose own ``plot`` draws a generic figure better declares it in ``plot_replaces``
+(e.g. the scenes' ``paths.png``, with the scene drawn in, replaces ``dmp_paths.png``).
 
 A task may add its own plots with an optional method ``task.plot(run_dir, history)``
 (``history`` as returned by :func:`pi2jax.trainer.load_history`); it returns nothing or
@@ -50,15 +58,18 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from pi2jax import safe_io, stats  # noqa: E402
+from pi2jax import safe_io  # noqa: E402
 from pi2jax.types import DimGroup, Policy  # noqa: E402
 
 __all__ = [
     "DimGroup",
     "LOG_DECADES",
     "LOG_X_UPDATES",
+    "BAND",
+    "COST_LABEL",
     "save",
     "band",
+    "band_label",
     "use_log_cost",
     "mean_std",
     "dim_groups",
@@ -79,6 +90,8 @@ __all__ = [
 
 LOG_DECADES = 1.5  # a cost axis is logarithmic when max / min of the costs exceeds 10**1.5
 LOG_X_UPDATES = 200  # an update axis is (sym)logarithmic beyond this many updates
+BAND = (0.1, 0.9)  # every band: these quantiles over sessions
+COST_LABEL = "cost (no unit) of the noise-free motion"
 
 
 def save(fig, path: str, dpi: int = 100) -> str:
@@ -105,26 +118,30 @@ def save(fig, path: str, dpi: int = 100) -> str:
 def band(y, log: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Centre and band over the last axis of ``y`` [U, S] (NaNs ignored).
 
-    Linear: mu and mu -+ sigma (sample std over sessions). Log (``y`` > 0): the geometric
-    mean ``exp(m)`` and ``exp(m -+ s)`` with m, s the mean and sample std of ``log y``, so the
-    band is positive and finite and symmetric on a log axis. Non-positive values are left out
-    of the log statistics (an all non-positive row gives NaN: nothing is drawn there).
+    The band is the :data:`BAND` quantile range of the sessions' values (linear
+    interpolation between them), so it lies within their range: it never leaves the range
+    the metric can take. The centre is the mean; with ``log`` (``y`` > 0) the geometric mean
+    ``exp(mean log y)``, and non-positive values are left out (an all non-positive row gives
+    NaN: nothing is drawn there). With one session the band is that session's value.
 
     Returns:
         (centre [U], low [U], high [U]).
     """
     y = np.asarray(y, dtype=float)
-    if not log:
-        m, s = np.nanmean(y, axis=-1), stats.sample_std(y, axis=-1)
-        return m, m - s, m + s
-    with np.errstate(divide="ignore", invalid="ignore"):
-        ly = np.log(np.where(y > 0, y, np.nan))
-    ly = np.where(np.isfinite(ly), ly, np.nan)
+    if log:
+        y = np.where((y > 0) & np.isfinite(y), y, np.nan)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # "mean of empty slice": a row of NaNs
-        m = np.nanmean(ly, axis=-1)
-        s = stats.sample_std(ly, axis=-1)
-    return np.exp(m), np.exp(m - s), np.exp(m + s)
+        m = np.exp(np.nanmean(np.log(y), axis=-1)) if log else np.nanmean(y, axis=-1)
+        lo, hi = np.nanquantile(y, BAND, axis=-1)
+    return m, lo, hi
+
+
+def band_label(n_sessions: int | None = None, log: bool = False) -> str:
+    """What the line and the band of :func:`band` are, for a legend or a title."""
+    of = f"{n_sessions} sessions" if n_sessions else "sessions"
+    lo, hi = (round(100 * q) for q in BAND)
+    return f"{'geometric mean' if log else 'mean'}, band: {lo}–{hi} % of {of}"
 
 
 def use_log_cost(costs, decades: float = LOG_DECADES) -> bool:
@@ -136,8 +153,9 @@ def use_log_cost(costs, decades: float = LOG_DECADES) -> bool:
 
 
 def mean_std(ax, x, y, label=None, color=None, alpha: float = 0.25, log: bool = False):
-    """mu (line) +- sigma (band) over the last axis of ``y`` [U, S] (NaNs ignored); with
-    ``log`` the geometric mean and band of :func:`band`, for a log axis."""
+    """The mean (line) and the 10-90 % band of sessions (:func:`band`) over the last axis of
+    ``y`` [U, S] (NaNs ignored); with ``log`` the geometric mean, for a log axis. (The name
+    is the historical one: the band is no longer mu +- sigma.)"""
     m, lo, hi = band(y, log)
     (line,) = ax.plot(x, m, color=color, lw=2, label=label)
     ax.fill_between(x, lo, hi, color=line.get_color(), alpha=alpha, lw=0)
@@ -195,8 +213,8 @@ def goals_changed(history: dict[str, Any]) -> bool:
 
 
 def compare_learning_curves(histories: dict[str, dict[str, Any]], path: str, title: str = "") -> str:
-    """mu +- sigma learning curves of several runs in one plot (e.g. the four strategies of
-    the paper's Fig. 15), against the number of trials."""
+    """Learning curves (mean and 10-90 % band, :func:`band`) of several runs in one plot (e.g.
+    the four strategies of the paper's Fig. 15), against the number of trials."""
     fig, ax = plt.subplots(figsize=(6, 4))
     log = use_log_cost(np.concatenate([np.ravel(h["cost"]) for h in histories.values()]))
     for i, (label, h) in enumerate(histories.items()):
@@ -204,19 +222,19 @@ def compare_learning_curves(histories: dict[str, dict[str, Any]], path: str, tit
     if log:
         ax.set_yscale("log")
     ax.set_xlabel("trials")
-    ax.set_ylabel("cost of the noise-free motion" + (" (geometric μ ×/÷ σ)" if log else " (μ ± σ)"))
+    ax.set_ylabel(COST_LABEL)
     ax.set_title(title)
-    ax.legend()
+    ax.legend(title=band_label(log=log), title_fontsize=8)
     return save(fig, path)
 
 
 def learning_curve(history: dict[str, Any], path: str, title: str = "", log_y: bool | None = None,
                    log_x: bool | None = None) -> str:
-    """Evaluation cost [U, S] of every session (thin) and mu +- sigma (thick).
+    """Evaluation cost [U, S] of every session (thin), their mean (thick) and 10-90 % band.
 
     Args:
         history: with ``update`` [U], ``trials`` [U], ``cost`` [U, S].
-        log_y: log cost axis with the geometric band (:func:`band`); None: where the costs
+        log_y: log cost axis with the geometric mean (:func:`band`); None: where the costs
             span more than :data:`LOG_DECADES` decades (:func:`use_log_cost`).
         log_x: symlog update axis; None: where the run has more than :data:`LOG_X_UPDATES`
             updates.
@@ -226,11 +244,9 @@ def learning_curve(history: dict[str, Any], path: str, title: str = "", log_y: b
     log_x = (np.max(x) > LOG_X_UPDATES) if log_x is None else log_x
     fig, ax = plt.subplots(figsize=(6, 4))
     ax.plot(x, cost, color="0.6", lw=0.7, alpha=0.7)
-    label = (f"geometric μ ×/÷ σ over {cost.shape[1]} sessions" if log_y
-             else f"μ ± σ over {cost.shape[1]} sessions")
-    mean_std(ax, x, cost, label=label, color="C0", log=log_y)
+    mean_std(ax, x, cost, label=band_label(cost.shape[1], log_y), color="C0", log=log_y)
     ax.set_xlabel("update")
-    ax.set_ylabel("cost of the noise-free motion")
+    ax.set_ylabel(COST_LABEL)
     if log_y:
         ax.set_yscale("log")
     k = history["trials"][1] if len(history["trials"]) > 1 else 0  # new trials per update
@@ -248,8 +264,9 @@ def learning_curve(history: dict[str, Any], path: str, title: str = "", log_y: b
 
 
 def cost_components(history: dict[str, Any], path: str, title: str = "", task: Any = None) -> str:
-    """The total cost and each of its additive terms (:func:`cost_terms`), mu +- sigma over
-    sessions, over updates; terms that are zero throughout are left out."""
+    """The total cost and each of its additive terms (:func:`cost_terms`), mean and 10-90 %
+    band over sessions (:func:`band`), over updates; terms that are zero throughout are left
+    out."""
     x = history["update"]
     fig, ax = plt.subplots(figsize=(6, 4))
     mean_std(ax, x, history["cost"], label="total", color="k")
@@ -257,16 +274,19 @@ def cost_components(history: dict[str, Any], path: str, title: str = "", task: A
     for name, color in zip(terms, _colors(len(terms))):
         mean_std(ax, x, history["components"][name], label=name, color=color)
     ax.set_xlabel("update")
-    ax.set_ylabel("cost of the noise-free motion (μ ± σ over sessions)")
+    ax.set_ylabel(COST_LABEL)
     ax.set_title(title)
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=8, title=band_label(np.shape(history["cost"])[1]), title_fontsize=8)
     return save(fig, path)
 
 
 def metrics(history: dict[str, Any], path: str, title: str = "", task: Any = None) -> str | None:
     """Every component that is not a cost term (success, contact fractions, distances, ...),
-    one panel each, mu +- sigma over sessions. Returns None (writes nothing) if there is none."""
+    one panel each, mean and 10-90 % band over sessions (:func:`band`), its y axis in the
+    unit the task declares (``metric_units``). Returns None (writes nothing) if there is none."""
     terms = set(cost_terms(history, task))
+    caps = _capabilities(task)
+    units = (caps.metric_units if caps is not None else None) or {}
     names = [k for k in history["components"] if k not in terms]
     if not names:
         return None
@@ -280,14 +300,17 @@ def metrics(history: dict[str, Any], path: str, title: str = "", task: Any = Non
         mean_std(ax, x, v, color="C0")
         ax.set_title(name, fontsize=10)
         ax.set_xlabel("update")
+        unit = units.get(name)
+        ax.set_ylabel(f"{name} ({unit})" if unit else f"{name} (no unit declared)", fontsize=8)
     for ax in list(axes.flat)[len(names):]:
         ax.set_visible(False)
-    fig.suptitle(f"{title} metrics of the noise-free motion (thin: sessions; μ ± σ)".strip(), fontsize=10)
+    n = np.shape(history["cost"])[1]
+    fig.suptitle(f"{title} metrics of the noise-free motion (thin: sessions; {band_label(n)})".strip(), fontsize=10)
     return save(fig, path)
 
 
 def goals(history: dict[str, Any], path: str, title: str = "", groups: Sequence[DimGroup] | None = None) -> str:
-    """The goal over updates relative to update 0, mu +- sigma over sessions: one panel per
+    """The goal over updates relative to update 0, mean and band over sessions: one panel per
     primitive (rows) and dimension group (columns), each with its unit.
 
     Args:
@@ -311,20 +334,22 @@ def goals(history: dict[str, Any], path: str, title: str = "", groups: Sequence[
             start += len(gr.dims)
             ax.axhline(0, color="k", lw=0.5)
             ax.set_xlabel("update")
-            unit = f" ({gr.unit})" if gr.unit else ""
-            ax.set_ylabel(f"goal − initial goal{unit}")
+            ax.set_ylabel(_axis_label("goal − initial goal", gr.unit))
             prim = f"primitive {i + 1}: " if p > 1 else ""
             ax.set_title(f"{prim}{gr.name}", fontsize=10)
             ax.legend(fontsize=7, ncol=2)
     if title:
-        fig.suptitle(f"{title}: goals (μ ± σ over sessions)", fontsize=10)
+        fig.suptitle(f"{title}: goals ({band_label(g.shape[1])})", fontsize=10)
     return save(fig, path)
 
 
-def goals_plane(history: dict[str, Any], path: str, title: str = "") -> str:
-    """Goal trajectories [U, S, P, D] in the plane (x-y; for 3-D also x-z), D in (2, 3)."""
+def goals_plane(history: dict[str, Any], path: str, title: str = "",
+                groups: Sequence[DimGroup] | None = None) -> str:
+    """Goal trajectories [U, S, P, D] in the plane (x-y; for 3-D also x-z), D in (2, 3);
+    axes named after ``groups`` (:func:`dim_groups`; default d0, d1, ...)."""
     g = history["goal"]
     _, s, p, d = g.shape
+    labels = _dim_labels(list(groups) if groups else dim_groups(None, d), d)
     planes = [(0, 1)] if d == 2 else [(0, 1), (0, 2)]
     fig, axes = plt.subplots(len(planes), p, figsize=(4.5 * p, 4 * len(planes)), squeeze=False)
     for r, (a, b) in enumerate(planes):
@@ -336,8 +361,8 @@ def goals_plane(history: dict[str, Any], path: str, title: str = "") -> str:
             ax.plot(m[:, a], m[:, b], "-o", color="C0", ms=3, label="mean")
             ax.plot(m[0, a], m[0, b], "s", color="k", label="update 0")
             ax.plot(g[-1, :, i, a], g[-1, :, i, b], "x", color="C3", label="final")
-            ax.set_xlabel(f"d{a}")
-            ax.set_ylabel(f"d{b}")
+            ax.set_xlabel(_axis_label(*labels[a]))
+            ax.set_ylabel(_axis_label(*labels[b]))
             ax.set_title(f"{title} goal {i + 1}".strip())
             ax.set_aspect("equal", adjustable="datalim")
             ax.legend(fontsize=7)
@@ -371,6 +396,11 @@ def _dim_labels(groups: Sequence[DimGroup], d: int) -> list[tuple[str, str]]:
     """(panel name, unit) of each of the D dims."""
     out = [(f"{g.name}: {name}", g.unit) for g in groups for name in g.dims]
     return out if len(out) == d else [(f"d{j}", "") for j in range(d)]
+
+
+def _axis_label(name: str, unit: str) -> str:
+    """``name (unit)``; a dimensionless quantity (unit "") says "no unit"."""
+    return f"{name} ({unit or 'no unit'})"
 
 
 def position_groups(groups: Sequence[DimGroup]) -> list[tuple[DimGroup, tuple[int, ...]]]:
@@ -419,8 +449,7 @@ def dmp_trajectories(initial, learned, dt: float, path: str, title: str = "",
             name, unit = labels[j]
             ax.set_title((f"primitive {i + 1}: " if p > 1 else "") + name, fontsize=9)
             ax.set_xlabel("time (s)", fontsize=8)
-            if unit:
-                ax.set_ylabel(unit, fontsize=8)
+            ax.set_ylabel(_axis_label(name.split(": ")[-1], unit), fontsize=8)
             ax.tick_params(labelsize=7)
             if i == 0 and j == 0:
                 ax.legend(fontsize=7)
@@ -456,9 +485,8 @@ def dmp_paths(initial, learned, path: str, title: str = "", groups: Sequence[Dim
             ax.plot(init[0, a], init[0, b], "s", color="k", ms=5, label="start")
             ends = learned[:, :, -1]  # [S, P, D] end of each primitive
             ax.plot(ends[..., a].ravel(), ends[..., b].ravel(), "x", color="C3", ms=5, label="learned ends")
-            unit = f" ({g.unit})" if g.unit else ""
-            ax.set_xlabel(f"{g.dims[planes[c][0]]}{unit}")
-            ax.set_ylabel(f"{g.dims[planes[c][1]]}{unit}")
+            ax.set_xlabel(_axis_label(g.dims[planes[c][0]], g.unit))
+            ax.set_ylabel(_axis_label(g.dims[planes[c][1]], g.unit))
             ax.set_title(g.name, fontsize=10)
             ax.set_aspect("equal", adjustable="datalim")
             ax.legend(fontsize=7)
@@ -515,6 +543,7 @@ def _trajectory_jobs(run_dir: str, history: dict[str, Any], task: Any, title: st
 def write_all(run_dir: str, history: dict[str, Any], task: Any = None, title: str = "") -> list[str]:
     """Write every plot into ``run_dir``, then the task's own ``task.plot`` hook if it has one.
 
+    A generic figure the task's ``plot`` replaces (its declared ``plot_replaces``) is left out.
     Goal plots are written only when a goal changed (:func:`goals_changed`); the DMP
     trajectory plots where the task has ``trajectory`` and the run its ``final_policy.npz``.
     A plot that cannot be drawn does not fail the run: it is reported in the returned
@@ -536,12 +565,15 @@ def write_all(run_dir: str, history: dict[str, Any], task: Any = None, title: st
     if goals_changed(history):
         jobs.append(("goals.png", lambda path: goals(history, path, title, dim_groups(task, d))))
         if d in (2, 3):
-            jobs.append(("goals_plane.png", lambda path: goals_plane(history, path, title)))
+            jobs.append(("goals_plane.png", lambda path: goals_plane(history, path, title, dim_groups(task, d))))
     messages = []
     try:
         jobs += _trajectory_jobs(run_dir, history, task, title)
     except Exception as e:  # noqa: BLE001
         messages.append(f"warning: plot dmp_trajectories.png failed: {type(e).__name__}: {e}")
+    caps = _capabilities(task)
+    replaced = set((caps.plot_replaces if caps is not None else None) or ())
+    jobs = [(name, fn) for name, fn in jobs if name.removesuffix(".png") not in replaced]
     for name, fn in jobs:
         try:
             fn(os.path.join(run_dir, name))
@@ -560,6 +592,19 @@ def write_all(run_dir: str, history: dict[str, Any], task: Any = None, title: st
                 raise
             messages.append(f"warning: {getattr(task, 'name', 'task')}.plot failed: {type(e).__name__}: {e}")
     return messages
+
+
+def _capabilities(task: Any):
+    """The task's checked capabilities (:func:`pi2jax.tasks.capabilities`), or None for no task
+    or an object that is not a whole task (a stand-in of a test: plotted with the defaults)."""
+    if task is None:
+        return None
+    from pi2jax import tasks
+
+    try:
+        return tasks.capabilities(task)
+    except tasks.TaskError:
+        return None
 
 
 def _unwritten(e: BaseException, run_dir: str) -> bool:

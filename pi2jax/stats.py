@@ -23,7 +23,7 @@ __all__ = ["sample_std", "bootstrap_interval", "t_interval", "wilson_interval", 
 
 def sample_std(x, axis=None) -> np.ndarray:
     """The sample standard deviation over sessions (ddof = 1), 0 where there is one value;
-    NaNs are left out. The one sigma of every table, log line and plot band.
+    NaNs are left out. The one sigma of every table and log line (the plots' bands are quantiles, pi2jax.plots.band).
 
     Args:
         x: values, e.g. [S] or [U, S]; axis: the session axis (None: all values).

@@ -62,7 +62,7 @@ def test_goals_one_panel_per_group_with_units_and_distinct_colours(tmp_path, fig
     assert [ax.get_title() for ax in axes[:3]] == ["primitive 1: palm position", "primitive 1: palm quaternion",
                                                   "primitive 1: hand joints"]
     assert axes[0].get_ylabel().endswith("(m)") and axes[2].get_ylabel().endswith("(rad)")
-    assert "(" not in axes[1].get_ylabel()  # quaternion components have no unit
+    assert axes[1].get_ylabel().endswith("(no unit)")  # quaternion components have no unit
     for ax in axes:
         lines = [ln for ln in ax.get_lines() if ln.get_label() and not ln.get_label().startswith("_")]
         colors = {mcolors.to_hex(ln.get_color()) for ln in lines}
@@ -163,7 +163,7 @@ def test_grasp_plot_hook(grasp_task, tmp_path):
 def test_compared_learning_curves_use_the_positive_log_band(tmp_path, figures):
     cost = np.array([[50.0, 40.0, 60.0], [5.0, 0.05, 20.0], [0.5, 0.001, 2.0]])
     runs = {"a": {"trials": np.arange(3) * 10, "cost": cost}, "b": {"trials": np.arange(3) * 10, "cost": cost * 2}}
-    assert np.any(plots.band(cost)[1] < 0)
+    assert np.any(cost.mean(axis=1) - cost.std(axis=1, ddof=1) < 0)  # mu - sigma would leave a log axis
     plots.compare_learning_curves(runs, str(tmp_path / "cmp.png"), "t")
     ax = figures[0].axes[0]
     assert ax.get_yscale() == "log"

@@ -86,7 +86,7 @@ def test_many_dimensions_and_no_position_group(tmp_path, figures):
     plots.dmp_trajectories(init, learned, 0.01, str(tmp_path / "tr.png"), "t", groups)
     assert plots.dmp_paths(init, learned, str(tmp_path / "paths.png"), "t", groups) == str(tmp_path / "paths.png")
     tr, paths = figures[0][1], figures[1][1]
-    assert len(_visible(tr)) == 11 and _visible(tr)[10].get_ylabel() == "rad"
+    assert len(_visible(tr)) == 11 and _visible(tr)[10].get_ylabel() == "thumb (rad)"
     assert [ax.get_xlabel() + " " + ax.get_ylabel() for ax in _visible(paths)] == ["x (m) y (m)", "x (m) z (m)"]
     assert plots.position_groups(groups) == [(groups[0], (0, 1, 2))]
     assert plots.position_groups(groups[1:]) == []
@@ -135,13 +135,12 @@ def _history(cost):
 
 def test_log_band_is_positive_and_finite_where_mu_minus_sigma_is_negative(tmp_path, figures):
     cost = np.array([[100.0, 90.0, 110.0], [10.0, 0.2, 30.0], [1.0, 0.01, 3.0], [0.5, 0.002, 2.0]])
-    m, lo, hi = plots.band(cost)
-    assert np.any(lo < 0)  # the arithmetic band leaves a log axis
+    assert np.any(cost.mean(axis=1) - cost.std(axis=1, ddof=1) < 0)  # mu - sigma would leave a log axis
     g, glo, ghi = plots.band(cost, log=True)
     assert np.all(np.isfinite([g, glo, ghi])) and np.all(glo > 0) and np.all(glo <= g) and np.all(g <= ghi)
     logs = np.log(cost)
     np.testing.assert_allclose(np.log(g), logs.mean(axis=1))
-    np.testing.assert_allclose(np.log(ghi / g), logs.std(axis=1, ddof=1))
+    np.testing.assert_allclose(np.c_[glo, ghi], np.quantile(cost, plots.BAND, axis=1).T)  # 10-90 % of sessions
     plots.learning_curve(_history(cost), str(tmp_path / "lc.png"))
     ax = figures[0][1].axes[0]
     assert ax.get_yscale() == "log" and ax.get_xscale() == "linear"
