@@ -210,8 +210,8 @@ def render_run(
         fps: target frame rate, finite and above 0; every ``round(1 / (fps * dmp.dt))``-th
             DMP step is drawn and the video runs in real time at the resulting rate.
         width, height: size of one panel (the video is two panels wide).
-        camera: a named camera of the scene; default "overview" (then "side") if the scene
-            has one, else a free camera.
+        camera: a named camera of the scene; default the first of "closeup", "overview",
+            "side" the scene has, else a free camera.
         shadows: draw shadows (slow with software OpenGL).
         mjx: also report the MJX evaluation's success (reads or writes ``RUN_DIR/eval/``).
         log: progress messages (None: silent).
@@ -565,7 +565,7 @@ def main(argv: Sequence[str] | None = None, prog: str = "pi2jax.render", *, sign
         return command(prog, lambda sig: main(argv, prog, signals=sig), until_exit=until_exit)
     p = run_parser(prog, HELP)
     p.add_argument("--session", type=int, default=0, help="which session's final policy (default 0)")
-    p.add_argument("--camera", default=None, help="a named camera of the scene (default: overview, else free)")
+    p.add_argument("--camera", default=None, help="a named camera of the scene (default: closeup, else overview, else free)")
     p.add_argument("--shadows", action="store_true", help="draw shadows (slow with software OpenGL)")
     p.add_argument("--fps", type=_fps, default=30.0, help="target frames per second, above 0 (default 30)")
     p.add_argument("--no-mjx", action="store_true", help="skip the MJX evaluation beside the native success")

@@ -13,7 +13,7 @@ from typing import Sequence
 
 import numpy as np
 
-__all__ = ["RenderError", "FrameGrabber", "write_video"]
+__all__ = ["RenderError", "CAMERAS", "FrameGrabber", "scene_option", "write_video"]
 
 
 class RenderError(RuntimeError):
@@ -23,9 +23,25 @@ class RenderError(RuntimeError):
 # ---------------------------------------------------------------------------- frames
 
 
+CAMERAS = ("closeup", "overview", "side")  # the default camera: the first of these a scene has
+
+
+def scene_option():
+    """The ``mujoco.MjvOption`` of every frame: MuJoCo's default geom groups (0-2: the scenes'
+    visual geoms and the hand's collision capsules, its finger links) and the contacts drawn,
+    their points and their forces (arrows), so that a grasp shows where the fingers touch."""
+    import mujoco
+
+    opt = mujoco.MjvOption()
+    opt.flags[mujoco.mjtVisFlag.mjVIS_CONTACTPOINT] = True
+    opt.flags[mujoco.mjtVisFlag.mjVIS_CONTACTFORCE] = True
+    return opt
+
+
 def _camera(m, d, camera: str | None):
-    """A camera of ``m`` named ``camera`` (or the first of "overview", "side"), else a free
-    camera from the side and a little above, framing the bodies where they are in ``d``."""
+    """A camera of ``m`` named ``camera`` (or the first of :data:`CAMERAS` the scene has:
+    "closeup", then "overview", "side"), else a free camera from the side and a little above,
+    framing the bodies where they are in ``d``."""
     import mujoco
 
     names = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_CAMERA, i) for i in range(m.ncam)]
@@ -33,7 +49,7 @@ def _camera(m, d, camera: str | None):
         if camera not in names:
             raise RenderError(f"camera {camera!r} is not in the scene (cameras: {names or 'none'})")
         return camera
-    for name in ("overview", "side"):
+    for name in CAMERAS:
         if name in names:
             return name
     cam = mujoco.MjvCamera()
@@ -58,6 +74,7 @@ class FrameGrabber:
         self.frames: list[np.ndarray] = []
         self._renderer = None
         self._cam = None
+        self._option = None
         self._calls = 0
 
     def __call__(self, m, d) -> None:
@@ -71,7 +88,8 @@ class FrameGrabber:
             h = min(self.height, int(m.vis.global_.offheight))
             self._renderer = mujoco.Renderer(m, h, w)
             self._cam = _camera(m, d, self.camera)
-        self._renderer.update_scene(d, camera=self._cam)
+            self._option = scene_option()
+        self._renderer.update_scene(d, camera=self._cam, scene_option=self._option)
         # shadows cost ~6x the frame time with software OpenGL (Mesa llvmpipe)
         self._renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = self.shadows
         self.frames.append(self._renderer.render().copy())

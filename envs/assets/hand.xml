@@ -26,6 +26,9 @@
     geoms      collision (class "hand_col"): palm_col, f1_prox_col, f1_dist_col, f2_prox_col,
                f2_dist_col, th_prox_col, th_dist_col  (all capsules: MJX supports
                capsule-{plane, sphere, capsule, cylinder, box}); the rest are visual only.
+               Colours (no physics): the capsules, which are the finger links, orange and
+               drawn (group 1, like the visual geoms); palm box and knuckles light grey, so
+               palm and fingers stand out from each other and from any scene's objects.
     sites      hand_site (palm centre), f1_tip, f2_tip, th_tip
     equality   spread_coupling (joint: spread2 = spread1)
     actuators  (position servos, ctrl in rad, this order = the hand's 4 DOF)
@@ -44,10 +47,10 @@
       <position kp="5" forcerange="-1.5 1.5"/>
       <default class="hand_col">
         <geom type="capsule" contype="2" conaffinity="0" condim="3" friction="1.0 0.005 0.0001"
-              density="0" group="3" rgba="0.8 0.3 0.3 0.5"/>
+              density="0" group="1" rgba="0.95 0.5 0.1 1"/>
       </default>
       <default class="hand_vis">
-        <geom contype="0" conaffinity="0" density="0" group="1" rgba="0.25 0.25 0.28 1"/>
+        <geom contype="0" conaffinity="0" density="0" group="1" rgba="0.85 0.85 0.88 1"/>
       </default>
     </default>
   </default>

@@ -17,7 +17,10 @@
   hand 2 / 0, so the pairs are tube-hand (7 capsules x 2 contacts), tube-shelf (3 boards x
   4 contacts) and hand-shelf (7 capsules x 3 boards x 2 contacts; envs/pickplace/env.py turns
   off the board that is neither source nor target: 54 contact slots in MJX).
-  Cameras: "overview" (from the robot's side, left and above) and "side" (from +x).
+  Cameras: "closeup" (the source and the target shelf from the robot's side, 1.4 m from the
+  tube: pi2jax.render's default), "overview" (from the robot's side, left and above) and
+  "side" (from +x). Colours and cameras change no physics: palm light grey, fingers orange
+  (hand.xml), tube blue, shelves wood; contact points and forces are drawn by pi2jax.render.
   Physics: 5 ms timestep (2 substeps per 10 ms DMP step), implicitfast, Newton with few
   iterations, pyramidal cones (as envs/grasp).
 -->
@@ -28,7 +31,11 @@
     <flag eulerdamp="disable"/>
   </option>
   <size memory="2M"/>
-  <visual><global offwidth="640" offheight="480" azimuth="-150" elevation="-10"/></visual>
+  <visual>
+    <global offwidth="640" offheight="480" azimuth="-150" elevation="-10"/>
+    <scale contactwidth="0.15" contactheight="0.05" forcewidth="0.04"/>
+    <map force="0.005"/>
+  </visual>
 
   <include file="../assets/hand.xml"/>
 
@@ -55,6 +62,7 @@
 
   <worldbody>
     <light pos="0 -1.5 3" dir="0 0.5 -1" directional="true"/>
+    <camera name="closeup" pos="-0.70 -1.10 1.85" xyaxes="0.864 -0.504 0.000 0.123 0.211 0.970"/>
     <camera name="overview" pos="-1.2 -1.6 2.2" xyaxes="0.8 -0.6 0 0.22 0.3 0.93"/>
     <camera name="side" pos="2.2 0.0 1.4" xyaxes="0 1 0 0 0 1"/>
     <geom name="floor" type="plane" size="2 2 0.05" pos="0 0 0" contype="0" conaffinity="0"
