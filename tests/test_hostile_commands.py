@@ -311,7 +311,7 @@ def test_row14_render_refuses_a_bad_mjx_evaluation_in_one_line(grasp_copy, no_gl
         path.write_text(json.dumps({"final_updates": [2, 2], "quantities": ["cost", "success"], "contexts": [{}]}))
     before = digest(grasp_copy)
     with unwritable(d) if fault == "unwritable" else contextlib.nullcontext():
-        err = refused(capsys, render.main, [grasp_copy])
+        err = refused(capsys, render.main, [grasp_copy, "--mjx"])  # on a CPU the MJX evaluation is read only when asked
     want = {"fifo": f"{path} is a named pipe", "not json": f"{path} is damaged (JSONDecodeError",
             "not this run's": f"{path} is damaged (ValueError: 1 contexts; the run has 5)",
             "unwritable": f"cannot write the MJX evaluation into {d}"}[fault]
