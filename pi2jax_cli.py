@@ -5,7 +5,9 @@ that raises would fire inside some import, where library code may swallow it); `
 then acts on them at its first safe point. This module, the command line and its signal
 handling import only the standard library, and they are loaded without running the
 package ``pi2jax``'s ``__init__`` (which imports JAX, seconds): a bad argument is refused,
-and a signal answered, before that.
+and a signal answered, before that. Before any of that, :func:`pi2jax.xla_flags.apply` puts
+the XLA flags pi2jax recommends into ``XLA_FLAGS`` (those you have not set yourself), so
+that JAX, imported later, starts with them; ``import pi2jax`` alone leaves them unset.
 """
 
 import signal
@@ -44,6 +46,7 @@ def main(prog: str = "pi2jax-train") -> int:
     """Run the command line with signals recorded from here on; returns the exit status."""
     caught = []
     previous = {s: signal.signal(s, lambda signum, frame: caught.append(signum)) for s in (signal.SIGINT, signal.SIGTERM)}
+    _import_early("xla_flags").apply()  # before anything imports JAX (the standard library only)
     for name in ("signals", "run_cli"):  # what pi2jax.cli imports
         _import_early(name)
     return _import_early("cli").main(prog=prog, caught=caught, previous=previous, until_exit=True)

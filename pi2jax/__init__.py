@@ -8,42 +8,16 @@ Modules:
     learner: learner state and pure init / ask / tell (tell as named steps), step; the
         config is a pytree (jit it, vmap its hyperparameters), tell_with_metrics.
     tasks: finding tasks by name (entry points ``pi2jax.tasks``), physics-free toy tasks.
+    xla_flags: the XLA flags pi2jax recommends on the CPU. ``import pi2jax`` leaves
+        ``XLA_FLAGS`` alone; the command line applies them, and so can you, before your first
+        JAX computation: ``pi2jax.xla_flags.apply()`` (it never changes a flag you set).
+        Without them XLA's CPU scheduler can hang on batched MJX rollouts of a few hundred
+        trials, and on jaxlib 0.10 the MJX programs compile 11-38 % slower.
 """
 
-import os as _os
-
-# XLA's concurrency-optimised CPU scheduler hangs (all threads idle, the result never ready)
-# on the batched MJX rollouts here once a batch reaches a few hundred trials (seen with
-# jax 0.10.2: grasp, 10 sessions x 5 motions x 5 positions). Turn it off unless the user set
-# it; this only takes effect if pi2jax is imported before JAX runs its first computation.
-if "xla_cpu_enable_concurrency_optimized_scheduler" not in _os.environ.get("XLA_FLAGS", ""):
-    _os.environ["XLA_FLAGS"] = (
-        _os.environ.get("XLA_FLAGS", "") + " --xla_cpu_enable_concurrency_optimized_scheduler=false"
-    ).strip()
-
-
-def _jaxlib_version() -> str:
-    try:
-        from importlib.metadata import version
-
-        return version("jaxlib")
-    except Exception:  # noqa: BLE001  (not installed as a distribution: leave XLA's defaults)
-        return ""
-
-
-# XLA's CPU fusion emitters (the default of jaxlib 0.10) compile the MJX programs here
-# 11-38 % slower than XLA's older emitters, and run some far slower: MJX's forward
-# kinematics of the 7-joint arm (env.arm=wam) took 14.8 ms a call against 0.8 ms, its
-# pick-and-place rollout 59 s against 0.65 s (jaxlib 0.10.2; bench/bench_xla_flags.py,
-# docs/benchmarks.md). Turn them off on the jaxlib line this was measured with (later lines
-# may not know the flag, and XLA refuses unknown flags), unless the user set the flag.
-# Float32 results differ from the fusion emitters' in the last bits (another operation order).
-if _jaxlib_version().startswith("0.10.") and "xla_cpu_use_fusion_emitters" not in _os.environ.get("XLA_FLAGS", ""):
-    _os.environ["XLA_FLAGS"] = (_os.environ.get("XLA_FLAGS", "") + " --xla_cpu_use_fusion_emitters=false").strip()
-
-from pi2jax import dmp, exploration, learner, pi2, strict, tasks, types  # noqa: E402
-from pi2jax.exploration import Noise, Schedule  # noqa: E402
-from pi2jax.learner import (  # noqa: E402
+from pi2jax import dmp, exploration, learner, pi2, strict, tasks, types, xla_flags
+from pi2jax.exploration import Noise, Schedule
+from pi2jax.learner import (
     Costs,
     LearnerConfig,
     LearnerState,
@@ -56,7 +30,7 @@ from pi2jax.learner import (  # noqa: E402
     tell,
     tell_with_metrics,
 )
-from pi2jax.types import Policy, Rollout, Task  # noqa: E402
+from pi2jax.types import Policy, Rollout, Task
 
 __all__ = [
     "dmp",
@@ -66,6 +40,7 @@ __all__ = [
     "strict",
     "tasks",
     "types",
+    "xla_flags",
     "Noise",
     "Schedule",
     "TellMetrics",

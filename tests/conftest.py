@@ -10,8 +10,15 @@ import os
 import sys
 from pathlib import Path
 
-import jax
-import pytest
+# The XLA flags the command line runs with (pi2jax/xla_flags.py: a CPU scheduler that hangs
+# on big MJX batches, slower compiles), before JAX starts; flags already in XLA_FLAGS win.
+# ``import pi2jax`` itself leaves XLA_FLAGS alone. Train.py subprocesses inherit them.
+from pi2jax import xla_flags
+
+xla_flags.apply()
+
+import jax  # noqa: E402
+import pytest  # noqa: E402
 
 # tests import the reference transcription as a plain module
 sys.path.insert(0, os.path.dirname(__file__))
