@@ -41,14 +41,18 @@ import sys
 import time
 import traceback
 
-import jax
-import jax.numpy as jnp
-import mujoco
-import numpy as np
-from mujoco import mjx
-
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+from pi2jax import xla_flags  # noqa: E402  (the XLA flags pi2jax recommends, set before JAX starts)
+
+xla_flags.apply()
+
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+import mujoco  # noqa: E402
+import numpy as np  # noqa: E402
+from mujoco import mjx  # noqa: E402
 
 from bench_scale import CONFIGS, best, commands, timing_lock, trial_policies  # noqa: E402
 

@@ -19,11 +19,15 @@ from __future__ import annotations
 import argparse
 import time
 
-import jax
-import jax.numpy as jnp
-import numpy as np
+from pi2jax import xla_flags  # (the XLA flags pi2jax recommends, set before JAX starts)
 
-from pi2jax_envs.grasp import GraspConfig, GraspTask
+xla_flags.apply()
+
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+
+from pi2jax_envs.grasp import GraspConfig, GraspTask  # noqa: E402
 from _timing import bare_physics, best_time  # noqa: E402  (bench/ is on sys.path when run as a script)
 
 

@@ -19,6 +19,10 @@ import sys
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
+from pi2jax import xla_flags  # noqa: E402  (the XLA flags pi2jax recommends, set before JAX starts)
+
+xla_flags.apply()
+
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 

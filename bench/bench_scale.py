@@ -43,13 +43,17 @@ import os
 import sys
 import time
 
-import jax
-import jax.numpy as jnp
-import mujoco
-import numpy as np
-from mujoco import rollout as mj_rollout
-
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+from pi2jax import xla_flags  # noqa: E402  (the XLA flags pi2jax recommends, set before JAX starts)
+
+xla_flags.apply()
+
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+import mujoco  # noqa: E402
+import numpy as np  # noqa: E402
+from mujoco import rollout as mj_rollout  # noqa: E402
 
 from pi2jax import batch, learner  # noqa: E402
 from pi2jax import config as config_lib  # noqa: E402

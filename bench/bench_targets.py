@@ -31,7 +31,11 @@ import sys
 import tempfile
 import time
 
-import jax
+from pi2jax import xla_flags  # (the XLA flags pi2jax recommends, set before JAX starts)
+
+xla_flags.apply()
+
+import jax  # noqa: E402
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from bench_startup import REPO, run_once  # noqa: E402

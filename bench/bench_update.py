@@ -13,12 +13,16 @@ from __future__ import annotations
 import argparse
 import time
 
-import jax
-import jax.numpy as jnp
-import numpy as np
+from pi2jax import xla_flags  # (the XLA flags pi2jax recommends, set before JAX starts)
 
-from pi2jax import dmp, learner
-from pi2jax.exploration import Noise
+xla_flags.apply()
+
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+
+from pi2jax import dmp, learner  # noqa: E402
+from pi2jax.exploration import Noise  # noqa: E402
 
 
 def make_update(cfg: learner.LearnerConfig):

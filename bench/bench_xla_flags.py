@@ -4,9 +4,10 @@ and run seconds of one jitted, vmapped rollout (the initial policy and 3 draws o
 exploration noise, as the engines' parity tests use), and MJX's forward kinematics alone,
 each in a fresh process per XLA_FLAGS variant.
 
-``import pi2jax`` turns XLA's CPU fusion emitters off on jaxlib 0.10 (``pi2jax/__init__.py``);
-a variant that names ``--xla_cpu_use_fusion_emitters`` itself overrides that, so the table
-compares the two settings with everything else equal.
+Each process applies the flags pi2jax recommends (``pi2jax.xla_flags.apply()``, as the
+command line does), which turn XLA's CPU fusion emitters off on jaxlib 0.10; a variant that
+names ``--xla_cpu_use_fusion_emitters`` itself wins (``apply`` never changes a flag that is
+set), so the table compares the two settings with everything else equal.
 
     python bench/bench_xla_flags.py                                     # test-mode grasp, pick-and-place, the arm
     python bench/bench_xla_flags.py --configs test_grasp --variants "" "--xla_backend_optimization_level=0"
@@ -25,6 +26,7 @@ REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 CHILD = r"""
 import json, sys, time
 sys.path.insert(0, {repo!r}); sys.path.insert(0, {tests!r})
+from pi2jax import xla_flags; xla_flags.apply()  # pi2jax's flags the variant does not set
 import jax, numpy as np
 from pi2jax import config as config_lib
 from toyrun import perturbed_policies
@@ -69,7 +71,7 @@ def main(argv=None) -> int:
                    help="configs/NAME.yaml, optionally NAME:override,override")
     p.add_argument("--variants", nargs="+", default=["--xla_cpu_use_fusion_emitters=true",
                                                       "--xla_cpu_use_fusion_emitters=false"],
-                   help="XLA_FLAGS of each process (pi2jax adds its own defaults to them)")
+                   help="XLA_FLAGS of each process (pi2jax.xla_flags.apply() adds what they do not set)")
     a = p.parse_args(argv)
     rows = []
     for spec in a.configs:

@@ -526,4 +526,7 @@ def main(argv: Sequence[str] | None = None, prog: str = "pi2jax.evaluate", *, si
 
 
 if __name__ == "__main__":
+    from pi2jax import xla_flags
+
+    xla_flags.apply()  # the flags the command line uses; JAX has not started a backend yet
     sys.exit(main(until_exit=True))

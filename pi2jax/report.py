@@ -699,4 +699,7 @@ def _main(argv: Sequence[str] | None, prog: str) -> int:
 
 
 if __name__ == "__main__":
+    from pi2jax import xla_flags
+
+    xla_flags.apply()  # the flags the command line uses; JAX has not started a backend yet
     sys.exit(main())

@@ -35,6 +35,10 @@ import time
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
+from pi2jax import xla_flags  # noqa: E402  (the XLA flags pi2jax recommends, set before JAX starts)
+
+xla_flags.apply()
+
 from pi2jax import results  # noqa: E402
 from pi2jax.run_dir import CHECKPOINT_DIR, CONFIG_FILE, FINAL_POLICY_FILE  # noqa: E402
 
