@@ -34,7 +34,7 @@ import numpy as np
 import orbax.checkpoint as ocp
 
 from pi2jax import safe_io
-from pi2jax.metrics import RunDirError
+from pi2jax.errors import CheckpointError, UnsafeCheckpoints
 from pi2jax.safe_io import UnsafePath
 
 __all__ = ["CheckpointError", "UnsafeCheckpoints", "to_arrays", "from_arrays", "Checkpoints", "check_tree",
@@ -43,32 +43,6 @@ __all__ = ["CheckpointError", "UnsafeCheckpoints", "to_arrays", "from_arrays", "
 METADATA_FILE = "_CHECKPOINT_METADATA"  # orbax writes it into every finalised step directory
 # where a process's open descriptors are paths (Linux); None: orbax gets the real path
 PROC_FD = safe_io.PROC_FD
-
-
-class CheckpointError(RuntimeError):
-    """A checkpoint could not be written, or is damaged / does not fit the run.
-
-    Attributes:
-        detail: the underlying error in full (orbax messages run to many lines), or None;
-            the message itself stays one line.
-        damaged: the files of the step are unreadable (a resume may fall back to an
-            earlier step), as opposed to a step that reads but does not fit the run.
-    """
-
-    def __init__(self, message: str, detail: str | None = None, damaged: bool = False):
-        super().__init__(message)
-        self.detail = detail
-        self.damaged = damaged
-
-
-class UnsafeCheckpoints(RunDirError, CheckpointError):
-    """The checkpoint directory is refused: a link, FIFO, socket or device in its tree (or
-    too large or deep a tree), or its path no longer leads to the directory held.
-
-    A :class:`~pi2jax.metrics.RunDirError` (the command line's exit 2, ``error:``) and a
-    :class:`CheckpointError` that is not ``damaged`` (a resume never sets the step aside:
-    what was planted is refused, not taken for damage).
-    """
 
 
 def set_aside_incomplete(directory: str | os.PathLike) -> list[str]:

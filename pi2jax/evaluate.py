@@ -40,6 +40,7 @@ import numpy as np
 from pi2jax import config as config_lib
 from pi2jax import batch, compile_cache, stats, tasks
 from pi2jax.config import ConfigError, Experiment
+from pi2jax.errors import EvaluateError
 from pi2jax.eval_report import EVAL_DIR, eval_name, format_report, report_paths, write_report
 from pi2jax.signals import Signals, Unhandled, command, printable
 from pi2jax.learner import LearnerConfig, Policy
@@ -62,10 +63,6 @@ __all__ = [
 ]
 
 SUCCESS_THRESHOLD = 0.9
-
-
-class EvaluateError(RuntimeError):
-    """The run directory cannot be evaluated (missing files, not a finished run)."""
 
 
 class ContextEvaluation(NamedTuple):

@@ -20,16 +20,13 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from pi2jax.errors import RunDirError
 from pi2jax.safe_io import read_bytes, write_atomic
 
 __all__ = ["METRICS_FILE", "RunDirError", "MetricsShape", "MetricsRead", "row_problem", "read_metrics", "load_history",
            "history_of_rows", "write_csv"]
 
 METRICS_FILE = "metrics.jsonl"
-
-
-class RunDirError(RuntimeError):
-    """The run directory cannot be used as asked (missing, not a run, not empty, in use, no metrics)."""
 
 
 class MetricsShape(NamedTuple):

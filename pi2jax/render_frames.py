@@ -13,11 +13,9 @@ from typing import Sequence
 
 import numpy as np
 
+from pi2jax.errors import RenderError
+
 __all__ = ["RenderError", "CAMERAS", "FrameGrabber", "scene_option", "write_video"]
-
-
-class RenderError(RuntimeError):
-    """Rendering is not possible here (no OpenGL backend, no encoder, no scene)."""
 
 
 # ---------------------------------------------------------------------------- frames

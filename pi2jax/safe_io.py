@@ -28,6 +28,8 @@ import zlib
 
 import numpy as np
 
+from pi2jax.errors import UnsafePath
+
 __all__ = [
     "UnsafePath",
     "check_entry",
@@ -51,10 +53,6 @@ TMP_SUFFIX = re.compile(r"^(?P<name>.+)\.tmp-(?P<pid>\d+)$")
 TREE_MAX_ENTRIES = 10_000  # entries :func:`check_tree` walks at most (a run's checkpoints hold ~30 a step)
 TREE_MAX_DEPTH = 16  # directories it descends at most (orbax's deepest files are 4 below a step)
 PROC_FD = "/proc/self/fd" if sys.platform.startswith("linux") and os.path.isdir("/proc/self/fd") else None
-
-
-class UnsafePath(OSError):
-    """A path inside a run directory is a symlink, or not the kind of entry it must be."""
 
 
 def _describe(mode: int) -> str:

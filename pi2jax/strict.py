@@ -22,9 +22,7 @@ from typing import Any, Mapping
 
 import yaml
 
-
-class ConfigError(ValueError):
-    """A configuration value or key is invalid; the message names the field."""
+from pi2jax.errors import ConfigError  # noqa: F401  (defined in pi2jax.errors, importable from here as before)
 
 
 class _OutOfRange(ConfigError):

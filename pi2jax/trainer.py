@@ -41,6 +41,7 @@ from pi2jax.batch import (  # noqa: F401  (re-exported: bench/ and scripts/ use 
 )
 from pi2jax.checkpoint import CheckpointError, Checkpoints, set_aside_incomplete
 from pi2jax.config import ConfigError, Experiment, ExperimentConfig
+from pi2jax.errors import Diverged
 from pi2jax.learner import LearnerState
 from pi2jax.run_dir import CHECKPOINT_DIR as CHECKPOINT_DIR_NAME
 from pi2jax.metrics import history_of_rows
@@ -407,12 +408,6 @@ def _restore(exp, rd, ckpts, yaml_cfg, overrides, say) -> _Run:
 
 
 # ---------------------------------------------------------------------------- loop and finish
-
-
-class Diverged(RuntimeError):
-    """The noise-free cost of a session is not finite: its policy diverged (exploration far
-    too large for the task, say). Training stops before the row is written; the
-    checkpoints before it stay."""
 
 
 def _record(run: _Run, update: int, ev, explore, update_time, elapsed) -> dict:

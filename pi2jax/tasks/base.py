@@ -28,7 +28,7 @@ from typing import Any, Callable, Mapping
 import numpy as np
 
 from pi2jax import dmp
-from pi2jax.strict import ConfigError
+from pi2jax.errors import TaskError
 from pi2jax.types import GENERIC_PLOTS, NATIVE_STAGES, OPTIONAL_CAPABILITIES, Capabilities, DimGroup, Rollout, Task
 
 __all__ = [
@@ -53,12 +53,6 @@ ENTRY_POINT_GROUP = "pi2jax.tasks"
 Factory = Callable[[Mapping[str, Any]], Task]
 
 _REGISTERED: dict[str, Factory] = {}
-
-
-class TaskError(ConfigError):
-    """A task does not keep the contract of :mod:`pi2jax.types`; the message names the task,
-    the attribute and what is wrong (a :class:`~pi2jax.strict.ConfigError`: the command
-    line refuses it with exit status 2)."""
 
 
 def _entry_points() -> dict[str, importlib.metadata.EntryPoint]:
