@@ -113,7 +113,7 @@ def _total_cost_fn(exp, cfg: LearnerConfig) -> Callable:
 
     @jax.jit
     def costs(x):
-        pol = baselines._unflat(x, policy0, scfg)
+        pol = baselines.unflatten(x, policy0, scfg)
         per_trial = jax.vmap(task.rollout, in_axes=(None, 0))
         r = jax.vmap(per_trial, in_axes=(0, None))(pol, task.contexts)
         c = learner.expected_costs(Costs(immediate=r.immediate, terminal=r.terminal), axis=1)
@@ -122,9 +122,9 @@ def _total_cost_fn(exp, cfg: LearnerConfig) -> Callable:
 
     @jax.jit
     def mean_cost(x):
-        return batch.evaluate_policy(task, cfg, baselines._unflat(x, policy0, scfg)).cost
+        return batch.evaluate_policy(task, cfg, baselines.unflatten(x, policy0, scfg)).cost
 
-    return costs, mean_cost, np.asarray(baselines._flat(policy0, scfg), float)
+    return costs, mean_cost, np.asarray(baselines.flatten(policy0, scfg), float)
 
 
 def run_evosax(exp, cfg: LearnerConfig, name: str, sigma: float, seeds: np.ndarray, n_updates: int):

@@ -27,7 +27,7 @@ import jax.numpy as jnp
 from pi2jax.learner_types import Costs, LearnerConfig, LearnerState, Samples, TellMetrics
 from pi2jax.types import Policy
 
-__all__ = ["EVOSAX_NAMES", "strategy", "init", "ask", "tell", "tell_with_metrics", "total_costs"]
+__all__ = ["EVOSAX_NAMES", "strategy", "flatten", "unflatten", "init", "ask", "tell", "tell_with_metrics", "total_costs"]
 
 EVOSAX_NAMES = {"cma_es": "CMA_ES", "sep_cma_es": "Sep_CMA_ES", "simple_es": "SimpleES"}
 """``LearnerConfig.optimizer`` -> the evosax class it runs."""
@@ -52,8 +52,10 @@ def _parts(cfg: LearnerConfig) -> tuple[bool, bool]:
     return cfg.explores_shape, cfg.explores_goal
 
 
-def _flat(policy: Policy, cfg: LearnerConfig) -> jax.Array:
-    """[..., N] the searched parameters of ``policy`` (theta [..., P, D, B], goal [..., P, D])."""
+def flatten(policy: Policy, cfg: LearnerConfig) -> jax.Array:
+    """[..., N] the searched parameters of ``policy`` (theta [..., P, D, B], goal [..., P, D]):
+    the vector the evosax strategies search over (theta and / or goal, as ``cfg`` explores
+    them), any leading axes kept."""
     shape, goal = _parts(cfg)
     lead = policy.goal.shape[:-2]
     out = []
@@ -64,8 +66,8 @@ def _flat(policy: Policy, cfg: LearnerConfig) -> jax.Array:
     return jnp.concatenate(out, axis=-1)
 
 
-def _unflat(x: jax.Array, like: Policy, cfg: LearnerConfig) -> Policy:
-    """Inverse of :func:`_flat`, with the fields not searched taken from ``like`` (no K axis)."""
+def unflatten(x: jax.Array, like: Policy, cfg: LearnerConfig) -> Policy:
+    """Inverse of :func:`flatten`, with the fields not searched taken from ``like`` (no K axis)."""
     shape, goal = _parts(cfg)
     lead = x.shape[:-1]
     n_theta = like.theta.size if shape else 0
@@ -78,7 +80,7 @@ def _scale(state: LearnerState, cfg: LearnerConfig) -> jax.Array:
     """[N] sigma_init of every searched parameter."""
     b = cfg.dmp.n_basis
     theta_std = jnp.broadcast_to(state.noise_init.shape[..., None], state.noise_init.shape.shape + (b,))
-    return _flat(Policy(theta=theta_std, goal=state.noise_init.goal), cfg)
+    return flatten(Policy(theta=theta_std, goal=state.noise_init.goal), cfg)
 
 
 def _origin(state: LearnerState) -> Policy:
@@ -88,7 +90,7 @@ def _origin(state: LearnerState) -> Policy:
 
 def _mean_policy(es_state, state: LearnerState, cfg: LearnerConfig) -> Policy:
     x0 = _origin(state)
-    return _unflat(_flat(x0, cfg) + _scale(state, cfg) * es_state.mean, x0, cfg)
+    return unflatten(flatten(x0, cfg) + _scale(state, cfg) * es_state.mean, x0, cfg)
 
 
 def _noise(es_state, state: LearnerState, cfg: LearnerConfig):
@@ -99,7 +101,7 @@ def _noise(es_state, state: LearnerState, cfg: LearnerConfig):
     if C is not None:
         std = std * jnp.sqrt(jnp.diagonal(C) if C.ndim == 2 else C)
     std = std * _scale(state, cfg)
-    flat_std = _unflat(std, Policy(theta=jnp.zeros_like(state.policy.theta), goal=jnp.zeros_like(state.policy.goal)), cfg)
+    flat_std = unflatten(std, Policy(theta=jnp.zeros_like(state.policy.theta), goal=jnp.zeros_like(state.policy.goal)), cfg)
     shape, goal = _parts(cfg)
     return state.noise._replace(
         shape=jnp.sqrt(jnp.mean(flat_std.theta**2, axis=-1)) if shape else state.noise.shape,
@@ -124,7 +126,7 @@ def ask(state: LearnerState, cfg: LearnerConfig) -> tuple[Samples, LearnerState]
     key, k_ask = jax.random.split(state.key)
     z, es_state = es.ask(k_ask, state.baseline, es.default_params)  # [K, N]
     x0 = _origin(state)
-    explored = _unflat(_flat(x0, cfg)[None] + _scale(state, cfg) * z, x0, cfg)
+    explored = unflatten(flatten(x0, cfg)[None] + _scale(state, cfg) * z, x0, cfg)
     eps = jax.tree.map(lambda x, m: x - m[None], explored, state.policy)
     return Samples(policy=explored, eps=eps), state._replace(key=key, baseline=es_state)
 
@@ -154,9 +156,9 @@ def tell_with_metrics(
     n = scale.shape[0]
     es = strategy(cfg.optimizer, cfg.n_trials, n)
     key, k_tell = jax.random.split(state.key)
-    x0 = _flat(_origin(state), cfg)
+    x0 = flatten(_origin(state), cfg)
     safe = jnp.where(scale > 0, scale, 1.0)
-    z = jnp.where(scale > 0, (_flat(samples.policy, cfg) - x0) / safe, state.baseline.mean)  # [K, N]
+    z = jnp.where(scale > 0, (flatten(samples.policy, cfg) - x0) / safe, state.baseline.mean)  # [K, N]
     fitness = total_costs(samples, costs, cfg)
     valid = jnp.isfinite(fitness)
     es_state, _ = es.tell(k_tell, z, fitness, state.baseline, es.default_params)

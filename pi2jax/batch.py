@@ -44,6 +44,7 @@ __all__ = [
     "native_stages",
     "context_costs",
     "memory_estimate",
+    "memory_available",
     "check_memory",
 ]
 
@@ -447,8 +448,12 @@ def memory_estimate(exp: Experiment) -> int:
     return 4 * floats
 
 
-def _memory_available(n_devices: int) -> int | None:
-    """Bytes of memory the devices used offer (host RAM on CPU), or None if unknown."""
+def memory_available(n_devices: int) -> int | None:
+    """Bytes of memory the devices used offer (host RAM on CPU), or None if unknown.
+
+    Args:
+        n_devices: ``run.devices`` (0: all the devices JAX sees; n: the first n).
+    """
     devices = jax.devices()
     used = devices if n_devices == 0 else devices[: max(n_devices, 1)]
     if used[0].platform == "cpu":
@@ -469,7 +474,7 @@ def check_memory(exp: Experiment) -> None:
         ConfigError: with the estimate, the memory available and the sizes behind it.
     """
     need = memory_estimate(exp)
-    have = _memory_available(exp.config.run.devices)
+    have = memory_available(exp.config.run.devices)
     if have is not None and need > have:
         cfg, rc = exp.learner, exp.config.run
         gib = 2.0**30

@@ -53,6 +53,7 @@ __all__ = [
     "LoadedRun",
     "per_context_evaluation",
     "batched_per_context",
+    "context_label",
     "load_run",
     "eval_name",
     "evaluate_run",
@@ -338,7 +339,9 @@ def _summary(cost: np.ndarray, metrics: dict, threshold: float, success_all: np.
     return out
 
 
-def _context_label(ctx: np.ndarray) -> str:
+def context_label(ctx: np.ndarray) -> str:
+    """One context for a report or a frame: its values, signed, three decimals, e.g.
+    ``[+0.050, -0.020]``."""
     flat = np.ravel(ctx)
     return "[" + ", ".join(f"{x:+.3f}" for x in flat) + "]"
 
@@ -387,7 +390,7 @@ def evaluate_loaded(run: LoadedRun, threshold: float = SUCCESS_THRESHOLD) -> dic
             {
                 "index": c,
                 "context": contexts[c].tolist(),
-                "label": _context_label(contexts[c]),
+                "label": context_label(contexts[c]),
                 "initial": kind(init_rows, c),
                 "learned": kind(learned_rows, c),
             }

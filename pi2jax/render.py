@@ -45,7 +45,7 @@ import numpy as np
 
 from pi2jax import safe_io
 from pi2jax.eval_report import eval_name, report_paths
-from pi2jax.render_frames import FrameGrabber, RenderError, _label, _strip, write_video
+from pi2jax.render_frames import FrameGrabber, RenderError, filmstrip, label_frame, write_video
 from pi2jax.run_cli import parse_run_args, run_parser
 from pi2jax.signals import Signals, Unhandled, command, printable, stdout_gone
 
@@ -446,9 +446,9 @@ def _replay_frames(task, policy, ctx, grabber: Callable[[], FrameGrabber]) -> tu
 
 def _render_context(task, c: int, ctx, policies, grabber, mjx_success, session: int, say) -> tuple[dict, dict]:
     """Replay both policies in context ``c``; returns its JSON row and its labelled panels."""
-    from pi2jax.evaluate import _context_label  # imported by render_run once the backend is set
+    from pi2jax.evaluate import context_label  # imported by render_run once the backend is set
 
-    label = _context_label(ctx)
+    label = context_label(ctx)
     panels, native = {}, {}
     for kind, pol in policies:
         panels[kind], native[kind] = _replay_frames(task, pol, ctx, grabber)
@@ -462,7 +462,7 @@ def _render_context(task, c: int, ctx, policies, grabber, mjx_success, session: 
         mj = f", MJX {row['mjx_success'][kind]:.2f}" if "mjx_success" in row else ""
         head = "initial policy" if kind == "initial" else f"learned, session {session}"
         text = [f"{task.name} context {c} {label}", f"{head}: success {_fmt(succ[kind])} (native{mj})"]
-        panels[kind] = [_label(f, text) for f in panels[kind]]
+        panels[kind] = [label_frame(f, text) for f in panels[kind]]
     return row, panels
 
 
@@ -495,7 +495,7 @@ def _write_outputs(imageio, run, extra: dict, results: list[dict], videos: list[
         "json": stem + ".json",
     }
     video = _video_bytes(imageio, videos, extra["fps"], os.path.basename(stem) + ".mp4")
-    strip = _png_bytes(_strip(videos[best]["initial"], videos[best]["learned"]))
+    strip = _png_bytes(filmstrip(videos[best]["initial"], videos[best]["learned"]))
     shown = ", ".join(printable(summary[k]) for k in ("mp4", "png", "json"))
     sig.check()
     sig.note(f"while writing {shown} (each is its previous version or the new one, whole); run the same command again")

@@ -15,7 +15,7 @@ import numpy as np
 
 from pi2jax.errors import RenderError
 
-__all__ = ["RenderError", "CAMERAS", "FrameGrabber", "scene_option", "write_video"]
+__all__ = ["RenderError", "CAMERAS", "FrameGrabber", "scene_option", "write_video", "label_frame", "filmstrip"]
 
 
 # ---------------------------------------------------------------------------- frames
@@ -100,7 +100,8 @@ class FrameGrabber:
 # ---------------------------------------------------------------------------- composition
 
 
-def _label(img: np.ndarray, lines: Sequence[str]) -> np.ndarray:
+def label_frame(img: np.ndarray, lines: Sequence[str]) -> np.ndarray:
+    """``img`` [H, W, 3] with ``lines`` written at its top left, white on black boxes."""
     from PIL import Image, ImageDraw, ImageFont
 
     im = Image.fromarray(img)
@@ -122,7 +123,9 @@ def _pad(frames: list[np.ndarray], n: int) -> list[np.ndarray]:
     return frames + [frames[-1]] * (n - len(frames))
 
 
-def _strip(initial: list[np.ndarray], learned: list[np.ndarray], n: int = 5, scale: float = 0.5) -> np.ndarray:
+def filmstrip(initial: list[np.ndarray], learned: list[np.ndarray], n: int = 5, scale: float = 0.5) -> np.ndarray:
+    """Two rows of ``n`` frames, evenly spaced over the longer of the two videos (the shorter
+    held at its last frame), each scaled by ``scale``: ``initial`` above ``learned``."""
     from PIL import Image
 
     length = max(len(initial), len(learned))

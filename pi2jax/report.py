@@ -19,7 +19,7 @@ The trainer writes it at the end of every session (:func:`write_quietly`, also w
 nothing else. Everything read from the run directory, which may come from anyone, is read
 through :mod:`pi2jax.safe_io` (never through a link, bounded) and HTML-escaped (the
 standard library's :func:`html.escape`); the page has no script. It is written atomically
-into the directory held (:meth:`pi2jax.run_dir.RunDir._write` for the writer, a directory
+into the directory held (:meth:`pi2jax.run_dir.RunDir.write_file` for the writer, a directory
 descriptor opened before reading for ``--report``).
 
 Axis letters: ``U`` updates recorded, ``S`` sessions, ``P`` primitives, ``D`` DMP dims.
@@ -612,7 +612,7 @@ def write(rd: RunDir, dir_fd: int | None = None) -> str:
     if dir_fd is not None:
         safe_io.write_atomic(REPORT_FILE, text, dir_fd=dir_fd)
     else:
-        rd._write(REPORT_FILE, text)
+        rd.write_file(REPORT_FILE, text)
     return os.path.join(rd.path, REPORT_FILE)
 
 

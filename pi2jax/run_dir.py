@@ -399,7 +399,7 @@ class RunDir:
         except OSError as e:
             raise RunDirError(f"cannot open {self.checkpoint_dir}: {e.strerror}") from None
 
-    def _write(self, name: str, data: str | bytes) -> None:
+    def write_file(self, name: str, data: str | bytes) -> None:
         """``write_atomic`` of the run's file ``name``: into the directory held (relative to
         its descriptor), once :meth:`check_held` passed; by path when none is held."""
         self.check_held(name)
@@ -511,7 +511,7 @@ class RunDir:
         return config_lib.for_this_machine(config_lib.to_dict(self.read_config()), overrides)
 
     def write_config(self, cfg: ExperimentConfig) -> None:
-        self._write(CONFIG_FILE, config_lib.dump(cfg))
+        self.write_file(CONFIG_FILE, config_lib.dump(cfg))
 
     def read_meta(self) -> tuple[dict, str | None]:
         """``meta.json`` of the run, or a fresh one without sessions when it is missing or
@@ -540,7 +540,7 @@ class RunDir:
 
     def write_meta(self, meta: dict) -> None:
         """Replace ``meta.json`` atomically (never through a link)."""
-        self._write(META_FILE, _meta_text(meta))
+        self.write_file(META_FILE, _meta_text(meta))
 
     def metrics(self, shape: MetricsShape | None = None) -> MetricsRead:
         """The run's metrics rows (checked against ``shape`` when given; :func:`read_metrics`)."""
@@ -694,7 +694,7 @@ class RunDir:
             noise_goal=np.asarray(states.noise.goal),
             update=np.asarray(states.update),
         )
-        self._write(FINAL_POLICY_FILE, buf.getvalue())
+        self.write_file(FINAL_POLICY_FILE, buf.getvalue())
 
 
 def _meta_text(meta: dict) -> str:

@@ -716,7 +716,7 @@ def check_run(config, out_dir=None, *, overrides: Sequence[str] = (), overwrite:
         "sizes": {"P": lc.n_primitives, "D": lc.dmp.n_dims, "B": lc.dmp.n_basis, "T": lc.dmp.n_steps, "C": c},
         "batch": {"S": rc.n_sessions, "K": lc.n_trials, "C": c, "trials": rc.n_sessions * lc.n_trials * c,
                   "evaluations": rc.n_sessions * c, "buffer": lc.buffer_size},
-        "memory": {"need": batch.memory_estimate(exp), "available": batch._memory_available(rc.devices)},
+        "memory": {"need": batch.memory_estimate(exp), "available": batch.memory_available(rc.devices)},
         "simulator": simulator,
         "jax_backend": jax.default_backend(),
         "devices": [str(d) for d in used],
