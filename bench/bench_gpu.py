@@ -54,6 +54,7 @@ from bench_scale import CONFIGS, best, commands, timing_lock, trial_policies  # 
 
 from pi2jax import batch, learner  # noqa: E402
 from pi2jax import config as config_lib  # noqa: E402
+from pi2jax import tasks as tasks_lib  # noqa: E402
 from pi2jax.learner import Costs  # noqa: E402
 
 
@@ -210,7 +211,8 @@ def profile(name: str, a) -> dict:
     t_len = cfg.dmp.n_steps
     costs = Costs(immediate=jax.random.uniform(key, (s, k, exp.task.n_primitives, t_len)),
                   terminal=jax.random.uniform(jax.random.fold_in(key, 1), (s, k, exp.task.n_primitives)))
-    dmp_fn = jax.jit(jax.vmap(task.trajectory)) if hasattr(task, "trajectory") else None
+    trajectory = tasks_lib.capabilities(task).trajectory
+    dmp_fn = jax.jit(jax.vmap(trajectory)) if trajectory is not None else None
     with timing_lock(a.lock):
         for p, prog in progs.items():
             out[p]["run_s"] = best(prog, states, fns.contexts, repeats=a.repeats)

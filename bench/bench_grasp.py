@@ -60,7 +60,7 @@ def main(argv=None):
     if a.native:
         from pi2jax_envs.grasp.native import NativeGrasp
 
-        nat = NativeGrasp(task)
+        nat = NativeGrasp(task.scene)
         traj = task.trajectory(pol)
         print(f"native C MuJoCo, {nat.workers} worker processes:")
         for n in a.batch:

@@ -76,7 +76,7 @@ class StepInfo(NamedTuple):
     explore_cost: jax.Array
 
 
-def context_rollouts(task, cfg: LearnerConfig, policy: Policy, contexts=None) -> tuple[jax.Array, jax.Array, dict]:
+def context_rollouts(task: tasks.Task, cfg: LearnerConfig, policy: Policy, contexts=None) -> tuple[jax.Array, jax.Array, dict]:
     """Noise-free rollout of one policy in every context, keeping the C axis.
 
     Args:
@@ -96,7 +96,7 @@ def context_rollouts(task, cfg: LearnerConfig, policy: Policy, contexts=None) ->
     return context_costs(cfg, policy, r)
 
 
-def evaluate_policy(task, cfg: LearnerConfig, policy: Policy, contexts=None) -> Evaluation:
+def evaluate_policy(task: tasks.Task, cfg: LearnerConfig, policy: Policy, contexts=None) -> Evaluation:
     """Noise-free rollout of one policy in every context, averaged over the contexts (the
     paper's learning curves). Args as :func:`context_rollouts`."""
     return _evaluation(*context_rollouts(task, cfg, policy, contexts))
@@ -115,7 +115,7 @@ def _explore_cost(costs: Costs) -> jax.Array:
     return jnp.nanmean(jnp.where(jnp.isfinite(total), total, jnp.nan))
 
 
-def session_update(task, cfg: LearnerConfig, state: LearnerState, contexts=None) -> tuple[LearnerState, jax.Array]:
+def session_update(task: tasks.Task, cfg: LearnerConfig, state: LearnerState, contexts=None) -> tuple[LearnerState, jax.Array]:
     """One PI² update of one session: ask, K x C rollouts, expected costs over C, tell.
 
     ``contexts`` [C, ...]: as in :func:`context_rollouts` (default ``task.contexts``).
@@ -136,7 +136,7 @@ def _tell_rollouts(cfg: LearnerConfig, state: LearnerState, samples, r) -> tuple
     return learner.tell(state, samples, costs, cfg), _explore_cost(costs)
 
 
-def session_update_evaluating(task, cfg: LearnerConfig, state: LearnerState,
+def session_update_evaluating(task: tasks.Task, cfg: LearnerConfig, state: LearnerState,
                               contexts=None) -> tuple[LearnerState, jax.Array, Evaluation]:
     """One update of one session with the noise-free evaluation of its *current* policy in
     the same batch: the K exploratory motions and the policy itself are simulated together,
@@ -250,7 +250,7 @@ def session_sharding(n_devices: int = 1, n_sessions: int | None = None):
     return jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("sessions"))
 
 
-def batched(task, cfg: LearnerConfig, policy: Policy, noise, n_sessions: int, sharding=None) -> Functions:
+def batched(task: tasks.Task, cfg: LearnerConfig, policy: Policy, noise, n_sessions: int, sharding=None) -> Functions:
     """vmap over the session axis S and jit :func:`init_sessions`, evaluation and step.
 
     Args:
@@ -276,7 +276,7 @@ def batched(task, cfg: LearnerConfig, policy: Policy, noise, n_sessions: int, sh
                      contexts=contexts)
 
 
-def _staged_batched(task, stages, cfg: LearnerConfig, policy: Policy, noise, n_sessions: int,
+def _staged_batched(task: tasks.Task, stages, cfg: LearnerConfig, policy: Policy, noise, n_sessions: int,
                     sharding=None) -> Functions:
     """:func:`batched` for a task whose C MuJoCo rollout comes in stages
     (``native_prepare`` -> ``native_host`` -> ``native_finish``, :class:`pi2jax.types.HasNativeStages`).
@@ -356,24 +356,24 @@ class _NativeView:
     """A task whose ``rollout`` is its C MuJoCo one (``run.backend=native``); every other
     attribute is the task's. ``stages``: its :class:`NativeStages`, or None."""
 
-    def __init__(self, task):
+    def __init__(self, task: tasks.Task):
         self._task = task
         caps = tasks.capabilities(task)
         self.rollout = caps.native_rollout
-        self.stages = (NativeStages(task.native_prepare, task.native_host, task.native_finish)
+        self.stages = (NativeStages(caps.native_prepare, caps.native_host, caps.native_finish)
                        if caps.native_stages else None)
 
     def __getattr__(self, name):
         return getattr(self._task, name)
 
 
-def native_stages(task) -> NativeStages | None:
+def native_stages(task: tasks.Task) -> NativeStages | None:
     """The :class:`NativeStages` of a task as :func:`backend_task` gives it for the native
     backend, or None (the MJX task, or a native rollout that is not staged)."""
     return task.stages if isinstance(task, _NativeView) else None
 
 
-def resolve_backend(task, backend: str) -> str:
+def resolve_backend(task: tasks.Task, backend: str) -> str:
     """``mjx`` or ``native`` for ``run.backend`` (``auto``: native on a CPU where the task
     has a C MuJoCo rollout).
 
@@ -390,7 +390,7 @@ def resolve_backend(task, backend: str) -> str:
     return backend
 
 
-def backend_task(task, backend: str):
+def backend_task(task: tasks.Task, backend: str):
     """The task as the simulator ``backend`` runs it (:func:`resolve_backend`). For MJX, a
     task that builds its device model on first use (``prepare_mjx``,
     :class:`pi2jax.types.HasPrepareMjx`) builds it here, before any program is traced."""
@@ -441,7 +441,7 @@ def memory_estimate(exp: Experiment) -> int:
     """
     cfg, rc = exp.learner, exp.config.run
     s, k = rc.n_sessions, cfg.n_trials + cfg.buffer_size
-    tasks.check(exp.task)  # a task made without pi2jax.tasks.make is checked here
+    tasks.capabilities(exp.task)  # a task made without pi2jax.tasks.make is checked here (once)
     c = int(np.shape(exp.task.contexts)[0])
     p, t, d, b = cfg.n_primitives, cfg.dmp.n_steps, cfg.dmp.n_dims, cfg.dmp.n_basis
     floats = s * k * (2 * p * d * b + 2 * p * d) + s * k * c * p * t * (3 * d + 1) + s * k * p * t * b

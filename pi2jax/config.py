@@ -491,10 +491,10 @@ def _noise(exploration_cfg: ExplorationConfig, groups: Sequence[int], p: int) ->
         raise ConfigError(str(e)) from None
 
 
-def _resolved_env(task: Any, env: Mapping[str, Any]) -> dict[str, Any]:
+def _resolved_env(task: tasks.Task, env: Mapping[str, Any]) -> dict[str, Any]:
     """The env section completed with the task's config fields (if it exposes them)."""
-    task_cfg = getattr(task, "config", None)
-    if task_cfg is not None and dataclasses.is_dataclass(task_cfg):
+    task_cfg = tasks.capabilities(task).config  # checked: a dataclass instance, or None
+    if task_cfg is not None:
         return {"name": env["name"], **strict.to_dict(task_cfg)}
     return dict(env)
 

@@ -79,7 +79,7 @@ class ContextEvaluation(NamedTuple):
     metrics: dict
 
 
-def per_context_evaluation(task, cfg: LearnerConfig, policy: Policy) -> ContextEvaluation:
+def per_context_evaluation(task: tasks.Task, cfg: LearnerConfig, policy: Policy) -> ContextEvaluation:
     """Roll out one noise-free policy in every context of ``task``, keeping the C axis.
 
     Its mean over C is :func:`pi2jax.trainer.evaluate_policy` (the learning-curve cost).
@@ -94,7 +94,7 @@ def per_context_evaluation(task, cfg: LearnerConfig, policy: Policy) -> ContextE
     return ContextEvaluation(cost=per_context + control, metrics=metrics)
 
 
-def batched_per_context(task, cfg: LearnerConfig) -> Callable[[Policy], ContextEvaluation]:
+def batched_per_context(task: tasks.Task, cfg: LearnerConfig) -> Callable[[Policy], ContextEvaluation]:
     """Jitted ``policies [S, ...] -> ContextEvaluation`` with ``cost [S, C]``, metrics [S, C].
 
     For a task run in C MuJoCo in stages (``batch.backend_task(task, "native")`` of a task

@@ -59,7 +59,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from pi2jax import safe_io  # noqa: E402
-from pi2jax.types import DimGroup, Policy  # noqa: E402
+from pi2jax.types import Capabilities, DimGroup, Policy, Task, cost_term_names  # noqa: E402
 
 __all__ = [
     "DimGroup",
@@ -169,13 +169,14 @@ def _colors(n: int) -> list:
     return list(plt.get_cmap("turbo")(np.linspace(0.05, 0.95, n)))
 
 
-def dim_groups(task: Any, n_dims: int) -> list[DimGroup]:
+def dim_groups(task: Task | Capabilities | None, n_dims: int) -> list[DimGroup]:
     """The task's ``dim_groups``, else one numbered group per ``task.noise_groups`` entry
-    (or one group of all D dims), dims named ``d0, d1, ...`` and no unit."""
-    groups = getattr(task, "dim_groups", None)
-    if groups:
-        return [DimGroup(*g) for g in groups]
-    sizes = tuple(getattr(task, "noise_groups", None) or (n_dims,))
+    (or one group of all D dims: no task, or its :class:`Capabilities` alone), dims named
+    ``d0, d1, ...`` and no unit."""
+    caps = _capabilities(task)
+    if caps is not None and caps.dim_groups:
+        return list(caps.dim_groups)
+    sizes = (n_dims,) if task is None or isinstance(task, Capabilities) else tuple(task.noise_groups)
     if sum(sizes) != n_dims:
         sizes = (n_dims,)
     out, start = [], 0
@@ -186,24 +187,15 @@ def dim_groups(task: Any, n_dims: int) -> list[DimGroup]:
     return out
 
 
-def cost_terms(history: dict[str, Any], task: Any = None) -> list[str]:
-    """Names of the components that are additive terms of the cost.
-
-    The task's ``cost_terms`` if it has them; else the components whose name contains
-    "cost" or is "terminal"; else (none found besides the control cost) all components, if
-    they add up to the total cost at every update and session (so they are its terms).
+def cost_terms(history: dict[str, Any], task: Task | Capabilities | None = None) -> list[str]:
+    """Names of the components that are additive terms of the cost, by the contract's rule
+    (:func:`pi2jax.types.cost_term_names`): the task's declared ``cost_terms`` if it has
+    them; else the components whose name contains "cost" or is "terminal"; else (none found
+    besides the control cost) all components, if they add up to the total cost at every
+    update and session (so they are its terms).
     """
-    comp = history["components"]
-    given = getattr(task, "cost_terms", None)
-    if given is not None:
-        return [k for k in comp if k in given or k == "control_cost"]
-    named = [k for k in comp if "cost" in k or k == "terminal"]
-    if [k for k in named if k != "control_cost"]:
-        return named
-    total = sum(np.asarray(v, float) for v in comp.values())
-    if comp and np.allclose(total, history["cost"], rtol=1e-4, atol=1e-9):
-        return list(comp)
-    return named
+    caps = _capabilities(task)
+    return cost_term_names(history["components"], history["cost"], caps.cost_terms if caps is not None else None)
 
 
 def goals_changed(history: dict[str, Any]) -> bool:
@@ -263,7 +255,7 @@ def learning_curve(history: dict[str, Any], path: str, title: str = "", log_y: b
     return save(fig, path)
 
 
-def cost_components(history: dict[str, Any], path: str, title: str = "", task: Any = None) -> str:
+def cost_components(history: dict[str, Any], path: str, title: str = "", task: Task | Capabilities | None = None) -> str:
     """The total cost and each of its additive terms (:func:`cost_terms`), mean and 10-90 %
     band over sessions (:func:`band`), over updates; terms that are zero throughout are left
     out."""
@@ -280,7 +272,7 @@ def cost_components(history: dict[str, Any], path: str, title: str = "", task: A
     return save(fig, path)
 
 
-def metrics(history: dict[str, Any], path: str, title: str = "", task: Any = None) -> str | None:
+def metrics(history: dict[str, Any], path: str, title: str = "", task: Task | Capabilities | None = None) -> str | None:
     """Every component that is not a cost term (success, contact fractions, distances, ...),
     one panel each, mean and 10-90 % band over sessions (:func:`band`), its y axis in the
     unit the task declares (``metric_units``). Returns None (writes nothing) if there is none."""
@@ -369,7 +361,7 @@ def goals_plane(history: dict[str, Any], path: str, title: str = "",
     return save(fig, path)
 
 
-def trajectories_of(task: Any, theta, goal) -> np.ndarray:
+def trajectories_of(task: Task, theta, goal) -> np.ndarray:
     """DMP positions of a batch of N policies through the task's ``trajectory`` method.
 
     Args:
@@ -383,7 +375,10 @@ def trajectories_of(task: Any, theta, goal) -> np.ndarray:
     import jax  # only where trajectories are drawn
     import jax.numpy as jnp
 
-    fn = jax.jit(jax.vmap(lambda th, g: task.trajectory(Policy(theta=th, goal=g)).x))
+    trajectory = _capabilities(task).trajectory
+    if trajectory is None:
+        raise ValueError(f"task {task.name!r} has no trajectory(policy) method: no trajectories to draw")
+    fn = jax.jit(jax.vmap(lambda th, g: trajectory(Policy(theta=th, goal=g)).x))
     x = np.asarray(fn(jnp.asarray(theta), jnp.asarray(goal)), dtype=float)
     if x.ndim == 3:  # one primitive, no P axis
         x = x[:, None]
@@ -510,10 +505,11 @@ def _final_policy(run_dir: str, n_values: int) -> tuple[np.ndarray, np.ndarray] 
     return got["theta"], got["goal"]
 
 
-def _trajectory_jobs(run_dir: str, history: dict[str, Any], task: Any, title: str) -> list:
+def _trajectory_jobs(run_dir: str, history: dict[str, Any], task: Task | Capabilities | None, title: str) -> list:
     """The jobs of ``dmp_trajectories.png`` and ``dmp_paths.png``; none for a task without
     ``trajectory`` or a run without ``final_policy.npz``."""
-    if not callable(getattr(task, "trajectory", None)):
+    caps = _capabilities(task)
+    if caps is None or caps.trajectory is None:
         return []
     cfg = task.dmp
     s, p = np.shape(history["cost"])[1], int(task.n_primitives)
@@ -540,7 +536,8 @@ def _trajectory_jobs(run_dir: str, history: dict[str, Any], task: Any, title: st
     return jobs
 
 
-def write_all(run_dir: str, history: dict[str, Any], task: Any = None, title: str = "") -> list[str]:
+def write_all(run_dir: str, history: dict[str, Any], task: Task | Capabilities | None = None,
+              title: str = "") -> list[str]:
     """Write every plot into ``run_dir``, then the task's own ``task.plot`` hook if it has one.
 
     A generic figure the task's ``plot`` replaces (its declared ``plot_replaces``) is left out.
@@ -555,7 +552,9 @@ def write_all(run_dir: str, history: dict[str, Any], task: Any = None, title: st
     Raises:
         OSError: a file in ``run_dir`` could not be written (no space, file-size limit,
             ...); its ``filename`` names it.
+        TaskError: ``task`` breaks the contract (nothing is written).
     """
+    caps = _capabilities(task)
     d = np.shape(history["goal"])[-1]
     jobs = [
         ("learning_curve.png", lambda path: learning_curve(history, path, title)),
@@ -571,7 +570,6 @@ def write_all(run_dir: str, history: dict[str, Any], task: Any = None, title: st
         jobs += _trajectory_jobs(run_dir, history, task, title)
     except Exception as e:  # noqa: BLE001
         messages.append(f"warning: plot dmp_trajectories.png failed: {type(e).__name__}: {e}")
-    caps = _capabilities(task)
     replaced = set((caps.plot_replaces if caps is not None else None) or ())
     jobs = [(name, fn) for name, fn in jobs if name.removesuffix(".png") not in replaced]
     for name, fn in jobs:
@@ -582,29 +580,30 @@ def write_all(run_dir: str, history: dict[str, Any], task: Any = None, title: st
             if _unwritten(e, run_dir):
                 raise
             messages.append(f"warning: plot {name} failed: {type(e).__name__}: {e}")
-    hook = getattr(task, "plot", None)
-    if callable(hook):
+    if caps is not None and caps.plot is not None:
         try:
-            hook(run_dir, history)
+            caps.plot(run_dir, history)
         except Exception as e:  # noqa: BLE001
             plt.close("all")
             if _unwritten(e, run_dir):
                 raise
-            messages.append(f"warning: {getattr(task, 'name', 'task')}.plot failed: {type(e).__name__}: {e}")
+            messages.append(f"warning: {caps.name}.plot failed: {type(e).__name__}: {e}")
     return messages
 
 
-def _capabilities(task: Any):
-    """The task's checked capabilities (:func:`pi2jax.tasks.capabilities`), or None for no task
-    or an object that is not a whole task (a stand-in of a test: plotted with the defaults)."""
-    if task is None:
-        return None
+def _capabilities(task: Task | Capabilities | None) -> Capabilities | None:
+    """What the plots read of a task: its checked capabilities
+    (:func:`pi2jax.tasks.capabilities`), the :class:`Capabilities` given in its place, or
+    None for no task (plotted with the defaults).
+
+    Raises:
+        TaskError: ``task`` breaks the contract (:func:`pi2jax.tasks.check`).
+    """
+    if task is None or isinstance(task, Capabilities):
+        return task
     from pi2jax import tasks
 
-    try:
-        return tasks.capabilities(task)
-    except tasks.TaskError:
-        return None
+    return tasks.capabilities(task)
 
 
 def _unwritten(e: BaseException, run_dir: str) -> bool:

@@ -43,11 +43,12 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from pi2jax import safe_io
+from pi2jax import safe_io, tasks
 from pi2jax.eval_report import eval_name, report_paths
 from pi2jax.render_frames import FrameGrabber, RenderError, filmstrip, label_frame, write_video
 from pi2jax.run_cli import parse_run_args, run_parser
 from pi2jax.signals import Signals, Unhandled, command, printable, stdout_gone
+from pi2jax.types import Task
 
 __all__ = [
     "RenderError",
@@ -146,7 +147,7 @@ def _encoder():
 # ---------------------------------------------------------------------------- replay
 
 
-def native_replay(task, policy, context, on_step: Callable | None = None) -> dict:
+def native_replay(task: Task, policy, context, on_step: Callable | None = None) -> dict:
     """Replay one trial in C MuJoCo through the task's ``native_replay`` hook.
 
     The hook calls ``on_step(mj_model, mj_data)`` once per control (DMP) step.
@@ -157,12 +158,12 @@ def native_replay(task, policy, context, on_step: Callable | None = None) -> dic
     return _replay_hook(task)(policy, context, on_step=on_step)
 
 
-def _replay_hook(task) -> Callable:
+def _replay_hook(task: Task) -> Callable:
     """The task's ``native_replay`` hook (its scene in C MuJoCo), or a RenderError."""
-    hook = getattr(task, "native_replay", None)
-    if not callable(hook):
-        raise RenderError(f"task {getattr(task, 'name', task)!r} has no native replay (task.native_replay): nothing to render")
-    return hook
+    caps = tasks.capabilities(task)
+    if caps.native_replay is None:
+        raise RenderError(f"task {caps.name!r} has no native replay (task.native_replay): nothing to render")
+    return caps.native_replay
 
 
 def _scalars(result: dict) -> dict[str, float]:
@@ -432,7 +433,7 @@ def _success_pairs(report: dict, n_contexts: int, session: int) -> list[tuple[fl
     return out
 
 
-def _replay_frames(task, policy, ctx, grabber: Callable[[], FrameGrabber]) -> tuple[list[np.ndarray], dict]:
+def _replay_frames(task: Task, policy, ctx, grabber: Callable[[], FrameGrabber]) -> tuple[list[np.ndarray], dict]:
     """The frames and the native result's scalars of one replay."""
     grab = grabber()
     try:
@@ -444,7 +445,7 @@ def _replay_frames(task, policy, ctx, grabber: Callable[[], FrameGrabber]) -> tu
     return grab.frames, _scalars(r)
 
 
-def _render_context(task, c: int, ctx, policies, grabber, mjx_success, session: int, say) -> tuple[dict, dict]:
+def _render_context(task: Task, c: int, ctx, policies, grabber, mjx_success, session: int, say) -> tuple[dict, dict]:
     """Replay both policies in context ``c``; returns its JSON row and its labelled panels."""
     from pi2jax.evaluate import context_label  # imported by render_run once the backend is set
 

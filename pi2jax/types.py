@@ -16,6 +16,7 @@ from __future__ import annotations
 from typing import Any, Callable, Mapping, NamedTuple, Protocol, runtime_checkable
 
 import jax
+import numpy as np
 
 from pi2jax import dmp
 
@@ -36,6 +37,7 @@ __all__ = [
     "HasNativeReplay",
     "OPTIONAL_CAPABILITIES",
     "Capabilities",
+    "cost_term_names",
 ]
 
 
@@ -315,3 +317,28 @@ class Capabilities(NamedTuple):
         if self.success_declared:
             return self.success_metric
         return "success" if "success" in metric_names else None
+
+    def cost_term_names(self, components: Mapping[str, Any], cost: Any) -> list[str]:
+        """The entries of ``components`` that are additive terms of the cost: the declared
+        ``cost_terms`` (and ``control_cost``), else the rule of :func:`cost_term_names`."""
+        return cost_term_names(components, cost, self.cost_terms)
+
+
+def cost_term_names(components: Mapping[str, Any], cost: Any, declared: tuple[str, ...] | None = None) -> list[str]:
+    """Which of a run's cost components (``{name: values}``, the learner's ``control_cost``
+    among them) are additive terms of its ``cost`` (values of the same shape), in their order.
+
+    Declared (``cost_terms``, :class:`HasMetricRoles`): those, and ``control_cost``.
+    Undeclared: the components whose name contains "cost" or is "terminal"; if none is found
+    besides the control cost, all components if they add up to ``cost`` everywhere (so they
+    are its terms), else only the named ones.
+    """
+    if declared is not None:
+        return [k for k in components if k in declared or k == "control_cost"]
+    named = [k for k in components if "cost" in k or k == "terminal"]
+    if [k for k in named if k != "control_cost"]:
+        return named
+    total = sum(np.asarray(v, float) for v in components.values())
+    if components and np.allclose(total, cost, rtol=1e-4, atol=1e-9):
+        return list(components)
+    return named

@@ -208,7 +208,7 @@ def test_native_tuning_targets():
     for axis in ("x", "y"):
         for over, lo, hi in (({}, 0.25, 0.6), (ROBUST_GRASP, 0.0, 0.05)):
             t = GraspTask(GraspConfig(axis=axis, **over))
-            nat = NativeGrasp(t)
+            nat = NativeGrasp(t.scene)
             tr = t.trajectory(t.initial_policy())
             s = [nat.rollout(np.asarray(tr.x), c, xd=np.asarray(tr.xd))["success"] for c in np.asarray(t.contexts)]
             assert lo <= 1 - np.mean(s) <= hi, (axis, over, s)

@@ -54,10 +54,10 @@ def test_lockstep_batch_is_trial_by_trial_replay_bitwise(exp, policies):
     ctx = np.asarray(task.contexts, float)
     xs, xds = np.repeat(x, len(ctx), 0), np.repeat(xd, len(ctx), 0)
     cs = np.tile(ctx, (x.shape[0], 1))
-    one, two = NativeGrasp(task, workers=1).outcomes(xs, xds, cs), NativeGrasp(task, workers=2).outcomes(xs, xds, cs)
+    one, two = NativeGrasp(task.scene, workers=1).outcomes(xs, xds, cs), NativeGrasp(task.scene, workers=2).outcomes(xs, xds, cs)
     for a, b in zip(one, two):
         np.testing.assert_array_equal(a, b)
-    twin = NativeGrasp(task, workers=1)
+    twin = NativeGrasp(task.scene, workers=1)
     for i in range(xs.shape[0]):
         r = twin.rollout(xs[i], cs[i], xd=xds[i])
         assert r["success"] == (one.per_finger[i].mean() if one.ok[i] else 0.0)
@@ -154,7 +154,7 @@ def test_the_run_records_the_backend_it_resolved(tmp_path):
 def test_one_worker_pool_runs_at_a_time(exp):
     """A process that makes one engine after another (experiments in a row) keeps the
     processes of the last one only; an ended pool starts again when it is used."""
-    a, b = NativeGrasp(exp.task, workers=2), NativeGrasp(exp.task, workers=2)
+    a, b = NativeGrasp(exp.task.scene, workers=2), NativeGrasp(exp.task.scene, workers=2)
     try:
         a.start()
         assert len(a.pool._procs) == 2

@@ -115,7 +115,7 @@ def test_missed_grasp_gives_g_one(task, scripted):
 def test_mjx_matches_native_on_one_trial(task, scripted):
     from pi2jax_envs.pickplace.native import NativePickPlace
 
-    r, _ = NativePickPlace(task).rollout(task.initial_policy())
+    r, _ = NativePickPlace(task.scene).rollout(task.initial_policy())
     for k in ("cost_G", "dropped_frac"):
         assert float(r.metrics[k]) == float(scripted.metrics[k][0])
     # different mesh colliders (C MuJoCo vs MJX): the avoidance path differs a little

@@ -53,8 +53,8 @@ def native(exp, policies):
 def test_lockstep_over_workers_is_the_in_process_batch_bitwise_and_the_replay_closely(exp, policies):
     task = exp.task
     theta, goal = np.asarray(policies.theta[:8]), np.asarray(policies.goal[:8])
-    one = NativePickPlace(task, workers=1).traces(theta, goal)
-    two_engine = NativePickPlace(task, workers=2)
+    one = NativePickPlace(task.scene, workers=1).traces(theta, goal)
+    two_engine = NativePickPlace(task.scene, workers=2)
     try:
         two = two_engine.traces(theta, goal)  # 2 chunks of 4 trials, one per worker process
     finally:
@@ -63,7 +63,7 @@ def test_lockstep_over_workers_is_the_in_process_batch_bitwise_and_the_replay_cl
         np.testing.assert_array_equal(a, b)
     # the one-trial replay: XLA compiles the control of one trial apart from that of a
     # batch, which may round the last float32 bit differently; the trial stays the same
-    r, tr = NativePickPlace(task, workers=1).rollout(Policy(theta=theta[2], goal=goal[2]))
+    r, tr = NativePickPlace(task.scene, workers=1).rollout(Policy(theta=theta[2], goal=goal[2]))
     batched = task.costs_from_trace(Trace(*(jnp.asarray(a[2]) for a in one)), Policy(theta[2], goal[2]))
     assert r.immediate.shape == (2, task.dmp.n_steps) and bool(tr.ok) == bool(one.ok[2])
     np.testing.assert_allclose(r.immediate, np.asarray(batched.immediate), rtol=1e-3, atol=1e-7)

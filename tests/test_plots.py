@@ -9,7 +9,10 @@ import numpy as np
 import pytest
 
 from pi2jax import plots
+from pi2jax.dmp import DmpConfig
 from pi2jax.plots import DimGroup
+from pi2jax.tasks import TaskError
+from pi2jax.types import Capabilities
 
 U, S = 4, 3
 
@@ -46,16 +49,36 @@ def figures(monkeypatch):
     return seen
 
 
-class GraspLike:
+class StandIn:
+    """A task keeping the contract with nothing but the Task protocol and the capabilities
+    given (the plots read no physics: it is never rolled out)."""
+
     name = "fake"
-    noise_groups = (3, 4, 4)
-    dim_groups = (DimGroup("palm position", "m", ("x", "y", "z")), DimGroup("palm quaternion", "", ("w", "x", "y", "z")),
-                  DimGroup("hand joints", "rad", ("spread", "finger 1", "finger 2", "thumb")))
+    n_primitives = 1
+    contexts = np.zeros((1, 1))
+
+    def __init__(self, noise_groups, **capabilities):
+        self.noise_groups = noise_groups
+        self.dmp = DmpConfig(n_dims=sum(noise_groups), n_basis=3)
+        for attr, value in capabilities.items():
+            setattr(self, attr, value)
+
+    def initial_policy(self):
+        raise AssertionError("a stand-in is not rolled out")
+
+    def rollout(self, policy, context):
+        raise AssertionError("a stand-in is not rolled out")
+
+
+def grasp_like():
+    return StandIn((3, 4, 4), dim_groups=(
+        DimGroup("palm position", "m", ("x", "y", "z")), DimGroup("palm quaternion", "", ("w", "x", "y", "z")),
+        DimGroup("hand joints", "rad", ("spread", "finger 1", "finger 2", "thumb"))))
 
 
 def test_goals_one_panel_per_group_with_units_and_distinct_colours(tmp_path, figures):
     h = history(p=2)
-    plots.goals(h, str(tmp_path / "goals.png"), "t", plots.dim_groups(GraspLike(), 11))
+    plots.goals(h, str(tmp_path / "goals.png"), "t", plots.dim_groups(grasp_like(), 11))
     (fig,) = figures
     axes = [ax for ax in fig.axes if ax.get_visible()]
     assert len(axes) == 2 * 3  # P x groups
@@ -71,12 +94,10 @@ def test_goals_one_panel_per_group_with_units_and_distinct_colours(tmp_path, fig
 
 
 def test_dim_groups_fallback_and_many_dims_get_distinct_colours(tmp_path, figures):
-    class Plain:
-        noise_groups = (3, 4, 4)
-
-    groups = plots.dim_groups(Plain(), 11)
+    groups = plots.dim_groups(StandIn((3, 4, 4)), 11)  # a task without dim_groups: one group per noise group
     assert [len(g.dims) for g in groups] == [3, 4, 4] and groups[1].dims[0] == "d3"
     assert [len(g.dims) for g in plots.dim_groups(None, 12)] == [12]
+    assert [len(g.dims) for g in plots.dim_groups(Capabilities(name="caps"), 12)] == [12]  # no noise groups known
     plots.goals(history(d=12), str(tmp_path / "g.png"), "t", plots.dim_groups(None, 12))
     lines = [ln for ln in figures[0].axes[0].get_lines() if not ln.get_label().startswith("_")]
     assert len({mcolors.to_hex(ln.get_color()) for ln in lines}) == 12
@@ -92,11 +113,16 @@ def test_cost_terms_are_split_from_other_metrics(tmp_path, figures):
     assert labels == ["total", "terminal", "acc_cost", "control_cost"]
     titles = [ax.get_title() for ax in metric_fig.axes if ax.get_visible()]
     assert titles == ["success", "contact_f1", "bottle_lift"]
-    # the task may say which are cost terms
-    class Task:
+    # the task may say which are cost terms (a task, or its capabilities)
+    assert plots.cost_terms(h, StandIn((11,), cost_terms=("terminal",))) == ["terminal", "control_cost"]
+    assert plots.cost_terms(h, Capabilities(name="t", cost_terms=("terminal",))) == ["terminal", "control_cost"]
+    assert plots.cost_terms(h, StandIn((11,))) == ["terminal", "acc_cost", "control_cost"]  # undeclared: by name
+    # what is not a task is refused by the contract, not read attribute by attribute
+    class NotATask:
         cost_terms = ("terminal",)
 
-    assert plots.cost_terms(h, Task()) == ["terminal", "control_cost"]
+    with pytest.raises(TaskError, match="has no attribute 'name'"):
+        plots.cost_terms(h, NotATask())
 
 
 def test_cost_terms_found_by_their_sum():

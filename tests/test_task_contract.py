@@ -159,6 +159,26 @@ def test_capabilities_are_one_checked_record():
     assert caps.success_declared and caps.success_name(["success"]) is None  # declared: no success flag
 
 
+def test_capabilities_are_computed_once_per_task(monkeypatch):
+    """make checks a task and keeps its record: reading it again checks nothing; a task made
+    without make is checked on its first read; a copy of a task has a record of its own."""
+    import copy
+
+    from pi2jax.tasks import base
+
+    checked = []
+    real = base.check
+    monkeypatch.setattr(base, "check", lambda task, name=None: checked.append(task) or real(task, name))
+    task = tasks.make("viapoint")
+    assert len(checked) == 1
+    caps = tasks.capabilities(task)
+    assert tasks.capabilities(task) is caps and len(checked) == 1 and caps.trajectory == task.trajectory
+    bare = Bare()
+    assert tasks.capabilities(bare) is tasks.capabilities(bare) and len(checked) == 2
+    twin = copy.copy(task)
+    assert tasks.capabilities(twin).trajectory.__self__ is twin and len(checked) == 3  # not the original's methods
+
+
 # ---------------------------------------------------------------------------- the rollout, when traced
 
 

@@ -18,6 +18,7 @@ from pi2jax import plots
 from pi2jax.checkpoint import Checkpoints, to_arrays
 from pi2jax.strict import ConfigError
 from pi2jax.trainer import Interrupted, RunDirError, load_history, train
+from pi2jax.types import Capabilities
 
 from toyrun import OVERRIDES, REPO, TEST_CONFIG, TRAIN, config  # noqa: E402,F401
 
@@ -176,13 +177,11 @@ def test_task_plot_hook(reference, tmp_path):
     history = reference[1]
     calls = []
 
-    class Task:
-        name = "fake"
+    def plot(run_dir, hist):
+        calls.append((run_dir, hist["cost"].shape))
 
-        def plot(self, run_dir, hist):
-            calls.append((run_dir, hist["cost"].shape))
-
-    assert plots.write_all(str(tmp_path), history, Task(), title="t") == []
+    # the task's capabilities (pi2jax.tasks.capabilities): a plot hook and nothing else
+    assert plots.write_all(str(tmp_path), history, Capabilities(name="fake", plot=plot), title="t") == []
     assert calls == [(str(tmp_path), history["cost"].shape)]
     assert (tmp_path / "learning_curve.png").stat().st_size > 1000
 

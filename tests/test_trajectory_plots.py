@@ -10,6 +10,7 @@ import pytest
 from pi2jax import plots, tasks, trainer
 from pi2jax.plots import DimGroup
 from pi2jax.tasks import toy
+from pi2jax.types import Capabilities
 
 PNG = b"\x89PNG\r\n\x1a\n"
 
@@ -111,13 +112,10 @@ def test_write_all_without_trajectory_or_final_policy_draws_no_trajectories(tmp_
     assert plots.write_all(str(tmp_path), history, task) == []
     assert _is_png(tmp_path / "dmp_trajectories.png") and _is_png(tmp_path / "dmp_paths.png")
 
-    class NoTrajectory:  # a task without the capability: no trajectory plot, no message
-        name = "plain"
-
     other = tmp_path / "other"
     other.mkdir()
     (other / "final_policy.npz").write_bytes((tmp_path / "final_policy.npz").read_bytes())
-    assert plots.write_all(str(other), history, NoTrajectory()) == []
+    assert plots.write_all(str(other), history, Capabilities(name="plain")) == []  # no trajectory: no plot, no message
     assert not (other / "dmp_trajectories.png").exists()
     # a damaged final policy is a message, never a failed run
     (tmp_path / "final_policy.npz").write_bytes(b"not a zip file")

@@ -34,12 +34,12 @@ class NativeGrasp:
     """The C MuJoCo engine of the grasp: batches of trials shared out over processes.
 
     Args:
-        scene: a :class:`GraspScene`, or a task holding one (``task.scene``).
+        scene: a :class:`GraspScene` (a task's is ``task.scene``).
         workers: worker processes (default: :func:`native_workers`); 1 simulates in-process.
     """
 
-    def __init__(self, scene, workers: int | None = None):
-        self.scene = getattr(scene, "scene", scene)
+    def __init__(self, scene: GraspScene, workers: int | None = None):
+        self.scene = scene
         self.pool = Pool(f"{__name__}:NativeGrasp", self.scene.config, workers)
 
     @classmethod

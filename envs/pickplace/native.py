@@ -39,12 +39,12 @@ class NativePickPlace:
     """The C MuJoCo engine of pick-and-place: batches of trials shared out over processes.
 
     Args:
-        scene: a :class:`PickPlaceScene`, or a task holding one (``task.scene``).
+        scene: a :class:`PickPlaceScene` (a task's is ``task.scene``).
         workers: worker processes (default: one per core); 1 simulates in-process.
     """
 
-    def __init__(self, scene, workers: int | None = None):
-        self.scene = s = getattr(scene, "scene", scene)
+    def __init__(self, scene: PickPlaceScene, workers: int | None = None):
+        self.scene = s = scene
         self.pool = Pool(f"{__name__}:NativePickPlace", s.config, workers)
         over_n = (None, None, 0, 0, 0)  # p, j shared; policy, state / control, tube pose per trial
         self._control = jax.jit(jax.vmap(s.control, in_axes=over_n))

@@ -89,7 +89,7 @@ def make(name: str, overrides: Mapping[str, Any] | None = None) -> Task:
             raise TaskError(f"task {name!r}: its entry point {eps[name].value!r} cannot be loaded: "
                             f"{type(e).__name__}: {' '.join(str(e).split())[:200]}") from None
     task = factory(dict(overrides or {}))
-    check(task, name)
+    _remember(task, check(task, name))
     return task
 
 
@@ -291,12 +291,44 @@ def _dim_groups(value: Any, who: str, groups: tuple[int, ...]) -> tuple[DimGroup
     return tuple(out)
 
 
-def capabilities(task: Any) -> Capabilities:
-    """The checked optional capabilities of ``task`` (:func:`check`): what the tools use."""
-    return check(task)
+# where a task object keeps its checked capabilities (in its own __dict__, as
+# functools.cached_property does: a global table would keep every task alive through the
+# bound methods of its record), with the id of the object they were computed for, so that a
+# copy of the task (copy.copy copies its __dict__) computes its own
+_CAPABILITIES_ATTR = "__pi2jax_capabilities__"
 
 
-def check_rollout(task: Any, rollout: Any, caps: Capabilities | None = None) -> Rollout:
+def capabilities(task: Task) -> Capabilities:
+    """The checked optional capabilities of ``task`` (:func:`check`): what the tools use,
+    the one reader of a task's optional attributes.
+
+    Computed once per task object: by :func:`make`, else on the first call (a task built
+    without :func:`make` is checked then). A task whose attributes change after that is a
+    new task: make it again. An object that cannot hold the record (``__slots__``) is
+    checked on every call.
+
+    Raises:
+        TaskError: the task breaks the contract (:func:`check`).
+    """
+    try:
+        kept = vars(task).get(_CAPABILITIES_ATTR)
+    except TypeError:  # no __dict__
+        kept = None
+    if kept is not None and kept[0] == id(task):
+        return kept[1]
+    caps = check(task)
+    _remember(task, caps)
+    return caps
+
+
+def _remember(task: Task, caps: Capabilities) -> None:
+    try:
+        object.__setattr__(task, _CAPABILITIES_ATTR, (id(task), caps))  # frozen dataclasses too
+    except (AttributeError, TypeError):  # __slots__, a built-in type: checked on every call
+        pass
+
+
+def check_rollout(task: Task, rollout: Any, caps: Capabilities | None = None) -> Rollout:
     """Check what one trial's ``rollout`` returned (shapes only: works on tracers).
 
     Expected: immediate [P, T] with T = ``dmp.n_steps``, terminal [P], metrics a dict of
@@ -308,7 +340,7 @@ def check_rollout(task: Any, rollout: Any, caps: Capabilities | None = None) -> 
     Raises:
         TaskError: naming the task, the output and its shape.
     """
-    caps = caps or check(task)
+    caps = caps or capabilities(task)
     who = f"task {caps.name!r}"
     p, t = task.n_primitives, task.dmp.n_steps
     for attr in ("immediate", "terminal", "metrics"):
@@ -338,10 +370,10 @@ def check_rollout(task: Any, rollout: Any, caps: Capabilities | None = None) -> 
     return rollout
 
 
-def checked_rollout(task: Any, fn: Callable | None = None) -> Callable:
+def checked_rollout(task: Task, fn: Callable | None = None) -> Callable:
     """``fn`` (default ``task.rollout``) with :func:`check_rollout` applied to what it returns:
     inside ``jit`` / ``vmap`` the check runs once, when the trial is traced."""
-    caps = check(task)
+    caps = capabilities(task)
     fn = task.rollout if fn is None else fn
 
     def rollout(policy, context):
