@@ -1,5 +1,8 @@
-"""The structure of ``envs/``: no import cycles among its modules, and C MuJoCo engines that
-import no MJX.
+"""The structure of ``envs/`` and of the library: no import cycles among the modules of
+``envs/``, C MuJoCo engines that import no MJX, and across ``pi2jax/``, ``envs/``, ``bench/``
+and ``scripts/`` the task contract kept (a task's optional attributes are read only through
+:func:`pi2jax.tasks.capabilities`, never with ``getattr`` / ``hasattr`` outside
+``pi2jax/tasks/``) and no module calling another module's private function.
 
 The imports are read with ``ast`` from the source (every ``import`` and ``from ... import``,
 at module level or inside a function, relative ones resolved), so a cycle hidden in a
@@ -9,13 +12,15 @@ not load ``mujoco.mjx``.
 
 import ast
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
 
-ENVS = Path(__file__).resolve().parent.parent / "envs"
+ROOT = Path(__file__).resolve().parent.parent
+ENVS = ROOT / "envs"
 PACKAGE = "envs"
 # the C MuJoCo side: the engines, what they step with, the worker and the scene modules
 ENGINES = ("envs.grasp.native", "envs.pickplace.native", "envs.lockstep", "envs.workers", "envs._worker",
@@ -176,3 +181,168 @@ def test_impl_warp_without_warp_lang_is_a_clear_error():
         pytest.skip("warp-lang is installed")
     with pytest.raises(strict.ConfigError, match="env.impl=warp needs the warp-lang package"):
         tasks.make("grasp", {"impl": "warp", "dmp_dt": 0.05})
+
+
+# ---------------------------------------------------------------------------- the library
+
+SCANNED = ("pi2jax", "envs", "bench", "scripts")  # the folders whose modules the rules below hold for
+CONTRACT = ROOT / "pi2jax" / "tasks"  # the contract module: the one reader of a task's optional attributes
+# what reads a task's attributes on purpose, with the reason
+ATTRIBUTE_READS_ALLOWED = {
+    ("pi2jax/batch.py", "_NativeView.__getattr__"): "a view of the task forwarding what it does not replace "
+                                                    "(issue 35's engine layer removes it)",
+}
+NAMEDTUPLE_API = {"_replace", "_asdict", "_make", "_fields"}  # public by convention, though underscored
+TASK_NAME = re.compile(r"^_?(\w+_)?task$")  # task, _task, native_task, ...
+
+
+def _sources(roots=SCANNED) -> list[Path]:
+    return [p for r in roots for p in sorted((ROOT / r).rglob("*.py"))]
+
+
+def _rel(path: Path) -> str:
+    return path.relative_to(ROOT).as_posix()
+
+
+def _chain(node) -> list[str] | None:
+    """``a.b.c`` as ["a", "b", "c"], or None for an expression that is no dotted name."""
+    names = []
+    while isinstance(node, ast.Attribute):
+        names.append(node.attr)
+        node = node.value
+    if not isinstance(node, ast.Name):
+        return None
+    return [node.id] + names[::-1]
+
+
+def _scopes(tree):
+    """(node, qualified name of the function or class it is in) for every node."""
+    todo = [(tree, "")]
+    while todo:
+        node, scope = todo.pop()
+        yield node, scope
+        inner = scope
+        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)):
+            inner = f"{scope}.{node.name}" if scope else node.name
+        todo.extend((child, inner) for child in ast.iter_child_nodes(node))
+
+
+def _optional_capabilities() -> set[str]:
+    from pi2jax.types import OPTIONAL_CAPABILITIES
+
+    return set(OPTIONAL_CAPABILITIES)
+
+
+def attribute_reads(path: Path, source: str | None = None) -> list[str]:
+    """The ``getattr`` / ``hasattr`` calls of a module that read a task's attributes: on an
+    expression naming a task (``task``, ``self._task``, ``task.config``, ...), or of an
+    optional capability's name on anything (``getattr(t, "dim_groups", None)``)."""
+    tree = ast.parse(source if source is not None else path.read_text(), str(path))
+    optional, found = _optional_capabilities(), []
+    for node, scope in sorted(_scopes(tree), key=lambda ns: (getattr(ns[0], "lineno", 0), getattr(ns[0], "col_offset", 0))):
+        if not (isinstance(node, ast.Call) and isinstance(node.func, ast.Name)
+                and node.func.id in ("getattr", "hasattr") and len(node.args) >= 2):
+            continue
+        chain = _chain(node.args[0]) or []
+        attr = node.args[1].value if isinstance(node.args[1], ast.Constant) else None
+        if any(TASK_NAME.match(n) for n in chain) or attr in optional:
+            if (_rel(path), scope) not in ATTRIBUTE_READS_ALLOWED:
+                found.append(f"{_rel(path)}:{node.lineno} in {scope or 'the module'}: {ast.unparse(node)}")
+    return found
+
+
+def _module_names() -> dict[str, Path]:
+    """Dotted name -> file of every module of pi2jax/ and envs/ (envs also as pi2jax_envs)."""
+    out = {}
+    for path in _sources(("pi2jax", "envs")):
+        parts = list(path.relative_to(ROOT).with_suffix("").parts)
+        if parts[-1] == "__init__":
+            parts = parts[:-1]
+        out[".".join(parts)] = path
+        if parts[0] == "envs":
+            out[".".join(["pi2jax_envs"] + parts[1:])] = path
+    return out
+
+
+def private_calls(path: Path, source: str | None = None, modules: dict[str, Path] | None = None) -> list[str]:
+    """Where a module calls a private function (``_name``) of another module of pi2jax/ or
+    envs/: ``module._name(...)`` through an imported module, or ``from module import _name``."""
+    modules = _module_names() if modules is None else modules
+    tree = ast.parse(source if source is not None else path.read_text(), str(path))
+    rel = path.relative_to(ROOT).with_suffix("").parts
+    package = list(rel[:-1])  # what a relative import starts from (a package's __init__ included)
+    own = modules.get(".".join(p for p in rel if p != "__init__"))
+    bound, found = {}, []  # a name this module binds -> the dotted module it is
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            for a in node.names:
+                if a.asname:
+                    bound[a.asname] = a.name
+                else:
+                    bound[a.name.split(".")[0]] = a.name.split(".")[0]
+        elif isinstance(node, ast.ImportFrom):
+            mod = ".".join(package[: len(package) - node.level + 1] + [node.module or ""]).strip(".") \
+                if node.level else (node.module or "")
+            for a in node.names:
+                target = f"{mod}.{a.name}"
+                if target in modules:
+                    bound[a.asname or a.name] = target
+                elif mod in modules and a.name.startswith("_") and not a.name.startswith("__") \
+                        and modules[mod] != path:
+                    found.append(f"{_rel(path)}:{node.lineno}: from {mod} import {a.name}")
+    for node in ast.walk(tree):
+        if not (isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute)):
+            continue
+        name = node.func.attr
+        if not name.startswith("_") or name.startswith("__") or name in NAMEDTUPLE_API:
+            continue
+        chain = _chain(node.func.value)
+        if not chain or chain[0] not in bound:
+            continue
+        dotted = ".".join([bound[chain[0]]] + chain[1:])
+        if dotted in modules and modules[dotted] != own:
+            found.append(f"{_rel(path)}:{node.lineno}: {ast.unparse(node.func)}(...) (a private function of {dotted})")
+    return found
+
+
+def test_the_scans_find_what_they_look_for():
+    src = ROOT / "pi2jax" / "example.py"
+    reads = attribute_reads(src, (
+        "def f(task, t, exp):\n"
+        "    a = getattr(task, 'cost_terms', None)\n"      # a task
+        "    b = hasattr(exp.task, 'trajectory')\n"        # a task reached through another object
+        "    c = getattr(task.config, 'axis', '?')\n"      # inside a task's attribute
+        "    d = getattr(t, 'dim_groups', None)\n"         # an optional capability by name
+        "    e = getattr(t, 'shape', None)\n"              # not a task's: fine
+        "    return getattr(self._task, name)\n"))
+    assert [r.split(": ", 1)[1] for r in reads] == [
+        "getattr(task, 'cost_terms', None)", "hasattr(exp.task, 'trajectory')", "getattr(task.config, 'axis', '?')",
+        "getattr(t, 'dim_groups', None)", "getattr(self._task, name)"]
+    calls = private_calls(src, (
+        "from pi2jax import batch, learner as lrn\n"
+        "import pi2jax.evaluate\n"
+        "from pi2jax.render_frames import _label, write_video\n"
+        "def f(state):\n"
+        "    batch._memory_available(1)\n"
+        "    lrn._flat(state)\n"
+        "    pi2jax.evaluate._context_label(state)\n"
+        "    state._replace(x=1)\n"                     # a NamedTuple's method
+        "    batch.memory_estimate(state)\n"            # public
+        "    _own_helper()\n"))
+    assert [c.split(": ", 1)[1].split(" (")[0] for c in calls] == [
+        "from pi2jax.render_frames import _label", "batch._memory_available(...)", "lrn._flat(...)",
+        "pi2jax.evaluate._context_label(...)"]
+
+
+def test_a_tasks_optional_attributes_are_read_only_through_the_contract():
+    """Outside pi2jax/tasks/ a task's capabilities are fields of its checked
+    ``pi2jax.tasks.capabilities(task)`` (computed once, the undeclared rules applied there),
+    never ``getattr(task, ...)`` / ``hasattr(task, ...)``."""
+    found = [r for p in _sources() if not p.is_relative_to(CONTRACT) for r in attribute_reads(p)]
+    assert not found, "read through pi2jax.tasks.capabilities(task) instead:\n" + "\n".join(found)
+
+
+def test_no_module_calls_another_modules_private_function():
+    modules = _module_names()
+    found = [c for p in _sources() for c in private_calls(p, modules=modules)]
+    assert not found, "make these public (renamed, with a docstring) or move them:\n" + "\n".join(found)
