@@ -8,7 +8,7 @@ the goal was learned) and ``paths.png`` (when the run has ``final_policy.npz``).
 from __future__ import annotations
 
 import os
-from typing import TYPE_CHECKING, Any, Mapping, Sequence
+from typing import Any, Mapping, Sequence
 
 import matplotlib
 
@@ -18,10 +18,7 @@ import numpy as np  # noqa: E402
 
 from . import scene  # noqa: E402
 from pi2jax.plots import DimGroup, goals_changed, save  # noqa: E402
-from pi2jax.types import Policy  # noqa: E402
-
-if TYPE_CHECKING:  # the task module imports this one when it plots
-    from .env import GraspTask
+from pi2jax.types import Policy, Task  # noqa: E402
 
 __all__ = ["DIM_GROUPS", "BOTTLE_RADIUS", "plot_goals_xy", "plot_paths", "plot_run"]
 
@@ -57,13 +54,13 @@ def plot_goals_xy(histories: Mapping[str, dict[str, Any]], path: str) -> str:
     return save(fig, path, dpi=110)
 
 
-def _bottle(task: GraspTask) -> tuple[float, float]:
+def _bottle(task: Task) -> tuple[float, float]:
     """(radius, height) of the bottle geom of the task's model."""
     r, half = task.mj_model.geom_size[task.ids.obj_geom][:2]
     return float(r), 2.0 * float(half)
 
 
-def palm_paths(task: GraspTask, policies: Sequence[Policy]) -> np.ndarray:
+def palm_paths(task: Task, policies: Sequence[Policy]) -> np.ndarray:
     """[N, T + L, 3] commanded palm position of each policy: the DMP (T steps), then the
     scripted lift (L steps) that raises the last DMP pose by ``lift_height``."""
     import jax
@@ -78,7 +75,7 @@ def palm_paths(task: GraspTask, policies: Sequence[Policy]) -> np.ndarray:
     return np.asarray(jax.jit(jax.vmap(one))(batch))  # one program for all N
 
 
-def plot_paths(task: GraspTask, initial: Policy, learned: Sequence[Policy], path: str, title: str = "") -> str:
+def plot_paths(task: Task, initial: Policy, learned: Sequence[Policy], path: str, title: str = "") -> str:
     """Commanded palm paths (DMP then lift) of the initial policy (grey, dashed) and of each
     session's learned policy, in a top view (x-y) and a side view (x-z), with the start
     (square), each goal (dot) and the bottle outline at every context offset.
@@ -130,7 +127,7 @@ def _final_policies(run_dir: str) -> list[Policy] | None:
         return [Policy(theta=z["theta"][s], goal=z["goal"][s]) for s in range(z["goal"].shape[0])]
 
 
-def plot_run(task: GraspTask, run_dir: str, history: dict[str, Any]) -> list[str]:
+def plot_run(task: Task, run_dir: str, history: dict[str, Any]) -> list[str]:
     """Task plot hook: ``goals_xy.png`` (if a goal moved) and ``paths.png`` for one run."""
     out = []
     if goals_changed(history):

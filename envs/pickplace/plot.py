@@ -9,7 +9,7 @@ avoidance-active segments marked (paper Fig. 13), and the features F1-F3 over up
 from __future__ import annotations
 
 import os
-from typing import TYPE_CHECKING, Any, Sequence
+from typing import Any, Sequence
 
 import matplotlib
 
@@ -20,10 +20,7 @@ import numpy as np  # noqa: E402
 from . import scene  # noqa: E402
 from .geometry import TUBE_HALF  # noqa: E402
 from pi2jax.plots import DimGroup, mean_std, save  # noqa: E402
-from pi2jax.types import Policy  # noqa: E402
-
-if TYPE_CHECKING:  # the task module imports this one when it plots
-    from .env import PickPlaceTask
+from pi2jax.types import Policy, Task  # noqa: E402
 
 __all__ = ["DIM_GROUPS", "plot_paths", "plot_features", "plot_run"]
 
@@ -32,12 +29,12 @@ __all__ = ["DIM_GROUPS", "plot_paths", "plot_features", "plot_run"]
 DIM_GROUPS = tuple(DimGroup(*g) for g in scene.DIM_GROUPS)
 
 
-def _draw_shelves(ax, task: PickPlaceTask):
+def _draw_shelves(ax, task: Task):
     for y0, y1, z0, z1 in task.shelves_np:
         ax.fill_between([y0, y1], [z0, z0], [z1, z1], color="0.55", lw=0)
 
 
-def plot_paths(task: PickPlaceTask, policies: Sequence[Policy], path: str, labels: Sequence[str] | None = None,
+def plot_paths(task: Task, policies: Sequence[Policy], path: str, labels: Sequence[str] | None = None,
                traces: Sequence | None = None) -> str:
     """End-effector (commanded palm) paths in the y-z plane, avoidance-active steps in red.
 
@@ -92,7 +89,7 @@ def plot_features(history: dict[str, Any], path: str, title: str = "") -> str:
     return save(fig, path)
 
 
-def plot_run(task: PickPlaceTask, run_dir: str, history: dict[str, Any]) -> list[str]:
+def plot_run(task: Task, run_dir: str, history: dict[str, Any]) -> list[str]:
     """The task hook: ``features.png`` and ``paths.png`` (initial policy vs. each session's
     final policy from ``final_policy.npz``, if present)."""
     out = [plot_features(history, os.path.join(run_dir, "features.png"), f"pickplace {task.config.direction}")]
