@@ -40,6 +40,7 @@ import numpy as np
 from pi2jax import config as config_lib
 from pi2jax import batch, compile_cache, stats, tasks
 from pi2jax.config import ConfigError, Experiment
+from pi2jax.errors import EvaluateError
 from pi2jax.eval_report import EVAL_DIR, eval_name, format_report, report_paths, write_report
 from pi2jax.signals import Signals, Unhandled, command, printable
 from pi2jax.learner import LearnerConfig, Policy
@@ -52,6 +53,7 @@ __all__ = [
     "LoadedRun",
     "per_context_evaluation",
     "batched_per_context",
+    "context_label",
     "load_run",
     "eval_name",
     "evaluate_run",
@@ -62,10 +64,6 @@ __all__ = [
 ]
 
 SUCCESS_THRESHOLD = 0.9
-
-
-class EvaluateError(RuntimeError):
-    """The run directory cannot be evaluated (missing files, not a finished run)."""
 
 
 class ContextEvaluation(NamedTuple):
@@ -81,7 +79,7 @@ class ContextEvaluation(NamedTuple):
     metrics: dict
 
 
-def per_context_evaluation(task, cfg: LearnerConfig, policy: Policy) -> ContextEvaluation:
+def per_context_evaluation(task: tasks.Task, cfg: LearnerConfig, policy: Policy) -> ContextEvaluation:
     """Roll out one noise-free policy in every context of ``task``, keeping the C axis.
 
     Its mean over C is :func:`pi2jax.trainer.evaluate_policy` (the learning-curve cost).
@@ -96,7 +94,7 @@ def per_context_evaluation(task, cfg: LearnerConfig, policy: Policy) -> ContextE
     return ContextEvaluation(cost=per_context + control, metrics=metrics)
 
 
-def batched_per_context(task, cfg: LearnerConfig) -> Callable[[Policy], ContextEvaluation]:
+def batched_per_context(task: tasks.Task, cfg: LearnerConfig) -> Callable[[Policy], ContextEvaluation]:
     """Jitted ``policies [S, ...] -> ContextEvaluation`` with ``cost [S, C]``, metrics [S, C].
 
     For a task run in C MuJoCo in stages (``batch.backend_task(task, "native")`` of a task
@@ -341,7 +339,9 @@ def _summary(cost: np.ndarray, metrics: dict, threshold: float, success_all: np.
     return out
 
 
-def _context_label(ctx: np.ndarray) -> str:
+def context_label(ctx: np.ndarray) -> str:
+    """One context for a report or a frame: its values, signed, three decimals, e.g.
+    ``[+0.050, -0.020]``."""
     flat = np.ravel(ctx)
     return "[" + ", ".join(f"{x:+.3f}" for x in flat) + "]"
 
@@ -390,7 +390,7 @@ def evaluate_loaded(run: LoadedRun, threshold: float = SUCCESS_THRESHOLD) -> dic
             {
                 "index": c,
                 "context": contexts[c].tolist(),
-                "label": _context_label(contexts[c]),
+                "label": context_label(contexts[c]),
                 "initial": kind(init_rows, c),
                 "learned": kind(learned_rows, c),
             }

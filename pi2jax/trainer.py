@@ -41,6 +41,7 @@ from pi2jax.batch import (  # noqa: F401  (re-exported: bench/ and scripts/ use 
 )
 from pi2jax.checkpoint import CheckpointError, Checkpoints, set_aside_incomplete
 from pi2jax.config import ConfigError, Experiment, ExperimentConfig
+from pi2jax.errors import Diverged
 from pi2jax.learner import LearnerState
 from pi2jax.run_dir import CHECKPOINT_DIR as CHECKPOINT_DIR_NAME
 from pi2jax.metrics import history_of_rows
@@ -409,12 +410,6 @@ def _restore(exp, rd, ckpts, yaml_cfg, overrides, say) -> _Run:
 # ---------------------------------------------------------------------------- loop and finish
 
 
-class Diverged(RuntimeError):
-    """The noise-free cost of a session is not finite: its policy diverged (exploration far
-    too large for the task, say). Training stops before the row is written; the
-    checkpoints before it stay."""
-
-
 def _record(run: _Run, update: int, ev, explore, update_time, elapsed) -> dict:
     """One metrics row: per-session costs, components, noise, goals, timing.
 
@@ -721,7 +716,7 @@ def check_run(config, out_dir=None, *, overrides: Sequence[str] = (), overwrite:
         "sizes": {"P": lc.n_primitives, "D": lc.dmp.n_dims, "B": lc.dmp.n_basis, "T": lc.dmp.n_steps, "C": c},
         "batch": {"S": rc.n_sessions, "K": lc.n_trials, "C": c, "trials": rc.n_sessions * lc.n_trials * c,
                   "evaluations": rc.n_sessions * c, "buffer": lc.buffer_size},
-        "memory": {"need": batch.memory_estimate(exp), "available": batch._memory_available(rc.devices)},
+        "memory": {"need": batch.memory_estimate(exp), "available": batch.memory_available(rc.devices)},
         "simulator": simulator,
         "jax_backend": jax.default_backend(),
         "devices": [str(d) for d in used],
