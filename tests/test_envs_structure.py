@@ -190,7 +190,7 @@ CONTRACT = ROOT / "pi2jax" / "tasks"  # the contract module: the one reader of a
 # what reads a task's attributes on purpose, with the reason
 ATTRIBUTE_READS_ALLOWED = {
     ("pi2jax/batch.py", "_NativeView.__getattr__"): "a view of the task forwarding what it does not replace "
-                                                    "(issue 35's engine layer removes it)",
+                                                    "(the engine layer is to remove it)",
 }
 NAMEDTUPLE_API = {"_replace", "_asdict", "_make", "_fields"}  # public by convention, though underscored
 TASK_NAME = re.compile(r"^_?(\w+_)?task$")  # task, _task, native_task, ...

@@ -1,4 +1,4 @@
-"""The traps of a first hour with pi2jax (issue 36, point 4), one test each: the flagship
+"""The traps of a first hour with pi2jax, one test each: the flagship
 config's warning, resuming with another task's config, the silent library traps of
 ``LearnerConfig``, and the command line's rough edges. Toy tasks only, except the grasp
 configs' warning (built, never compiled)."""

@@ -1,4 +1,4 @@
-"""Plots that don't lie (issue 36, item 5): bands that stay inside the range the values can
+"""Plots that don't lie: bands that stay inside the range the values can
 take, a label (and for the metrics, a unit) on every axis, one paths figure per run, and a
 rendered hand whose palm and fingers stand out, seen from a close camera with its contacts.
 

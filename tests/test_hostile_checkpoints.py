@@ -97,10 +97,10 @@ def steps_in(directory):
         return ck.steps()
 
 
-# ----------------------------------------------------------------------------- row 3
+# ----------------------------------------------------------------------------- checkpoints/ swapped during training
 
 
-def test_row3_checkpoints_swapped_for_a_link_during_training(tmp_path, outside):
+def test_checkpoints_swapped_for_a_link_during_training(tmp_path, outside):
     """``checkpoints/`` removed and replaced by a link to a directory with numeric folders:
     orbax used to save into it and its clean-up deleted a "checkpoint" there."""
     out = tmp_path / "run"
@@ -117,11 +117,11 @@ def test_row3_checkpoints_swapped_for_a_link_during_training(tmp_path, outside):
     assert digest(outside) == before
 
 
-# ----------------------------------------------------------------------------- row 4
+# ----------------------------------------------------------------------------- links inside a step
 
 
 @pytest.mark.parametrize("entry", ["state", "state/manifest.ocdbt"])
-def test_row4_a_linked_entry_inside_a_step_is_refused_at_resume(copy, outside, entry, capsys):
+def test_a_linked_entry_inside_a_step_is_refused_at_resume(copy, outside, entry, capsys):
     """``checkpoints/6/state`` (or a file in it) a link to a copy outside: it used to be
     followed and read silently."""
     real = copy / "checkpoints" / str(N) / entry
@@ -137,11 +137,11 @@ def test_row4_a_linked_entry_inside_a_step_is_refused_at_resume(copy, outside, e
     assert real.is_symlink() and not (copy / "checkpoints" / f"{N}.damaged").exists()
 
 
-# ----------------------------------------------------------------------------- row 5
+# ----------------------------------------------------------------------------- named pipes inside a step
 
 
 @pytest.mark.parametrize("entry", ["_CHECKPOINT_METADATA", "state/manifest.ocdbt"])
-def test_row5_a_fifo_in_a_step_is_found_without_opening_it(copy, entry):
+def test_a_fifo_in_a_step_is_found_without_opening_it(copy, entry):
     fifo = copy / "checkpoints" / str(N) / entry
     fifo.unlink()
     os.mkfifo(fifo)
@@ -152,7 +152,7 @@ def test_row5_a_fifo_in_a_step_is_found_without_opening_it(copy, entry):
 
 @pytest.mark.slow  # train.py subprocesses: a regression hangs, so it must fail by a timeout instead
 @pytest.mark.parametrize("entry", ["_CHECKPOINT_METADATA", "state/manifest.ocdbt"])
-def test_row5_a_fifo_in_a_step_is_refused_at_resume_without_hanging(copy, entry):
+def test_a_fifo_in_a_step_is_refused_at_resume_without_hanging(copy, entry):
     """A FIFO where orbax reads a file: the resume used to hang (the first SIGTERM
     ignored); it is refused in one line, exit 2, before anything is compiled."""
     fifo = copy / "checkpoints" / str(N) / entry
@@ -168,10 +168,10 @@ def test_row5_a_fifo_in_a_step_is_refused_at_resume_without_hanging(copy, entry)
     assert f"checkpoints/{N}/{entry} is a named pipe" in lines[0], proc.stderr
 
 
-# ----------------------------------------------------------------------------- row 17
+# ----------------------------------------------------------------------------- the run directory swapped during training
 
 
-def test_row17_run_dir_replaced_by_a_link_during_training(tmp_path, outside):
+def test_run_dir_replaced_by_a_link_during_training(tmp_path, outside):
     """The run directory renamed and replaced by a link: final_policy.npz, meta.json and
     checkpoints used to be written into the link's target. The run stops with one line at
     its next write; what it wrote is in the directory held (renamed), resumable there."""
@@ -194,7 +194,7 @@ def test_row17_run_dir_replaced_by_a_link_during_training(tmp_path, outside):
     assert history["cost"].shape[0] == N + 1 and digest(outside) == before
 
 
-def test_row17_checkpoints_renamed_and_replaced_by_a_link_during_training(tmp_path, outside):
+def test_checkpoints_renamed_and_replaced_by_a_link_during_training(tmp_path, outside):
     """``checkpoints/`` renamed and replaced by a link: orbax used to save into the link's
     target and clean up there (only the last path component was guarded)."""
     out = tmp_path / "run"

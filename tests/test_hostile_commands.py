@@ -1,8 +1,7 @@
 """A run directory from anyone is safe to open by the commands other than training:
 ``--evaluate``, ``--render`` and ``--check`` open its files the safe way (``pi2jax.safe_io``),
 under the run's shared lock, stop on SIGINT / SIGTERM with one line, and refuse every fault
-in one line naming the file (exit 2, nothing written). One test per row of the issue's
-table (6, 12, 13, 14, 16, 18). Toy via-point runs for ``--evaluate``; for ``--render`` a
+in one line naming the file (exit 2, nothing written). One test per fault. Toy via-point runs for ``--evaluate``; for ``--render`` a
 grasp run in the trainer's format (no training), rendered in process with OpenGL left out:
 every refusal comes before a frame is drawn, so they run without a display."""
 
@@ -171,12 +170,12 @@ def handlers_installed(proc, signum, timeout=30.0):
         time.sleep(0.002)
 
 
-# ----------------------------------------------------------------------------- row 6: signals
+# ----------------------------------------------------------------------------- signals
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT])
-def test_row6_a_signal_during_evaluate_is_one_line_and_128_plus_signum(copy, env, signum):
+def test_a_signal_during_evaluate_is_one_line_and_128_plus_signum(copy, env, signum):
     proc = subprocess.Popen([sys.executable, TRAIN, "--evaluate", str(copy)], cwd=REPO, env=env, text=True,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     try:
@@ -208,7 +207,7 @@ with sig.at_once():
 """
 
 
-def test_row6_a_blocked_open_does_not_outlive_a_signal(tmp_path):
+def test_a_blocked_open_does_not_outlive_a_signal(tmp_path):
     fifo = tmp_path / "fifo"
     os.mkfifo(fifo)
     proc = subprocess.Popen([sys.executable, "-c", AT_ONCE, str(fifo)], cwd=REPO, stderr=subprocess.PIPE, text=True)
@@ -223,11 +222,11 @@ def test_row6_a_blocked_open_does_not_outlive_a_signal(tmp_path):
     assert (proc.returncode, err) == (143, "t.py: stopped by SIGTERM while reading the run (nothing written)\n")
 
 
-# ----------------------------------------------------------------------------- row 12: links in render/
+# ----------------------------------------------------------------------------- links in render/
 
 
 @pytest.mark.parametrize("planted", ["files", "dir"])
-def test_row12_links_planted_in_render_are_refused_and_their_targets_untouched(grasp_copy, outside, no_gl, capsys,
+def test_links_planted_in_render_are_refused_and_their_targets_untouched(grasp_copy, outside, no_gl, capsys,
                                                                                planted):
     d = grasp_copy / "render"
     if planted == "files":
@@ -251,7 +250,7 @@ def fake_render(run_dir):
     return run, {"session": 0, "gl_backend": None, "fps": 10.0}, results, [{"initial": frames, "learned": frames[::-1]}]
 
 
-def test_row12_render_replaces_what_is_planted_at_its_outputs_never_writes_through(tmp_path, outside):
+def test_render_replaces_what_is_planted_at_its_outputs_never_writes_through(tmp_path, outside):
     d = tmp_path / "run" / "render"
     d.mkdir(parents=True)
     (d / OUTPUTS[0]).symlink_to(outside / "a.mp4")
@@ -276,10 +275,10 @@ def test_row12_render_replaces_what_is_planted_at_its_outputs_never_writes_throu
     assert digest(outside) == before and sorted(os.listdir(outside)) == sorted(before)
 
 
-# ----------------------------------------------------------------------------- row 13: the lock
+# ----------------------------------------------------------------------------- the lock
 
 
-def test_row13_render_is_refused_while_a_run_writes_the_directory(grasp_copy, no_gl, capsys):
+def test_render_is_refused_while_a_run_writes_the_directory(grasp_copy, no_gl, capsys):
     with RunDir(grasp_copy) as writer:
         writer.lock()  # what --resume holds for the whole run
         err = refused(capsys, render.main, [grasp_copy, "--no-mjx"])
@@ -287,10 +286,10 @@ def test_row13_render_is_refused_while_a_run_writes_the_directory(grasp_copy, no
     assert not (grasp_copy / "render").exists()
 
 
-# ----------------------------------------------------------------------------- row 14: faults
+# ----------------------------------------------------------------------------- faults
 
 
-def test_row14_render_refuses_a_named_pipe_at_its_json(grasp_copy, no_gl, capsys):
+def test_render_refuses_a_named_pipe_at_its_json(grasp_copy, no_gl, capsys):
     (grasp_copy / "render").mkdir()
     os.mkfifo(grasp_copy / "render" / OUTPUTS[2])
     err = refused(capsys, render.main, [grasp_copy, "--no-mjx"])
@@ -299,7 +298,7 @@ def test_row14_render_refuses_a_named_pipe_at_its_json(grasp_copy, no_gl, capsys
 
 
 @pytest.mark.parametrize("fault", ["fifo", "not json", "not this run's", "unwritable"])
-def test_row14_render_refuses_a_bad_mjx_evaluation_in_one_line(grasp_copy, no_gl, capsys, fault):
+def test_render_refuses_a_bad_mjx_evaluation_in_one_line(grasp_copy, no_gl, capsys, fault):
     d = grasp_copy / "eval"
     d.mkdir()
     path = d / "run_config.json"
@@ -320,7 +319,7 @@ def test_row14_render_refuses_a_bad_mjx_evaluation_in_one_line(grasp_copy, no_gl
 
 
 @pytest.mark.parametrize("fault", ["unwritable", "fifo"])
-def test_row14_evaluate_refuses_an_eval_dir_it_cannot_write(copy, capsys, fault):
+def test_evaluate_refuses_an_eval_dir_it_cannot_write(copy, capsys, fault):
     d = copy / "eval"
     d.mkdir()
     if fault == "fifo":
@@ -332,11 +331,11 @@ def test_row14_evaluate_refuses_an_eval_dir_it_cannot_write(copy, capsys, fault)
     assert os.listdir(d) == ([] if fault == "unwritable" else ["run_config.json"])
 
 
-# ----------------------------------------------------------------------------- row 16: plots
+# ----------------------------------------------------------------------------- plots
 
 
 @pytest.mark.slow
-def test_row16_a_plot_that_cannot_be_written_is_one_line_exit_1(tmp_path, env):
+def test_a_plot_that_cannot_be_written_is_one_line_exit_1(tmp_path, env):
     """Past RLIMIT_FSIZE (SIGXFSZ ignored) every file of the toy run fits but the plots."""
     run = tmp_path / "run"
 
@@ -353,11 +352,11 @@ def test_row16_a_plot_that_cannot_be_written_is_one_line_exit_1(tmp_path, env):
     assert (run / "final_policy.npz").is_file() and not list(run.glob("*.png"))
 
 
-# ----------------------------------------------------------------------------- row 18
+# ----------------------------------------------------------------------------- arguments, pipes, paths, holders
 
 
 @pytest.mark.parametrize("value", ["0", "nan", "-5", "inf"])
-def test_row18_fps_is_a_finite_number_above_0(grasp, no_gl, capsys, value):
+def test_fps_is_a_finite_number_above_0(grasp, no_gl, capsys, value):
     with pytest.raises(SystemExit) as e:
         render.main([str(grasp), "--fps", value, "--no-mjx"])
     assert e.value.code == 2
@@ -369,7 +368,7 @@ def test_row18_fps_is_a_finite_number_above_0(grasp, no_gl, capsys, value):
 
 
 @pytest.mark.slow
-def test_row18_check_into_a_closed_pipe_is_quiet(env):
+def test_check_into_a_closed_pipe_is_quiet(env):
     read, write = os.pipe()
     os.close(read)  # train.py --check cfg | head -0
     try:
@@ -380,7 +379,7 @@ def test_row18_check_into_a_closed_pipe_is_quiet(env):
     assert (res.returncode, res.stderr) == (128 + signal.SIGPIPE, "")
 
 
-def test_row18_a_newline_in_a_run_path_is_escaped_in_every_line(copy, tmp_path, no_gl, capsys):
+def test_a_newline_in_a_run_path_is_escaped_in_every_line(copy, tmp_path, no_gl, capsys):
     odd = tmp_path / "a\nb"
     copy.rename(odd)
     shown = str(odd).replace("\n", "\\n")
@@ -401,7 +400,7 @@ def test_row18_a_newline_in_a_run_path_is_escaped_in_every_line(copy, tmp_path, 
                      f"         {shown}/render/{OUTPUTS[2]}"]
 
 
-def test_row18_a_refusal_names_the_evaluation_that_holds_the_lock_not_a_dead_writer(copy, capsys):
+def test_a_refusal_names_the_evaluation_that_holds_the_lock_not_a_dead_writer(copy, capsys):
     (copy / ".lock").write_text("4194303\n")  # the PID of the writer that made the run, long gone
     with RunDir(copy) as reader:
         reader.lock_shared()  # what --evaluate and --render hold

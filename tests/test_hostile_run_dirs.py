@@ -71,7 +71,7 @@ def set_config_field(run, section, field, value):
     (run / "config.yaml").write_text(config_lib.dump(config_lib.from_mapping(data)))
 
 
-# ----------------------------------------------------------------------------- row 1: the compilation cache
+# ----------------------------------------------------------------------------- the compilation cache
 
 
 def test_a_run_directory_does_not_choose_the_compilation_cache(copy, tmp_path, monkeypatch, capsys):
@@ -92,7 +92,7 @@ def test_a_run_directory_does_not_choose_the_compilation_cache(copy, tmp_path, m
     assert asked == [str(tmp_path / "mine")]
 
 
-# ----------------------------------------------------------------------------- row 2: hard links
+# ----------------------------------------------------------------------------- hard links
 
 
 def test_a_hard_linked_metrics_file_is_never_appended_to(copy, tmp_path, capsys):
@@ -117,7 +117,7 @@ def test_a_copy_made_with_hard_links_leaves_the_original_run_alone(finished, tmp
     assert len(read_metrics(twin / "metrics.jsonl").rows) == N + 2
 
 
-# ----------------------------------------------------------------------------- row 7: final_policy.npz
+# ----------------------------------------------------------------------------- final_policy.npz
 
 
 def npz(**arrays):
@@ -184,7 +184,7 @@ def test_a_final_policy_that_is_not_finite_is_refused(copy, capsys):
     assert "theta" in err and "non-finite" in err
 
 
-# ----------------------------------------------------------------------------- rows 8, 14: metrics and meta.json
+# ----------------------------------------------------------------------------- metrics and meta.json
 
 
 def test_a_huge_integer_in_a_metrics_row_is_a_damaged_line_not_a_traceback(copy, capsys):
@@ -204,7 +204,7 @@ def test_a_deeply_nested_meta_json_is_written_anew(copy, capsys):
     assert "meta.json could not be read (nested too deeply)" in err and "Traceback" not in err
 
 
-# ----------------------------------------------------------------------------- row 9: magnitudes
+# ----------------------------------------------------------------------------- magnitudes
 
 
 def test_noise_beyond_float32_is_refused_at_load(tmp_path, capsys):
@@ -226,7 +226,7 @@ def test_a_policy_that_diverges_stops_the_run_without_a_nan_row(tmp_path, capsys
     assert sorted(os.listdir(out / "checkpoints")) == ["0"]
 
 
-# ----------------------------------------------------------------------------- row 10: sizes
+# ----------------------------------------------------------------------------- sizes
 
 
 def test_a_config_above_its_size_limit_is_refused_unparsed(tmp_path, capsys):
@@ -249,7 +249,7 @@ def test_a_huge_config_yaml_in_a_run_directory_is_refused_unread(copy, capsys):
     assert "config.yaml" in err and "more than" in err
 
 
-# ----------------------------------------------------------------------------- row 11: --overwrite
+# ----------------------------------------------------------------------------- --overwrite
 
 
 def test_overwrite_refuses_a_folder_that_is_not_a_run(tmp_path, capsys):
@@ -284,7 +284,7 @@ def test_overwrite_still_replaces_a_run(copy, capsys):
     assert not [n for n in os.listdir(copy.parent) if n.startswith(".run.")]  # the old run is gone once replaced
 
 
-# ----------------------------------------------------------------------------- row 15: config.yaml edited
+# ----------------------------------------------------------------------------- config.yaml edited
 
 
 def test_a_config_yaml_edited_to_another_task_is_not_evaluated(copy, capsys):
