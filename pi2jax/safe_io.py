@@ -50,7 +50,9 @@ __all__ = [
 ]
 
 TMP_SUFFIX = re.compile(r"^(?P<name>.+)\.tmp-(?P<pid>\d+)$")
-TREE_MAX_ENTRIES = 10_000  # entries :func:`check_tree` walks at most (a run's checkpoints hold ~30 a step)
+# entries :func:`check_tree` walks at most: a step holds about 20 (more with a large state), so
+# this is thousands of kept steps (run.keep_checkpoints); walking them all takes well under a second
+TREE_MAX_ENTRIES = 200_000
 TREE_MAX_DEPTH = 16  # directories it descends at most (orbax's deepest files are 4 below a step)
 PROC_FD = "/proc/self/fd" if sys.platform.startswith("linux") and os.path.isdir("/proc/self/fd") else None
 
