@@ -70,3 +70,36 @@ def repo_root() -> Path:
 def configs_dir() -> Path:
     """The experiment configs of the repository."""
     return REPO / "configs"
+
+
+@pytest.fixture(scope="module")
+def finished(tmp_path_factory):
+    """A finished toy run (``toyrun.start``), trained once per test module that uses it."""
+    from toyrun import start
+
+    out = tmp_path_factory.mktemp("finished") / "run"
+    start(out)
+    return out
+
+
+@pytest.fixture
+def copy(finished, tmp_path):
+    """A copy of :func:`finished` for one test to change."""
+    import shutil
+
+    out = tmp_path / "run"
+    shutil.copytree(finished, out)
+    return out
+
+
+@pytest.fixture
+def outside(tmp_path):
+    """A directory outside the run, with a file and folders named like checkpoint steps,
+    that must survive whatever is done to the run."""
+    d = tmp_path / "outside"
+    d.mkdir()
+    (d / "data.txt").write_text("IMPORTANT DATA\n")
+    for n in ("3", "6", "12"):
+        (d / n).mkdir()
+        (d / n / "keep.txt").write_text(n)
+    return d

@@ -10,7 +10,6 @@ task, in-process runs (compiled once per module) except the FIFO resumes, which 
 ``train.py`` in a subprocess so that a regression fails by a timeout instead of hanging.
 """
 
-import hashlib
 import os
 import shutil
 import subprocess
@@ -21,61 +20,18 @@ import pytest
 from pi2jax import checkpoint, cli, safe_io
 from pi2jax.checkpoint import Checkpoints
 from pi2jax.run_dir import RunDir, RunDirError
-from pi2jax.trainer import train
 
-from toyrun import OVERRIDES, REPO, TRAIN, config
+from toyrun import N_UPDATES as N, REPO, TRAIN, resume, start
+from toyrun import digest as _digest
 
-N = 6  # updates; checkpoints at 0, 3, 6 (two kept)
+
+def digest(path):
+    return _digest(path, dirs=True)  # a new folder outside counts too
+
 
 pytestmark = pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")
 
 
-def start(out, n=N, **kw):
-    return train(config(n_updates=n, checkpoint_every=3), out_dir=out, overrides=OVERRIDES, **kw)
-
-
-def resume(out, overrides=(), **kw):
-    return train(None, out_dir=out, resume=True, overrides=list(overrides), **kw)
-
-
-@pytest.fixture(scope="module")
-def finished(tmp_path_factory):
-    out = tmp_path_factory.mktemp("finished") / "run"
-    start(out)
-    return out
-
-
-@pytest.fixture
-def copy(finished, tmp_path):
-    out = tmp_path / "run"
-    shutil.copytree(finished, out)
-    return out
-
-
-@pytest.fixture
-def outside(tmp_path):
-    """A directory outside the run, with a file and numeric folders (named like steps)
-    that must survive."""
-    d = tmp_path / "outside"
-    d.mkdir()
-    (d / "data.txt").write_text("IMPORTANT DATA\n")
-    for n in ("3", "6", "12"):
-        (d / n).mkdir()
-        (d / n / "keep.txt").write_text(n)
-    return d
-
-
-def digest(path):
-    """{relative path: sha256} of every file under ``path`` (a new file or folder with a
-    file changes it too)."""
-    out = {}
-    for root, dirs, files in os.walk(path):
-        out.update({os.path.relpath(os.path.join(root, d), path) + "/": "dir" for d in dirs})
-        for f in sorted(files):
-            p = os.path.join(root, f)
-            with open(p, "rb") as fh:
-                out[os.path.relpath(p, path)] = hashlib.sha256(fh.read()).hexdigest()
-    return out
 
 
 def swap_at(update, swap):

@@ -6,7 +6,6 @@ grasp run in the trainer's format (no training), rendered in process with OpenGL
 every refusal comes before a frame is drawn, so they run without a display."""
 
 import contextlib
-import hashlib
 import json
 import os
 import re
@@ -25,11 +24,9 @@ from pi2jax import cli, evaluate, render
 from pi2jax import config as config_lib
 from pi2jax.run_dir import RunDir
 from pi2jax.safe_io import UnsafePath
-from pi2jax.trainer import train
 
-from toyrun import OVERRIDES, REPO, TEST_CONFIG, TRAIN, config
+from toyrun import N_UPDATES as N, OVERRIDES, REPO, TEST_CONFIG, TRAIN, digest
 
-N = 6
 GRASP = os.path.join(REPO, "configs", "test_grasp.yaml")
 OUTPUTS = [f"run_config__session0{ext}" for ext in (".mp4", ".png", ".json")]
 
@@ -45,20 +42,6 @@ def env(tmp_path_factory):
     e = dict(os.environ, XDG_CACHE_HOME=str(tmp_path_factory.mktemp("xdg")))
     e.pop("JAX_COMPILATION_CACHE_DIR", None)
     return e
-
-
-@pytest.fixture(scope="module")
-def toy(tmp_path_factory):
-    out = tmp_path_factory.mktemp("toy") / "run"
-    train(config(n_updates=N, checkpoint_every=3), out_dir=out, overrides=OVERRIDES)
-    return out
-
-
-@pytest.fixture
-def copy(toy, tmp_path):
-    out = tmp_path / "run"
-    shutil.copytree(toy, out)
-    return out
 
 
 @pytest.fixture(scope="module")
@@ -98,18 +81,6 @@ def outside(tmp_path):
     return d
 
 
-def digest(path):
-    """sha256 of every regular file under ``path``; the other entries by their kind."""
-    out = {}
-    for root, _dirs, files in os.walk(path):
-        for f in sorted(files):
-            p = os.path.join(root, f)
-            if os.path.islink(p) or not os.path.isfile(p):  # a named pipe would block the open
-                out[os.path.relpath(p, path)] = ("link", os.readlink(p)) if os.path.islink(p) else "not a file"
-                continue
-            with open(p, "rb") as fh:
-                out[os.path.relpath(p, path)] = hashlib.sha256(fh.read()).hexdigest()
-    return out
 
 
 def one_line(err: str) -> str:

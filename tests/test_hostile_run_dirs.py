@@ -6,7 +6,6 @@ be parsed are reported instead of crashing, values beyond float32 are refused at
 configs are bounded, and a config.yaml edited by hand is not evaluated as if it had trained
 the policy. Toy via-point task, in-process runs (compiled once per module)."""
 
-import hashlib
 import io
 import os
 import shutil
@@ -19,42 +18,12 @@ import pytest
 
 from pi2jax import cli, compile_cache, config as config_lib, evaluate
 from pi2jax.metrics import read_metrics
-from pi2jax.trainer import train
 
-from toyrun import OVERRIDES, TEST_CONFIG, config
+from toyrun import N_UPDATES as N, OVERRIDES, TEST_CONFIG, digest
 
-N = 6
 S = 3  # run.n_sessions in OVERRIDES
 
 pytestmark = pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")
-
-
-def start(out, n=N, overrides=(), **kw):
-    return train(config(n_updates=n, checkpoint_every=3), out_dir=out, overrides=OVERRIDES + list(overrides), **kw)
-
-
-@pytest.fixture(scope="module")
-def finished(tmp_path_factory):
-    out = tmp_path_factory.mktemp("finished") / "run"
-    start(out)
-    return out
-
-
-@pytest.fixture
-def copy(finished, tmp_path):
-    out = tmp_path / "run"
-    shutil.copytree(finished, out)
-    return out
-
-
-def digest(path):
-    out = {}
-    for root, _dirs, files in os.walk(path):
-        for f in sorted(files):
-            p = os.path.join(root, f)
-            with open(p, "rb") as fh:
-                out[os.path.relpath(p, path)] = hashlib.sha256(fh.read()).hexdigest()
-    return out
 
 
 def refused(capsys, argv, status=2, main=cli.main):

@@ -5,7 +5,6 @@ damaged newest checkpoint falls back to the previous one, and ``--evaluate`` nev
 run while it is written. Toy via-point task, in-process runs (compiled once per module)."""
 
 import fcntl
-import hashlib
 import json
 import os
 import shutil
@@ -18,58 +17,12 @@ from pi2jax import batch, cli, evaluate
 from pi2jax.metrics import MetricsShape, read_metrics
 from pi2jax.run_dir import RunDir, RunDirError, remove_leftovers
 from pi2jax.safe_io import UnsafePath, read_bytes, write_atomic
-from pi2jax.trainer import train
 
-from toyrun import OVERRIDES, config
+from toyrun import N_UPDATES as N, OVERRIDES, digest, resume
 
-N = 6
 S = 3  # run.n_sessions in OVERRIDES
 
 pytestmark = pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")
-
-
-def start(out, n=N, overrides=(), **kw):
-    return train(config(n_updates=n, checkpoint_every=3), out_dir=out, overrides=OVERRIDES + list(overrides), **kw)
-
-
-def resume(out, overrides=(), **kw):
-    return train(None, out_dir=out, resume=True, overrides=list(overrides), **kw)
-
-
-@pytest.fixture(scope="module")
-def finished(tmp_path_factory):
-    out = tmp_path_factory.mktemp("finished") / "run"
-    start(out)
-    return out
-
-
-@pytest.fixture
-def copy(finished, tmp_path):
-    out = tmp_path / "run"
-    shutil.copytree(finished, out)
-    return out
-
-
-@pytest.fixture
-def outside(tmp_path):
-    """A directory outside the run, with a file and numeric folders that must survive."""
-    d = tmp_path / "outside"
-    d.mkdir()
-    (d / "data.txt").write_text("IMPORTANT DATA\n")
-    for n in ("3", "6", "12"):
-        (d / n).mkdir()
-        (d / n / "keep.txt").write_text(n)
-    return d
-
-
-def digest(path):
-    out = {}
-    for root, _dirs, files in os.walk(path):
-        for f in sorted(files):
-            p = os.path.join(root, f)
-            with open(p, "rb") as fh:
-                out[os.path.relpath(p, path)] = hashlib.sha256(fh.read()).hexdigest()
-    return out
 
 
 def lines_of(path):
