@@ -103,3 +103,19 @@ def outside(tmp_path):
         (d / n).mkdir()
         (d / n / "keep.txt").write_text(n)
     return d
+
+
+@pytest.fixture
+def figures(monkeypatch):
+    """(file name, figure) of every figure passed to ``pi2jax.plots.save`` (which still writes it)."""
+    from pi2jax import plots
+
+    seen = []
+    real = plots.save
+
+    def save(fig, path, dpi=100):
+        seen.append((os.path.basename(path), fig))
+        return real(fig, path, dpi)
+
+    monkeypatch.setattr(plots, "save", save)
+    return seen

@@ -17,20 +17,6 @@ import toyrun
 REPO = toyrun.REPO
 
 
-@pytest.fixture
-def figures(monkeypatch):
-    """(file name, figure) of every figure passed to plots.save (which still writes it)."""
-    seen = []
-    real = plots.save
-
-    def save(fig, path, dpi=100):
-        seen.append((os.path.basename(path), fig))
-        return real(fig, path, dpi)
-
-    monkeypatch.setattr(plots, "save", save)
-    return seen
-
-
 def _band_ys(ax) -> np.ndarray:
     """The y values of every band (fill_between) drawn on ``ax``."""
     ys = [p.vertices[:, 1] for poly in ax.collections for p in poly.get_paths()]

@@ -150,18 +150,23 @@ def test_run_dir_replaced_by_a_link_during_training(tmp_path, outside):
     assert history["cost"].shape[0] == N + 1 and digest(outside) == before
 
 
+def checkpoints_swapped_for(out, target):
+    """What a swap of ``out/checkpoints`` for a link to ``target`` does (renamed aside first)."""
+    def swap():
+        os.rename(out / "checkpoints", out / "checkpoints.moved")
+        (out / "checkpoints").symlink_to(target)
+
+    return swap
+
+
 def test_checkpoints_renamed_and_replaced_by_a_link_during_training(tmp_path, outside):
     """``checkpoints/`` renamed and replaced by a link: orbax used to save into the link's
     target and clean up there (only the last path component was guarded)."""
     out = tmp_path / "run"
     before = digest(outside)
 
-    def swap():
-        os.rename(out / "checkpoints", out / "checkpoints.moved")
-        (out / "checkpoints").symlink_to(outside)
-
     with pytest.raises(RunDirError) as e:
-        start(out, progress_fn=swap_at(1, swap))
+        start(out, progress_fn=swap_at(1, checkpoints_swapped_for(out, outside)))
     msg = one_line(e)
     assert f"{out / 'checkpoints'} was replaced" in msg and "symbolic link" in msg, msg
     assert digest(outside) == before
@@ -175,12 +180,8 @@ def test_without_proc_the_path_is_checked_around_every_save(tmp_path, outside, m
     out = tmp_path / "run"
     before = digest(outside)
 
-    def swap():
-        os.rename(out / "checkpoints", out / "checkpoints.moved")
-        (out / "checkpoints").symlink_to(outside)
-
     with pytest.raises(RunDirError) as e:
-        start(out, progress_fn=swap_at(1, swap))
+        start(out, progress_fn=swap_at(1, checkpoints_swapped_for(out, outside)))
     assert f"{out / 'checkpoints'} was replaced" in one_line(e)
     assert digest(outside) == before
 

@@ -15,20 +15,6 @@ from pi2jax.types import Capabilities
 PNG = b"\x89PNG\r\n\x1a\n"
 
 
-@pytest.fixture
-def figures(monkeypatch):
-    """Every figure passed to plots.save (which still writes it)."""
-    seen = []
-    real = plots.save
-
-    def save(fig, path, dpi=100):
-        seen.append((os.path.basename(path), fig))
-        return real(fig, path, dpi)
-
-    monkeypatch.setattr(plots, "save", save)
-    return seen
-
-
 def _visible(fig):
     return [ax for ax in fig.axes if ax.get_visible()]
 
