@@ -27,7 +27,6 @@ Axis letters: ``S`` sessions, ``C`` contexts, ``P`` primitives, ``D`` DMP dims, 
 
 from __future__ import annotations
 
-import argparse
 import math
 import os
 import sys
@@ -46,7 +45,7 @@ from pi2jax.signals import Signals, Unhandled, command, printable
 from pi2jax.learner import LearnerConfig, Policy
 from pi2jax import safe_io
 from pi2jax.run_dir import CONFIG_FILE, FINAL_POLICY_FILE, RunDir, RunDirError  # the run directory's own names
-from pi2jax.run_cli import parse_run_args, run_parser
+from pi2jax.run_cli import finite_number, parse_run_args, run_parser
 
 __all__ = [
     "ContextEvaluation",
@@ -488,16 +487,6 @@ it; nothing written); 130 / 143 stopped by Ctrl-C / SIGTERM (one line: what was 
 """
 
 
-def _finite(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not math.isfinite(value):
-        raise argparse.ArgumentTypeError(f"expected a finite number, got {text!r}")
-    return value
-
-
 def main(argv: Sequence[str] | None = None, prog: str = "pi2jax.evaluate", *, signals: Signals | None = None,
          until_exit: bool = False) -> int:
     """CLI: ``RUN_DIR [key=value ...] [--threshold X] [--no-write]``; returns the exit status.
@@ -509,7 +498,7 @@ def main(argv: Sequence[str] | None = None, prog: str = "pi2jax.evaluate", *, si
     if signals is None:
         return command(prog, lambda sig: main(argv, prog, signals=sig), until_exit=until_exit)
     p = run_parser(prog, HELP)
-    p.add_argument("--threshold", type=_finite, default=SUCCESS_THRESHOLD, help="success level counted (default 0.9)")
+    p.add_argument("--threshold", type=finite_number(), default=SUCCESS_THRESHOLD, help="success level counted (default 0.9)")
     p.add_argument("--no-write", action="store_true", help="print only; write nothing into RUN_DIR/eval/")
     a = parse_run_args(p, argv)
     try:

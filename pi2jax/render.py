@@ -29,7 +29,6 @@ The camera, frame grabbing, labels and the video / strip composition are
 
 from __future__ import annotations
 
-import argparse
 import contextlib
 import importlib
 import io
@@ -46,7 +45,7 @@ import numpy as np
 from pi2jax import safe_io, tasks
 from pi2jax.eval_report import eval_name, report_paths
 from pi2jax.render_frames import FrameGrabber, RenderError, filmstrip, label_frame, write_video
-from pi2jax.run_cli import parse_run_args, run_parser
+from pi2jax.run_cli import finite_number, parse_run_args, run_parser
 from pi2jax.signals import Signals, Unhandled, command, printable, stdout_gone
 from pi2jax.types import Task
 
@@ -557,16 +556,6 @@ def default_mjx() -> bool:
     return jax.default_backend() != "cpu"
 
 
-def _fps(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not math.isfinite(value) or value <= 0:
-        raise argparse.ArgumentTypeError(f"expected a finite number above 0, got {text!r}")
-    return value
-
-
 def main(argv: Sequence[str] | None = None, prog: str = "pi2jax.render", *, signals: Signals | None = None,
          until_exit: bool = False) -> int:
     """CLI: ``RUN_DIR [--session N] [key=value ...]``; returns the exit status.
@@ -581,7 +570,7 @@ def main(argv: Sequence[str] | None = None, prog: str = "pi2jax.render", *, sign
     p.add_argument("--session", type=int, default=0, help="which session's final policy (default 0)")
     p.add_argument("--camera", default=None, help="a named camera of the scene (default: closeup, else overview, else free)")
     p.add_argument("--shadows", action="store_true", help="draw shadows (slow with software OpenGL)")
-    p.add_argument("--fps", type=_fps, default=30.0, help="target frames per second, above 0 (default 30)")
+    p.add_argument("--fps", type=finite_number(above=0), default=30.0, help="target frames per second, above 0 (default 30)")
     which = p.add_mutually_exclusive_group()
     which.add_argument("--mjx", action="store_true", default=None,
                        help="also report the MJX evaluation's success (the default on a GPU or TPU)")

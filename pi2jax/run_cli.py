@@ -8,10 +8,11 @@ MuJoCo is imported (the OpenGL backend must be chosen first).
 from __future__ import annotations
 
 import argparse
+import math
 import sys
-from typing import Sequence
+from typing import Callable, Sequence
 
-__all__ = ["OneLineParser", "run_parser", "parse_run_args"]
+__all__ = ["OneLineParser", "run_parser", "parse_run_args", "finite_number"]
 
 
 class OneLineParser(argparse.ArgumentParser):
@@ -37,3 +38,20 @@ def parse_run_args(p: argparse.ArgumentParser, argv: Sequence[str] | None) -> ar
         if "=" not in o:
             p.error(f"expected a dotted.key=value override, got {o!r}")
     return a
+
+
+def finite_number(above: float | None = None) -> Callable[[str], float]:
+    """An argparse ``type``: a finite number (``above``: greater than it), else a one-line
+    refusal naming the text given."""
+    want = "a finite number" + (f" above {above:g}" if above is not None else "")
+
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+        if not math.isfinite(value) or (above is not None and value <= above):
+            raise argparse.ArgumentTypeError(f"expected {want}, got {text!r}")
+        return value
+
+    return parse
