@@ -228,16 +228,18 @@ def pickplace_analysis(run_dir: str) -> dict:
     F1 / F2: change of the z of g1 / g2; F3: change of the minimum y of DMP 2 (``min_y2``).
     """
     from pi2jax import config as config_lib
-    from pi2jax import trainer
+    from pi2jax import tasks, trainer
 
     hist = trainer.load_history(run_dir)
     c, cost = hist["components"], hist["cost"]
-    backend = config_lib.load(os.path.join(run_dir, "config.yaml"), recorded=True).run.backend  # as the run resolved it
+    cfg = config_lib.load(os.path.join(run_dir, "config.yaml"), recorded=True)
+    backend = cfg.run.backend  # as the run resolved it
     parts = {k: stats.summary(c[k][-1]) for k in ("cost_acc", "cost_avoid", "cost_G", "terminal") if k in c}
-    from envs.pickplace.scene import PickPlaceScene  # the task's own "placed" test
-
-    placed = ([np.asarray(PickPlaceScene.placed(np, {k: v[u] for k, v in c.items()})) > 0.5 for u in range(len(cost))]
-              if all(k in c for k in ("blowup", "dropped_frac", "terminal")) else None)
+    placed = None
+    if all(k in c for k in ("blowup", "dropped_frac", "terminal")):
+        env = {k: v for k, v in cfg.env.items() if k != "name"}
+        scene = tasks.make(cfg.env["name"], env).scene  # through the registry: the task's own "placed" test
+        placed = [np.asarray(scene.placed(np, {k: v[u] for k, v in c.items()})) > 0.5 for u in range(len(cost))]
     return dict(
         sessions=int(cost.shape[1]), updates=int(hist["update"][-1]), trials=int(hist["trials"][-1]), backend=backend,
         initial=stats.summary(cost[0]), final=stats.summary(cost[-1]), curve=_curve(cost),
