@@ -1,5 +1,5 @@
 """The XLA flags pi2jax recommends (``pi2jax/xla_flags.py``): ``import pi2jax`` leaves
-``XLA_FLAGS`` unchanged (issue 35's acceptance line), ``apply()`` adds the recommended flags
+``XLA_FLAGS`` unchanged, ``apply()`` adds the recommended flags
 and never changes one the user set, the module imports no JAX (``pi2jax_cli`` loads it before
 JAX), and ``train.py`` runs with the flags applied (its run's ``meta.json`` says so)."""
 
@@ -40,7 +40,7 @@ def _python(code, xla=None, **kw):
 @pytest.mark.parametrize("xla", [None, "", "--xla_force_host_platform_device_count=2",
                                  f"--{EMITTERS}=true --xla_backend_optimization_level=1"])
 def test_import_pi2jax_leaves_xla_flags_unchanged(xla):
-    """Issue 35, acceptance: import pi2jax leaves XLA_FLAGS unchanged (unset stays unset), and
+    """import pi2jax leaves XLA_FLAGS unchanged (unset stays unset), and
     starts no JAX backend, so that pi2jax.xla_flags.apply() after it still takes effect."""
     code = ("import os, json, pi2jax, jax._src.xla_bridge as xb; "
             "print(json.dumps([os.environ.get('XLA_FLAGS'), len(xb._backends)]))")
