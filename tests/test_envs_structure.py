@@ -346,3 +346,23 @@ def test_no_module_calls_another_modules_private_function():
     modules = _module_names()
     found = [c for p in _sources() for c in private_calls(p, modules=modules)]
     assert not found, "make these public (renamed, with a docstring) or move them:\n" + "\n".join(found)
+
+
+def envs_imports(path: Path, source: str | None = None) -> list[str]:
+    """``path:line: import ...`` of every import of ``envs`` / ``pi2jax_envs`` in a module."""
+    tree = ast.parse(source if source is not None else path.read_text())
+    out = []
+    for node in ast.walk(tree):
+        names = ([a.name for a in node.names] if isinstance(node, ast.Import)
+                 else [node.module or ""] if isinstance(node, ast.ImportFrom) and not node.level else [])
+        out += [f"{_rel(path)}:{node.lineno}: import {n}" for n in names if n.split(".")[0] in ("envs", "pi2jax_envs")]
+    return out
+
+
+def test_the_library_never_imports_envs():
+    """pi2jax/ reaches the scenes only through the task registry (``pi2jax.tasks.make``): an
+    installed wheel has no ``envs`` folder, and a user's own task goes the same way."""
+    assert envs_imports(ROOT / "x.py", "import envs.grasp\nfrom pi2jax_envs.pickplace import scene\nfrom . import envs\n") \
+        == ["x.py:1: import envs.grasp", "x.py:2: import pi2jax_envs.pickplace"]
+    found = [r for p in _sources(("pi2jax",)) for r in envs_imports(p)]
+    assert not found, "make the task through pi2jax.tasks.make instead:\n" + "\n".join(found)
