@@ -10,7 +10,7 @@ name: pickplace_down_sequence
 # Assumption switches (docs/physics.md): env.reach_limit=true limits the arm's vertical reach to
 # [1.01, 2.01] m (not in the paper); env.dmp_scaling=amplitude uses Eq. 2's (g - x0) factor as the paper
 # writes it (env.amplitude_factor=true is the same switch). run.backend=native: C MuJoCo on the host's cores.
-env: {name: pickplace, direction: down, reach_limit: false, dmp_scaling: none}
+env: {name: pickplace, direction: down, arm: wam, reach_limit: false, dmp_scaling: none}
 learner: {n_trials: 5, strategy: sequence, reuse: best, n_reuse: 5, eliteness: 10.0, temperature: null, decay: 0.9, control_cost: 0.0}
 exploration: {shape_noise: [10.0, 0.0], goal_noise: [0.02, 0.0]}   # per noise group (3 position dims, 4 hand dims)
 run: {n_updates: 12, n_sessions: 5, seed: 0, checkpoint_every: 4, out_dir: runs/pickplace_down_sequence}

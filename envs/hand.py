@@ -31,21 +31,12 @@ Position error at 40 N: 2 cm, so the arm tracks the DMP closely in free space.
 The WAM arm (``env.arm=wam``). The hand sits at the wrist of a 7-DOF arm after the Barrett WAM
 (``envs/assets/wam.xml``: the WAM's kinematics, joint ranges, link masses, gravity
 compensation, joint damping, torque limits; the sources are in that file), attached by
-:func:`load_model` at a base pose the scene chooses. The same Cartesian law at the palm is
-mapped to joint torques through the palm's Jacobian J = [Jp; Jr] [6, 7] of the arm's joints,
-plus a posture term in J's null space, clipped per joint to the torque limits tau_max:
-
-    F, tau_c = the PD law above with v = Jp qd, w = Jr qd   (no centre-of-mass shift)
-    tau      = clip(Jp^T F + Jr^T tau_c + Nz (kn (q_home - q) - dn qd), -tau_max, tau_max)
-    Nz       = I - J^T (J J^T + lam^2 I)^-1 J
-
-written as ``qfrc_applied`` of the arm's joints (:func:`arm_torques`, both engines). The
-posture term keeps the arm's one redundant degree of freedom (the elbow's swivel) near the
-posture the arm starts in (``q_home``, the inverse kinematics of the initial hand pose,
-:func:`solve_ik`) without acting on the palm (``Nz`` removes what J maps to the palm, up to
-the damping ``lam``); joint damping alone would leave the swivel free to drift into a joint
-limit over a trial. The joints' ranges are MuJoCo limit constraints, so the hand cannot leave
-the arm's workspace, whatever the DMP commands.
+:func:`load_model` at a base pose the scene chooses. The arm is driven by the paper's
+controller (:mod:`envs.arm_control`: damped pseudo-inverse inverse kinematics of the commanded
+palm pose, joint velocities integrated and differentiated, feed-forward inverse dynamics plus
+a low-gain joint PD, clipped to the joints' torque limits), every physics step, in both
+engines; ``max_force`` / ``max_torque`` do not apply to it. The joints' ranges are MuJoCo
+limit constraints, so the hand cannot leave the arm's workspace, whatever the DMP commands.
 """
 
 from __future__ import annotations
@@ -54,13 +45,14 @@ import dataclasses
 import os
 from typing import Any, Mapping, NamedTuple
 
+from . import arm_control
 from .scene_config import ARM_MAX_FORCE, ARM_MAX_TORQUE
 
 import mujoco
 import numpy as np
 
 __all__ = ["FINGER_GEOMS", "HAND_GEOMS", "FINGER_JOINTS", "WAM_JOINTS", "WAM_XML", "ARMS", "Arm", "Command", "Ids",
-           "load_model", "solve_ik", "palm_wrench", "arm_torques", "palm_jacobian_native", "reset_qpos",
+           "load_model", "solve_ik", "palm_wrench", "palm_jacobian_native", "reset_qpos",
            "normalize_quat", "reset_values", "wrench", "reset_native", "step_native", "native_command",
            "contact_finger_index", "contact_fingers", "finger_contacts_native", "healthy", "stayed", "arm_of", "lowest_z", "tilt_cos"]
 
@@ -87,9 +79,8 @@ class Arm:
         max_torque: bound on the norm of the torque (N m).
         kp, kd: position stiffness (N/m) and damping (N s/m).
         kr, dr: orientation stiffness (N m/rad) and damping (N m s/rad).
-        kn, dn: the WAM's null-space posture stiffness (N m/rad) and damping (N m s/rad).
-        lam: damping of the pseudo-inverse in the null-space projector (its units: those of
-            J, m and 1).
+        wam: the WAM's controller (:class:`envs.arm_control.WamControl`, :func:`arm_of`);
+            None for the free hand.
     """
 
     max_force: float = ARM_MAX_FORCE
@@ -98,9 +89,7 @@ class Arm:
     kd: float = 90.0
     kr: float = 20.0
     dr: float = 0.4
-    kn: float = 5.0
-    dn: float = 0.5
-    lam: float = 0.01
+    wam: Any = None
 
 
 class Command(NamedTuple):
@@ -141,6 +130,7 @@ def load_model(xml_path: str, timestep: float, iterations: int, ls_iterations: i
         if base is None:
             raise ValueError("arm=wam needs the base pose of the arm")
         _attach_wam(spec, *base)
+        spec.nuserdata = arm_control.N_USERDATA  # the controller's reference (envs.arm_control)
     for name, attrs in (geoms or {}).items():
         g = spec.geom(name)
         if g is None:
@@ -363,6 +353,8 @@ def reset_native(m: mujoco.MjModel, d: mujoco.MjData, ids: Ids, hand_pos, hand_q
     d.qpos[ids.reset_index()] = reset_qpos(np, ids, np.asarray(hand_pos, float), np.asarray(hand_quat, float),
                                            np.asarray(fingers, float), np.asarray(obj_pos, float))
     d.ctrl[:] = fingers
+    if ids.arm == "wam":
+        d.userdata[:] = np.r_[ids.arm_home, np.zeros(7)]  # the controller's reference at rest
     mujoco.mj_forward(m, d)
 
 
@@ -413,51 +405,49 @@ def palm_wrench(xp, arm: Arm, cmd: Command, pos, quat, vel, omega):
     return force, torque
 
 
-def _matvec(xp, a, v):
-    """[..., R] the products of matrices ``a`` [..., R, C] with vectors ``v`` [..., C]."""
-    return xp.sum(a * v[..., None, :], axis=-1)
-
-
-def arm_torques(xp, arm: Arm, ids: Ids, cmd: Command, pos, quat, jacp, jacr, q, qd):
-    """[..., 7] the WAM's joint torques (``qfrc_applied`` of its joints) of the Cartesian law
-    at the palm, mapped through the palm's Jacobian, plus the null-space posture term,
-    clipped to the joints' torque limits (module docstring).
-
-    Args:
-        xp: numpy or jax.numpy. arm: gains and limits. ids: the WAM's home posture and
-            torque limits. cmd: the commanded pose and velocity.
-        pos: [..., 3] palm centre. quat: [..., 4] palm orientation.
-        jacp, jacr: [..., 3, 7] the palm centre's translational / rotational Jacobian over
-            the WAM's joints (:func:`palm_jacobian_native`, :func:`envs.hand_mjx.palm_jacobian_mjx`).
-        q, qd: [..., 7] the WAM's joint positions and velocities.
-    """
-    force, torque = palm_wrench(xp, arm, cmd, pos, quat, _matvec(xp, jacp, qd), _matvec(xp, jacr, qd))
-    jt = xp.swapaxes(xp.concatenate([jacp, jacr], axis=-2), -1, -2)  # J^T [..., 7, 6]
-    task = _matvec(xp, jt, xp.concatenate([force, torque], axis=-1))
-    posture = arm.kn * (xp.asarray(ids.arm_home, q.dtype) - q) - arm.dn * qd
-    j = xp.swapaxes(jt, -1, -2)
-    jjt = xp.matmul(j, jt) + (arm.lam ** 2) * xp.eye(6, dtype=q.dtype)
-    y = xp.linalg.solve(jjt, _matvec(xp, j, posture)[..., None])[..., 0]
-    null = posture - _matvec(xp, jt, y)
-    limit = xp.asarray(ids.torque_limit, q.dtype)
-    return xp.clip(task + null, -limit, limit)
-
-
 def step_native(m: mujoco.MjModel, d: mujoco.MjData, ids: Ids, arm: Arm, cmd: Command, n: int) -> None:
     """:func:`envs.hand_mjx.step_mjx` in C MuJoCo (in place); ``cmd`` holds NumPy arrays."""
     b = ids.hand_body
     d.ctrl[:] = cmd.fingers
     if ids.arm == "wam":
-        qa, da = ids.arm_qadr, ids.arm_dadr
-        for _ in range(n):
-            jp, jr = palm_jacobian_native(m, d, ids)
-            d.qfrc_applied[da] = arm_torques(np, arm, ids, cmd, d.xpos[b], d.xquat[b], jp, jr, d.qpos[qa], d.qvel[da])
+        for s in range(n):
+            wam_tick_native(m, [d], arm.wam, batch_command(cmd, 1), s, n)
             mujoco.mj_step(m, d)
         return
     h, v = ids.hand_qadr, ids.hand_dadr
     for _ in range(n):
         d.xfrc_applied[b] = wrench(np, arm, cmd, d.qpos[h:h + 7], d.qvel[v:v + 6], d.xipos[b])
         mujoco.mj_step(m, d)
+
+
+def batch_command(cmd: Command, n: int) -> Command:
+    """``cmd`` with [n, ...] fields (a one-trial command broadcast, a batch unchanged)."""
+    return Command(*(np.broadcast_to(np.asarray(a, float), (n,) + np.shape(a)[-1:]) for a in cmd))
+
+
+def wam_tick_native(m: mujoco.MjModel, datas, ctl: arm_control.WamControl, cmd: Command, s: int, n: int) -> None:
+    """One control tick of the WAM (:func:`envs.arm_control.control`) for the C MuJoCo
+    ``datas`` (N of them, ``cmd`` [N, ...] fields): their ``qfrc_applied`` and ``userdata``
+    set, to be stepped next."""
+    qa, da = ctl.arm_qadr, ctl.arm_dadr
+    ud = np.array([d.userdata for d in datas])
+    q = np.array([d.qpos[qa] for d in datas])
+    qd = np.array([d.qvel[da] for d in datas])
+    bias = np.array([d.qfrc_bias[da] for d in datas])
+    passive = np.array([d.qfrc_passive[da] for d in datas])
+
+    def mul_m(qdd):
+        out, vec, res = np.empty_like(qdd), np.zeros(m.nv), np.zeros(m.nv)
+        for i, d in enumerate(datas):
+            vec[da] = qdd[i]
+            mujoco.mj_mulM(m, d, res, vec)
+            out[i] = res[da]
+        return out
+
+    tau, ud = arm_control.control(np, ctl, ud, cmd, s, n, q, qd, bias, passive, mul_m)
+    for d, t, u in zip(datas, tau, ud):
+        d.qfrc_applied[da] = t
+        d.userdata[:] = u
 
 
 def native_command(pos, quat, vel, fingers) -> Command:
@@ -509,10 +499,14 @@ def stayed(xp, start, end, blowup_dist: float):
     return xp.isfinite(dist) & (dist < blowup_dist)
 
 
-def arm_of(config) -> Arm:
+def arm_of(config, m: mujoco.MjModel | None = None, ids: Ids | None = None) -> Arm:
     """The arm of a scene config (:class:`envs.scene_config.SceneConfig`): its force and
-    torque bounds, the default gains."""
-    return Arm(max_force=config.arm_max_force, max_torque=config.arm_max_torque)
+    torque bounds, the default gains; with the WAM (``ids.arm == 'wam'``, its model ``m``)
+    the WAM's controller at the config's physics step (:func:`envs.arm_control.make`)."""
+    wam = None
+    if ids is not None and ids.arm == "wam":
+        wam = arm_control.make(m, ids, config.timestep)
+    return Arm(max_force=config.arm_max_force, max_torque=config.arm_max_torque, wam=wam)
 
 
 def tilt_cos(xp, quat):

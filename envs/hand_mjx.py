@@ -1,7 +1,7 @@
 """The MJX side of :mod:`envs.hand`: the model on device, the reset, the arm's step and the
 finger contacts of an ``mjx.Data``, each the twin of its C MuJoCo function in ``hand.py``
 and built from the same formulas (:func:`hand.reset_qpos`, :func:`hand.wrench` for the free
-hand, :func:`hand.arm_torques` for the WAM, :func:`hand.contact_fingers`)."""
+hand, :func:`envs.arm_control.control` for the WAM, :func:`hand.contact_fingers`)."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ import mujoco
 from mujoco import mjx
 from mujoco.mjx._src import support as mjx_support
 
-from . import hand
+from . import arm_control, hand
 from pi2jax import strict
 
 __all__ = ["put_model", "reset_mjx", "step_mjx", "palm_jacobian_mjx", "finger_contacts_mjx"]
@@ -38,7 +38,10 @@ def reset_mjx(mm: mjx.Model, d0: mjx.Data, ids: hand.Ids, hand_pos, hand_quat, f
     """MJX data at rest: the hand at ``hand_pos`` / ``hand_quat`` with ``fingers`` [4], the
     object upright at ``obj_pos`` [3], servo targets = ``fingers``; forward kinematics run."""
     q = d0.qpos.at[ids.reset_index()].set(hand.reset_qpos(jnp, ids, hand_pos, hand_quat, fingers, obj_pos))
-    return mjx.forward(mm, d0.replace(qpos=q, ctrl=jnp.asarray(fingers, q.dtype)))
+    d = d0.replace(qpos=q, ctrl=jnp.asarray(fingers, q.dtype))
+    if ids.arm == "wam":  # the controller's reference at rest
+        d = d.replace(userdata=jnp.concatenate([jnp.asarray(ids.arm_home, q.dtype), jnp.zeros(7, q.dtype)]))
+    return mjx.forward(mm, d)
 
 
 def step_mjx(mm: mjx.Model, d: mjx.Data, ids: hand.Ids, arm: hand.Arm, cmd: hand.Command, n: int) -> mjx.Data:
@@ -49,10 +52,15 @@ def step_mjx(mm: mjx.Model, d: mjx.Data, ids: hand.Ids, arm: hand.Arm, cmd: hand
     if ids.arm == "wam":
         qa, da = jnp.asarray(ids.arm_qadr), jnp.asarray(ids.arm_dadr)
 
-        def one_wam(_, dd):
-            jp, jr = palm_jacobian_mjx(mm, dd, ids)
-            tau = hand.arm_torques(jnp, arm, ids, cmd, dd.xpos[b], dd.xquat[b], jp, jr, dd.qpos[qa], dd.qvel[da])
-            return mjx.step(mm, dd.replace(qfrc_applied=dd.qfrc_applied.at[da].set(tau.astype(dd.qpos.dtype))))
+        def one_wam(s, dd):
+            def mul_m(qdd):  # M(q) qdd on the arm's joints, the other dofs' accelerations zero
+                return mjx_support.mul_m(mm, dd, jnp.zeros(mm.nv, qdd.dtype).at[da].set(qdd))[da]
+
+            tau, ud = arm_control.control(jnp, arm.wam, dd.userdata, cmd, s, n, dd.qpos[qa], dd.qvel[da],
+                                          dd.qfrc_bias[da], dd.qfrc_passive[da], mul_m)
+            dt = dd.qpos.dtype
+            return mjx.step(mm, dd.replace(qfrc_applied=dd.qfrc_applied.at[da].set(tau.astype(dt)),
+                                           userdata=ud.astype(dt)))
 
         return jax.lax.fori_loop(0, n, one_wam, d)
     h, v = ids.hand_qadr, ids.hand_dadr

@@ -2,7 +2,8 @@
 (``envs/grasp/native.py``, ``envs/pickplace/native.py``) step their trials with.
 
 Every DMP step, the arm's wrench (:func:`envs.hand.wrench`, free hand) or joint torques
-(:func:`envs.hand.arm_torques`, the WAM; its Jacobians by ``mujoco.mj_jac`` trial by trial) are
+(:func:`envs.arm_control.control`, the WAM, through :func:`envs.hand.wam_tick_native`; its
+``M(q) qdd`` by ``mujoco.mj_mulM`` trial by trial) are
 computed for all N trials with one set of NumPy operations per physics step instead of one
 per trial, so Python's
 share of the work shrinks with N; ``mj_step`` then runs trial by trial. The state is read
@@ -47,7 +48,6 @@ class Lockstep:
                                  "xfrc_applied", "qfrc_applied", "ctrl")}
         self._warnings = [d.warning.number for d in self.datas]  # views too: [mjNWARNING] counts
         self._h, self._v, self._b = ids.hand_qadr, ids.hand_dadr, ids.hand_body
-        self._jacp, self._jacr = np.zeros((n, 3, m.nv)), np.zeros((n, 3, m.nv))
 
     def reset(self, hand_pos, hand_quat, fingers, obj_starts) -> None:
         """Every trial at rest (:func:`hand.reset_native`), the object at ``obj_starts`` [N, 3]."""
@@ -81,18 +81,12 @@ class Lockstep:
             on_step(m, self.datas[0])
 
     def _step_wam(self, cmd: hand.Command) -> None:
-        """``substeps`` physics steps of every trial with the WAM's joint torques."""
-        m, b, ids = self.m, self._b, self.ids
-        qa, da = ids.arm_qadr, ids.arm_dadr
-        for _ in range(self.cfg.substeps):
-            for i, d in enumerate(self.datas):
-                mujoco.mj_jac(m, d, self._jacp[i], self._jacr[i], d.xpos[b], b)
-            tau = hand.arm_torques(np, self.arm, ids, cmd, self.gather("xpos", b), self.gather("xquat", b),
-                                   self._jacp[:, :, da], self._jacr[:, :, da], self.gather("qpos", qa),
-                                   self.gather("qvel", da))
-            for d, f, ti in zip(self.datas, self._views["qfrc_applied"], tau):
-                f[da] = ti
-                mujoco.mj_step(m, d)
+        """``substeps`` physics steps of every trial with the WAM's controller."""
+        n = self.cfg.substeps
+        for s in range(n):
+            hand.wam_tick_native(self.m, self.datas, self.arm.wam, cmd, s, n)
+            for d in self.datas:
+                mujoco.mj_step(self.m, d)
 
     def healthy(self) -> np.ndarray:
         """[N] :func:`hand.healthy` of every trial, and no instability warning of C MuJoCo."""

@@ -126,33 +126,6 @@ def test_the_hand_cannot_leave_the_workspace(scene, request):
         assert np.all(np.isfinite(d.qpos))
 
 
-def test_the_null_space_term_does_not_act_on_the_palm_and_both_array_modules_agree(pickplace):
-    m, ids, arm = pickplace.mj_model, pickplace.ids, pickplace.arm
-    d = mujoco.MjData(m)
-    rng = np.random.default_rng(0)
-    d.qpos[ids.arm_qadr] = ids.arm_home + rng.normal(0, 0.2, 7)
-    d.qvel[ids.arm_dadr] = rng.normal(0, 0.5, 7)
-    mujoco.mj_forward(m, d)
-    b = ids.hand_body
-    jp, jr = hand.palm_jacobian_native(m, d, ids)
-    # a command at the current pose and velocity: no task wrench, only the posture term
-    v = jp @ d.qvel[ids.arm_dadr]
-    cmd = hand.native_command(d.xpos[b].copy(), d.xquat[b].copy(), v, np.zeros(4))
-    args = (d.xpos[b], d.xquat[b], jp, jr, d.qpos[ids.arm_qadr], d.qvel[ids.arm_dadr])
-    no_rot = hand.Arm(kr=0.0, dr=0.0)  # the orientation PD off: the posture term alone
-    tau = hand.arm_torques(np, no_rot, ids, cmd, *args)
-    assert np.linalg.norm(tau) > 0.1  # the posture term acts ...
-    # ... in J's null space: its part in the range of J^T (torques a palm wrench makes) is
-    # small, of the order lam^2 / (smallest singular value of J)^2
-    j = np.vstack([jp, jr])
-    in_range = j.T @ np.linalg.pinv(j.T) @ tau
-    assert np.linalg.norm(in_range) < 0.02 * np.linalg.norm(tau), np.linalg.norm(in_range) / np.linalg.norm(tau)
-    full = hand.arm_torques(np, arm, ids, cmd, *args)
-    full_jnp = hand.arm_torques(jnp, arm, ids, jax.tree.map(jnp.asarray, cmd), *map(jnp.asarray, args))
-    np.testing.assert_allclose(np.asarray(full_jnp), full, rtol=1e-5, atol=1e-6)
-    assert np.all(np.abs(full) <= ids.torque_limit)
-
-
 @pytest.mark.slow  # compiles MJX
 def test_the_mjx_jacobian_is_mj_jac(pickplace):
     from mujoco import mjx

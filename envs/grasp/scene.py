@@ -139,7 +139,7 @@ class GraspScene:
         self.mj_model = load_model(c)
         self.x0 = np.r_[c.init_pos, quat_pitch(c.init_pitch), c.init_hand]
         self.ids = hand.Ids(self.mj_model, "bottle", home=(self.x0[POS], self.x0[QUAT]))
-        self.arm = hand.arm_of(c)
+        self.arm = hand.arm_of(c, self.mj_model, self.ids)
         self.grasp_goal = np.r_[c.grasp_pos, quat_pitch(c.grasp_pitch), c.grasp_spread, [c.grasp_flex] * 3]
         self.preshape = np.r_[self.grasp_goal[:8], [c.preshape_flex] * 3]
         self.bottle_rest = np.asarray(self.ids.obj_rest, float)

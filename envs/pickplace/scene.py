@@ -223,7 +223,7 @@ class PickPlaceScene:
         self.dmp = c.dmp_config(7, c.duration)
         self.mj_model = m = load_model(c)
         self.ids = hand.Ids(m, "tube", home=(np.asarray(c.rest_pos, float), HAND_QUAT))
-        self.arm = hand.arm_of(c)
+        self.arm = hand.arm_of(c, self.mj_model, self.ids)
         shelves = []
         for n in SHELVES:
             g = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, n)
