@@ -47,10 +47,11 @@ class SceneConfig:
             ignores it.
         arm: what carries the hand: ``free`` (a free body moved by the bounded wrench at the
             palm; it reaches any pose) or ``wam`` (the wrist of a 7-DOF Barrett WAM-like arm,
-            ``envs/assets/wam.xml``: the same bounded law at the palm mapped to joint torques,
-            the joints' ranges bound the workspace; ``envs/hand.py``).
-        arm_max_force: bound on the norm of the arm's force on the hand (N), ``envs/hand.py``.
-        arm_max_torque: bound on the norm of the arm's torque on the hand (N m).
+            ``envs/assets/wam.xml``, driven by the paper's controller,
+            ``envs/arm_control.py``; the joints' ranges bound the workspace).
+        arm_max_force: bound on the norm of the free hand's force (N), ``envs/hand.py``
+            (the WAM's effort is bounded by its joint torque limits).
+        arm_max_torque: bound on the norm of the free hand's torque (N m).
         contact_dist: a finger touches the object when a contact distance is below this (m).
         blowup_dist: the trial blew up when the object ends farther than this from its start (m).
         max_qpos: ... or when any |qpos| exceeds this (m, or the unit of the joint).

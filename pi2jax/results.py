@@ -94,12 +94,12 @@ EXPERIMENTS.update({
                                          overrides=(*EXPERIMENTS[b].overrides, *ov), base=b,
                                          changes=(f"learner {label} instead of PI²",))
     for name, (label, ov, bases) in LEARNERS.items() for b in bases})
-# the pick-and-place experiments again with the hand on the WAM-like arm (envs/assets/wam.xml),
-# whose joint limits give the workspace the paper's cupboard sits at the edge of; the bound
-# on the palm force is raised from the free hand's 40 N so that the arm's joint torque limits
-# bound its effort (at 40 N the arm's own inertia makes the palm lag 13-20 cm in the lift)
+# the pick-and-place experiments with the hand on the WAM-like arm (envs/assets/wam.xml,
+# driven by the paper's controller, envs/arm_control.py), whose joint limits give the
+# workspace the paper's cupboard sits at the edge of; its effort is bounded by the joints'
+# torque limits (env.arm_max_force bounds the free hand only)
 ARM_SUFFIX = "_wam"
-ARM_OVERRIDES = ("env.arm=wam", "env.arm_max_force=150")
+ARM_OVERRIDES = ("env.arm=wam",)
 PICKPLACE_NAMES = tuple(n for n, e in EXPERIMENTS.items() if e.group in ("pickplace", "strategies"))
 EXPERIMENTS.update({
     f"{n}{ARM_SUFFIX}": EXPERIMENTS[n]._replace(group="arm", paper=f"{EXPERIMENTS[n].paper}, on the WAM arm",

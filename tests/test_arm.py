@@ -1,5 +1,5 @@
 """The WAM arm that carries the hand with ``env.arm=wam`` (``envs/assets/wam.xml``,
-``envs/hand.py``): the MJX and C MuJoCo arm steps agree, MJX's Jacobian is ``mj_jac``'s, the
+``envs/hand.py``, its controller ``envs/arm_control.py``): the MJX and C MuJoCo arm steps agree, MJX's Jacobian is ``mj_jac``'s, the
 inverse kinematics reaches the initial hand pose, the hand cannot leave the arm's workspace,
 the base placement gives the pick-and-place shelves the reach the docstring states, the
 engines agree on costs of random pick-and-place policies, and a bad ``env.arm`` is refused.
@@ -190,9 +190,11 @@ def test_the_mjx_and_c_mujoco_arm_steps_agree(scene, request):
 def test_the_engines_agree_on_pickplace_costs_with_the_arm():
     """As ``tests/test_pickplace_native.py`` for the free hand: the demonstration and random
     policies in both engines; a trial disagrees when its total cost differs by more than 25 %
-    or the tube is placed in one engine only; at most 30 % of the trials may. (At the test
-    mode's 1 s primitives the arm cannot follow the demonstration closely enough to hold the
-    tube, so the trials are not placed, and dropping is where the engines part most.)"""
+    or the tube is placed in one engine only; at most 30 % of the trials may. (The test
+    mode's 1 s primitives run the demonstration 2.5 times faster than the full-size 2.5 s,
+    with 6 times its accelerations: within its torque limits the arm does not place the tube
+    in either engine there, and dropping is where the engines part most. At full size it
+    does, ``tests/test_arm_control.py``.)"""
     exp = config_lib.build(config_lib.load(PP_CONFIG, ["env.arm=wam"]))
     task = exp.task
     assert task.ids.arm == "wam"

@@ -9,8 +9,8 @@ Control: the 11-D DMP (paper Sec. IV-A) gives, every DMP step (``dmp_dt`` = 0.01
     x[0:3]  palm position and x[3:7] palm quaternion (normalised) -> the arm, a bounded
             Cartesian PD wrench on the free hand (``envs/hand.py``: at most
             ``arm_max_force`` = 40 N and ``arm_max_torque`` = 5 N m, gravity compensated),
-            with the DMP velocity as feed-forward (``env.arm=wam``: the same law at the
-            palm of a 7-DOF WAM-like arm, mapped to its joint torques, ``envs/hand.py``);
+            with the DMP velocity as feed-forward (``env.arm=wam``: a 7-DOF WAM-like arm
+            driven by the paper's controller, ``envs/arm_control.py``);
     x[7:11] [spread, finger 1 flex, finger 2 flex, thumb flex] -> targets of the four
             position servos (kp = 5 N m/rad, |torque| <= 1.5 N m; thumb twice that).
 Physics: ``substeps`` MJX steps per DMP step (5 ms by default), implicitfast integrator,

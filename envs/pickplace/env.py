@@ -15,13 +15,14 @@ Sequence (Fig. 12): two 7-D DMPs, ``x = [hand x, y, z, spread, f1 flex, f2 flex,
   learned (their noise group is 0). ``dmp_scaling`` (or ``amplitude_factor``) switches Eq. 2's (g - x0) factor.
 Closed loop: every DMP step the position dims of DMP 2 get the obstacle-avoidance coupling
   acceleration (Eq. 25) computed from the simulated tube pose (``geometry.avoidance``), then
-  the arm (a bounded wrench, at most ``arm_max_force`` = 40 N, ``envs/hand.py``) is told the
-  DMP position (through the vertical reach, below) and the servos the hand dims, for
-  ``substeps`` physics steps. ``env.arm``: ``free`` (default) applies the wrench to the free
-  hand; ``wam`` applies the same law at the palm of a 7-DOF WAM-like arm standing in front of
-  the cupboard (``envs/assets/wam.xml``, its base from ``scene.wam_base``: shelf2 and shelf4
-  at the edges of its workspace, shelf1 out of it), whose joint ranges bound where the hand
-  can go.
+  the arm is told the DMP position (through the vertical reach, below) and the servos the
+  hand dims, for ``substeps`` physics steps. ``env.arm``: ``wam`` (the configs' choice) is a
+  7-DOF WAM-like arm standing in front of the cupboard (``envs/assets/wam.xml``, its base
+  from ``scene.wam_base``: shelf2 and shelf4 at the edges of its workspace, shelf1 out of
+  it), driven by the paper's controller (``envs/arm_control.py``: pseudo-inverse inverse
+  kinematics, inverse dynamics feed-forward, low-gain joint PD, every physics step), whose
+  joint ranges bound where the hand can go; ``free`` (the field's default) moves the free
+  hand by a bounded wrench (at most ``arm_max_force`` = 40 N, ``envs/hand.py``).
 Reach envelope (``reach_limit``, off by default): when on, the arm reaches hand heights in
   ``[reach_min_z, reach_max_z]`` only; commanded heights are saturated smoothly (softplus,
   ``reach_softness``). It is an assumption the paper does not make (it says only that
