@@ -94,12 +94,15 @@ EXPERIMENTS.update({
                                          overrides=(*EXPERIMENTS[b].overrides, *ov), base=b,
                                          changes=(f"learner {label} instead of PI²",))
     for name, (label, ov, bases) in LEARNERS.items() for b in bases})
-# the pick-and-place experiments with the hand on the WAM-like arm (envs/assets/wam.xml,
-# driven by the paper's controller, envs/arm_control.py), whose joint limits give the
-# workspace the paper's cupboard sits at the edge of; its effort is bounded by the joints'
-# torque limits (env.arm_max_force bounds the free hand only)
+# the pick-and-place experiments with the hand on the WAM-like arm (envs/assets/wam.xml),
+# whose joint limits give the workspace the paper's cupboard sits at the edge of. The
+# published records of this group were trained on an earlier arm law (a Cartesian PD at the
+# palm through J^T) whose palm force bound had to be raised from the free hand's 40 N to
+# 150 N; the override stays so that their recorded commands are the ones that trained them.
+# The arm's current controller (envs/arm_control.py) has no palm force bound: its effort is
+# bounded by the joints' torque limits, and env.arm_max_force acts on the free hand only.
 ARM_SUFFIX = "_wam"
-ARM_OVERRIDES = ("env.arm=wam",)
+ARM_OVERRIDES = ("env.arm=wam", "env.arm_max_force=150")
 PICKPLACE_NAMES = tuple(n for n, e in EXPERIMENTS.items() if e.group in ("pickplace", "strategies"))
 EXPERIMENTS.update({
     f"{n}{ARM_SUFFIX}": EXPERIMENTS[n]._replace(group="arm", paper=f"{EXPERIMENTS[n].paper}, on the WAM arm",

@@ -220,3 +220,15 @@ def test_a_bad_arm_is_a_config_error_naming_the_field():
     with pytest.raises(strict.ConfigError, match=r"env\.arm.*bogus"):
         GraspConfig(arm="bogus")
     assert PickPlaceConfig().arm == "free" and GraspConfig().arm == "free"
+
+
+@pytest.mark.slow  # compiles the full-size MJX rollout (~3 min on a 2-core CPU)
+def test_the_demonstration_places_the_tube_in_mjx_at_full_size():
+    """The gate of ``tests/test_arm_control.py`` in MJX, moving up (the harder direction):
+    the tube placed, and the total cost within 5 % of C MuJoCo's (measured: 0.254 and
+    0.259; moving down 0.315 and 0.323)."""
+    task = PickPlaceTask(PickPlaceConfig(arm="wam", direction="up"))
+    r = jax.tree.map(np.asarray, jax.jit(task.rollout)(task.initial_policy(), task.contexts[0]))
+    assert task.scene.placed(np, r.metrics) == 1.0, r.metrics
+    native = task.native_replay(task.initial_policy())
+    assert float(r.metrics["cost_total"]) == pytest.approx(native["cost_total"], rel=0.05)
