@@ -120,9 +120,9 @@ def test_the_hand_cannot_leave_the_workspace(scene, request):
             q = d.qpos[ids.arm_qadr]
             worst = max(worst, np.max(ids.arm_range[:, 0] - q), np.max(q - ids.arm_range[:, 1]))
         assert max(far_dist) <= REACH + 1e-3, max(far_dist)
-        # rad: the soft limit constraints give way by little; driven this far, a wrist joint
-        # meets its limit at up to ~19 rad/s and overshoots by ~0.06 rad before it is stopped
-        assert worst < 0.08, worst
+        # rad: the controller's reference stays inside the ranges and the soft limit
+        # constraints give way by little (measured: at most 0.022 rad, in the grasp scene)
+        assert worst < 0.04, worst
         assert np.all(np.isfinite(d.qpos))
 
 
