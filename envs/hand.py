@@ -411,7 +411,7 @@ def step_native(m: mujoco.MjModel, d: mujoco.MjData, ids: Ids, arm: Arm, cmd: Co
     d.ctrl[:] = cmd.fingers
     if ids.arm == "wam":
         for s in range(n):
-            wam_tick_native(m, [d], arm.wam, batch_command(cmd, 1), s, n)
+            wam_tick_native(m, [d], arm.wam, batch_command(cmd), s, n)
             mujoco.mj_step(m, d)
         return
     h, v = ids.hand_qadr, ids.hand_dadr
@@ -420,9 +420,9 @@ def step_native(m: mujoco.MjModel, d: mujoco.MjData, ids: Ids, arm: Arm, cmd: Co
         mujoco.mj_step(m, d)
 
 
-def batch_command(cmd: Command, n: int) -> Command:
-    """``cmd`` with [n, ...] fields (a one-trial command broadcast, a batch unchanged)."""
-    return Command(*(np.broadcast_to(np.asarray(a, float), (n,) + np.shape(a)[-1:]) for a in cmd))
+def batch_command(cmd: Command) -> Command:
+    """A one-trial command (fields [3], [4], ...) as a batch of one (fields [1, ...])."""
+    return Command(*(np.asarray(a, float)[None] for a in cmd))
 
 
 def wam_tick_native(m: mujoco.MjModel, datas, ctl: arm_control.WamControl, cmd: Command, s: int, n: int) -> None:
