@@ -13,8 +13,8 @@ with the same strict checks as training. Overrides that change the shape of the 
 Every policy is rolled out once per context with :func:`per_context_evaluation`, the same
 cost as the trainer's learning curves (:func:`pi2jax.trainer.evaluate_policy`, which is its
 mean over ``C``), but keeping the ``C`` axis. The S learned policies and the initial policy
-go through one jitted program ``vmap_S(vmap_C(task.rollout))`` (the initial policy repeated S
-times, so the learned batch has the shape of the trainer's evaluation).
+go through one jitted program ``lax.map_S(vmap_C(task.rollout))`` (:func:`per_policy`), so
+the score of a policy depends on that policy alone, not on its place in the batch.
 
 Output: a table per context (cost, success and every ``Rollout.metrics`` entry: mean ± std
 and [min, max] over sessions, and how many sessions reach ``success >= 0.9``) printed, and
@@ -52,6 +52,7 @@ __all__ = [
     "LoadedRun",
     "per_context_evaluation",
     "batched_per_context",
+    "per_policy",
     "context_label",
     "load_run",
     "eval_name",
@@ -113,6 +114,47 @@ def batched_per_context(task: tasks.Task, cfg: LearnerConfig) -> Callable[[Polic
         return ContextEvaluation(cost=per_context + control, metrics=metrics)
 
     finish_all = jax.jit(jax.vmap(finish))
+
+    def run(policies: Policy) -> ContextEvaluation:
+        a = prepare(policies)
+        return finish_all(policies, a, stages.host(jax.device_get(a)))
+
+    return run
+
+
+def per_policy(task: tasks.Task, cfg: LearnerConfig) -> Callable[[Policy], ContextEvaluation]:
+    """Jitted ``policies [S, ...] -> ContextEvaluation`` (``cost [S, C]``, metrics [S, C])
+    in which every policy's numbers depend on that policy alone.
+
+    :func:`batched_per_context` vectorises over the S policies, and XLA's CPU code rounds
+    the last elements of a vectorised loop (the tail that fills no whole vector register)
+    differently: the last session of a batch of identical policies gets a DMP trajectory one
+    float32 ulp away from the others', which a borderline grasp contact turns into another
+    outcome (cost 0.558 against 0.456 for the same initial grasp policy). Here the S policies
+    go through one compiled program for a single policy over the C contexts, mapped over S
+    with :func:`jax.lax.map` (each iteration runs the same code on its own policy), so the
+    same policy gets the same score wherever it stands in the batch and however many there
+    are. A task run in C MuJoCo in stages simulates all S x C trials of the batch in one
+    host call (float64, each trial on its own ``MjData``, so independent of its neighbours).
+
+    The trainer's learning curves are evaluated as one vectorised batch, so they may differ
+    from this evaluation where such a rounding flips an outcome.
+    """
+    stages = batch.native_stages(task)
+    if stages is None:
+        return jax.jit(lambda ps: jax.lax.map(lambda p: per_context_evaluation(task, cfg, p), ps))
+    caps = tasks.check(task)
+    contexts = jnp.asarray(task.contexts)
+    prepare = jax.jit(lambda ps: jax.lax.map(lambda p: jax.vmap(stages.prepare, in_axes=(None, 0))(p, contexts), ps))
+
+    def finish(args):
+        p, a, b = args
+        one = lambda c, aa, bb: tasks.check_rollout(task, stages.finish(p, c, aa, bb), caps)  # noqa: E731
+        per_context, control, metrics = batch.context_costs(cfg, p, jax.vmap(one)(contexts, a, b))
+        metrics["control_cost"] = jnp.broadcast_to(control, per_context.shape)
+        return ContextEvaluation(cost=per_context + control, metrics=metrics)
+
+    finish_all = jax.jit(lambda ps, a, b: jax.lax.map(finish, (ps, a, b)))
 
     def run(policies: Policy) -> ContextEvaluation:
         a = prepare(policies)
@@ -349,10 +391,9 @@ def evaluate_loaded(run: LoadedRun, threshold: float = SUCCESS_THRESHOLD) -> dic
     """Evaluate a :class:`LoadedRun`; returns the report (see :func:`evaluate_run`)."""
     exp = run.experiment
     task = exp.task
-    # The learned policies are one batch of S, the shape of the trainer's evaluation: MJX
-    # contacts of a borderline grasp can flip with the rounding of a differently shaped
-    # program. The initial policy goes through the same compiled program, repeated S times.
-    fn = batched_per_context(batch.backend_task(task, exp.config.run.backend), exp.learner)
+    # Policy by policy (per_policy): a policy's score does not depend on its place in the
+    # batch. The initial policy goes through the same compiled program, repeated S times.
+    fn = per_policy(batch.backend_task(task, exp.config.run.backend), exp.learner)
     s = int(run.learned.theta.shape[0])
     learned = jax.device_get(fn(run.learned))  # cost [S, C]
     init = jax.device_get(fn(jax.tree.map(lambda a: jnp.broadcast_to(jnp.asarray(a), (s, *np.shape(a))), exp.policy)))
