@@ -8,6 +8,16 @@ independent draws, so intervals are over the session axis ``S``:
 * :func:`t_interval`: Student t interval of the mean (exact for normal data);
 * :func:`wilson_interval`: interval of a proportion, for counts such as "sessions that
   lift the bottle at all five positions".
+
+Tests of a claim against a minimum effect, one-sided, with p-values that
+:func:`holm` corrects across a family of claims:
+
+* :func:`bootstrap_test`: a statistic of one sample (mean, median, σ / μ) beyond a
+  threshold, p from the bootstrap distribution (the inverted percentile interval);
+* :func:`paired_bootstrap`: the same for a statistic of several samples of the same
+  sessions, resampled together (session i of each sample stays with session i);
+* :func:`binomial_test`: a fraction of sessions above a proportion (exact, one-sided);
+* :func:`holm`: Holm's step-down adjustment of p-values (family-wise error rate).
 """
 
 from __future__ import annotations
@@ -18,7 +28,7 @@ from typing import Sequence
 import numpy as np
 
 __all__ = ["sample_std", "bootstrap_interval", "t_interval", "wilson_interval", "summary", "count", "fmt",
-           "fmt_count"]
+           "fmt_count", "bootstrap_test", "paired_bootstrap", "binomial_test", "holm", "median_summary"]
 
 
 def sample_std(x, axis=None) -> np.ndarray:
@@ -158,3 +168,129 @@ def fmt_count(c: dict | None) -> str:
     if c is None:
         return "-"
     return f"{c['k']} / {c['n']} [{100 * c['low']:.0f}–{100 * c['high']:.0f} %]"
+
+
+# ---------------------------------------------------------------------------- tests of claims
+
+
+def _p_beyond(stat: np.ndarray, threshold: float, alternative: str) -> float:
+    """One-sided bootstrap p of ``statistic > threshold`` (``greater``) or ``< threshold``
+    (``less``): the share of resampled statistics on the null side, ``(1 + #) / (B + 1)``
+    (the level at which the percentile interval's one-sided bound reaches the threshold)."""
+    if alternative not in ("greater", "less"):
+        raise ValueError(f"alternative must be 'greater' or 'less', got {alternative!r}")
+    null = stat <= threshold if alternative == "greater" else stat >= threshold
+    return float((1 + np.count_nonzero(null)) / (stat.size + 1))
+
+
+def _resample_index(n: int, n_boot: int, seed: int) -> np.ndarray:
+    """[n_boot, n] session indices drawn with replacement (the one draw every test uses)."""
+    return np.random.default_rng(seed).integers(0, n, size=(n_boot, n))
+
+
+def bootstrap_test(x, threshold: float, alternative: str = "greater", statistic=None, level: float = 0.95,
+                   n_boot: int = 10000, seed: int = 0) -> dict:
+    """Is a statistic of the sessions beyond ``threshold``? One-sided percentile bootstrap.
+
+    Args:
+        x: [S] one value per session.
+        threshold: the minimum effect the claim needs (e.g. -0.005 m for "decreases by at least 5 mm").
+        alternative: ``greater`` (the claim: statistic > threshold) or ``less``.
+        statistic: ``f(samples [B, S]) -> [B]`` (default: the mean over axis 1).
+        level: of the two-sided percentile interval reported.
+
+    Returns:
+        dict with ``estimate`` (the statistic of ``x``), ``low``, ``high`` (interval),
+        ``p`` (one-sided), ``threshold``, ``alternative``, ``n``.
+    """
+    a = _values(x)
+    _check_level(level)
+    f = statistic or (lambda v: v.mean(axis=1))
+    est = float(f(a[None])[0])
+    if a.size == 1:
+        return dict(estimate=est, low=est, high=est, p=1.0, threshold=threshold, alternative=alternative, n=1)
+    stat = f(a[_resample_index(a.size, n_boot, seed)])
+    lo, hi = np.quantile(stat, [(1 - level) / 2, (1 + level) / 2])
+    return dict(estimate=est, low=float(lo), high=float(hi), p=_p_beyond(stat, threshold, alternative),
+                threshold=threshold, alternative=alternative, n=int(a.size))
+
+
+def paired_bootstrap(samples: Sequence, statistic, threshold: float, alternative: str = "greater",
+                     level: float = 0.95, n_boot: int = 10000, seed: int = 0) -> dict:
+    """A statistic of several samples of the same sessions (``samples[j][i]``: session i
+    under condition j, e.g. an ablation and the full policy), beyond ``threshold``: the
+    sessions are resampled together, so what pairs them is kept.
+
+    Args:
+        samples: J arrays [S] (equal S).
+        statistic: ``f(*resampled [B, S] each) -> [B]``, e.g. ``lambda a, b: (a - b).mean(1)``.
+
+    Returns:
+        as :func:`bootstrap_test`.
+
+    Raises:
+        ValueError: samples of different sizes, naming them.
+    """
+    arrays = [_values(s) for s in samples]
+    sizes = {a.size for a in arrays}
+    if len(sizes) != 1:
+        raise ValueError(f"paired samples must have the same sessions, got sizes {[a.size for a in arrays]}")
+    _check_level(level)
+    n = sizes.pop()
+    est = float(statistic(*(a[None] for a in arrays))[0])
+    if n == 1:
+        return dict(estimate=est, low=est, high=est, p=1.0, threshold=threshold, alternative=alternative, n=1)
+    idx = _resample_index(n, n_boot, seed)
+    stat = np.asarray(statistic(*(a[idx] for a in arrays)), float)
+    lo, hi = np.nanquantile(stat, [(1 - level) / 2, (1 + level) / 2])
+    return dict(estimate=est, low=float(lo), high=float(hi),
+                p=_p_beyond(np.nan_to_num(stat, nan=threshold), threshold, alternative),
+                threshold=threshold, alternative=alternative, n=int(n))
+
+
+def binomial_test(k: int, n: int, p0: float, level: float = 0.95) -> dict:
+    """Is the fraction of sessions ``k / n`` above ``p0``? Exact one-sided binomial test,
+    ``P(X >= k)`` for ``X ~ Binomial(n, p0)``, with the Wilson interval of ``k / n``.
+
+    Returns:
+        dict with ``estimate`` (k / n), ``low``, ``high``, ``p``, ``threshold`` (p0), ``k``, ``n``.
+    """
+    from scipy import stats as sps
+
+    if not 0 <= p0 < 1:
+        raise ValueError(f"p0 must be in [0, 1), got {p0!r}")
+    lo, hi = wilson_interval(k, n, level)
+    p = float(sps.binom.sf(k - 1, n, p0))
+    return dict(estimate=k / n, low=lo, high=hi, p=min(1.0, p), threshold=p0, alternative="greater", k=int(k),
+                n=int(n))
+
+
+def holm(pvalues: Sequence[float]) -> list[float]:
+    """Holm's step-down adjusted p-values (controls the family-wise error rate): sorted
+    ascending, the i-th (from 0) becomes ``max_{j <= i} min(1, (m - j) p_(j))``; returned in
+    the order given. A claim holds at level α when its adjusted p is at most α."""
+    p = np.asarray(pvalues, float)
+    if p.size == 0:
+        return []
+    if np.any((p < 0) | (p > 1) | ~np.isfinite(p)):
+        raise ValueError(f"p-values must lie in [0, 1], got {p[(p < 0) | (p > 1) | ~np.isfinite(p)][:3].tolist()}")
+    order = np.argsort(p, kind="stable")
+    m = p.size
+    adj = np.minimum(1.0, np.maximum.accumulate((m - np.arange(m)) * p[order]))
+    out = np.empty(m)
+    out[order] = adj
+    return out.tolist()
+
+
+def median_summary(x, level: float = 0.95, n_boot: int = 10000, seed: int = 0) -> dict:
+    """Median over sessions with a percentile-bootstrap interval, and the quartiles.
+
+    Returns:
+        dict with ``n``, ``median``, ``q25``, ``q75``, ``low``, ``high``, ``level``.
+    """
+    a = _values(x)
+    _check_level(level)
+    t = bootstrap_test(a, 0.0, statistic=lambda v: np.median(v, axis=1), level=level, n_boot=n_boot, seed=seed)
+    q25, q75 = np.quantile(a, [0.25, 0.75])
+    return dict(n=int(a.size), median=float(np.median(a)), q25=float(q25), q75=float(q75), low=t["low"],
+                high=t["high"], level=level)
