@@ -30,7 +30,7 @@ from __future__ import annotations
 import math
 import os
 import sys
-from typing import Any, Callable, NamedTuple, Sequence
+from typing import Callable, NamedTuple, Sequence
 
 import jax
 import jax.numpy as jnp
@@ -53,6 +53,8 @@ __all__ = [
     "per_context_evaluation",
     "batched_per_context",
     "per_policy",
+    "initial_policies",
+    "evaluate_policies",
     "context_label",
     "load_run",
     "eval_name",
@@ -187,15 +189,12 @@ class LoadedRun(NamedTuple):
 
 
 def _changed_keys(base: dict, overrides: Sequence[str]) -> list[str]:
-    """``key=value`` of the overrides whose value differs from the run's config."""
-    out = []
-    for key, value in config_lib.parse_overrides(overrides):
-        node: Any = base
-        for part in key.split("."):
-            node = node.get(part, None) if isinstance(node, dict) else None
-        if node != value:
-            out.append(f"{key}={value!r}")
-    return out
+    """``key=value`` of the fields the overrides change in the run's config
+    (:func:`pi2jax.resume.diff`, the one comparison of two configs)."""
+    from pi2jax import resume as resume_lib
+
+    changed = resume_lib.diff(base, config_lib.apply_overrides(base, overrides))
+    return [f"{key}={new!r}" for key, (_old, new) in changed.items()]
 
 
 def load_run(run_dir: str | os.PathLike, overrides: Sequence[str] = ()) -> LoadedRun:
@@ -387,16 +386,29 @@ def context_label(ctx: np.ndarray) -> str:
     return "[" + ", ".join(f"{x:+.3f}" for x in flat) + "]"
 
 
+def initial_policies(run: LoadedRun) -> Policy:
+    """The run's initial policy repeated once per session (theta [S, P, D, B], goal [S, P, D])."""
+    s = int(run.learned.theta.shape[0])
+    return jax.tree.map(lambda a: jnp.broadcast_to(jnp.asarray(a), (s, *np.shape(a))), run.experiment.policy)
+
+
+def evaluate_policies(run: LoadedRun, policies: dict[str, Policy]) -> dict[str, ContextEvaluation]:
+    """Batches of policies of a :class:`LoadedRun` (e.g. the learned ones, the initial one,
+    ablations mixing both) through one compiled :func:`per_policy` program on the run's
+    backend, in the run's contexts; each result on the host, ``cost [S, C]``."""
+    exp = run.experiment
+    fn = per_policy(batch.backend_task(exp.task, exp.config.run.backend), exp.learner)
+    return {name: jax.device_get(fn(p)) for name, p in policies.items()}
+
+
 def evaluate_loaded(run: LoadedRun, threshold: float = SUCCESS_THRESHOLD) -> dict:
     """Evaluate a :class:`LoadedRun`; returns the report (see :func:`evaluate_run`)."""
     exp = run.experiment
     task = exp.task
     # Policy by policy (per_policy): a policy's score does not depend on its place in the
     # batch. The initial policy goes through the same compiled program, repeated S times.
-    fn = per_policy(batch.backend_task(task, exp.config.run.backend), exp.learner)
-    s = int(run.learned.theta.shape[0])
-    learned = jax.device_get(fn(run.learned))  # cost [S, C]
-    init = jax.device_get(fn(jax.tree.map(lambda a: jnp.broadcast_to(jnp.asarray(a), (s, *np.shape(a))), exp.policy)))
+    ev = evaluate_policies(run, {"learned": run.learned, "initial": initial_policies(run)})
+    learned, init = ev["learned"], ev["initial"]  # cost [S, C]
     cost = np.concatenate([np.asarray(init.cost, float)[:1], np.asarray(learned.cost, float)])  # [1 + S, C]
     metrics = {k: np.concatenate([np.asarray(init.metrics[k], float)[:1], np.asarray(v, float)])
                for k, v in learned.metrics.items()}

@@ -8,10 +8,8 @@ goals, the figures the run wrote (every ``*.png`` of the run directory: :mod:`pi
 and the task's own, embedded as ``data:image/png;base64`` URIs, so the page opens wherever
 the directory is copied), the evaluations of ``--evaluate`` (``eval/*.json``: cost and
 success per context), the videos of ``--render`` (``render/*.mp4``, linked relatively;
-their PNG strips embedded), and, for a run of one of the paper's experiments (by its
-config name, :data:`pi2jax.results.EXPERIMENTS`), the paper's claims about it and where
-the paper-vs-ours table is made (a run directory holds no published record, so no
-verdict is computed here).
+their PNG strips embedded), and where the paper-vs-ours table is made (a run directory
+holds no published record, so no verdict is computed here).
 
 The trainer writes it at the end of every session (:func:`write_quietly`, also with
 ``run.plots=false``: the page then says it has no figures); ``train.py --report RUN``
@@ -498,29 +496,15 @@ def _video_section(run: _Run) -> list[Any]:
 
 
 def _paper_section(run: _Run) -> list[Any]:
-    from pi2jax import results
-
-    out: list[Any] = [_tag("h2", "Beside the paper")]
     name = run.get("name")
-    e = results.EXPERIMENTS.get(name) if isinstance(name, str) else None
-    if e is None:
-        return out + [_note("This run is not one of the paper's experiments (its config name ", _code(name),
-                            " is none of those of pi2jax.results.EXPERIMENTS); docs/results.md of pi2jax sets the "
-                            "paper's experiments beside the paper.")]
-    keys = {name, e.base} - {None}
-    claims = [c for c in results.CLAIMS if keys & set(c.experiments)]
-    out.append(_note(f"By its config name, this is the experiment {name} (paper: {e.paper}"
-                     + (f"; it repeats {e.base} with another learner" if e.base else "") + ")."))
-    if claims:
-        out.append(_table(["claim", "section", "the paper states", "rests on", "decided by"],
-                          [[c.id, c.section, c.text, ", ".join(c.experiments), c.rule] for c in claims], id_="claims"))
-    out.append(_note(
-        "A run directory holds no published record, so no verdict is computed here. ",
-        _code(f"python3 scripts/reproduce_paper.py --analyse-only --run {name}={run.rd.path} --only {name} "
+    shown = name if isinstance(name, str) else "NAME"
+    return [_tag("h2", "Beside the paper"), _note(
+        "A run directory holds no published record, so no verdict is computed here. For a run of one of the paper's "
+        "experiments (by its config name, e.g. grasp_x), ",
+        _code(f"python3 scripts/reproduce_paper.py --analyse-only --run {shown}={run.rd.path} --only {shown} "
               "--publish docs/results"),
-        f" analyses this run into docs/results/{name}.json, and docs/results.md (made from those records alone) "
-        "sets each claim beside what was measured, with its verdict."))
-    return out
+        " (a checkout's scripts/, not part of the library) analyses it into a record, and docs/results.md, made from "
+        "those records alone, sets each of the paper's claims beside what was measured, with its rule and verdict.")]
 
 
 def _session_rows(sessions: list[dict]) -> list[list[Any]]:

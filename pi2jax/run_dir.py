@@ -723,8 +723,7 @@ def git_state(path: str | None = None) -> dict | None:
     only inside some other repository). ``dirty``: tracked files differ from the commit.
 
     Outside a checkout (a copy of one on another machine, without ``.git``) the commit is
-    read from ``PI2JAX_GIT_COMMIT`` and the flag from ``PI2JAX_GIT_DIRTY`` (``0``: none),
-    as :mod:`pi2jax.results` does."""
+    read from ``PI2JAX_GIT_COMMIT`` and the flag from ``PI2JAX_GIT_DIRTY`` (``0``: none)."""
     state = _git_checkout(os.path.dirname(os.path.dirname(os.path.abspath(__file__))) if path is None else path)
     if state is None and os.environ.get("PI2JAX_GIT_COMMIT"):
         state = {"commit": os.environ["PI2JAX_GIT_COMMIT"], "dirty": os.environ.get("PI2JAX_GIT_DIRTY", "1") != "0",

@@ -2,26 +2,35 @@
 
     python3 scripts/reproduce_paper.py --publish docs/results              # everything, the paper's sessions
     python3 scripts/reproduce_paper.py --sessions 50 --publish docs/results
+    python3 scripts/reproduce_paper.py --laptop                            # a small sample on a CPU, publishes nothing
     python3 scripts/reproduce_paper.py --quick --only pickplace,strategies  # CPU test-mode configs
     python3 scripts/reproduce_paper.py --analyse-only --only grasp \\
         --run grasp_x=runs/native_x50 --run grasp_y=runs/native_y50 --publish docs/results
     python3 scripts/reproduce_paper.py --render-only docs/results          # docs/results.md from the JSON
 
-The experiments are the table ``pi2jax.results.EXPERIMENTS`` (name -> config, test-mode config,
-overrides, stated changes): grasp_x / grasp_y (Sec. IV-C), pickplace_up / down_sequence
+The experiments are the table ``paper.EXPERIMENTS`` (``scripts/paper/``: name -> config,
+test-mode config, overrides): grasp_x / grasp_y (Sec. IV-C), pickplace_up / down_sequence
 (Sec. V-C1) and pickplace_up_{shape,goal,greedy} with pickplace_up_sequence (Sec. V-C2);
 ``--only`` takes names or the groups grasp, pickplace, strategies, and learners (the grasp
 axes and pick-and-place up trained again with PI^BB, PI^BB-CMA and CMA-ES at the same
-rollouts, and pick-and-place without the reuse of trials, ``pi2jax.results.LEARNERS``; run
-only when named), and arm (the pick-and-place experiments with the hand on the WAM-like arm,
-``env.arm=wam``, ``pi2jax.results.ARM_OVERRIDES``; run only when named). Each is a ``train.py`` run
-in ``--out/<name>`` (or the directory of ``--run NAME=DIR``). Resumable: a finished run of
-the same config is not trained again, an unfinished one with a checkpoint is resumed, a
-finished run of another config is refused (naming the fields). Every experiment is analysed
-(``pi2jax.results.analyse``) and written as ``<name>.json`` into ``--publish DIR`` (default
-``--out/results``); then ``DIR.md`` is rendered from all the JSON files in ``DIR`` with the
-claims table (``pi2jax.results.CLAIMS``). One log line per experiment with its times, and
-the total at the end.
+rollouts, and pick-and-place without the reuse of trials, ``paper.LEARNERS``; run only when
+named), and arm (the pick-and-place experiments with the hand on the WAM-like arm,
+``paper.ARM_OVERRIDES``; run only when named). Each is a ``train.py`` run in ``--out/<name>``
+(or the directory of ``--run NAME=DIR``). Resumable: a finished run of the same config is not
+trained again, an unfinished one with a checkpoint is resumed, a finished run of another
+config is refused (naming the fields). Every experiment is analysed (``paper.analyse``) and
+written as ``<name>.json`` into ``--publish DIR`` (default ``--out/results``); then ``DIR.md``
+is rendered from all the JSON files in ``DIR`` with the claims table (``paper.CLAIMS``).
+
+``--publish DIR`` refuses a tree with uncommitted changes and a run trained at another commit
+than the one publishing, or at an unknown one (its ``meta.json``), unless told
+(``--allow-dirty``, ``--allow-other-commit``); the record then lists what was let through.
+Without ``--publish`` the records in ``--out/results`` list the same as not checked.
+
+``--laptop``: both grasp axes and pick-and-place moving up at the configs' settings, a few
+sessions (``paper.LAPTOP``), on C MuJoCo (``run.backend=native``), in ``--out`` (default
+``runs/laptop``); prints the claims it can judge, labelled as a small sample, and writes
+nothing into ``docs/``.
 """
 
 from __future__ import annotations
@@ -34,18 +43,26 @@ import sys
 import time
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))  # scripts/paper/
 
 from pi2jax import xla_flags  # noqa: E402  (the XLA flags pi2jax recommends, set before JAX starts)
 
 xla_flags.apply()
 
-from pi2jax import results  # noqa: E402
+import paper  # noqa: E402  (scripts/paper/, beside this script)
 from pi2jax.run_dir import CHECKPOINT_DIR, CONFIG_FILE, FINAL_POLICY_FILE  # noqa: E402
 
 
 def parse_args(argv):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--out", default="runs/paper", help="folder of the run directories (default runs/paper)")
+    ap.add_argument("--out", default=None, help="folder of the run directories (default runs/paper; --laptop: runs/laptop)")
+    ap.add_argument("--laptop", action="store_true",
+                    help="both grasp axes and pick-and-place up, a few sessions, C MuJoCo; prints the claims it can "
+                         "judge as a small sample, writes nothing into docs/")
+    ap.add_argument("--allow-dirty", action="store_true",
+                    help="--publish even from a tree with uncommitted changes or runs trained from one (recorded)")
+    ap.add_argument("--allow-other-commit", action="store_true",
+                    help="--publish runs trained at another or an unknown commit (recorded)")
     ap.add_argument("--quick", action="store_true", help="the test-mode configs (a CPU smoke run)")
     ap.add_argument("--sessions", type=int, default=None, help="sessions per experiment (default: the config's)")
     ap.add_argument("--only", default=None, help="comma-separated experiments or groups (grasp, pickplace, strategies, learners, arm)")
@@ -64,15 +81,24 @@ def parse_args(argv):
         ap.error(f"--sessions must be at least 1, got {args.sessions}")
     if args.jobs < 1:
         ap.error(f"--jobs must be at least 1, got {args.jobs}")
+    args.strict = args.publish is not None  # --publish given: the provenance rules apply
+    if args.laptop:
+        if args.publish or args.render_only or args.quick:
+            ap.error("--laptop publishes nothing and uses the full configs: leave out --publish, --render-only, --quick")
+        if args.sessions is None:
+            args.sessions = paper.LAPTOP["sessions"]
+        args.only = args.only or ",".join(paper.LAPTOP["names"])
+        args.set = [*paper.LAPTOP["overrides"], *args.set]
+    args.out = args.out or ("runs/laptop" if args.laptop else "runs/paper")
     try:
-        args.names = results.select(args.only)
+        args.names = paper.select(args.only)
     except ValueError as e:
         ap.error(str(e))
     args.runs = {}
     for item in args.run:
         name, sep, path = item.partition("=")
-        if not sep or name not in results.EXPERIMENTS or not path:
-            ap.error(f"--run: expected NAME=DIR with NAME one of {', '.join(results.EXPERIMENTS)}, got {item!r}")
+        if not sep or name not in paper.EXPERIMENTS or not path:
+            ap.error(f"--run: expected NAME=DIR with NAME one of {', '.join(paper.EXPERIMENTS)}, got {item!r}")
         args.runs[name] = path
     args.publish = args.publish or os.path.join(args.out, "results")
     return args
@@ -80,7 +106,7 @@ def parse_args(argv):
 
 def plan(args, name: str) -> tuple[str, str, list[str], list[str]]:
     """(run directory, config, overrides, extra overrides) of experiment ``name``."""
-    e = results.EXPERIMENTS[name]
+    e = paper.EXPERIMENTS[name]
     extra = [*args.set, *([f"run.n_sessions={args.sessions}"] if args.sessions else [])]
     run_dir = args.runs.get(name, os.path.join(args.out, name))
     return run_dir, e.quick_config if args.quick else e.config, [*e.overrides, *extra, f"name={name}"], list(args.set)
@@ -92,7 +118,7 @@ def train(name: str, run_dir: str, config: str, overrides: list[str]) -> str:
 
     finished = os.path.isfile(os.path.join(run_dir, FINAL_POLICY_FILE))
     if os.path.isfile(os.path.join(run_dir, CONFIG_FILE)):
-        diff = results.config_difference(run_dir, config, overrides)
+        diff = paper.config_difference(run_dir, config, overrides)
         if diff:
             raise RuntimeError(f"{run_dir} holds a run of another config ({'; '.join(diff)}); "
                                "move it away or choose another --out")
@@ -123,18 +149,37 @@ def one(args, argv, name: str) -> float:
         print(f"== {name}: no finished run in {run_dir}, skipped", flush=True)
         return time.perf_counter() - t0
     t1 = time.perf_counter()
-    res = results.analyse(name, run_dir)
+    res = paper.analyse(name, run_dir)
     t_analysis = time.perf_counter() - t1
     seconds = {"analysis": t_analysis, **({"train": t_train} if done in ("trained", "resumed") else {})}
     # a run analysed as found may have been made otherwise than this command says: a stated change
-    extra = [*extra, *(f"the run differs: {d}" for d in results.config_difference(run_dir, config, overrides))]
-    rec = results.record(name, run_dir, res, command=command_line(argv), config=config,
-                         overrides=[o for o in overrides if not o.startswith("name=")], extra=extra,
-                         quick=args.quick, seconds=seconds)
-    path = results.write_record(args.publish, rec)
+    extra = [*extra, *(f"the run differs: {d}" for d in paper.config_difference(run_dir, config, overrides))]
+    rec = paper.record(name, run_dir, res, command=command_line(argv), config=config,
+                       overrides=[o for o in overrides if not o.startswith("name=")], extra=extra,
+                       quick=args.quick, seconds=seconds)
+    rec["provenance"]["allowed"] = allowed(args, rec["provenance"])
+    path = paper.write_record(args.publish, rec)
     print(f"== {name}: {done} ({t_train:.0f} s), analysed ({t_analysis:.0f} s), "
           f"{res['sessions']} sessions x {res['updates']} updates -> {path}", flush=True)
     return time.perf_counter() - t0
+
+
+def allowed(args, prov: dict) -> list[str]:
+    """The provenance problems (:func:`paper.problems`) this command lets through, as the
+    record states them.
+
+    Raises:
+        RuntimeError: with ``--publish``, a problem its flag does not allow, naming it and the flag.
+    """
+    found = paper.problems(prov)
+    if not args.strict:
+        return [f"not checked (no --publish): {text}" for _, text in found]
+    refused = [(kind, text) for kind, text in found
+               if not (args.allow_dirty if kind == "dirty" else args.allow_other_commit)]
+    if refused:
+        raise RuntimeError("refusing to publish: " + "; ".join(f"{text} (allow it with {paper.ALLOW[kind]})"
+                                                               for kind, text in refused))
+    return [f"{text} ({paper.ALLOW[kind]})" for kind, text in found]
 
 
 def jobs(args, argv) -> list[str]:
@@ -169,12 +214,43 @@ def jobs(args, argv) -> list[str]:
     return failed
 
 
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
 def render(directory: str) -> None:
-    path = results.render_dir(directory)
+    """``DIR.md`` from the records in ``DIR``; for the repository's ``docs/results``, the
+    README's headline block as well (:func:`paper.headline`, between its markers)."""
+    from pi2jax import safe_io
+
+    path = paper.render_dir(directory)
+    records = paper.load_records(directory)
     counts = {}
-    for v in results.verdicts(results.load_records(directory)):
+    for v in paper.verdicts(records):
         counts[v["verdict"]] = counts.get(v["verdict"], 0) + 1
     print(f"rendered {path}: " + ", ".join(f"{k} {n}" for k, n in counts.items()), flush=True)
+    readme = os.path.join(REPO, "README.md")
+    if os.path.realpath(directory) == os.path.realpath(os.path.join(REPO, "docs", "results")) and os.path.isfile(readme):
+        with open(readme) as f:
+            text = f.read()
+        i, j = text.find(paper.HEADLINE_BEGIN), text.find(paper.HEADLINE_END)
+        if 0 <= i < j:
+            safe_io.write_atomic(readme, text[:i] + paper.headline(records) + text[j + len(paper.HEADLINE_END):])
+            print(f"rewrote the headline of {readme}", flush=True)
+
+
+def small_sample(directory: str) -> None:
+    """Print the claims the records in ``directory`` can judge, labelled as a small sample."""
+    records = paper.load_records(directory)
+    sizes = ", ".join(f"{n} {r['result']['sessions']}" for n, r in records.items())
+    print(f"\nSMALL SAMPLE ({sizes} sessions; the paper's verdicts rest on docs/results.md, not on these):",
+          flush=True)
+    for v in paper.verdicts(records):
+        if v["verdict"] in ("not measured", "out of scope"):
+            continue
+        p = "" if v["p_holm"] is None else f" (Holm p {v['p_holm']:.2g})"
+        print(f"  {v['id']:>4} {v['claim']}: {v['verdict']}{p}\n       {v['measurement']}", flush=True)
+    skipped = [v["id"] for v in paper.verdicts(records) if v["verdict"] in ("not measured", "out of scope")]
+    print(f"  not judged here (no record in this sample, or out of scope): {', '.join(skipped)}", flush=True)
 
 
 def main(argv=None) -> int:
@@ -187,6 +263,15 @@ def main(argv=None) -> int:
         return 0
     t0 = time.perf_counter()
     failed = []
+    if args.strict and not no_render:  # before any training: the publishing tree itself
+        from pi2jax import run_dir as run_dir_lib
+
+        git = run_dir_lib.git_state()
+        if (git is None or git["dirty"]) and not args.allow_dirty:
+            print("reproduce_paper.py: refusing to publish: the tree "
+                  + ("is no git checkout (its commit is unknown)" if git is None else "has uncommitted changes")
+                  + " (commit them, or allow it with --allow-dirty, which the records then state)", file=sys.stderr)
+            return 2
     if args.jobs > 1 and len(args.names) > 1:
         failed = jobs(args, argv)
     else:
@@ -199,7 +284,9 @@ def main(argv=None) -> int:
             except Exception as e:  # noqa: BLE001  (one line, then the other experiments)
                 print(f"== {name}: failed: {type(e).__name__}: {e}", flush=True)
                 failed.append(name)
-    if not no_render and os.path.isdir(args.publish):
+    if args.laptop and not no_render and os.path.isdir(args.publish):
+        small_sample(args.publish)
+    elif not no_render and os.path.isdir(args.publish):
         render(args.publish)
     print(f"total {time.perf_counter() - t0:.0f} s for {len(args.names)} experiments"
           + (f"; failed: {', '.join(failed)}" if failed else ""), flush=True)
