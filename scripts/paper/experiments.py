@@ -130,7 +130,7 @@ GROUPS = ("grasp", "pickplace", "strategies", "learners", "arm")
 PAPER_GROUPS = ("grasp", "pickplace", "strategies")  # what runs when no --only is given
 STRATEGIES = ("shape", "goal", "greedy", "sequence")
 # --laptop: both grasp axes and pick-and-place moving up, the configs' settings, few sessions
-LAPTOP = dict(names=("grasp_x", "grasp_y", "pickplace_up_sequence"), sessions=3,
+LAPTOP = dict(names=("grasp_x", "grasp_y", "pickplace_up_sequence"), sessions=5,
               overrides=("run.backend=native", "run.plots=false"))
 
 

@@ -60,7 +60,8 @@ def record(name: str, run_dir: str, result: dict, *, command: str, config: str, 
     e = EXPERIMENTS[name]
     group = analysis_group(name)
     changes = [*deviations(group, arm="env.arm=wam" in e.overrides), *((QUICK_CHANGE[group],) if quick else ()),
-               *e.changes, *(o if o.startswith("the run differs") else f"override {o}" for o in extra)]
+               *e.changes, *(o if o.startswith("the run differs") else f"override {o}" for o in extra
+                             if o.partition("=")[0] not in IRRELEVANT)]
     saved = config_lib.to_dict(config_lib.load(os.path.join(run_dir, "config.yaml"), recorded=True))
     saved["run"].pop("out_dir", None)
     prov = provenance(command, run_dir)

@@ -185,7 +185,8 @@ def _claims_rows(vs: list[dict], numbered: list[str], with_records: bool = True)
         if c["verdict"] == "reproduced with a stated change":
             verdict += f" (changes {_numbers(c['changes'], numbered)})"
         p = "-" if c["p"] is None else f"{c['p']:.2g} → {c['p_holm']:.2g}"
-        row = [c["id"], c["section"], c["claim"], c["kind"], verdict, c["measurement"], p, c["rule"]]
+        rule = "-" if c["kind"] == "out of scope" else c["rule"]  # the reason is the measurement column's
+        row = [c["id"], c["section"], c["claim"], c["kind"], verdict, c["measurement"], p, rule]
         rows.append(row + ([", ".join(c["experiments"]) or "-"] if with_records else []))
     return rows
 
@@ -263,7 +264,11 @@ def _commands(numbered: list[str]) -> list[str]:
             "`--analyse-only --run NAME=DIR` for runs made elsewhere, `--render-only docs/results` for this file; "
             "`--laptop` for a small sample on a CPU that publishes nothing). Publishing refuses a tree with "
             "uncommitted changes and a run trained at another commit unless told (`--allow-dirty`, "
-            "`--allow-other-commit`; the record then says so). One experiment alone:", "",
+            "`--allow-other-commit`; the record then says so). Every committed record again, at the 50 sessions "
+            "they were published with, each with its per-session curves and the training commit (one command, from a "
+            "clean checkout; on a GPU the runs use MJX, `run.backend=auto`): `python3 scripts/reproduce_paper.py "
+            "--sessions 50 --only grasp,pickplace,strategies,learners,arm --out runs/paper50 --publish docs/results`. "
+            "One experiment alone:", "",
             *_table(["experiment", "paper", "command"], rows),
             "## Stated changes", "",
             "Numbered as the tables cite them: every deviation of "
