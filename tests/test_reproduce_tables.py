@@ -455,3 +455,23 @@ def test_the_arm_records_are_tabled_and_judged_as_the_free_hand_s():
     assert sum(c["verdict"] == "reproduced" for c in judged) == len(judged) - 2  # P3 fails, S4 is a check
     head = paper.headline(records)
     assert "the same on the WAM arm (`env.arm=wam`), up" in head and "pick-and-place claims" in head
+
+
+@pytest.mark.slow  # two short trainings in C MuJoCo and their analysis
+def test_publishing_records_the_training_commit_and_scores_identical_policies_alike(tmp_path):
+    out, pub = tmp_path / "runs", tmp_path / "results"
+    argv = ["--quick", "--only", "grasp_x,pickplace_up_sequence", "--sessions", "3", "--set", "run.n_updates=1",
+            "run.backend=native", "--out", str(out), "--publish", str(pub), "--allow-dirty", "--allow-other-commit",
+            "--cache-dir", str(tmp_path / "cache")]
+    assert rp.main(argv) == 0
+    records = paper.load_records(str(pub))
+    assert set(records) == {"grasp_x", "pickplace_up_sequence"} and os.path.isfile(str(pub) + ".md")
+    for rec in records.values():
+        p = rec["provenance"]
+        assert p["training"]["known"] and p["training"]["commits"] == [p["git_commit"]]  # trained here, now
+        assert rec["lacks"] == [] and "override run.backend=native" in rec["changes"]
+        assert any(c.startswith("test-mode config") for c in rec["changes"])
+    g = records["grasp_x"]["result"]
+    assert g["evaluation"] == "per policy" and len(g["trainer_cost"]["curve"]["sessions"]) == 3
+    assert len(set(g["cost"]["initial"]["values"])) == 1  # the one initial policy scores the same in every session
+    assert len(records["pickplace_up_sequence"]["result"]["curve"]["sessions"][0]) == 2  # updates 0 and 1
