@@ -13,8 +13,10 @@ with the same strict checks as training. Overrides that change the shape of the 
 Every policy is rolled out once per context with :func:`per_context_evaluation`, the same
 cost as the trainer's learning curves (:func:`pi2jax.trainer.evaluate_policy`, which is its
 mean over ``C``), but keeping the ``C`` axis. The S learned policies and the initial policy
-go through one jitted program ``lax.map_S(vmap_C(task.rollout))`` (:func:`per_policy`), so
-the score of a policy depends on that policy alone, not on its place in the batch.
+go through one jitted program ``vmap_S(vmap_C(task.rollout))``, the shape of the trainer's
+evaluation, so the report reproduces the run's learning curve. :func:`per_policy` scores each
+policy on its own instead (``lax.map_S(vmap_C(task.rollout))``): the same policy gets the same
+score wherever it stands in the batch, which a vectorised batch does not guarantee.
 
 Output: a table per context (cost, success and every ``Rollout.metrics`` entry: mean ± std
 and [min, max] over sessions, and how many sessions reach ``success >= 0.9``) printed, and
@@ -392,12 +394,21 @@ def initial_policies(run: LoadedRun) -> Policy:
     return jax.tree.map(lambda a: jnp.broadcast_to(jnp.asarray(a), (s, *np.shape(a))), run.experiment.policy)
 
 
-def evaluate_policies(run: LoadedRun, policies: dict[str, Policy]) -> dict[str, ContextEvaluation]:
+def evaluate_policies(run: LoadedRun, policies: dict[str, Policy], *, as_trained: bool = False
+                      ) -> dict[str, ContextEvaluation]:
     """Batches of policies of a :class:`LoadedRun` (e.g. the learned ones, the initial one,
-    ablations mixing both) through one compiled :func:`per_policy` program on the run's
-    backend, in the run's contexts; each result on the host, ``cost [S, C]``."""
+    ablations mixing both) through one compiled program on the run's backend, in the run's
+    contexts; each result on the host, ``cost [S, C]``.
+
+    Args:
+        as_trained: False (the default): :func:`per_policy`, each policy's score its own;
+            True: :func:`batched_per_context`, the trainer's vectorised shape, which reproduces
+            the run's learning curve bit for bit and with it the trainer's rounding at the
+            batch's last elements.
+    """
     exp = run.experiment
-    fn = per_policy(batch.backend_task(exp.task, exp.config.run.backend), exp.learner)
+    make = batched_per_context if as_trained else per_policy
+    fn = make(batch.backend_task(exp.task, exp.config.run.backend), exp.learner)
     return {name: jax.device_get(fn(p)) for name, p in policies.items()}
 
 
@@ -405,9 +416,12 @@ def evaluate_loaded(run: LoadedRun, threshold: float = SUCCESS_THRESHOLD) -> dic
     """Evaluate a :class:`LoadedRun`; returns the report (see :func:`evaluate_run`)."""
     exp = run.experiment
     task = exp.task
-    # Policy by policy (per_policy): a policy's score does not depend on its place in the
-    # batch. The initial policy goes through the same compiled program, repeated S times.
-    ev = evaluate_policies(run, {"learned": run.learned, "initial": initial_policies(run)})
+    # The learned policies are one batch of S in the trainer's shape (batched_per_context), so
+    # that the report reproduces the run's learning curve; the initial policy goes through the
+    # same program, repeated S times, and its first row is reported. A score that depends on
+    # the policy alone, wherever it stands in the batch: per_policy (scripts/paper analyses
+    # with it).
+    ev = evaluate_policies(run, {"learned": run.learned, "initial": initial_policies(run)}, as_trained=True)
     learned, init = ev["learned"], ev["initial"]  # cost [S, C]
     cost = np.concatenate([np.asarray(init.cost, float)[:1], np.asarray(learned.cost, float)])  # [1 + S, C]
     metrics = {k: np.concatenate([np.asarray(init.metrics[k], float)[:1], np.asarray(v, float)])
