@@ -148,6 +148,11 @@ def one(args, argv, name: str) -> float:
     if not os.path.isfile(os.path.join(run_dir, FINAL_POLICY_FILE)):
         print(f"== {name}: no finished run in {run_dir}, skipped", flush=True)
         return time.perf_counter() - t0
+    from pi2jax import run_dir as run_dir_lib
+
+    git = run_dir_lib.git_state()  # refused before the analysis is spent
+    allowed(args, dict(git_commit=git and git["commit"], git_dirty=git and git["dirty"],
+                       training=paper.training(run_dir)))
     t1 = time.perf_counter()
     res = paper.analyse(name, run_dir)
     t_analysis = time.perf_counter() - t1

@@ -78,6 +78,8 @@ def test_config_difference_names_the_fields_that_change_the_numbers(tmp_path):
     assert paper.config_difference(d, cfg, ["learner.strategy=goal"]) == []
     diff = paper.config_difference(d, cfg, ["learner.strategy=shape", "run.n_sessions=4"])
     assert diff == ["learner.strategy: 'goal' != 'shape'", "run.n_sessions: 2 != 4"]
+    _write_config(d, ["env.acc_cap=100.0"])  # an env field the run spells out at its default, the config leaves out
+    assert paper.config_difference(d, cfg, []) == []
 
 
 def _synthetic_pickplace_run(path, cost, comps):

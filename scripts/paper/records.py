@@ -31,7 +31,7 @@ def config_difference(run_dir: str, config: str, overrides: Sequence[str]) -> li
     """Fields where the run in ``run_dir`` differs from ``config`` with ``overrides``
     (``key: run value != wanted value``, :func:`pi2jax.resume.diff`), those that do not
     change the numbers left out; ``run.backend=auto`` matches the backend the run resolved;
-    env fields the run's YAML leaves out are the task's defaults."""
+    an env field that only one of the two configs spells out is the task's default in the other."""
     from pi2jax import config as config_lib
     from pi2jax import resume
 
@@ -39,7 +39,7 @@ def config_difference(run_dir: str, config: str, overrides: Sequence[str]) -> li
     have = config_lib.to_dict(config_lib.load(os.path.join(run_dir, "config.yaml"), recorded=True))
     out = []
     for key, (mine, wanted) in resume.diff(have, want).items():
-        if key in IRRELEVANT or (key == "run.backend" and wanted == "auto") or (mine is None and key.startswith("env.")):
+        if key in IRRELEVANT or (key == "run.backend" and wanted == "auto") or (key.startswith("env.") and None in (mine, wanted)):
             continue
         out.append(f"{key}: {mine!r} != {wanted!r}")
     return out
