@@ -477,3 +477,20 @@ def test_publishing_records_the_training_commit_and_scores_identical_policies_al
     assert g["evaluation"] == "per policy" and len(g["trainer_cost"]["curve"]["sessions"]) == 3
     assert len(set(g["cost"]["initial"]["values"])) == 1  # the one initial policy scores the same in every session
     assert len(records["pickplace_up_sequence"]["result"]["curve"]["sessions"][0]) == 2  # updates 0 and 1
+
+
+def test_the_paper_package_reaches_tasks_through_the_registry_only():
+    """scripts/paper/ imports no scene by its source folder (envs / pi2jax_envs): what an
+    installed wheel does not have."""
+    import ast
+
+    bad = []
+    for path in sorted((os.path.join(REPO, "scripts", "paper", f) for f in os.listdir(
+            os.path.join(REPO, "scripts", "paper")) if f.endswith(".py"))):
+        with open(path) as f:
+            tree = ast.parse(f.read())
+        for node in ast.walk(tree):
+            names = ([a.name for a in node.names] if isinstance(node, ast.Import) else
+                     [node.module or ""] if isinstance(node, ast.ImportFrom) and not node.level else [])
+            bad += [f"{os.path.basename(path)}: {n}" for n in names if n.split(".")[0] in ("envs", "pi2jax_envs")]
+    assert bad == []
