@@ -127,12 +127,20 @@ class ExplorationConfig:
         shape_noise: one value per noise group of the task (``task.noise_groups``), shared
             by all primitives, or ``[P][G]`` nested, one row per primitive.
         goal_noise: same layout, for the goals; all zeros when omitted.
+        shape_scale: the unit of ``shape_noise``: ``absolute`` (standard deviations of the
+            shape weights, the default) or ``dmp`` (multiples of the DMP's own scale,
+            :func:`pi2jax.exploration.dmp_noise`: ``shape_noise: [1.0]`` explores so that a
+            trial moves the path by about 10 % of the motion's extent; needs a task with a
+            start ``x0``).
     """
 
     shape_noise: _NoiseValues
     goal_noise: _NoiseValues | None = None
+    shape_scale: Literal["absolute", "dmp"] = "absolute"
 
     def __post_init__(self):
+        if self.shape_scale not in ("absolute", "dmp"):
+            raise ConfigError(f"exploration.shape_scale must be 'absolute' or 'dmp', got {strict.short_repr(self.shape_scale)}")
         _check_noise("shape_noise", self.shape_noise)
         if self.goal_noise is not None:
             _check_noise("goal_noise", self.goal_noise)
@@ -544,6 +552,12 @@ def build(cfg: ExperimentConfig) -> Experiment:
                 f"(P, D{', B' if field == 'theta' else ''}) = {want}"
             )
     noise = _noise(cfg.exploration, groups, p)
+    if cfg.exploration.shape_scale == "dmp":
+        x0 = getattr(task, "x0", None)
+        if x0 is None:
+            raise ConfigError(f"exploration.shape_scale: 'dmp' needs the task's start x0, which task {name!r} does not offer")
+        own = exploration.dmp_noise(task.dmp, np.asarray(x0, float).reshape(-1)[:d], policy.goal)
+        noise = noise._replace(shape=np.asarray(noise.shape) * own)
     resolved = dataclasses.replace(cfg, env=_resolved_env(task, cfg.env))
     found = amplitude_warnings(task, policy, noise, resolved.env, given=cfg.env)
     return Experiment(config=resolved, task=task, learner=lcfg, policy=policy, noise=noise, warnings=found)

@@ -45,11 +45,20 @@ __all__ = [
     "covariance_noise",
     "sample_covariance",
     "adapted_covariance",
+    "LEVELS",
+    "level_multipliers",
+    "dmp_gain",
+    "dmp_noise",
+    "csa_constants",
+    "csa_factor",
 ]
 
-COVARIANCE_MODES = ("decay", "diagonal", "full")
+COVARIANCE_MODES = ("decay", "diagonal", "full", "levels", "csa")
 """How the exploration magnitude evolves: ``decay`` (the paper, ``gamma^u Sigma_init``),
-``diagonal`` or ``full`` (re-estimated from the weighted trials every update, PI²-CMA)."""
+``diagonal`` or ``full`` (re-estimated from the weighted trials every update, PI²-CMA),
+``levels`` (diagonal, re-estimated from trials drawn at several exploration levels at once:
+:func:`level_multipliers`), ``csa`` (diagonal, re-estimated and scaled by cumulative
+step-size adaptation: :func:`csa_factor`)."""
 
 
 class Noise(NamedTuple):
@@ -390,21 +399,29 @@ class Covariance(NamedTuple):
         shape: [P, D, B, B] covariance of the shape noise of each dimension (diagonal in
             ``diagonal`` mode).
         goal: [P, D] variance of the goal noise.
+        path_shape: [P, D, B] evolution path of the shape weights (``covariance='csa'``,
+            :func:`csa_factor`), else None.
+        path_goal: [P, D] evolution path of the goals (``csa``), else None.
     """
 
     shape: jax.Array
     goal: jax.Array
+    path_shape: jax.Array | None = None
+    path_goal: jax.Array | None = None
 
 
-def initial_covariance(noise: Noise, n_basis: int, adapt: bool) -> Covariance:
+def initial_covariance(noise: Noise, n_basis: int, adapt: bool, path: bool = False) -> Covariance:
     """``Sigma_init``: ``diag(sigma^2)`` per block from the magnitudes ``noise`` ([P, D]), or
-    empty fields (``adapt`` False)."""
+    empty fields (``adapt`` False); ``path``: with zero evolution paths (``csa``)."""
     p, d = noise.shape.shape
     dtype = noise.shape.dtype
     if not adapt:
         return Covariance(shape=jnp.zeros((p, d, 0, 0), dtype), goal=jnp.zeros((p, 0), dtype))
     eye = jnp.eye(n_basis, dtype=dtype)
-    return Covariance(shape=noise.shape[..., None, None] ** 2 * eye, goal=noise.goal**2)
+    covar = Covariance(shape=noise.shape[..., None, None] ** 2 * eye, goal=noise.goal**2)
+    if path:
+        covar = covar._replace(path_shape=jnp.zeros((p, d, n_basis), dtype), path_goal=jnp.zeros((p, d), dtype))
+    return covar
 
 
 def covariance_noise(covar: Covariance) -> Noise:
@@ -487,3 +504,109 @@ def adapted_covariance(
     shape = _bounded(shape, var_init, low, high)
     goal = _bounded(goal[..., None, None], covar_init.goal[..., None], low, high)[..., 0, 0]
     return Covariance(shape=shape, goal=goal)
+
+
+# ----------------------------------------------------------------------------- self-setting exploration
+
+LEVELS = (0.5, 1.0, 2.0)
+"""Relative exploration levels of ``covariance='levels'``: trial k of an update explores at
+``LEVELS[k % 3]`` times the current covariance's standard deviations (before normalising)."""
+
+
+def level_multipliers(n_trials: int, levels: Sequence[float] = LEVELS) -> np.ndarray:
+    """[K] standard-deviation multiplier of each trial of an update (``covariance='levels'``).
+
+    Trial k explores at ``levels[k % L]``, scaled so that the mean of the squared multipliers
+    over the K trials is 1: with weights that do not depend on the costs the weighted
+    covariance estimate ``sum_k P_k eps_k eps_k^T`` is then unbiased, and the exploration only
+    grows or shrinks when the costs favour the trials of larger or smaller levels. So one
+    session carries several exploration levels at once and its covariance moves towards the
+    level whose trials win, at the K rollouts of an update.
+
+    Args:
+        n_trials: K. levels: the relative levels (> 0).
+    """
+    m = np.asarray([levels[k % len(levels)] for k in range(int(n_trials))], float)
+    return m / np.sqrt(np.mean(m**2))
+
+
+def dmp_gain(dmp_cfg: Any) -> float:
+    """The largest position response of a DMP to its shape weights: ``max_t |J_t|`` with
+    ``J_t = d x_t / d theta`` [B] of one dimension, for a unit forcing-term amplitude
+    (``g - x0 = 1`` under amplitude scaling). A trial whose B weights are perturbed by
+    i.i.d. noise of std sigma moves the path by at most about ``sigma * dmp_gain`` (one std)
+    per unit of amplitude. The DMP is linear in theta, so J is one integration of a B-dimensional
+    DMP with ``theta = I``, start and goal 0 and no amplitude scaling."""
+    from pi2jax import dmp as dmp_lib
+
+    cfg = dataclasses.replace(dmp_cfg, n_dims=dmp_cfg.n_basis, scaling="none")
+    b = dmp_cfg.n_basis
+    traj = dmp_lib.integrate(cfg, jnp.zeros((b,)), jnp.zeros((b,)), jnp.eye(b))
+    jac = np.asarray(traj.x, float)  # [T, B]: column b is the response to weight b
+    return float(np.max(np.linalg.norm(jac, axis=-1)))
+
+
+def dmp_noise(dmp_cfg: Any, x0: Any, goal: Any, reach: float = 0.1) -> np.ndarray:
+    """[P, D] shape-noise std in the DMP's own parameter scale: the std at which one
+    exploratory trial moves the path of primitive p by about ``reach`` times the extent of
+    its motion ``|g_p - x0_p|`` (every dimension of the primitive in one unit), i.e.
+    ``sigma_pd = reach |g_p - x0_p| / (dmp_gain * a_pd)`` with ``a_pd = |g_pd - x0_pd|`` under
+    amplitude scaling (Eq. 2's forcing-term factor) and 1 without. A dimension whose factor is
+    0 (its weights have no effect) gets the value of a dimension with factor ``|g_p - x0_p|``.
+
+    Args:
+        dmp_cfg: the DMP. x0: [D] start of the first primitive (the next ones start at the
+            previous goal). goal: [P, D] the goals. reach: the fraction of the motion's extent.
+    """
+    goal = np.asarray(goal, float)
+    starts = np.concatenate([np.asarray(x0, float)[None], goal[:-1]], axis=0)  # [P, D]
+    extent = np.linalg.norm(goal - starts, axis=-1, keepdims=True)  # [P, 1]
+    extent = np.where(extent > 0, extent, 1.0)
+    if dmp_cfg.scaling == "amplitude":
+        factor = np.abs(goal - starts)
+        factor = np.where(factor > 1e-6 * extent, factor, extent)
+    else:
+        factor = np.ones_like(goal)
+    return reach * extent / (dmp_gain(dmp_cfg) * factor)
+
+
+def csa_constants(n: Any, mu_eff: Any) -> tuple[Any, Any, Any]:
+    """CMA-ES's cumulative step-size adaptation constants (Hansen 2016, "The CMA Evolution
+    Strategy: A Tutorial", Table 1) for ``n`` searched parameters and the variance-effective
+    selection mass ``mu_eff = 1 / sum_k P_k^2``.
+
+    Returns:
+        (c_sigma, d_sigma, E|N(0, I_n)|).
+    """
+    c = (mu_eff + 2.0) / (n + mu_eff + 5.0)
+    d = 1.0 + 2.0 * jnp.maximum(0.0, jnp.sqrt((mu_eff - 1.0) / (n + 1.0)) - 1.0) + c
+    chi = jnp.sqrt(n) * (1.0 - 1.0 / (4.0 * n) + 1.0 / (21.0 * n**2))
+    return c, d, chi
+
+
+def csa_factor(path: jax.Array, step: jax.Array, explored: jax.Array, mu_eff: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """One cumulative step-size adaptation (CSA) of the exploration: the evolution path and
+    the factor that scales every standard deviation.
+
+    ``y`` is the update of the mean in units of the current standard deviations, ``dtheta /
+    sigma`` per parameter (with a diagonal covariance: its whitened coordinates). Under
+    selection that ignores the costs ``sqrt(mu_eff) y ~ N(0, I)``. The path accumulates it,
+    ``p = (1 - c) p + sqrt(c (2 - c) mu_eff) y``, and the standard deviations are multiplied
+    by ``exp((c / d) (|p| / E|N(0, I)| - 1))``: they grow while successive updates point the
+    same way (steps too short) and shrink while they cancel (steps too long).
+
+    Args:
+        path: [N] evolution path. step: [N] ``y``. explored: [N] bool, the searched
+            parameters (the others keep a zero path and count not in ``n``).
+        mu_eff: [] ``1 / sum_k P_k^2`` of the update's probabilities.
+
+    Returns:
+        (new path [N], [] factor of the standard deviations).
+    """
+    dtype = path.dtype
+    n = jnp.maximum(jnp.sum(explored), 1).astype(dtype)
+    c, d, chi = csa_constants(n, mu_eff.astype(dtype))
+    y = jnp.where(explored, step, 0.0)
+    path = (1.0 - c) * path + jnp.sqrt(c * (2.0 - c) * mu_eff) * y
+    factor = jnp.exp((c / d) * (jnp.linalg.norm(path) / chi - 1.0))
+    return path, factor

@@ -167,7 +167,9 @@ def init(key: jax.Array, policy: Policy, noise: Noise, cfg: LearnerConfig) -> Le
         )
     else:
         buffer = Buffer(policy=None, costs=None, valid=None, mean=policy, noise=noise)
-    covar = exploration.initial_covariance(noise, cfg.dmp.n_basis, True) if cfg.adapts_covariance else None
+    covar = None
+    if cfg.adapts_covariance:
+        covar = exploration.initial_covariance(noise, cfg.dmp.n_basis, True, path=cfg.covariance == "csa")
     state = LearnerState(
         policy=policy,
         noise=noise,
@@ -197,6 +199,9 @@ def ask(state: LearnerState, cfg: LearnerConfig) -> tuple[Samples, LearnerState]
     key, k_noise = jax.random.split(state.key)
     if cfg.adapts_covariance:
         eps_theta, eps_goal = exploration.sample_covariance(k_noise, state.covar, cfg.n_trials)
+        if cfg.covariance == "levels":  # --- self-setting exploration: K trials at several levels
+            m = jnp.asarray(exploration.level_multipliers(cfg.n_trials), eps_theta.dtype)
+            eps_theta, eps_goal = eps_theta * m[:, None, None, None], eps_goal * m[:, None, None]
     else:
         eps_theta, eps_goal = exploration.sample_noise(k_noise, state.noise, cfg.n_trials, cfg.dmp.n_basis)
     if not cfg.explores_shape:
@@ -430,7 +435,7 @@ def covariance_step(state: LearnerState, ctg: CostsToGo, valid: jax.Array, cfg: 
         Covariance(shape=shape_est, goal=goal_est),
         covar_init,
         _hyper(cfg.covariance_rate, cov.shape.dtype),
-        cfg.covariance == "diagonal",
+        cfg.covariance in ("diagonal", "levels", "csa"),
         _hyper(cfg.covariance_min, cov.shape.dtype),
         _hyper(cfg.covariance_max, cov.shape.dtype),
     )
@@ -438,7 +443,36 @@ def covariance_step(state: LearnerState, ctg: CostsToGo, valid: jax.Array, cfg: 
         shape=new.shape if cfg.explores_shape else cov.shape,
         goal=new.goal if cfg.explores_goal else cov.goal,
     )
+    if cfg.covariance == "csa":  # --- self-setting exploration: cumulative step-size adaptation
+        new = _csa_step(state, new, probs, ctg, valid, cfg)
     return jax.tree.map(lambda n, o: jnp.where(jnp.any(valid), n, o), new, cov)
+
+
+def _csa_step(state: LearnerState, new: Covariance, probs: jax.Array, ctg: CostsToGo, valid: jax.Array,
+              cfg: LearnerConfig) -> Covariance:
+    """``covariance='csa'``: the re-estimated covariance ``new`` scaled by the step-size
+    factor of :func:`exploration.csa_factor`, from this update's change of the mean in units
+    of the standard deviations the trials were drawn with (``state.covar``)."""
+    cov, policy = state.covar, state.policy
+    std_shape = jnp.sqrt(jnp.maximum(jnp.diagonal(cov.shape, axis1=-2, axis2=-1), 0.0))  # [P, D, B]
+    std_goal = jnp.sqrt(jnp.maximum(cov.goal, 0.0))  # [P, D]
+    d_shape = shape_step(policy.theta, ctg, valid, cfg) - policy.theta if cfg.explores_shape else 0.0 * std_shape
+    d_goal = goal_step(policy.goal, ctg, valid, cfg) - policy.goal if cfg.explores_goal else 0.0 * std_goal
+    std = jnp.concatenate([std_shape.reshape(-1), std_goal.reshape(-1)])
+    explored = jnp.concatenate([jnp.broadcast_to(cfg.explores_shape, (std_shape.size,)),
+                                jnp.broadcast_to(cfg.explores_goal, (std_goal.size,))]) & (std > 0)
+    step = jnp.concatenate([jnp.reshape(d_shape, -1), jnp.reshape(d_goal, -1)]) / jnp.where(std > 0, std, 1.0)
+    w = jnp.mean(probs, axis=(0, 2))  # [M] the trials' probabilities, averaged over P (and T)
+    mu_eff = 1.0 / jnp.maximum(jnp.sum(w**2), 1e-30)
+    path = jnp.concatenate([cov.path_shape.reshape(-1), cov.path_goal.reshape(-1)])
+    path, factor = exploration.csa_factor(path, step, explored, mu_eff)
+    n = std_shape.size
+    return Covariance(
+        shape=new.shape * factor**2,
+        goal=new.goal * factor**2,
+        path_shape=path[:n].reshape(std_shape.shape),
+        path_goal=path[n:].reshape(std_goal.shape),
+    )
 
 
 def goal_step(goal: jax.Array, ctg: CostsToGo, valid: jax.Array, cfg: LearnerConfig) -> jax.Array:

@@ -252,6 +252,12 @@ class LearnerConfig:
             every update from the weighted trials (PI²-CMA, Stulp & Sigaud 2012), one
             block per primitive and DMP dimension (``full``: over its B shape weights;
             goals have one variance per dimension). ``decay`` is not applied then.
+            Self-setting exploration (diagonal, beyond PI²-CMA): ``csa`` also scales the
+            covariance every update by cumulative step-size adaptation (CMA-ES's CSA,
+            :func:`pi2jax.exploration.csa_factor`), so it grows while updates keep their
+            direction and shrinks while they cancel; ``levels`` draws the K trials at
+            several exploration levels at once (:func:`pi2jax.exploration.level_multipliers`),
+            so the estimate moves towards the level whose trials win.
         covariance_rate: learning rate of the covariance, in (0, 1]: ``C = (1 - rate) C +
             rate C_new`` (dmpbbo's ``learning_rate``).
         covariance_min: lower bound of the adapted standard deviations, relative to
@@ -274,7 +280,7 @@ class LearnerConfig:
     control_cost: float = 0.0
     min_refresh: float = 0.01
     weighting: Literal["pi2", "pibb"] = "pi2"
-    covariance: Literal["decay", "diagonal", "full"] = "decay"
+    covariance: Literal["decay", "diagonal", "full", "levels", "csa"] = "decay"
     covariance_rate: float = 1.0
     covariance_min: float = 0.0
     covariance_max: float | None = None

@@ -19,6 +19,11 @@ One configurable task, :class:`PointTask`, covers three registered set-ups:
   the radius. The start equals the
   goal in y, so under ``dmp_scaling: amplitude`` (Eq. 2's ``(g - x0)`` factor) y cannot be
   shaped and the path cannot leave the line; under ``dmp_scaling: none`` it can.
+* ``viapoint_moved`` - ``viapoint`` with the via-point at (0.3, 0.2), due at 0.7 s (behind
+  the start, late in the motion).
+* ``reach_disc`` - from (0, 0) to (1, 1) around a disc of radius 0.2 at (0.55, 0.45), just
+  off the straight line: the cost of ``reach_obstacle`` (a hinge on the depth inside the
+  disc), with both dimensions free to be shaped.
 
 Every task's DMP takes ``dmp_scaling`` from its config (the name the MuJoCo tasks use too) (``"amplitude"``, Eq. 2, or ``"none"``).
 
@@ -37,7 +42,7 @@ from pi2jax import dmp, strict
 from pi2jax.types import DimGroup, Policy, Rollout
 
 __all__ = ["PointConfig", "PointTask", "PRESETS", "make", "viapoint", "goal_target", "two_primitives",
-           "reach_obstacle"]
+           "reach_obstacle", "viapoint_moved", "reach_disc"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -106,6 +111,9 @@ PRESETS: dict[str, dict[str, Any]] = {
     ),
     "reach_obstacle": dict(via=None, goals=((1.0, 0.0),), obstacle=(0.5, 0.0), obstacle_radius=0.2,
                            obstacle_weight=10.0, acc_weight=1e-4),
+    "viapoint_moved": dict(via=(0.3, 0.2), via_time=0.7),
+    "reach_disc": dict(via=None, goals=((1.0, 1.0),), obstacle=(0.55, 0.45), obstacle_radius=0.2,
+                       obstacle_weight=10.0, acc_weight=1e-4),
 }
 
 
@@ -194,3 +202,11 @@ def two_primitives(overrides: Mapping[str, Any]) -> PointTask:
 
 def reach_obstacle(overrides: Mapping[str, Any]) -> PointTask:
     return make("reach_obstacle", overrides)
+
+
+def viapoint_moved(overrides: Mapping[str, Any]) -> PointTask:
+    return make("viapoint_moved", overrides)
+
+
+def reach_disc(overrides: Mapping[str, Any]) -> PointTask:
+    return make("reach_disc", overrides)

@@ -1,0 +1,296 @@
+"""Exploration that sets itself: the DMP's own noise scale, cumulative step-size adaptation
+(``covariance='csa'``) and trials at several exploration levels (``covariance='levels'``),
+against loop transcriptions of their formulas; the suite's tasks; the config hook."""
+
+import math
+import sys
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from pi2jax import config as config_lib, dmp, exploration, learner, tasks
+from pi2jax.exploration import Noise
+from pi2jax.tasks import toy, via
+
+pytestmark = pytest.mark.usefixtures("x64")
+
+
+# ----------------------------------------------------------------------------- CSA
+
+
+def _csa_reference(path, step, explored, mu_eff):
+    """Hansen (2016), "The CMA Evolution Strategy: A Tutorial", Eq. 43-44 and Table 1, a loop
+    over the parameters, with the identity as C^(-1/2) (the step is already whitened)."""
+    n = max(int(sum(bool(e) for e in explored)), 1)
+    c = (mu_eff + 2.0) / (n + mu_eff + 5.0)
+    d = 1.0 + 2.0 * max(0.0, math.sqrt((mu_eff - 1.0) / (n + 1.0)) - 1.0) + c
+    chi = math.sqrt(n) * (1.0 - 1.0 / (4.0 * n) + 1.0 / (21.0 * n * n))
+    new, sq = [], 0.0
+    for p, y, e in zip(path, step, explored):
+        y = y if e else 0.0
+        v = (1.0 - c) * p + math.sqrt(c * (2.0 - c) * mu_eff) * y
+        new.append(v)
+        sq += v * v
+    return np.array(new), math.exp((c / d) * (math.sqrt(sq) / chi - 1.0))
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_csa_factor_matches_the_tutorial(seed):
+    rng = np.random.default_rng(seed)
+    n = 13
+    path, step = rng.normal(size=n), rng.normal(size=n) * 0.7
+    explored = rng.uniform(size=n) > 0.2
+    mu_eff = float(rng.uniform(1.0, 6.0))
+    want_path, want_factor = _csa_reference(path, step, explored, mu_eff)
+    got_path, got_factor = jax.jit(exploration.csa_factor)(jnp.asarray(path), jnp.asarray(step),
+                                                          jnp.asarray(explored), jnp.asarray(mu_eff))
+    np.testing.assert_allclose(got_path, want_path, rtol=1e-12, atol=1e-14)
+    assert float(got_factor) == pytest.approx(want_factor, rel=1e-12)
+
+
+def test_csa_grows_on_consistent_steps_and_shrinks_on_none():
+    n, mu = 20, jnp.asarray(3.0)
+    explored = jnp.ones(n, bool)
+    path = jnp.zeros(n)
+    for _ in range(10):  # the same direction every update: steps too short
+        path, f = exploration.csa_factor(path, jnp.ones(n) / jnp.sqrt(n) * 2.0, explored, mu)
+    assert float(f) > 1.0
+    _, f = exploration.csa_factor(jnp.zeros(n), jnp.zeros(n), explored, mu)  # no move at all
+    assert float(f) < 1.0
+
+
+# ----------------------------------------------------------------------------- levels and scale
+
+
+@pytest.mark.parametrize("k", [2, 3, 10, 11])
+def test_level_multipliers_are_unbiased_and_cycle(k):
+    m = exploration.level_multipliers(k)
+    assert m.shape == (k,) and np.mean(m**2) == pytest.approx(1.0)
+    levels = np.array([exploration.LEVELS[i % 3] for i in range(k)])
+    np.testing.assert_allclose(m / m[0], levels / levels[0])
+
+
+@pytest.mark.parametrize("n_basis", [3, 6])
+def test_dmp_gain_is_the_largest_position_response(n_basis):
+    cfg = dmp.DmpConfig(n_dims=1, n_basis=n_basis, duration=0.6, dt=0.02, scaling="none")
+
+    def path(theta):  # one dimension, start 0 and goal 0: linear in theta
+        return dmp.integrate(cfg, jnp.zeros(1), jnp.zeros(1), theta[None]).x[:, 0]
+
+    jac = np.asarray(jax.jacfwd(path)(jnp.zeros(n_basis)))  # [T, B]
+    want = max(math.sqrt(sum(v * v for v in row)) for row in jac)
+    assert exploration.dmp_gain(cfg) == pytest.approx(want, rel=1e-9)
+    # amplitude scaling does not change the unit-amplitude gain
+    assert exploration.dmp_gain(cfg.__class__(n_dims=2, n_basis=n_basis, duration=0.6, dt=0.02)) == pytest.approx(
+        want, rel=1e-9)
+
+
+def test_dmp_noise_per_primitive_and_scaling():
+    cfg = dmp.DmpConfig(n_dims=2, n_basis=4, duration=0.5, dt=0.02)  # amplitude scaling
+    g = exploration.dmp_gain(cfg)
+    x0, goals = np.array([0.0, 1.0]), np.array([[3.0, 1.0], [3.0, 5.0]])
+    got = exploration.dmp_noise(cfg, x0, goals, reach=0.2)
+    # primitive 0 moves by 3 along x only: y has factor 0 and takes the extent; primitive 1 by 4 along y
+    want = np.array([[0.2 * 3 / (g * 3), 0.2 * 3 / (g * 3)], [0.2 * 4 / (g * 4), 0.2 * 4 / (g * 4)]])
+    np.testing.assert_allclose(got, want, rtol=1e-12)
+    none = exploration.dmp_noise(cfg.__class__(n_dims=2, n_basis=4, duration=0.5, dt=0.02, scaling="none"),
+                                 x0, goals, reach=0.2)
+    np.testing.assert_allclose(none, np.array([[0.6, 0.6], [0.8, 0.8]]) / g, rtol=1e-12)
+
+
+# ----------------------------------------------------------------------------- the learner modes
+
+
+def _quadratic(theta_opt):
+    """Costs of K trials: |theta - theta_opt|^2 at the first step."""
+
+    def cost_fn(pol):
+        k, p = pol.theta.shape[:2]
+        imm = jnp.zeros((k, p, 8)).at[:, :, 0].set(jnp.sum((pol.theta - theta_opt) ** 2, axis=(2, 3)))
+        return learner.Costs(imm, jnp.zeros((k, p)))
+
+    return cost_fn
+
+
+def _run(fields, theta0, theta_opt, n_updates=30, sigma=1.0):
+    dcfg = dmp.DmpConfig(n_dims=2, n_basis=5, duration=8 * 0.05, dt=0.05)
+    cfg = learner.LearnerConfig(dmp=dcfg, n_trials=10, strategy="shape", **fields)
+    pol = learner.Policy(theta=jnp.full((1, 2, 5), theta0), goal=jnp.ones((1, 2)))
+    cost_fn = _quadratic(theta_opt)
+
+    @jax.jit
+    def go(key):
+        state = learner.init(key, pol, Noise(sigma, 0.0), cfg)
+        return jax.lax.scan(lambda s, _: (learner.step(s, cost_fn, cfg), s.noise.shape[0, 0]), state, None, n_updates)
+
+    return go(jax.random.key(0))
+
+
+def test_csa_mode_grows_far_from_the_optimum_and_shrinks_at_it():
+    fields = dict(weighting="pibb", covariance="csa", covariance_rate=0.3)
+    state, stds = _run(fields, 0.0, 100.0)  # a long slope: the exploration must grow
+    assert float(stds[-1]) > 3.0
+    state, stds = _run(fields, 0.0, 0.0)  # at the optimum: it must shrink
+    assert float(stds[-1]) < 0.3
+    assert state.covar.path_shape.shape == (1, 2, 5) and state.covar.path_goal.shape == (1, 2)
+
+
+def test_csa_state_is_none_in_the_other_modes():
+    for mode in ("diagonal", "full", "levels"):
+        state, _ = _run(dict(weighting="pibb", covariance=mode), 0.0, 1.0, n_updates=2)
+        assert state.covar.path_shape is None and state.covar.path_goal is None
+    state, _ = _run({}, 0.0, 1.0, n_updates=2)
+    assert state.covar is None  # the paper's state, unchanged
+
+
+def test_levels_mode_draws_at_its_multipliers():
+    dcfg = dmp.DmpConfig(n_dims=2, n_basis=5, duration=8 * 0.05, dt=0.05)
+    pol = learner.Policy(theta=jnp.zeros((1, 2, 5)), goal=jnp.ones((1, 2)))
+    out = {}
+    for mode in ("diagonal", "levels"):
+        cfg = learner.LearnerConfig(dmp=dcfg, n_trials=7, strategy="greedy", covariance=mode)
+        state = learner.init(jax.random.key(3), pol, Noise(2.0, 0.1), cfg)
+        out[mode] = learner.ask(state, cfg)[0].eps
+    m = exploration.level_multipliers(7)
+    np.testing.assert_allclose(out["levels"].theta, out["diagonal"].theta * m[:, None, None, None], rtol=1e-12)
+    np.testing.assert_allclose(out["levels"].goal, out["diagonal"].goal * m[:, None, None], rtol=1e-12)
+
+
+@pytest.mark.parametrize("strategy", ["shape", "sequence"])
+def test_csa_mode_jit_and_vmap_match_a_loop(strategy):
+    task = toy.make("two_primitives", dict(n_basis=4, dt=0.05))
+    cfg = learner.LearnerConfig(dmp=task.dmp, n_primitives=2, n_trials=6, strategy=strategy, weighting="pibb",
+                                covariance="csa", covariance_rate=0.3)
+    noise = Noise(5.0, 0.05)
+
+    def cost_fn(pol):
+        r = jax.vmap(lambda p: task.rollout(p, task.contexts[0]))(pol)
+        return learner.Costs(r.immediate, r.terminal)
+
+    def session(key):
+        state = learner.init(key, task.initial_policy(), noise, cfg)
+        for _ in range(3):
+            state = learner.step(state, cost_fn, cfg)
+        return state
+
+    keys = jax.random.split(jax.random.key(1), 3)
+    batched = jax.jit(jax.vmap(session))(keys)
+    for i in range(3):
+        one = session(keys[i])
+        for a, b in zip(jax.tree.leaves(jax.tree.map(lambda x: x[i], batched)), jax.tree.leaves(one)):
+            if jnp.issubdtype(jnp.asarray(a).dtype, jnp.floating):
+                np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-10)
+
+
+def test_csa_mode_refuses_importance_mixing():
+    with pytest.raises(ValueError, match="importance"):
+        learner.LearnerConfig(dmp=dmp.DmpConfig(n_dims=1), covariance="csa", reuse="importance")
+
+
+# ----------------------------------------------------------------------------- tasks
+
+
+def _via3d_reference(task, policy):
+    """Costs of via3d from its trajectory, a loop over the time steps."""
+    c = task.config
+    x = np.asarray(task.trajectory(policy).x)[0]
+    xdd = np.asarray(task.trajectory(policy).xdd)[0]
+    imm = np.zeros(x.shape[0])
+    for t in range(x.shape[0]):
+        imm[t] = c.acc_weight * sum(v * v for v in xdd[t])
+    for v, tv in zip(c.vias, c.via_times):
+        i = int(round(tv / c.dt))
+        imm[i] += c.via_weight * sum((a - b) ** 2 for a, b in zip(x[i], v))
+    return imm
+
+
+def test_via3d_costs_match_a_loop():
+    task = via.via3d({})
+    rng = np.random.default_rng(0)
+    pol = task.initial_policy()
+    pol = pol._replace(theta=pol.theta + rng.normal(size=pol.theta.shape) * 30)
+    r = task.rollout(pol, task.contexts[0])
+    np.testing.assert_allclose(np.asarray(r.immediate)[0], _via3d_reference(task, pol), rtol=1e-9, atol=1e-12)
+    assert task.dmp.n_dims == 3 and r.terminal.shape == (1,)
+    tasks.check(task, "via3d")
+
+
+@pytest.mark.parametrize("bad, match", [(dict(goal=(1.0, 1.0)), "goal"), (dict(via_times=(0.3,)), "via_times"),
+                                        (dict(vias=((0.1, 0.2), (0.3, 0.4, 0.5))), "vias"),
+                                        (dict(via_times=(0.3, 1.0)), "via_times")])
+def test_via3d_config_errors_name_the_field(bad, match):
+    with pytest.raises(ValueError, match=match):
+        via.via3d(bad)
+
+
+def test_suite_presets():
+    moved = toy.viapoint_moved({})
+    assert moved.config.via == (0.3, 0.2) and moved.config.via_time == 0.7
+    disc = toy.reach_disc({})
+    assert disc.config.goals == ((1.0, 1.0),) and disc.config.obstacle == (0.55, 0.45)
+    r = disc.rollout(disc.initial_policy(), disc.contexts[0])  # the straight line crosses the disc
+    assert float(r.metrics["obstacle"]) > 0 and float(r.metrics["success"]) == 0.0
+
+
+def test_pyproject_names_the_new_tasks(repo_root):
+    import importlib
+    import tomllib
+
+    eps = tomllib.loads((repo_root / "pyproject.toml").read_text())["project"]["entry-points"]["pi2jax.tasks"]
+    for name in ("viapoint_moved", "reach_disc", "via3d"):
+        module, attr = eps[name].split(":")
+        task = getattr(importlib.import_module(module), attr)({})
+        assert task.name == name
+
+
+# ----------------------------------------------------------------------------- config
+
+
+def test_config_shape_scale_dmp(configs_dir):
+    base = config_lib.build(config_lib.load(configs_dir / "viapoint.yaml"))
+    exp = config_lib.build(config_lib.load(configs_dir / "viapoint.yaml",
+                                           ["exploration.shape_scale=dmp", "exploration.shape_noise=[2.0]"]))
+    own = exploration.dmp_noise(base.task.dmp, base.task.x0, base.policy.goal)
+    np.testing.assert_allclose(exp.noise.shape, 2.0 * own)
+    assert config_lib.load(configs_dir / "viapoint.yaml").exploration.shape_scale == "absolute"
+    with pytest.raises(config_lib.ConfigError, match="shape_scale"):
+        config_lib.load(configs_dir / "viapoint.yaml", ["exploration.shape_scale=auto"])
+
+
+def test_yaml_takes_the_new_modes(configs_dir):
+    for mode in ("csa", "levels"):
+        exp = config_lib.build(config_lib.load(configs_dir / "viapoint.yaml", [f"learner.covariance={mode}"]))
+        assert exp.learner.covariance == mode
+
+
+# ----------------------------------------------------------------------------- the benchmark
+
+
+def test_suite_benchmark_runs_and_ranks(repo_root, tmp_path, capsys, monkeypatch):
+    """bench/peers.py --suite at a tiny size: every sigma of the grid and the untuned run in one
+    program per method, sigma_0 chosen per budget on the tuning seeds, ratios to the best peer."""
+    import importlib.util
+    import json
+
+    spec = importlib.util.spec_from_file_location("bench_peers", repo_root / "bench" / "peers.py")
+    peers = importlib.util.module_from_spec(spec)
+    monkeypatch.setitem(sys.modules, "bench_peers", peers)  # dataclasses look their module up
+    spec.loader.exec_module(peers)
+    methods = ["pi2", "pibb-csa"] + (["evosax:CMA_ES"] if importlib.util.find_spec("evosax") else [])
+    out = tmp_path / "suite.json"
+    peers.main(["--suite", "via3d", "--seeds", "2", "--tune-seeds", "2", "--updates", "3", "--at", "1,3",
+                "--sigmas", "5,80", "--methods", ",".join(methods), "--out", str(out), "env.n_basis=4"])
+    assert "### via3d" in capsys.readouterr().out
+    rec = json.loads(out.read_text())["tasks"]["via3d"]["methods"]
+    csa = rec["PI^BB-CSA (untuned: DMP scale)"]
+    task = via.via3d({"n_basis": 4})
+    own = exploration.dmp_noise(task.dmp, task.x0, task.initial_policy().goal)
+    assert csa["untuned"]["sigma_0"] == pytest.approx(float(np.max(own)), rel=1e-6)
+    for label, r in rec.items():
+        for u in ("1", "3"):
+            tuning = r["tuning"][u]
+            assert r["tuned"][u]["sigma_0"] == float(min(tuning, key=tuning.get))
+            ratio = r["tuned"][u]["to_best_peer" if label.startswith("evosax") else "to_best_pi2jax"]
+            assert ratio >= 1.0 - 1e-9
