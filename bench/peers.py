@@ -11,6 +11,15 @@ batched with vmap for the JAX methods; one after the other for pycma)::
     python bench/peers.py --seeds 5 --tune-seeds 3 --updates 30 --at 10,30   # quick look
     python bench/peers.py --config configs/grasp_y.yaml --methods pi2,pibb-cma
 
+    python bench/peers.py --suite all --out bench/results/peers_suite.json   # the task suite
+
+``--suite`` runs the tasks of :data:`SUITE` (the learner settings of configs/viapoint.yaml on
+each) and reports, per task and budget, every method's untuned result (sigma_0 = 20, the
+config's; the self-setting methods: the DMP's own scale) and tuned result (sigma_0 chosen
+per budget on the tuning seeds), with the ratio to the best tuned peer (pycma, evosax
+CMA_ES and Sep_CMA_ES), at K rollouts per update for every method. All sigmas of the grid,
+tuning and evaluation seeds and the untuned run of a method are one vmapped program.
+
 The task, its DMP, the initial policy and the learner settings come from ``--config``
 (any task: the costs are the expected costs over the task's contexts); ``--task`` replaces
 its ``env.name``. Methods: the pi2jax learners of :data:`METHODS`, ``evosax:<Class>`` for
@@ -243,10 +252,15 @@ def main(argv=None) -> None:
     ap.add_argument("--trials", type=int, default=None, help="K per update (default: the config's)")
     ap.add_argument("--at", default="10,30,100", help="updates at which costs are reported")
     ap.add_argument("--x64", action="store_true", help="float64")
+    ap.add_argument("--suite", default=None,
+                    help="run the task suite (comma-separated names of SUITE, or 'all') instead of one task")
+    ap.add_argument("--out", default=None, help="with --suite: write the summary as JSON here")
     ap.add_argument("overrides", nargs="*", help="dotted config overrides, e.g. env.n_basis=5")
     a = ap.parse_args(argv)
     if a.x64:
         jax.config.update("jax_enable_x64", True)
+    if a.suite:
+        return suite_main(a)
     overrides = list(a.overrides) + ([f"env.name={a.task}"] if a.task else [])
     overrides += [f"learner.n_trials={a.trials}"] if a.trials else []
     exp = config_lib.build(config_lib.load(a.config, overrides))
@@ -275,6 +289,246 @@ def main(argv=None) -> None:
           f"{K * a.updates} rollouts, {a.seeds} seeds, sigma_0 from {{{a.sigmas}}} on {a.tune_seeds} other seeds; "
           f"noise-free cost of the mean; {jax.devices()[0].platform}, float{'64' if a.x64 else '32'}")
     print(table(results, at))
+
+
+# ----------------------------------------------------------------------------- task suite
+
+SUITE: dict[str, tuple[str, list[str]]] = {
+    # name -> (description, overrides of configs/viapoint.yaml)
+    "viapoint": ("via-point (0.5, 0.9) at 0.5 s, 2-D", ["env.name=viapoint"]),
+    "viapoint_moved": ("via-point moved to (0.3, 0.2) at 0.7 s, 2-D", ["env.name=viapoint_moved"]),
+    "via3d": ("3-D DMP through two via-points", ["env.name=via3d"]),
+    "reach_disc": ("2-D reach around a disc, hinge penalty", ["env.name=reach_disc"]),
+    "reach_obstacle": ("toy reach_obstacle (disc on the line), dmp_scaling none",
+                       ["env.name=reach_obstacle", "env.dmp_scaling=none"]),
+}
+"""The suite's tasks: the learner settings of ``configs/viapoint.yaml`` (K = 10, shape
+learning) on each task."""
+
+SUITE_PI2JAX: dict[str, tuple[str, dict[str, Any]]] = {
+    "pi2": ("PI²", {}),
+    "pibb": ("PI^BB", dict(weighting="pibb")),
+    "pibb-cma": ("PI^BB-CMA (diagonal)", dict(weighting="pibb", covariance="diagonal", covariance_rate=0.3)),
+    "pibb-levels": ("PI^BB-levels", dict(weighting="pibb", covariance="levels", covariance_rate=0.3)),
+    "pibb-csa": ("PI^BB-CSA", dict(weighting="pibb", covariance="csa", covariance_rate=0.3)),
+    "pi2-csa": ("PI²-CSA", dict(covariance="csa", covariance_rate=0.3)),
+}
+SUITE_PEERS = ("pycma", "evosax:CMA_ES", "evosax:Sep_CMA_ES")
+SELF_SETTING = ("pibb-levels", "pibb-csa", "pi2-csa")
+"""The methods whose untuned run starts from the DMP's own scale (``exploration.dmp_noise``)."""
+RECOMMENDED = "pibb-csa"
+"""The self-setting default: PI^BB weighting, diagonal covariance with CSA, sigma_0 from the DMP."""
+UNTUNED_SIGMA = 20.0
+"""sigma_0 of every other method's untuned run: the one of configs/viapoint.yaml."""
+
+
+def _grid_noise(exp, sigmas: np.ndarray, counts: list[int]):
+    """Noise pytree [N, P, D]: each sigma of ``sigmas`` repeated ``counts`` times."""
+    per = [np.broadcast_to(np.asarray(_scaled_noise(exp, float(s)).shape, float), np.shape(exp.noise.shape))
+           for s in sigmas]
+    shape = np.concatenate([np.repeat(p[None], c, axis=0) for p, c in zip(per, counts)])
+    goal = np.broadcast_to(np.asarray(exp.noise.goal, float), (shape.shape[0],) + np.shape(exp.noise.goal))
+    dtype = exp.policy.theta.dtype
+    return exp.noise._replace(shape=jnp.asarray(shape, dtype), goal=jnp.asarray(goal, dtype))
+
+
+def _batched_pi2jax(exp, cfg: LearnerConfig, keys, noise, n_updates: int) -> np.ndarray:
+    """Noise-free cost [N, U] of N sessions (key and noise each [N, ...]) in one program."""
+    key = ("suite", id(exp.task), cfg, n_updates)
+    if key not in _PROGRAMS:
+
+        def session(key, noise):
+            state = learner.init(key, exp.policy, noise, cfg)
+
+            def body(state, _):
+                state, _ = batch.session_update(exp.task, cfg, state)
+                return state, batch.evaluate_policy(exp.task, cfg, state.policy).cost
+
+            return jax.lax.scan(body, state, None, n_updates)[1]
+
+        _PROGRAMS[key] = jax.jit(jax.vmap(session))
+    return np.asarray(jax.block_until_ready(_PROGRAMS[key](keys, noise)), float)
+
+
+def _batched_evosax(exp, name: str, keys, sigma, n_updates: int) -> np.ndarray:
+    import evosax.algorithms as algorithms
+
+    cfg = exp.learner
+    costs_fn, mean_cost, x0 = _total_cost_fn(exp, cfg)
+    x0 = jnp.asarray(x0)
+    es = getattr(algorithms, name)(population_size=cfg.n_trials, solution=x0)
+
+    def session(key, s):
+        params = es.default_params.replace(std_init=s.astype(x0.dtype))
+        k0, key = jax.random.split(key)
+        state = es.init(k0, x0, params)
+
+        def body(carry, _):
+            state, key = carry
+            key, ka, kt = jax.random.split(key, 3)
+            x, state = es.ask(ka, state, params)
+            state, _ = es.tell(kt, x, costs_fn(x), state, params)
+            return (state, key), mean_cost(state.mean)
+
+        return jax.lax.scan(body, (state, key), None, n_updates)[1]
+
+    return np.asarray(jax.block_until_ready(jax.jit(jax.vmap(session))(keys, jnp.asarray(sigma))), float)
+
+
+def suite_sessions(method: str, exp, sigmas, tune_seeds, seeds, n_updates) -> dict[str, Any]:
+    """Every sigma of the grid on the tuning and the evaluation seeds, and the untuned run on
+    the evaluation seeds, as few programs as possible (sessions batched with vmap).
+
+    Returns: {"grid_tune": [S, Nt, U], "grid_eval": [S, N, U], "untuned": [N, U],
+    "untuned_sigma": float, "seconds": float}.
+    """
+    t0 = time.perf_counter()
+    sig = np.asarray(sigmas, float)
+    nt, ne, ns = len(tune_seeds), len(seeds), len(sigmas)
+    all_seeds = np.concatenate([np.tile(np.concatenate([tune_seeds, seeds]), ns), seeds])
+    counts = [nt + ne] * ns
+    if method in SUITE_PI2JAX:
+        cfg = dataclasses.replace(exp.learner, **SUITE_PI2JAX[method][1])
+        if method in SELF_SETTING:
+            from pi2jax import exploration
+
+            own = exploration.dmp_noise(exp.task.dmp, exp.task.x0, exp.policy.goal)
+            untuned_sigma = float(np.max(own))
+            noise = _grid_noise(exp, sig, counts)
+            noise = noise._replace(shape=jnp.concatenate([noise.shape, jnp.broadcast_to(
+                jnp.asarray(own, noise.shape.dtype), (ne,) + noise.shape.shape[1:])]))
+            noise = noise._replace(goal=jnp.concatenate([noise.goal, noise.goal[:ne]]))
+        else:
+            untuned_sigma = UNTUNED_SIGMA
+            noise = _grid_noise(exp, np.append(sig, UNTUNED_SIGMA), counts + [ne])
+        keys = jax.vmap(jax.random.key)(jnp.asarray(all_seeds))
+        costs = _batched_pi2jax(exp, cfg, keys, noise, n_updates)
+    elif method.startswith("evosax:"):
+        untuned_sigma = UNTUNED_SIGMA
+        per = np.concatenate([np.repeat(sig, nt + ne), np.full(ne, UNTUNED_SIGMA)])
+        keys = jax.vmap(jax.random.key)(jnp.asarray(all_seeds))
+        costs = _batched_evosax(exp, method.split(":", 1)[1], keys, per, n_updates)
+    elif method == "pycma":
+        untuned_sigma = UNTUNED_SIGMA
+        parts = [run_pycma(exp, exp.learner, float(s), np.concatenate([tune_seeds, seeds]), n_updates)[0] for s in sig]
+        parts.append(run_pycma(exp, exp.learner, UNTUNED_SIGMA, seeds, n_updates)[0])
+        costs = np.concatenate(parts)
+    else:
+        raise SystemExit(f"unknown suite method {method!r}")
+    grid = costs[: ns * (nt + ne)].reshape(ns, nt + ne, n_updates)
+    return dict(grid_tune=grid[:, :nt], grid_eval=grid[:, nt:], untuned=costs[ns * (nt + ne):],
+                untuned_sigma=untuned_sigma, seconds=time.perf_counter() - t0)
+
+
+def _finite_mean(x: np.ndarray, axis=None):
+    return np.mean(np.where(np.isfinite(x), x, np.inf), axis=axis)
+
+
+def summarise(runs: dict[str, dict], sigmas, at: list[int]) -> dict[str, Any]:
+    """Per method and budget: untuned and tuned (sigma_0 chosen per budget on the tuning
+    seeds) mean / sd / 95% CI over the evaluation seeds, and the ratios of the means to the
+    best tuned peer and to the best tuned pi2jax variant."""
+    out: dict[str, Any] = {}
+    for m, r in runs.items():
+        rec = {"untuned": {"sigma_0": r["untuned_sigma"]}, "tuned": {}, "tuning": {}}
+        for u in at:
+            x = r["untuned"][:, u - 1]
+            rec["untuned"][str(u)] = _stats(x)
+            tune = _finite_mean(r["grid_tune"][:, :, u - 1], axis=1)  # [S]
+            best = int(np.argmin(tune))
+            rec["tuning"][str(u)] = {f"{s:g}": float(v) for s, v in zip(sigmas, tune)}
+            rec["tuned"][str(u)] = dict(_stats(r["grid_eval"][best, :, u - 1]), sigma_0=float(sigmas[best]))
+        out[m] = rec
+    for u in map(str, at):
+        peer = min((out[m]["tuned"][u]["mean"] for m in out if m in SUITE_PEERS), default=np.nan)
+        ours = min((out[m]["tuned"][u]["mean"] for m in out if m in SUITE_PI2JAX), default=np.nan)
+        for m in out:
+            for kind in ("untuned", "tuned"):
+                rec = out[m][kind][u]
+                rec["to_best_peer"] = rec["mean"] / peer
+                rec["to_best_pi2jax"] = rec["mean"] / ours
+    return out
+
+
+def _stats(x: np.ndarray) -> dict[str, float]:
+    lo, hi = bootstrap_interval(np.where(np.isfinite(x), x, np.nanmax(np.where(np.isfinite(x), x, np.nan))))
+    return dict(mean=float(_finite_mean(x)), sd=float(np.std(x, ddof=1)), ci95=[lo, hi])
+
+
+def suite_table(name: str, summary: dict[str, Any], labels: dict[str, str], at: list[int]) -> str:
+    head = (["method", "untuned σ₀"] + [f"untuned u={u}" for u in at] + [f"tuned u={u} (σ₀)" for u in at]
+            + [f"tuned / best peer u={u}" for u in at])
+    lines = [f"{name}", "", "| " + " | ".join(head) + " |", "|" + "|".join("---" for _ in head) + "|"]
+    for m, rec in summary.items():
+        un = [f"{rec['untuned'][str(u)]['mean']:.4g} ({rec['untuned'][str(u)]['to_best_peer']:.2f}×)" for u in at]
+        tu = [f"{rec['tuned'][str(u)]['mean']:.4g} ({rec['tuned'][str(u)]['sigma_0']:g})" for u in at]
+        ra = [f"{rec['tuned'][str(u)]['to_best_peer']:.2f}" for u in at]
+        lines.append("| " + " | ".join([labels[m], f"{rec['untuned']['sigma_0']:.3g}"] + un + tu + ra) + " |")
+    return "\n".join(lines)
+
+
+def verdict_table(record: dict[str, Any], label: str) -> str:
+    """The untuned run of method ``label`` on every task: its mean cost at each budget over
+    that of the best tuned pi2jax variant and over that of the best tuned peer."""
+    at = record["protocol"]["at"]
+    head = ["task"] + [f"u={u}: / best tuned pi2jax" for u in at] + [f"u={u}: / best tuned peer" for u in at]
+    lines = [f"{label}, untuned, against the tuned best (sigma_0 chosen per budget on the tuning seeds)", "",
+             "| " + " | ".join(head) + " |", "|" + "|".join("---" for _ in head) + "|"]
+    for name, t in record["tasks"].items():
+        un = t["methods"][label]["untuned"]
+        cells = [f"{un[str(u)]['to_best_pi2jax']:.2f}" for u in at] + [f"{un[str(u)]['to_best_peer']:.2f}" for u in at]
+        lines.append("| " + " | ".join([name] + cells) + " |")
+    return "\n".join(lines)
+
+
+def _register_suite_tasks() -> None:
+    """Offer the suite's tasks in this process when the installed entry points predate them."""
+    from pi2jax import tasks
+    from pi2jax.tasks import toy, via
+
+    known = set(tasks.names())
+    for name, factory in (("viapoint_moved", toy.viapoint_moved), ("reach_disc", toy.reach_disc),
+                          ("via3d", via.via3d)):
+        if name not in known:
+            tasks.register(name, factory)
+
+
+def suite_main(a) -> None:
+    import json
+
+    _register_suite_tasks()
+    at = [int(u) for u in a.at.split(",")]
+    sigmas = [float(s) for s in a.sigmas.split(",")]
+    seeds, tune_seeds = np.arange(a.seeds), 10_000 + np.arange(a.tune_seeds)
+    methods = a.methods.split(",") if a.methods != DEFAULT_METHODS else list(SUITE_PI2JAX) + list(SUITE_PEERS)
+    labels = {m: SUITE_PI2JAX[m][0] if m in SUITE_PI2JAX else ("pycma CMA-ES" if m == "pycma" else m.replace(":", " "))
+              for m in methods}
+    for m in SELF_SETTING:
+        if m in labels:
+            labels[m] += " (untuned: DMP scale)"
+    names = a.suite.split(",") if a.suite != "all" else list(SUITE)
+    record: dict[str, Any] = dict(
+        protocol=dict(trials_per_update=10, updates=a.updates, at=at, seeds=a.seeds, tune_seeds=a.tune_seeds,
+                      sigmas=sigmas, untuned_sigma=UNTUNED_SIGMA, device=jax.devices()[0].platform,
+                      dtype="float64" if a.x64 else "float32"),
+        tasks={})
+    for name in names:
+        desc, overrides = SUITE[name]
+        exp = config_lib.build(config_lib.load(a.config, overrides + list(a.overrides)))
+        runs = {}
+        for m in methods:
+            runs[m] = suite_sessions(m, exp, sigmas, tune_seeds, seeds, a.updates)
+            print(f"{name} {m}: {runs[m]['seconds']:.0f} s", file=sys.stderr, flush=True)
+        summary = summarise(runs, sigmas, at)
+        record["tasks"][name] = dict(description=desc, methods={labels[m]: summary[m] for m in methods},
+                                     seconds={labels[m]: runs[m]["seconds"] for m in methods})
+        print(suite_table(f"### {name}: {desc}", summary, labels, at) + "\n", flush=True)
+    recommended = labels.get(RECOMMENDED)
+    if recommended is not None:
+        print(verdict_table(record, recommended), flush=True)
+    if a.out:
+        with open(a.out, "w") as f:
+            json.dump(record, f, indent=1)
 
 
 if __name__ == "__main__":
