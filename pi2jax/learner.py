@@ -17,7 +17,9 @@ traced, e.g. ``jax.vmap(lambda h: tell(state, samples, costs, dataclasses.replac
 eliteness=h)))(hs)`` sweeps h in one program. :func:`tell_with_metrics` also returns what
 the update saw (:class:`TellMetrics`: valid trials, best and mean cost, a skipped update). Beyond the paper (all off by default): ``cfg.weighting='pibb'`` weighs the
 shape update by each trial's total cost (PI^BB), ``cfg.covariance='diagonal'|'full'``
-adapts the exploration covariance every update (PI²-CMA, :func:`covariance_step`), and
+adapts the exploration covariance every update (PI²-CMA, :func:`covariance_step`; ``csa``
+also scales it by cumulative step-size adaptation, ``levels`` draws the trials at several
+exploration levels: exploration that sets itself), and
 ``cfg.optimizer='cma_es'`` hands the whole update to CMA-ES (:mod:`pi2jax.baselines`). ``tell`` is an outline of named steps: :func:`check_costs`,
 :func:`gather_trials` (by reuse mode), :func:`evaluate_costs` (costs-to-go),
 :func:`shape_step`, :func:`goal_step` and :func:`refill_buffer`.
