@@ -294,3 +294,16 @@ def test_suite_benchmark_runs_and_ranks(repo_root, tmp_path, capsys, monkeypatch
             assert r["tuned"][u]["sigma_0"] == float(min(tuning, key=tuning.get))
             ratio = r["tuned"][u]["to_best_peer" if label.startswith("evosax") else "to_best_pi2jax"]
             assert ratio >= 1.0 - 1e-9
+
+
+def test_docs_yaml_of_the_self_setting_learner_builds(repo_root, configs_dir):
+    import re
+
+    import yaml
+
+    text = (repo_root / "docs" / "learners.md").read_text()
+    block = yaml.safe_load(re.findall(r"```yaml\n(.*?)```", text, re.S)[0])
+    overrides = [f"{section}.{k}={v}" for section, fields in block.items() for k, v in fields.items()]
+    exp = config_lib.build(config_lib.load(configs_dir / "viapoint.yaml", overrides))
+    assert (exp.learner.weighting, exp.learner.covariance) == ("pibb", "csa")
+    np.testing.assert_allclose(exp.noise.shape, exploration.dmp_noise(exp.task.dmp, exp.task.x0, exp.policy.goal))
