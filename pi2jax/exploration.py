@@ -51,6 +51,7 @@ __all__ = [
     "dmp_noise",
     "csa_constants",
     "csa_factor",
+    "bounded_covariance",
 ]
 
 COVARIANCE_MODES = ("decay", "diagonal", "full", "levels", "csa")
@@ -469,6 +470,15 @@ def _bounded(c: jax.Array, var_init: jax.Array, low: float, high: float | None) 
     cap = high**2 * var_init
     scale = jnp.where(diag > cap, jnp.sqrt(cap / jnp.where(diag > 0, diag, 1.0)), 1.0)
     return c * scale[..., :, None] * scale[..., None, :]
+
+
+def bounded_covariance(covar: Covariance, covar_init: Covariance, low: float = 0.0, high: float | None = None) -> Covariance:
+    """``covar`` with the diagonal of every block kept in ``[low^2, high^2] Sigma_init``
+    (:func:`_bounded`; e.g. after the step-size factor of ``covariance='csa'``)."""
+    var_init = jnp.diagonal(covar_init.shape, axis1=-2, axis2=-1)
+    shape = _bounded(covar.shape, var_init, low, high)
+    goal = _bounded(covar.goal[..., None, None], covar_init.goal[..., None], low, high)[..., 0, 0]
+    return covar._replace(shape=shape, goal=goal)
 
 
 def adapted_covariance(

@@ -469,12 +469,14 @@ def _csa_step(state: LearnerState, new: Covariance, probs: jax.Array, ctg: Costs
     path = jnp.concatenate([cov.path_shape.reshape(-1), cov.path_goal.reshape(-1)])
     path, factor = exploration.csa_factor(path, step, explored, mu_eff)
     n = std_shape.size
-    return Covariance(
-        shape=new.shape * factor**2,
-        goal=new.goal * factor**2,
-        path_shape=path[:n].reshape(std_shape.shape),
-        path_goal=path[n:].reshape(std_goal.shape),
+    covar_init = exploration.initial_covariance(state.noise_init, cfg.dmp.n_basis, True)
+    scaled = exploration.bounded_covariance(
+        Covariance(shape=new.shape * factor**2, goal=new.goal * factor**2),
+        covar_init,
+        _hyper(cfg.covariance_min, cov.shape.dtype),
+        _hyper(cfg.covariance_max, cov.shape.dtype),
     )
+    return scaled._replace(path_shape=path[:n].reshape(std_shape.shape), path_goal=path[n:].reshape(std_goal.shape))
 
 
 def goal_step(goal: jax.Array, ctg: CostsToGo, valid: jax.Array, cfg: LearnerConfig) -> jax.Array:

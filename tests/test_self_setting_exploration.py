@@ -307,3 +307,11 @@ def test_docs_yaml_of_the_self_setting_learner_builds(repo_root, configs_dir):
     exp = config_lib.build(config_lib.load(configs_dir / "viapoint.yaml", overrides))
     assert (exp.learner.weighting, exp.learner.covariance) == ("pibb", "csa")
     np.testing.assert_allclose(exp.noise.shape, exploration.dmp_noise(exp.task.dmp, exp.task.x0, exp.policy.goal))
+
+
+def test_csa_mode_keeps_the_bounds():
+    fields = dict(weighting="pibb", covariance="csa", covariance_rate=0.3, covariance_min=0.5, covariance_max=2.0)
+    _, stds = _run(fields, 0.0, 100.0)  # grows, but not past 2 sigma_init
+    assert float(np.max(stds)) <= 2.0 + 1e-9 and float(stds[-1]) > 1.9
+    _, stds = _run(fields, 0.0, 0.0)  # shrinks, but not below 0.5 sigma_init
+    assert float(np.min(stds)) >= 0.5 - 1e-9
