@@ -131,7 +131,7 @@ class ExplorationConfig:
             shape weights, the default) or ``dmp`` (multiples of the DMP's own scale,
             :func:`pi2jax.exploration.dmp_noise`: ``shape_noise: [1.0]`` explores so that a
             trial moves the path by about 10 % of the motion's extent; needs a task with a
-            start ``x0``).
+            ``trajectory``, whose first sample gives the start).
     """
 
     shape_noise: _NoiseValues
@@ -553,10 +553,12 @@ def build(cfg: ExperimentConfig) -> Experiment:
             )
     noise = _noise(cfg.exploration, groups, p)
     if cfg.exploration.shape_scale == "dmp":
-        x0 = getattr(task, "x0", None)
-        if x0 is None:
-            raise ConfigError(f"exploration.shape_scale: 'dmp' needs the task's start x0, which task {name!r} does not offer")
-        own = exploration.dmp_noise(task.dmp, np.asarray(x0, float).reshape(-1)[:d], policy.goal)
+        trajectory = tasks.capabilities(task).trajectory
+        if trajectory is None:
+            raise ConfigError(f"exploration.shape_scale: 'dmp' needs the start of the motion, from the task's "
+                              f"trajectory(policy), which task {name!r} does not offer")
+        x0 = np.asarray(trajectory(policy).x, float).reshape(-1, d)[0]  # the first sample is the start
+        own = exploration.dmp_noise(task.dmp, x0, policy.goal)
         noise = noise._replace(shape=np.asarray(noise.shape) * own)
     resolved = dataclasses.replace(cfg, env=_resolved_env(task, cfg.env))
     found = amplitude_warnings(task, policy, noise, resolved.env, given=cfg.env)
