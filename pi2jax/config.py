@@ -524,7 +524,7 @@ def build(cfg: ExperimentConfig) -> Experiment:
     if name not in known:
         close = difflib.get_close_matches(name, known, n=1)
         hint = f"; did you mean {close[0]!r}?" if close else ""
-        raise ConfigError(f"env.name: unknown task {strict.short_repr(name)}{hint} (known: {', '.join(known)})")
+        raise ConfigError(f"env.name: unknown task {strict.short_repr(name)}{hint} (known: {strict.name_list(known)})")
     try:
         task = tasks.make(name, env)
     except ConfigError as e:

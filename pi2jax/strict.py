@@ -45,6 +45,17 @@ def clip(text: str, limit: int = REPR_LIMIT) -> str:
     return text if len(text) <= limit else f"{text[:limit]}... ({len(text)} characters)"
 
 
+def name_list(names, limit: int = 200) -> str:
+    """``names`` joined for a message, as many as fit in ``limit`` characters, then how many more."""
+    names, shown = list(names), []
+    for n in names:
+        if shown and len(", ".join([*shown, n])) > limit:
+            break
+        shown.append(n)
+    rest = len(names) - len(shown)
+    return ", ".join(shown) + (f", ... and {rest} more" if rest else "")
+
+
 def short_repr(value: Any, limit: int = REPR_LIMIT) -> str:
     """``repr(value)`` cut to ``limit`` characters, for quoting a user value in a message."""
     try:

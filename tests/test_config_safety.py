@@ -253,3 +253,10 @@ def test_learner_config_refuses_decay_true_from_python():
     with pytest.raises(ValueError, match="decay must be gamma in"):
         learner.LearnerConfig(dmp=dmp.DmpConfig(n_dims=1), decay=True)
     assert learner.LearnerConfig(dmp=dmp.DmpConfig(n_dims=1), decay=1).decay == 1
+
+
+def test_the_known_tasks_of_a_message_are_cut_to_a_line():
+    many = [f"task_{i:04d}_with_a_long_name" for i in range(200)]
+    text = strict.name_list(many)
+    assert text.startswith("task_0000_with_a_long_name, ") and text.endswith("more") and len(text) < 260
+    assert strict.name_list(["a", "b"]) == "a, b"

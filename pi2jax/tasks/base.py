@@ -27,7 +27,7 @@ from typing import Any, Callable, Mapping
 
 import numpy as np
 
-from pi2jax import dmp
+from pi2jax import dmp, strict
 from pi2jax.errors import TaskError
 from pi2jax.types import GENERIC_PLOTS, NATIVE_STAGES, OPTIONAL_CAPABILITIES, Capabilities, DimGroup, Rollout, Task
 
@@ -107,7 +107,7 @@ def _unknown(name: str, known: list[str]) -> str:
 
     close = difflib.get_close_matches(name, known, n=1)
     hint = f"; did you mean {close[0]!r}?" if close else ""
-    return f"unknown task {name!r}{hint} (known: {', '.join(known)})"
+    return f"unknown task {name!r}{hint} (known: {strict.name_list(known)})"
 
 
 # ---------------------------------------------------------------------------- the contract
