@@ -6,16 +6,20 @@ where JAX sees a GPU (otherwise "not measured"). Each row gives the figure, its 
 whether it is met or by how much it is missed. Runs use a fresh compilation cache for the
 "cold" rows and the same cache again for the "warm" ones.
 
-GPU rows: ``configs/grasp_x.yaml`` at 1000 sessions x 10 updates (MJX, no plots), cold then
-warm (the warm run must compile nothing); the training throughput of that run (physics steps
-of the trials of one update over its median update time, the first update left out) against
-C MuJoCo on every host core (the grasp's native engine, ``envs/grasp/native.py``, stepping a
-batch of trials of the same model in lockstep, measured in the same process).
+GPU rows, for each MJX implementation (``env.impl``: jax, warp): ``configs/grasp_x.yaml`` at
+1000 sessions x 10 updates (no plots), cold then warm (the warm run must compile nothing);
+the training throughput of that run and of a pick-and-place run (physics steps of the trials
+of one update over its median update time, the first update left out) against C MuJoCo on
+every host core (the scene's native engine stepping a batch of trials in lockstep, measured
+in the same process); Warp over JAX; 1000 sessions on 2 GPUs over 1 where there are two;
+``scripts/reproduce_paper.py`` (training and analysis) at the configs' session counts cold and
+warm, and at 50 sessions.
 
     python bench/bench_targets.py                 # every CPU row (about 10 min on 2 cores), GPU rows on a GPU
     python bench/bench_targets.py --quick         # without the 50-session row
     python bench/bench_targets.py --backend mjx   # the CPU physics rows with MJX instead of auto
     python bench/bench_targets.py --only gpu      # the GPU rows alone (and the C MuJoCo reference)
+    python bench/bench_targets.py --only gpu --parts grasp --impls warp   # one part, one implementation
 
 The README's test command is timed by ``.ci/run`` on a fresh clone (its log prints it).
 """
@@ -27,6 +31,7 @@ import contextlib
 import json
 import os
 import statistics
+import subprocess
 import sys
 import tempfile
 import time
@@ -100,38 +105,52 @@ def cpu_rows(a, tmp: str) -> list[tuple]:
     return rows
 
 
-def native_steps_per_s(n_trials: int) -> tuple[float, int]:
-    """C MuJoCo physics steps/s of the grasp's native engine on every host core: ``n_trials``
-    trials of the initial policy's sampled motions in lockstep (warm-up batch first).
-    Returns (steps/s, workers)."""
+def steps_per_trial(task) -> int:
+    """Physics steps of one trial of a grasp or pick-and-place task."""
+    c = task.config
+    if hasattr(c, "n_lift"):  # the grasp: the DMP then the lift
+        return (task.dmp.n_steps + c.n_lift) * c.substeps
+    return 2 * task.scene.dmp.n_steps * c.substeps  # pick-and-place: two primitives
+
+
+def native_steps_per_s(config: str, n_trials: int) -> tuple[float, int]:
+    """C MuJoCo physics steps/s of a scene's native engine on every host core: ``n_trials``
+    trials of the initial policy's motions (slightly perturbed, so that they differ) stepped
+    in lockstep by the worker pool (warm-up batch first). Returns (steps/s, workers)."""
     import numpy as np
 
     from pi2jax import config as config_lib
 
-    exp = config_lib.build(config_lib.load(os.path.join(CONFIGS, "grasp_x.yaml"), ["run.backend=native"]))
+    exp = config_lib.build(config_lib.load(os.path.join(CONFIGS, config), ["run.backend=native"]))
     task = exp.task
-    traj = task.trajectory(task.initial_policy())
-    x, xd = np.asarray(traj.x), np.asarray(traj.xd)
-    ctx = np.resize(np.asarray(task.contexts), (n_trials, 3))
-    rng = np.random.default_rng(0)
-    xs = x[None] + rng.normal(0.0, 1e-3, (n_trials,) + x.shape)  # distinct trials of the same motion
-    xds = np.broadcast_to(xd, (n_trials,) + xd.shape).copy()
     nat = task.native
+    rng = np.random.default_rng(0)
+    pol = task.initial_policy()
+    if hasattr(task.config, "n_lift"):
+        traj = task.trajectory(pol)
+        x, xd = np.asarray(traj.x), np.asarray(traj.xd)
+        ctx = np.resize(np.asarray(task.contexts), (n_trials, 3))
+        xs = x[None] + rng.normal(0.0, 1e-3, (n_trials,) + x.shape)
+        xds = np.broadcast_to(xd, (n_trials,) + xd.shape).copy()
+        run = lambda n: nat.outcomes(xs[:n], xds[:n], ctx[:n])  # noqa: E731
+    else:
+        theta = np.asarray(pol.theta, np.float32)[None] + rng.normal(0.0, 1e-3, (n_trials,) + pol.theta.shape)
+        goal = np.broadcast_to(np.asarray(pol.goal, np.float32), (n_trials,) + pol.goal.shape).copy()
+        run = lambda n: nat.traces(theta[:n].astype(np.float32), goal[:n])  # noqa: E731
+    workers = nat.pool.workers if hasattr(nat, "pool") else nat.workers
     nat.start()
-    nat.outcomes(xs[: nat.workers * 2], xds[: nat.workers * 2], ctx[: nat.workers * 2])  # workers up and warm
+    run(workers * 2)  # workers up and warm
     t = time.perf_counter()
-    nat.outcomes(xs, xds, ctx)
+    run(n_trials)
     dt = time.perf_counter() - t
-    steps = (task.dmp.n_steps + task.config.n_lift) * task.config.substeps
-    workers = nat.workers
     nat.close()
-    return n_trials * steps / dt, workers
+    return n_trials * steps_per_trial(task) / dt, workers
 
 
 def train_throughput(run_dir: str, sessions: int) -> tuple[float, float]:
-    """(physics steps/s, median seconds per update) of a grasp_x run: the trials of one
-    update (K C per session for the update, C for its evaluation) over the median update
-    time, the first update (which compiles) left out."""
+    """(physics steps/s, median seconds per update) of a run: the trials of one update (K C
+    per session for the update, C for its evaluation) over the median update time, the
+    first update (which compiles) left out."""
     from pi2jax import config as config_lib
 
     rows = [json.loads(line) for line in open(os.path.join(run_dir, "metrics.jsonl")) if line.strip()]
@@ -140,43 +159,102 @@ def train_throughput(run_dir: str, sessions: int) -> tuple[float, float]:
     task, cfg = exp.task, exp.learner
     c = int(task.contexts.shape[0])
     trials = sessions * (cfg.n_trials + 1) * c
-    steps = (task.dmp.n_steps + task.config.n_lift) * task.config.substeps
     med = statistics.median(times)
-    return trials * steps / med, med
+    return trials * steps_per_trial(task) / med, med
+
+
+def paper_once(cache: str, out: str, sessions: int | None, jobs: int) -> float:
+    """Wall seconds of ``scripts/reproduce_paper.py`` (training and analysis) as a whole process."""
+    cmd = [sys.executable, os.path.join(REPO, "scripts", "reproduce_paper.py"), "--out", out, "--cache-dir", cache,
+           "--jobs", str(jobs), "--publish", os.path.join(out, "results")]
+    if sessions is not None:
+        cmd += ["--sessions", str(sessions)]
+    t0 = time.perf_counter()
+    proc = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True)
+    wall = time.perf_counter() - t0
+    with open(os.path.join(out + ".log"), "w") as f:
+        f.write(proc.stdout + proc.stderr)
+    if proc.returncode != 0:
+        raise SystemExit(f"reproduce_paper.py failed ({proc.returncode}): {proc.stderr.strip()[-2000:]}")
+    return wall
+
+
+NAMES = {
+    "cold": "GPU: 1000 grasp sessions x 10 updates ({impl}), compilation included",
+    "warm": "GPU: the same run again ({impl}, warm cache), programs compiled",
+    "warm_s": "GPU: the same run again ({impl}, warm cache), wall",
+    "ratio": "GPU: grasp training physics steps/s over C MuJoCo on all host cores ({impl})",
+    "pp_ratio": "GPU: pick-and-place training physics steps/s over C MuJoCo on all host cores ({impl})",
+    "warp": "GPU: Warp over JAX implementation, grasp training steps/s",
+    "paper": "GPU: reproduce_paper.py at the configs' session counts, analysis included, cold",
+    "paper_warm": "GPU: the same again, warm cache",
+    "paper50": "GPU: reproduce_paper.py at 50 sessions, analysis included",
+    "gpus2": "GPU: 1000 grasp sessions on 2 GPUs over 1 GPU (updates/s)",
+}
+# (target, row keywords) of every GPU row
+TARGETS = {"cold": (60.0, {}), "warm": (0.0, dict(unit="")), "warm_s": (20.0, {}),
+           "ratio": (20.0, dict(unit="x", higher_is_better=True)),
+           "pp_ratio": (20.0, dict(unit="x", higher_is_better=True)), "warp": (None, dict(unit="x")),
+           "paper": (90.0, {}), "paper_warm": (30.0, {}), "paper50": (180.0, {}),
+           "gpus2": (1.8, dict(unit="x", higher_is_better=True))}
 
 
 def gpu_rows(a, tmp: str, gpu: bool) -> list[tuple]:
-    names = {
-        "cold": "GPU: 1000 grasp sessions x 10 updates, compilation included",
-        "warm": "GPU: the same run again (warm cache), programs compiled",
-        "warm_s": "GPU: the same run again (warm cache), wall",
-        "ratio": "GPU: training physics steps/s over C MuJoCo on all host cores",
-        "paper": "GPU: reproduce_paper.py at the paper's session counts",
-        "paper50": "GPU: reproduce_paper.py at 50 sessions",
-    }
-    paper = [row(names["paper"], None, 120.0, "run scripts/reproduce_paper.py itself"),
-             row(names["paper50"], None, 300.0, "run scripts/reproduce_paper.py itself")]
+    def named(key, value, note, impl="jax"):
+        target, kw = TARGETS[key]
+        return row(NAMES[key].format(impl=impl).replace("1000", str(a.gpu_sessions)), value, target, note, **kw)
+
     if not gpu:
-        return [row(names[k], None, t, "no GPU here", **kw) for k, t, kw in
-                (("cold", 60.0, {}), ("warm", 0.0, dict(unit="")), ("ratio", 10.0, dict(unit="x", higher_is_better=True)))
-                ] + paper
-    rows = []
-    cache = os.path.join(tmp, "xla-gpu")
-    grasp = os.path.join(CONFIGS, "grasp_x.yaml")
+        return [named(k, None, "no GPU here") for k in NAMES]
+    n_gpus = sum(d.platform == "gpu" for d in jax.devices())
+    rows, sps = [], {}
     s = a.gpu_sessions
-    over = ["run.backend=mjx", "run.plots=false", f"run.n_sessions={s}"]
-    cold_dir, warm_dir = os.path.join(tmp, "gpu0"), os.path.join(tmp, "gpu1")
-    t, n = run_once(grasp, cache, cold_dir, over)
-    rows.append(row(names["cold"].replace("1000", str(s)), t, 60.0, f"{n} programs compiled"))
-    t2, n2 = run_once(grasp, cache, warm_dir, over)
-    rows.append(row(names["warm"].replace("1000", str(s)), float(n2), 0.0, "persistent cache, run.cache_dir", unit=""))
-    rows.append(row(names["warm_s"].replace("1000", str(s)), t2, None, "whole process"))
-    sps, med = train_throughput(warm_dir, s)
-    nat, workers = native_steps_per_s(a.native_trials)
-    rows.append(row(names["ratio"], sps / nat, 10.0,
-                    f"training {sps:.3g} steps/s ({med:.2f} s/update at {s} sessions); C MuJoCo {nat:.3g} steps/s "
-                    f"on {workers} workers ({a.native_trials} trials)", unit="x", higher_is_better=True))
-    return rows + paper
+    for impl in a.impls if "grasp" in a.parts else ():
+        cache = os.path.join(tmp, f"xla-gpu-{impl}")
+        over = ["run.backend=mjx", f"env.impl={impl}", "run.plots=false", f"run.n_sessions={s}"]
+        cold_dir, warm_dir = os.path.join(tmp, f"gpu0-{impl}"), os.path.join(tmp, f"gpu1-{impl}")
+        grasp = os.path.join(CONFIGS, "grasp_x.yaml")
+        t, n = run_once(grasp, cache, cold_dir, over)
+        rows.append(named("cold", t, f"{n} programs compiled", impl))
+        t2, n2 = run_once(grasp, cache, warm_dir, over)
+        rows.append(named("warm", float(n2), "persistent cache, run.cache_dir", impl))
+        rows.append(named("warm_s", t2, "whole process", impl))
+        sps[impl], med = train_throughput(warm_dir, s)
+        nat, workers = native_steps_per_s("grasp_x.yaml", a.native_trials)
+        rows.append(named("ratio", sps[impl] / nat, f"training {sps[impl]:.3g} steps/s ({med:.2f} s/update at {s} "
+                          f"sessions); C MuJoCo {nat:.3g} steps/s on {workers} workers", impl))
+    for impl in a.impls if "pickplace" in a.parts else ():
+        cache = os.path.join(tmp, f"xla-gpu-{impl}")
+        pp_dir = os.path.join(tmp, f"pp-{impl}")
+        ps = a.pickplace_sessions
+        run_once(os.path.join(CONFIGS, "pickplace_up.yaml"), cache, pp_dir,
+                 ["run.backend=mjx", f"env.impl={impl}", "run.plots=false", f"run.n_sessions={ps}", "run.n_updates=5"])
+        pp, med = train_throughput(pp_dir, ps)
+        nat, workers = native_steps_per_s("pickplace_up.yaml", a.native_trials)
+        rows.append(named("pp_ratio", pp / nat, f"training {pp:.3g} steps/s ({med:.2f} s/update at {ps} sessions); "
+                          f"C MuJoCo {nat:.3g} steps/s on {workers} workers", impl))
+    if "jax" in sps and "warp" in sps:
+        rows.append(named("warp", sps["warp"] / sps["jax"], f"{sps['warp']:.3g} / {sps['jax']:.3g} steps/s"))
+    if n_gpus >= 2 and "jax" in sps:
+        over = ["run.backend=mjx", "run.plots=false", f"run.n_sessions={s}"]
+        one = os.path.join(tmp, "gpu1-jax")
+        two = os.path.join(tmp, "gpus2")
+        run_once(os.path.join(CONFIGS, "grasp_x.yaml"), os.path.join(tmp, "xla-gpu-jax"), two, [*over, "run.devices=2"])
+        ratio = train_throughput(two, s)[0] / train_throughput(one, s)[0]
+        rows.append(named("gpus2", ratio, f"run.devices=2 over 1 ({n_gpus} GPUs here)"))
+    else:
+        rows.append(named("gpus2", None, f"{n_gpus} GPU here"))
+    if "paper" in a.parts:
+        cache = os.path.join(tmp, "xla-paper")
+        t = paper_once(cache, os.path.join(tmp, "paper0"), None, a.paper_jobs)
+        rows.append(named("paper", t, f"--jobs {a.paper_jobs}"))
+        t = paper_once(cache, os.path.join(tmp, "paper1"), None, a.paper_jobs)
+        rows.append(named("paper_warm", t, f"--jobs {a.paper_jobs}"))
+        t = paper_once(cache, os.path.join(tmp, "paper50"), 50, a.paper_jobs)
+        rows.append(named("paper50", t, f"--jobs {a.paper_jobs}, warm cache"))
+    else:
+        rows += [named(k, None, "--parts paper") for k in ("paper", "paper_warm", "paper50")]
+    return rows
 
 
 def main(argv=None) -> int:
@@ -186,6 +264,12 @@ def main(argv=None) -> int:
     p.add_argument("--only", choices=("cpu", "gpu"), help="only the CPU or only the GPU rows")
     p.add_argument("--gpu-sessions", type=int, default=1000, help="sessions of the GPU run (target: 1000)")
     p.add_argument("--native-trials", type=int, default=960, help="trials of the C MuJoCo reference batch")
+    p.add_argument("--impls", nargs="+", default=["jax", "warp"], choices=("jax", "warp"),
+                   help="MJX implementations of the GPU rows (env.impl)")
+    p.add_argument("--pickplace-sessions", type=int, default=200, help="sessions of the pick-and-place GPU run")
+    p.add_argument("--parts", nargs="+", default=["grasp", "pickplace", "paper"], choices=("grasp", "pickplace", "paper"),
+                   help="which GPU rows: the 1000-session grasp (and 2 GPUs), pick-and-place, the whole paper")
+    p.add_argument("--paper-jobs", type=int, default=1, help="reproduce_paper.py --jobs of the whole-paper rows")
     p.add_argument("--lock", help="hold this file's lock during the GPU rows (benchmarks beside them time only after)")
     a = p.parse_args(argv)
     gpu = any(d.platform == "gpu" for d in jax.devices())
