@@ -13,11 +13,9 @@ Subcommands (each prints a Markdown table last; ``--json FILE`` appends its rows
   integrator: each stage jitted alone over the batch in mid-trial states, times the
   physics steps of a trial), the DMP integration of the trials, and the learner (ask + tell).
 * ``warp``: the same N trials (every session's K samples and its noise-free policy in every
-  context) simulated with ``mjx.put_model(impl="jax")`` and ``impl="warp"``: compile seconds,
-  run seconds, physics steps/s, and how far costs, metrics and finger contacts agree. The task
-  code as it is is tried with Warp first and its error printed; the measured Warp rollout
-  reads the finger contacts from Warp's contact list, which holds every world's contacts in
-  one array (``contact__worldid``), so each trial is given its world index.
+  context) simulated by the task with ``env.impl=jax`` and ``env.impl=warp`` (each CUDA graph
+  mode of ``--warp-graph``, ``env.warp_graph``): compile seconds, the first call (Warp builds
+  its kernels), run seconds, physics steps/s, and how far costs and metrics agree.
 * ``solver``: the grasp rollout of a fixed set of N trials under solver variants
   (iterations, line-search iterations, substeps, elliptic cone, sparse / dense Jacobian):
   compile seconds, physics steps/s, and the agreement of each variant's costs with the
@@ -267,82 +265,6 @@ def print_profile(rows: list[dict]) -> None:
 
 # ---------------------------------------------------------------------------- warp
 
-class _World:
-    """The world index of the trial being traced (Warp's contacts of all worlds share one list)."""
-
-    index = None
-
-
-def warp_finger_contacts(d, ids, contact_dist: float, world) -> jax.Array:
-    """:func:`envs.hand.finger_contacts_mjx` for Warp's Data: its contact list holds every
-    world's contacts (``contact__worldid``), ``nacon`` of them valid."""
-    w = d._impl
-    geom, dist = w.contact__geom, w.contact__dist
-    valid = (jnp.arange(dist.shape[0]) < jnp.reshape(w.nacon, (-1,))[0]) & (w.contact__worldid == world)
-    g0, g1 = geom[:, 0], geom[:, 1]
-    is0, is1 = g0 == ids.obj_geom, g1 == ids.obj_geom
-    other = jnp.where(is0, g1, g0)
-    finger = jnp.where(is0 | is1, jnp.asarray(ids.finger_of_geom)[jnp.maximum(other, 0)], -1)
-    hit = (finger[None, :] == jnp.arange(3)[:, None]) & (valid & (dist < contact_dist))[None, :]
-    return jnp.any(hit, axis=1).astype(d.qpos.dtype)
-
-
-def slots(task) -> tuple[int, int]:
-    """(contact slots, constraint rows) of one world in the JAX implementation: the bounds
-    given to Warp per world."""
-    d = task._data0
-    return int(d._impl.contact.dist.shape[0]), int(d._impl.efc_J.shape[0])
-
-
-def to_warp(task, n_worlds: int, world: _World):
-    """Switch ``task`` (in place) to MJX's Warp implementation for ``n_worlds`` trials:
-    the Warp model and Data, and finger contacts read from Warp's contact list."""
-    ncon, nefc = slots(task)
-    task.mjx_model = mjx.put_model(task.mj_model, impl="warp")
-    task._data0 = mjx.make_data(task.mj_model, impl="warp", naconmax=max(1, n_worlds * ncon), njmax=max(1, nefc))
-    ids, dist = task.ids, task.config.contact_dist
-    task.finger_contacts = lambda d: warp_finger_contacts(d, ids, dist, world.index)
-
-
-def warp_as_is(name: str, a) -> list[str]:
-    """The errors the task code as it is gives with a Warp model (each step tried on its own)."""
-    errs = []
-    try:  # the config's own switch, where the task has one
-        exp = build(name, 1, [*a.set, "env.impl=warp"])
-        errs.append("env.impl=warp: the task builds")
-        return errs + _rollout_error(exp.task)
-    except Exception as e:  # noqa: BLE001 - reported
-        if "impl" in str(e) and ("unknown" in str(e).lower() or "no field" in str(e).lower()):
-            errs.append("env.impl: no such config field here; the Warp model put by hand")
-        else:
-            errs.append(f"env.impl=warp: {type(e).__name__}: {e}")
-    exp = build(name, 1, a.set)  # then past that error: the Warp model and Data put by hand
-    task = exp.task
-    try:
-        mm = mjx.put_model(task.mj_model, impl="warp")
-    except Exception as e:  # noqa: BLE001 - reported
-        return [f"mjx.put_model(impl='warp'): {type(e).__name__}: {e}"]
-    try:
-        mjx.make_data(mm)
-    except Exception as e:  # noqa: BLE001 - reported
-        errs.append(f"mjx.make_data(<warp mjx.Model>) (the task's __init__): {type(e).__name__}: {e}")
-    task.mjx_model = mm
-    task._data0 = mjx.make_data(task.mj_model, impl="warp", naconmax=64, njmax=256)
-    return errs + _rollout_error(task)
-
-
-def _rollout_error(task) -> list[str]:
-    """[the error of tracing ``task.rollout`` once], or [] where it traces."""
-    try:
-        jax.jit(task.rollout).lower(task.initial_policy(), task.contexts[0])
-    except Exception as e:  # noqa: BLE001 - reported
-        line = str(e).strip().splitlines()[-1] if str(e).strip() else ""
-        where = traceback.extract_tb(e.__traceback__)[-1]
-        return [f"task.rollout with Warp Data: {type(e).__name__}: {line} "
-                f"(at {os.path.basename(where.filename)}:{where.lineno} {where.line})"]
-    return []
-
-
 def warp_bench(name: str, a) -> dict:
     exp = build(name, a.sessions, a.set)
     task = exp.task
@@ -361,38 +283,30 @@ def warp_bench(name: str, a) -> dict:
     steps = n * phys_steps(task, n_dmp)
     res["jax"] = dict(lower_s=lo, compile_s=co, run_s=t, steps_s=steps / t)
     print(f"{name}: JAX impl {n} trials: compile {co:.1f} s, run {t:.3f} s, {steps / t:.3g} physics steps/s", flush=True)
-    out["as_is_errors"] = warp_as_is(name, a)
-    for e in out["as_is_errors"]:
-        print(f"{name}: as is with Warp: {e}", flush=True)
-    world = _World()
-    try:
-        to_warp(task, n, world)
-
-        def roll(p, x, i):
-            world.index = i
-            return task.rollout(p, x)
-
-        w_roll = jax.jit(jax.vmap(roll))
-        ids = jnp.arange(n)
-        t0 = time.perf_counter()
-        prog, lo, co = compiled(w_roll, pols, ctx, ids)
-        t_first = time.perf_counter()
-        r_w = jax.device_get(jax.block_until_ready(prog(pols, ctx, ids)))  # Warp builds its kernels here
-        first = time.perf_counter() - t_first
-        with timing_lock(a.lock):
-            t = best(prog, pols, ctx, ids, repeats=a.repeats)
-        res["warp"] = dict(lower_s=lo, compile_s=co, first_call_s=first, run_s=t, steps_s=steps / t,
-                           setup_s=t_first - t0)
-        print(f"{name}: Warp impl {n} trials: compile {co:.1f} s (first call {first:.1f} s), run {t:.3f} s, "
-              f"{steps / t:.3g} physics steps/s", flush=True)
-        out["agreement"] = agreement(r_jax, r_w)
-    except Exception as e:  # noqa: BLE001 - reported in the table
-        where = traceback.extract_tb(e.__traceback__)[-1]
-        msg = str(e).strip().splitlines()
-        out["warp_error"] = (f"{type(e).__name__}: {msg[-1] if msg else ''} "
-                             f"(at {os.path.basename(where.filename)}:{where.lineno})")
-        print(f"{name}: Warp rollout failed: {out['warp_error']}", flush=True)
-        traceback.print_exc()
+    for graph in a.warp_graph:
+        key = "warp" if len(a.warp_graph) == 1 else f"warp ({graph})"
+        try:  # the task's own Warp rollout (env.impl=warp): the same trials
+            task_w = build(name, a.sessions, [*a.set, "env.impl=warp", f"env.warp_graph={graph}"]).task
+            w_roll = jax.jit(jax.vmap(task_w.rollout))
+            t0 = time.perf_counter()
+            prog, lo, co = compiled(w_roll, pols, ctx)
+            t_first = time.perf_counter()
+            r_w = jax.device_get(jax.block_until_ready(prog(pols, ctx)))  # Warp builds its kernels here
+            first = time.perf_counter() - t_first
+            with timing_lock(a.lock):
+                t = best(prog, pols, ctx, repeats=a.repeats)
+            res[key] = dict(lower_s=lo, compile_s=co, first_call_s=first, run_s=t, steps_s=steps / t,
+                            setup_s=t_first - t0)
+            print(f"{name}: {key} impl {n} trials: compile {co:.1f} s (first call {first:.1f} s), run {t:.3f} s, "
+                  f"{steps / t:.3g} physics steps/s", flush=True)
+            out.setdefault("agreement", {})[key] = agreement(r_jax, r_w)
+        except Exception as e:  # noqa: BLE001 - reported in the table
+            where = traceback.extract_tb(e.__traceback__)[-1]
+            msg = str(e).strip().splitlines()
+            out.setdefault("warp_error", {})[key] = (f"{type(e).__name__}: {msg[-1] if msg else ''} "
+                                                     f"(at {os.path.basename(where.filename)}:{where.lineno})")
+            print(f"{name}: {key} rollout failed: {out['warp_error'][key]}", flush=True)
+            traceback.print_exc()
     out["impl"] = res
     return out
 
@@ -434,24 +348,25 @@ def print_warp(rows: list[dict]) -> None:
             "mean abs(cost - JAX) (/ std)", "terminal equal", "rank corr.", "success (JAX)"]
     body = []
     for r in rows:
+        agr = r.get("agreement", {})
+        ref_mean = next(iter(agr.values()), {}).get("cost_mean_ref")
         for impl, q in r["impl"].items():
-            ag = r.get("agreement", {}) if impl == "warp" else {}
-            mean = ag.get("cost_mean") if impl == "warp" else r.get("agreement", {}).get("cost_mean_ref")
+            ag = agr.get(impl, {})
+            mean = ag.get("cost_mean") if impl != "jax" else ref_mean
             succ = f"{ag['success']:.3f} ({ag['success_ref']:.3f})" if "success" in ag else "-"
             body.append([r["task"], r["trials"], impl, fmt(q["compile_s"], ".1f"), fmt(q.get("first_call_s"), ".1f"),
                          fmt(q["run_s"], ".3f"), fmt(q["steps_s"]), fmt(mean, ".4g"),
                          f"{fmt(ag.get('cost_mad'), '.3g')} ({fmt(ag.get('cost_mad_over_std'), '.2f')})" if ag else "-",
                          fmt(ag.get("terminal_equal"), ".3f"), fmt(ag.get("rank_corr"), ".3f"), succ])
-        if "warp_error" in r:
-            body.append([r["task"], r["trials"], "warp", "failed: " + r["warp_error"], "", "", "", "", "", "", "", ""])
+        for key, err in r.get("warp_error", {}).items():
+            body.append([r["task"], r["trials"], key, "failed: " + err, "", "", "", "", "", "", "", ""])
     table(head, body)
     for r in rows:
-        mad = r.get("agreement", {}).get("metrics_mad", {})
-        if mad:
-            print(f"- {r['task']}, mean |Warp - JAX| per trial of each metric: "
-                  + ", ".join(f"{k} {v:.3g}" for k, v in mad.items()))
-        for e in r.get("as_is_errors", []):
-            print(f"- {r['task']}, the task code as it is with impl='warp': {e}")
+        for key, ag in r.get("agreement", {}).items():
+            mad = ag.get("metrics_mad", {})
+            if mad:
+                print(f"- {r['task']}, {key}: mean |Warp - JAX| per trial of each metric: "
+                      + ", ".join(f"{k} {v:.3g}" for k, v in mad.items()))
 
 
 # ---------------------------------------------------------------------------- solver
@@ -553,6 +468,8 @@ def main(argv=None) -> int:
     ap.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
     ap.add_argument("--compile-threads", type=int, default=4, help="solver: variants compiled at once")
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--warp-graph", nargs="+", default=["auto"], choices=["auto", "none", "jax", "warp"],
+                    help="warp: the CUDA graph modes to measure (env.warp_graph)")
     ap.add_argument("--lock", help="hold this file's lock while timing (parallel processes)")
     ap.add_argument("--json", help="append the rows to this file (JSON lines)")
     ap.add_argument("--files", nargs="*", default=[], help="table: the --json files to print")

@@ -19,16 +19,21 @@ from pi2jax import strict
 __all__ = ["put_model", "reset_mjx", "step_mjx", "palm_jacobian_mjx", "finger_contacts_mjx"]
 
 
-def put_model(m: mujoco.MjModel, impl: str) -> mjx.Model:
-    """``mjx.put_model(m, impl=impl)`` (``env.impl``: ``jax`` or ``warp``).
+def put_model(m: mujoco.MjModel, impl: str, warp_graph: str = "auto") -> mjx.Model:
+    """``mjx.put_model(m, impl=impl)`` (``env.impl``: ``jax`` or ``warp``; for ``warp`` with
+    the CUDA graph mode of ``env.warp_graph``, :func:`envs.mjx_warp.graph_mode`).
 
     Raises:
         ConfigError: ``warp`` where the ``warp-lang`` package is not installed.
     """
     if impl == "warp" and importlib.util.find_spec("warp") is None:
-        raise strict.ConfigError("env.impl=warp needs the warp-lang package (pip install warp-lang, "
-                                 "an NVIDIA GPU); use env.impl=jax")
+        raise strict.ConfigError("env.impl=warp needs the warp-lang package (pip install 'pi2jax[warp]'; "
+                                 "it runs on NVIDIA GPUs and on the CPU); use env.impl=jax")
     try:
+        if impl == "warp":
+            from . import mjx_warp
+
+            return mjx_warp.put_model(m, warp_graph)
         return mjx.put_model(m, impl=impl)
     except (RuntimeError, ValueError, NotImplementedError) as e:
         raise strict.ConfigError(f"env.impl={impl}: mjx.put_model refused the scene: {e}") from None

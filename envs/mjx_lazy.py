@@ -13,16 +13,65 @@ class LazyMjx:
     (``run.backend=native``) never imports ``mujoco.mjx`` (about a second, and its messages
     about a missing Warp). Both can be replaced (benchmarks swap in a Warp model). Needs
     ``self.mj_model`` and ``self.config.impl``; ``env.impl=warp`` is built at once
-    (:meth:`_check_impl`), so a missing ``warp-lang`` is refused when the task is made."""
+    (:meth:`_check_impl`), so a missing ``warp-lang`` is refused when the task is made.
+
+    A rollout asks for its trial's world first (:meth:`trial_world`: None for the JAX
+    implementation, a :class:`envs.mjx_warp.World` for Warp), then resets from
+    :meth:`trial_data0` and reads finger contacts with :meth:`trial_finger_contacts`, so one
+    rollout serves both implementations (:mod:`envs.mjx_warp` says what differs)."""
 
     _mjx_model_ = None
     _data0_ = None
+    _warp_capacity_ = None
 
     def prepare_mjx(self) -> None:
         """Build the MJX model and data now: ``pi2jax.batch.backend_task`` calls it for the
         MJX backend, so that they are built before, not while, the trainer's programs are
-        traced."""
+        traced. For ``env.impl=warp`` the model and the per-world capacities (the Data
+        itself depends on the batch: :meth:`trial_data0`)."""
+        if self.config.impl == "warp":
+            from . import mjx_warp
+
+            _ = self.mjx_model
+            if self._warp_capacity_ is None:
+                self._warp_capacity_ = mjx_warp.capacity(self.mj_model)
+            return
         _ = self._data0
+
+    @property
+    def mjx_impl(self) -> str:
+        """``env.impl``: the MJX implementation of :meth:`rollout` (``jax`` or ``warp``)."""
+        return self.config.impl
+
+    def trial_world(self, *inputs):
+        """The trial's world among the batch (:func:`envs.mjx_warp.world` of the rollout's
+        inputs) for ``env.impl=warp``, else None."""
+        if self.config.impl != "warp":
+            return None
+        from . import mjx_warp
+
+        return mjx_warp.world(*inputs)
+
+    def trial_data0(self, world=None):
+        """The empty data a trial resets from: :attr:`_data0` (JAX implementation), or the
+        Warp Data sized to ``world.n`` worlds, its qpos made to depend on the world index (so
+        the trial's Data is batched at every ``vmap`` level: :mod:`envs.mjx_warp`)."""
+        if world is None:
+            return self._data0
+        from . import mjx_warp
+
+        if self._warp_capacity_ is None:
+            self._warp_capacity_ = mjx_warp.capacity(self.mj_model)
+        d0 = mjx_warp.make_data(self.mj_model, self._warp_capacity_, world)
+        return d0.replace(qpos=d0.qpos + (world.index * 0).astype(d0.qpos.dtype))
+
+    def trial_finger_contacts(self, d, world=None):
+        """[3] finger contacts with the object of the trial's Data (either implementation)."""
+        if world is None:
+            return mjx_side().finger_contacts_mjx(d, self.ids, self.config.contact_dist)
+        from . import mjx_warp
+
+        return mjx_warp.finger_contacts(d, self.ids, self.config.contact_dist, world)
 
     def _check_impl(self) -> None:
         if self.config.impl != "jax":
@@ -36,7 +85,8 @@ class LazyMjx:
             from . import hand_mjx
 
             with jax.ensure_compile_time_eval():  # concrete arrays, also when first read inside a trace
-                self._mjx_model_ = hand_mjx.put_model(self.mj_model, self.config.impl)
+                self._mjx_model_ = hand_mjx.put_model(self.mj_model, self.config.impl,
+                                                      self.config.warp_graph)
         return self._mjx_model_
 
     @mjx_model.setter
@@ -49,6 +99,8 @@ class LazyMjx:
             import jax
             from mujoco import mjx
 
+            if self.config.impl == "warp":  # Warp's Data depends on the batch: trial_data0
+                raise AttributeError("env.impl=warp: a trial's data is trial_data0(world), sized to its batch")
             model = self.mjx_model
             with jax.ensure_compile_time_eval():
                 self._data0_ = mjx.make_data(model)

@@ -20,12 +20,13 @@ from typing import Literal
 
 from pi2jax import dmp, strict
 
-__all__ = ["SceneConfig", "ARM_MAX_FORCE", "ARM_MAX_TORQUE", "ARMS", "DMP_SCALINGS", "IMPLS"]
+__all__ = ["SceneConfig", "ARM_MAX_FORCE", "ARM_MAX_TORQUE", "ARMS", "DMP_SCALINGS", "IMPLS", "WARP_GRAPHS"]
 
 ARM_MAX_FORCE = 40.0  # N, the order of a Barrett WAM's end-effector force (envs/hand.py)
 ARM_MAX_TORQUE = 5.0  # N m
 DMP_SCALINGS = ("amplitude", "none")
 IMPLS = ("jax", "warp")
+WARP_GRAPHS = ("auto", "none", "jax", "warp")
 ARMS = ("free", "wam")
 
 
@@ -43,8 +44,12 @@ class SceneConfig:
         solver_iterations: Newton iterations of the constraint solver.
         ls_iterations: line-search iterations of the constraint solver.
         impl: the MJX implementation ``mjx.put_model`` is given: ``jax`` (any device) or
-            ``warp`` (NVIDIA GPUs, needs the ``warp-lang`` package). The C MuJoCo engine
-            ignores it.
+            ``warp`` (MuJoCo Warp: NVIDIA GPUs, or Warp's CPU device; needs the ``warp-lang``
+            package, the ``warp`` extra; ``envs/mjx_warp.py``). The C MuJoCo engine ignores it.
+        warp_graph: CUDA graph capture of Warp's calls (``env.impl=warp``): ``auto`` (none on
+            a GPU, where Warp's own capture inside XLA's callback can fail with "unknown
+            stream"; JAX's on the CPU), ``none``, ``jax`` (XLA's command buffers) or
+            ``warp`` (Warp captures and replays a graph per call; GPU only).
         arm: what carries the hand: ``free`` (a free body moved by the bounded wrench at the
             palm; it reaches any pose) or ``wam`` (the wrist of a 7-DOF Barrett WAM-like arm,
             ``envs/assets/wam.xml``: the same bounded law at the palm mapped to joint torques,
@@ -64,6 +69,7 @@ class SceneConfig:
     solver_iterations: int = 4
     ls_iterations: int = 8
     impl: Literal["jax", "warp"] = "jax"
+    warp_graph: Literal["auto", "none", "jax", "warp"] = "auto"
     arm: Literal["free", "wam"] = "free"
     arm_max_force: float = ARM_MAX_FORCE
     arm_max_torque: float = ARM_MAX_TORQUE
@@ -74,7 +80,8 @@ class SceneConfig:
 
     def __post_init__(self):
         # strict.from_dict checks the Literal types; a config built in code is checked here
-        for name, allowed in (("dmp_scaling", DMP_SCALINGS), ("impl", IMPLS), ("arm", ARMS)):
+        for name, allowed in (("dmp_scaling", DMP_SCALINGS), ("impl", IMPLS), ("arm", ARMS),
+                              ("warp_graph", WARP_GRAPHS)):
             if getattr(self, name) not in allowed:
                 raise strict.ConfigError(f"env.{name} must be one of {list(allowed)}, got {getattr(self, name)!r}")
         for name in ("dmp_dt", "arm_max_force", "arm_max_torque", "contact_dist", "blowup_dist",

@@ -22,7 +22,7 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
-__all__ = ["Pool", "native_workers"]
+__all__ = ["Pool", "PoolEngine", "NativeEngineOwner", "native_workers", "over_leading"]
 
 
 def native_workers() -> int:
@@ -121,3 +121,78 @@ class Pool:
             w.submit([a[idx] for a in arrays])
         parts = [w.result() for w, _ in zip(self._procs, chunks)]
         return result_type(*(np.concatenate(f) for f in zip(*parts)))
+
+
+class PoolEngine:
+    """The base of a scene's C MuJoCo engine: the scene, and a :class:`Pool` of worker
+    processes that each build the same engine in-process (:meth:`from_config`) and run its
+    :meth:`simulate` on their chunks of a batch.
+
+    A subclass sets ``scene_type`` (the scene class, built from the task's config) and
+    defines ``simulate(*arrays)`` (N trials in this process, [N, ...] arrays in, a NamedTuple
+    of [N, ...] fields out); :meth:`run` shares a batch out over the workers.
+
+    Args:
+        scene: the scene (a task's is ``task.scene``).
+        workers: worker processes (default :func:`native_workers`); 1 simulates in-process.
+    """
+
+    scene_type: type
+
+    def __init__(self, scene, workers: int | None = None):
+        self.scene = scene
+        self.pool = Pool(f"{type(self).__module__}:{type(self).__qualname__}", scene.config, workers)
+
+    @classmethod
+    def from_config(cls, config):
+        """The in-process engine of a worker (:mod:`envs._worker`)."""
+        return cls(cls.scene_type(config), workers=1)
+
+    @property
+    def workers(self) -> int:
+        return self.pool.workers
+
+    def start(self) -> None:
+        """Start the worker processes (once; each boots in the background)."""
+        self.pool.start()
+
+    def close(self) -> None:
+        """End the worker processes (they are started again when needed)."""
+        self.pool.close()
+
+    def run(self, arrays: Sequence[np.ndarray], result_type: Callable):
+        """:meth:`simulate` of the N trials of ``arrays`` ([N, ...] each), over the workers."""
+        return self.pool.run(self.simulate, arrays, result_type)
+
+    def simulate(self, *arrays):  # pragma: no cover - every engine defines it
+        raise NotImplementedError
+
+
+class NativeEngineOwner:
+    """For a task class: its C MuJoCo engine (``native``, a :class:`PoolEngine` of the class
+    ``native_engine``), made from ``self.scene`` on first use, so that a run in MJX never
+    starts the worker processes."""
+
+    native_engine: type
+    _native = None
+
+    @property
+    def native(self):
+        """The C MuJoCo engine, made on first use."""
+        if self._native is None:
+            self._native = self.native_engine(self.scene)
+        return self._native
+
+
+def over_leading(simulate: Callable, arrays: Sequence, trailing: int):
+    """``simulate(*arrays)`` of a batch with any leading axes (vmapped over contexts, trials,
+    sessions: the host side of a ``jax.pure_callback``): the leading axes of ``arrays[0]``
+    (all but its last ``trailing``) flattened to N and restored on every field of the result,
+    which is cast to the dtype of ``arrays[0]`` (bools stay bool)."""
+    first = np.asarray(arrays[0])
+    lead = first.shape[:first.ndim - trailing]
+    n = int(np.prod(lead, dtype=int))
+    flat = [np.reshape(np.asarray(a), (n,) + np.shape(a)[len(lead):]) for a in arrays]
+    out = simulate(*flat)
+    cast = lambda a: np.reshape(a, lead + a.shape[1:]).astype(bool if a.dtype == bool else first.dtype)  # noqa: E731
+    return type(out)(*(cast(a) for a in out))

@@ -23,7 +23,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from pi2jax import config as config_lib
-from pi2jax import learner, tasks
+from pi2jax import engines, learner, tasks
 from pi2jax.config import ConfigError, Experiment
 from pi2jax.learner import Costs, LearnerConfig, LearnerState, Policy
 
@@ -41,6 +41,7 @@ __all__ = [
     "functions",
     "resolve_backend",
     "backend_task",
+    "native_view",
     "native_stages",
     "context_costs",
     "memory_estimate",
@@ -352,19 +353,16 @@ class NativeStages(NamedTuple):
     finish: Callable
 
 
-class _NativeView:
-    """A task whose ``rollout`` is its C MuJoCo one (``run.backend=native``); every other
-    attribute is the task's. ``stages``: its :class:`NativeStages`, or None."""
+class _NativeView(tasks.TaskView):
+    """A task whose ``rollout`` is its C MuJoCo one (``run.backend=native``): the task's
+    protocol attributes and capabilities (:class:`pi2jax.tasks.TaskView`), and ``stages``,
+    its :class:`NativeStages` or None."""
 
     def __init__(self, task: tasks.Task):
-        self._task = task
         caps = tasks.capabilities(task)
-        self.rollout = caps.native_rollout
+        super().__init__(task, caps.native_rollout, "native")
         self.stages = (NativeStages(caps.native_prepare, caps.native_host, caps.native_finish)
                        if caps.native_stages else None)
-
-    def __getattr__(self, name):
-        return getattr(self._task, name)
 
 
 def native_stages(task: tasks.Task) -> NativeStages | None:
@@ -373,33 +371,29 @@ def native_stages(task: tasks.Task) -> NativeStages | None:
     return task.stages if isinstance(task, _NativeView) else None
 
 
+def native_view(task: tasks.Task) -> _NativeView:
+    """The task as the C MuJoCo engine runs it (``rollout`` = its ``native_rollout``, with
+    its stages where it has them)."""
+    return _NativeView(task)
+
+
 def resolve_backend(task: tasks.Task, backend: str) -> str:
-    """``mjx`` or ``native`` for ``run.backend`` (``auto``: native on a CPU where the task
-    has a C MuJoCo rollout).
+    """The ``run.backend`` value of the engine that runs ``task`` for ``backend``
+    (:func:`pi2jax.engines.select`; ``auto``: C MuJoCo on a CPU where the task has a C
+    MuJoCo rollout and its MJX implementation is not Warp, else MJX).
 
     Raises:
-        ConfigError: ``native`` for a task without one.
+        ConfigError: ``native`` for a task without a C MuJoCo rollout, or with ``env.impl=warp``.
     """
-    caps = tasks.capabilities(task)
-    has_native = caps.native_rollout is not None
-    if backend == "auto":
-        return "native" if has_native and jax.default_backend() == "cpu" else "mjx"
-    if backend == "native" and not has_native:
-        raise ConfigError(f"run.backend=native: task {caps.name!r} has no C MuJoCo rollout "
-                          "(native_rollout); use run.backend=mjx")
-    return backend
+    return engines.select(task, backend).setting
 
 
 def backend_task(task: tasks.Task, backend: str):
-    """The task as the simulator ``backend`` runs it (:func:`resolve_backend`). For MJX, a
-    task that builds its device model on first use (``prepare_mjx``,
-    :class:`pi2jax.types.HasPrepareMjx`) builds it here, before any program is traced."""
-    if resolve_backend(task, backend) == "native":
-        return _NativeView(task)
-    prepare = tasks.capabilities(task).prepare_mjx
-    if prepare is not None:
-        prepare()
-    return task
+    """The task as the engine of ``backend`` runs it (:func:`pi2jax.engines.select`): for
+    C MuJoCo a :class:`_NativeView`; for MJX the task itself, whose device model, where it
+    builds it on first use (``prepare_mjx``, :class:`pi2jax.types.HasPrepareMjx`), is built
+    here, before any program is traced."""
+    return engines.select(task, backend).view(task)
 
 
 _COMPILED: dict[Any, Functions] = {}

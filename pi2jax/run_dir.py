@@ -65,6 +65,7 @@ __all__ = [
     "META_FILE",
     "RunDir",
     "session_record",
+    "engine_record",
     "versions",
     "git_state",
     "read_metrics",
@@ -703,7 +704,7 @@ def _meta_text(meta: dict) -> str:
 
 # ---------------------------------------------------------------------------- provenance
 
-PACKAGES = ("pi2jax", "jax", "jaxlib", "mujoco", "mujoco-mjx", "numpy", "orbax-checkpoint")
+PACKAGES = ("pi2jax", "jax", "jaxlib", "mujoco", "mujoco-mjx", "warp-lang", "numpy", "orbax-checkpoint")
 
 
 def versions(packages=PACKAGES) -> dict[str, str | None]:
@@ -754,7 +755,8 @@ def now() -> str:
     return datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ")
 
 
-def session_record(first_update: int, simulator: str, devices: list[str], platform_name: str) -> dict:
+def session_record(first_update: int, simulator: str, devices: list[str], platform_name: str,
+                   engine: dict | None = None) -> dict:
     """The provenance of one session of work on a run (a start or a resume), ``end``,
     ``status`` and ``last_update`` filled in when it ends.
 
@@ -762,6 +764,7 @@ def session_record(first_update: int, simulator: str, devices: list[str], platfo
         first_update: the update it starts from (0 for a new run, the checkpoint's step).
         simulator: the resolved ``run.backend`` (``mjx`` / ``native``).
         devices: the devices used (``str`` of each); platform_name: JAX's backend.
+        engine: what simulated the trials (:func:`engine_record`), or None.
     """
     return {
         "start": now(),
@@ -782,7 +785,23 @@ def session_record(first_update: int, simulator: str, devices: list[str], platfo
         "xla_flags": os.environ.get("XLA_FLAGS", ""),
         "devices": devices,
         "simulator": simulator,
+        "engine": engine if engine is not None else {"simulator": simulator},
     }
+
+
+def engine_record(simulator: str, env: dict, platform_name: str) -> dict:
+    """The engine of a run for ``meta.json``: the resolved ``run.backend``, and for ``mjx``
+    the MJX implementation (``env.impl``) and, for Warp, its CUDA graph mode
+    (``env.warp_graph``; ``auto`` is ``none`` on a GPU and ``jax`` on the CPU) and the
+    platform Warp ran on."""
+    out = {"simulator": simulator}
+    if simulator == "mjx" and "impl" in env:
+        out["impl"] = env["impl"]
+        if env["impl"] == "warp":
+            graph = env.get("warp_graph", "auto")
+            out["warp_graph"] = graph if graph != "auto" else ("jax" if platform_name == "cpu" else "none")
+            out["warp_device"] = platform_name
+    return out
 
 
 def _holder(fd: int) -> str:

@@ -25,7 +25,7 @@ from typing import Any, Callable, Mapping, Sequence
 import jax
 import numpy as np
 
-from pi2jax import batch, compile_cache, plots, stats, resume as resume_lib
+from pi2jax import batch, compile_cache, engines, plots, stats, resume as resume_lib
 from pi2jax import config as config_lib
 from pi2jax import loggers as loggers_lib
 from pi2jax import run_dir as run_dir_lib
@@ -208,7 +208,9 @@ def _session(exp: Experiment, first_update: int) -> dict:
     rc = exp.config.run
     devices = jax.devices()
     used = devices if rc.devices == 0 else devices[: max(rc.devices, 1)]
-    return run_dir_lib.session_record(first_update, rc.backend, [str(d) for d in used], jax.default_backend())
+    engine = {"name": engines.select(exp.task, rc.backend).name,
+              **run_dir_lib.engine_record(rc.backend, config_lib.to_dict(exp.config)["env"], jax.default_backend())}
+    return run_dir_lib.session_record(first_update, rc.backend, [str(d) for d in used], jax.default_backend(), engine)
 
 
 def _start(exp: Experiment, rd: RunDir, sig: Signals, create: bool, overwrite: bool, say, progress_fn,

@@ -253,6 +253,15 @@ class HasPrepareMjx(Protocol):
     def prepare_mjx(self) -> None: ...
 
 
+@runtime_checkable
+class HasMjxImpl(Protocol):
+    """``mjx_impl``: ``"jax"`` or ``"warp"``, the MJX implementation the task's ``rollout``
+    simulates with (``env.impl``). ``run.backend=auto`` keeps a Warp task on MJX (never C
+    MuJoCo), and ``run.backend=native`` refuses it."""
+
+    mjx_impl: str
+
+
 # attribute name -> its protocol; pi2jax.tasks checks each one a task has
 OPTIONAL_CAPABILITIES: dict[str, type] = {
     "config": HasConfig,
@@ -267,6 +276,7 @@ OPTIONAL_CAPABILITIES: dict[str, type] = {
     "native_replay": HasNativeReplay,
     **{name: HasNativeStages for name in NATIVE_STAGES},
     "prepare_mjx": HasPrepareMjx,
+    "mjx_impl": HasMjxImpl,
 }
 
 
@@ -287,6 +297,7 @@ class Capabilities(NamedTuple):
         plot_replaces: the :data:`GENERIC_PLOTS` the task's ``plot`` replaces, or None.
         plot, trajectory, native_rollout, native_replay, native_prepare, native_host,
             native_finish, prepare_mjx: the bound methods, or None.
+        mjx_impl: ``"jax"`` or ``"warp"`` (:class:`HasMjxImpl`), or None (a task without MJX).
     """
 
     name: str
@@ -305,6 +316,7 @@ class Capabilities(NamedTuple):
     prepare_mjx: Callable | None = None
     metric_units: dict[str, str] | None = None
     plot_replaces: tuple[str, ...] | None = None
+    mjx_impl: str | None = None
 
     @property
     def native_stages(self) -> bool:

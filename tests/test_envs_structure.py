@@ -188,10 +188,7 @@ def test_impl_warp_without_warp_lang_is_a_clear_error():
 SCANNED = ("pi2jax", "envs", "bench", "scripts")  # the folders whose modules the rules below hold for
 CONTRACT = ROOT / "pi2jax" / "tasks"  # the contract module: the one reader of a task's optional attributes
 # what reads a task's attributes on purpose, with the reason
-ATTRIBUTE_READS_ALLOWED = {
-    ("pi2jax/batch.py", "_NativeView.__getattr__"): "a view of the task forwarding what it does not replace "
-                                                    "(the engine layer is to remove it)",
-}
+ATTRIBUTE_READS_ALLOWED: dict = {}
 NAMEDTUPLE_API = {"_replace", "_asdict", "_make", "_fields"}  # public by convention, though underscored
 TASK_NAME = re.compile(r"^_?(\w+_)?task$")  # task, _task, native_task, ...
 

@@ -52,6 +52,7 @@ if TYPE_CHECKING:  # mujoco.mjx is imported where an MJX rollout is traced (Lazy
 
 from .. import hand
 from ..mjx_lazy import LazyMjx, mjx_side
+from ..workers import NativeEngineOwner, over_leading
 from .config import ROBUST_GRASP, GraspConfig, quat_pitch
 from .native import NativeGrasp
 from .scene import (COST_TERMS, DIM_GROUPS, METRIC_UNITS, HAND, POS, QUAT, XML_PATH, GraspScene, Outcome, lift_success,
@@ -63,7 +64,7 @@ __all__ = ["GraspConfig", "GraspTask", "make", "ROBUST_GRASP", "XML_PATH", "quat
            "load_model", "lift_success", "tilt_cos"]
 
 
-class GraspTask(LazyMjx):
+class GraspTask(LazyMjx, NativeEngineOwner):
     """The grasping task: one trial in one context per :meth:`rollout` call.
 
     Attributes:
@@ -95,6 +96,7 @@ class GraspTask(LazyMjx):
     success_metric = "success"
     metric_units = METRIC_UNITS
     plot_replaces = ("dmp_paths",)
+    native_engine = NativeGrasp  # the C MuJoCo engine (``native``, made on first use)
 
     def __init__(self, config: GraspConfig):
         self.config = config
@@ -107,7 +109,6 @@ class GraspTask(LazyMjx):
         self.grasp_goal = jnp.asarray(s.grasp_goal)
         self.bottle_rest = jnp.asarray(s.bottle_rest)  # perceived position, resting height
         self.lift_rise, self.lift_rate = s.lift_rise, s.lift_rate  # [L] each, NumPy (not traced)
-        self._native = None
 
     # ------------------------------------------------------------------ policy
     def demonstration(self) -> jax.Array:
@@ -131,11 +132,12 @@ class GraspTask(LazyMjx):
         return last[POS] + rise[:, None] * up, rate[:, None] * up
 
     # ------------------------------------------------------------------ physics
-    def reset(self, context: jax.Array) -> mjx.Data:
-        """Initial physics state: hand at the DMP start, bottle at perceived + ``context`` [3]."""
+    def reset(self, context: jax.Array, world=None) -> mjx.Data:
+        """Initial physics state: hand at the DMP start, bottle at perceived + ``context`` [3]
+        (``world``: the trial's world for ``env.impl=warp``, :meth:`trial_world`)."""
         x0 = self.x0
-        return mjx_side().reset_mjx(self.mjx_model, self._data0, self.ids, x0[POS], x0[QUAT], x0[HAND],
-                              self.bottle_rest + context)
+        return mjx_side().reset_mjx(self.mjx_model, self.trial_data0(world), self.ids, x0[POS], x0[QUAT], x0[HAND],
+                                    self.bottle_rest + context)
 
     def physics_step(self, d: mjx.Data, x: jax.Array, vel: jax.Array) -> mjx.Data:
         """One DMP step: the arm towards palm pose ``x[0:7]`` with velocity ``vel`` [3], the
@@ -143,9 +145,9 @@ class GraspTask(LazyMjx):
         cmd = hand.Command(x[POS], hand.normalize_quat(jnp, x[QUAT]), vel, x[HAND])
         return mjx_side().step_mjx(self.mjx_model, d, self.ids, self.arm, cmd, self.config.substeps)
 
-    def finger_contacts(self, d: mjx.Data) -> jax.Array:
+    def finger_contacts(self, d: mjx.Data, world=None) -> jax.Array:
         """[3] 1.0 where finger 1, finger 2, the thumb touch the bottle, else 0.0."""
-        return mjx_side().finger_contacts_mjx(d, self.ids, self.config.contact_dist)
+        return self.trial_finger_contacts(d, world)
 
     def bottle_pos(self, d: mjx.Data) -> jax.Array:
         """[3] bottle centre."""
@@ -173,8 +175,9 @@ class GraspTask(LazyMjx):
             Rollout with immediate [1, T] (acceleration cost, Eq. 23), terminal [1]
             (1 - success of lifting, Eq. 24) and scalar metrics.
         """
+        world = self.trial_world(policy, context)  # None for the JAX implementation
         traj = self.trajectory(policy)
-        d = self.reset(context)
+        d = self.reset(context, world)
         start = self.bottle_pos(d)
 
         def advance(carry, x, vel):
@@ -191,7 +194,7 @@ class GraspTask(LazyMjx):
         def lift_step(carry, xs):
             carry = advance(carry, traj.x[-1].at[POS].set(xs[0]), xs[1])
             dd = carry[0]
-            return carry, (self.finger_contacts(dd), self.bottle_pos(dd)[2] - lift_start[2],
+            return carry, (self.finger_contacts(dd, world), self.bottle_pos(dd)[2] - lift_start[2],
                            tilt_cos(jnp, self._bottle_quat(dd)))
 
         (d, ok, low), (touch, brise, up) = jax.lax.scan(lift_step, carry, (pos, vel))
@@ -244,20 +247,7 @@ class GraspTask(LazyMjx):
     def _native_outcomes(self, x, xd, context) -> Outcome:
         """Host side of :meth:`native_rollout`: x, xd [..., T, D], context [..., 3]."""
         self.native.start()
-        lead = np.shape(x)[:-2]
-        n = int(np.prod(lead, dtype=int))
-        flat = lambda a: np.reshape(np.asarray(a), (n,) + np.shape(a)[len(lead):])  # noqa: E731
-        o = self.native.outcomes(flat(x), flat(xd), flat(context))
-        dtype = np.asarray(x).dtype
-        cast = lambda a: np.reshape(a, lead + a.shape[1:]).astype(bool if a.dtype == bool else dtype)  # noqa: E731
-        return Outcome(*(cast(a) for a in o))
-
-    @property
-    def native(self):
-        """The C MuJoCo engine (:class:`envs.grasp.native.NativeGrasp`), made on first use."""
-        if self._native is None:
-            self._native = NativeGrasp(self.scene)
-        return self._native
+        return over_leading(self.native.outcomes, (x, xd, context), 2)
 
     def costs_from_outcome(self, traj, outcome: Outcome) -> Rollout:
         """Rollout from the trial's physics outcome (either engine):
@@ -290,3 +280,4 @@ class GraspTask(LazyMjx):
 def make(overrides: Mapping[str, Any] | None = None) -> GraspTask:
     """Build the task from config overrides (strict: an unknown key is an error)."""
     return GraspTask(strict.from_dict(GraspConfig, dict(overrides or {}), "env"))
+

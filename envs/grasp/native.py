@@ -23,41 +23,22 @@ import numpy as np
 
 from .. import hand
 from ..lockstep import Lockstep
-from ..workers import Pool, native_workers
-from .config import GraspConfig
+from ..workers import PoolEngine, native_workers
 from .scene import HAND, POS, QUAT, GraspScene, Outcome
 
 __all__ = ["Outcome", "NativeGrasp", "native_workers"]
 
 
-class NativeGrasp:
-    """The C MuJoCo engine of the grasp: batches of trials shared out over processes.
+class NativeGrasp(PoolEngine):
+    """The C MuJoCo engine of the grasp: batches of trials shared out over processes
+    (:class:`envs.workers.PoolEngine`).
 
     Args:
         scene: a :class:`GraspScene` (a task's is ``task.scene``).
         workers: worker processes (default: :func:`native_workers`); 1 simulates in-process.
     """
 
-    def __init__(self, scene: GraspScene, workers: int | None = None):
-        self.scene = scene
-        self.pool = Pool(f"{__name__}:NativeGrasp", self.scene.config, workers)
-
-    @classmethod
-    def from_config(cls, config: GraspConfig) -> "NativeGrasp":
-        """The in-process engine of a worker (:mod:`envs._worker`)."""
-        return cls(GraspScene(config), workers=1)
-
-    @property
-    def workers(self) -> int:
-        return self.pool.workers
-
-    def start(self) -> None:
-        """Start the worker processes (once; each boots in the background)."""
-        self.pool.start()
-
-    def close(self) -> None:
-        """End the worker processes (they are started again when needed)."""
-        self.pool.close()
+    scene_type = GraspScene
 
     def outcomes(self, x: np.ndarray, xd: np.ndarray, contexts: np.ndarray) -> Outcome:
         """Simulate N trials.
@@ -70,7 +51,7 @@ class NativeGrasp:
             :class:`Outcome` with [N] leading.
         """
         arrays = [np.asarray(a, float) for a in (x, xd, contexts)]
-        return self.pool.run(self.simulate, arrays, Outcome)
+        return self.run(arrays, Outcome)
 
     def simulate(self, x, xd, contexts, on_step: Callable | None = None) -> Outcome:
         """:meth:`outcomes` in this process (``on_step(mj_model, mj_data)`` of the first
@@ -125,3 +106,4 @@ class NativeGrasp:
         return {"success": float(o.per_finger[0].mean()) if ok else 0.0, "per_finger": o.per_finger[0],
                 "bottle_lift": lift, "lifted": float(lifted), "blowup": not ok,
                 "lowest_hand_z": float(o.lowest_z[0])}
+

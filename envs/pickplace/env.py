@@ -54,6 +54,7 @@ if TYPE_CHECKING:  # mujoco.mjx is imported where an MJX rollout is traced (Lazy
 
 from .. import hand
 from ..mjx_lazy import LazyMjx, mjx_side
+from ..workers import NativeEngineOwner, over_leading
 from .config import PickPlaceConfig
 from .geometry import TUBE_HALF, TUBE_RADIUS, avoidance, soft_reach, tube_silhouette
 from .native import NativePickPlace
@@ -66,7 +67,7 @@ __all__ = ["PickPlaceConfig", "PickPlaceTask", "Trace", "Control", "make", "XML_
            "avoidance", "tube_silhouette", "soft_reach", "TUBE_HALF", "TUBE_RADIUS"]
 
 
-class PickPlaceTask(LazyMjx):
+class PickPlaceTask(LazyMjx, NativeEngineOwner):
     """Pick-and-place with PI²SEQ: one trial per :meth:`rollout` call (see module doc).
 
     Attributes:
@@ -99,6 +100,7 @@ class PickPlaceTask(LazyMjx):
     success_metric = None  # the rollout has none; native_replay reports "placed"
     metric_units = METRIC_UNITS
     plot_replaces = ("dmp_paths",)
+    native_engine = NativePickPlace  # the C MuJoCo engine (``native``, made on first use)
 
     def __init__(self, config: PickPlaceConfig):
         self.config = config
@@ -109,7 +111,6 @@ class PickPlaceTask(LazyMjx):
         self.shelves_np, self.shelves = s.shelves_np, jnp.asarray(s.shelves_np)
         self.tube_start, self.source_top, self.target_top = s.tube_start, s.source_top, s.target_top
         self.x_rest, self.g_demo = s.x_rest, s.g_demo
-        self._native = None
 
     # ------------------------------------------------------------------ policy and control (the scene's)
     def demonstration(self) -> np.ndarray:
@@ -138,12 +139,13 @@ class PickPlaceTask(LazyMjx):
         return self.scene.worst_step_cost
 
     # ------------------------------------------------------------------ physics (MJX)
-    def reset(self, context: jax.Array | None = None) -> mjx.Data:
-        """Initial physics state: the hand at rest, the tube on the centre shelf."""
+    def reset(self, context: jax.Array | None = None, world=None) -> mjx.Data:
+        """Initial physics state: the hand at rest, the tube on the centre shelf (``world``:
+        the trial's world for ``env.impl=warp``, :meth:`trial_world`)."""
         del context
         x = jnp.asarray(self.x_rest)
-        return mjx_side().reset_mjx(self.mjx_model, self._data0, self.ids, x[POS], jnp.asarray(HAND_QUAT),
-                                  x[HAND], jnp.asarray(self.tube_start))
+        return mjx_side().reset_mjx(self.mjx_model, self.trial_data0(world), self.ids, x[POS], jnp.asarray(HAND_QUAT),
+                                    x[HAND], jnp.asarray(self.tube_start))
 
     def physics_step(self, d: mjx.Data, target: jax.Array, vel: jax.Array, ctrl: jax.Array) -> mjx.Data:
         """The arm towards palm position ``target`` [3] (velocity ``vel`` [3]) at the fixed
@@ -151,9 +153,9 @@ class PickPlaceTask(LazyMjx):
         cmd = hand.Command(target, jnp.asarray(HAND_QUAT, target.dtype), vel, ctrl)
         return mjx_side().step_mjx(self.mjx_model, d, self.ids, self.arm, cmd, self.config.substeps)
 
-    def finger_contacts(self, d: mjx.Data) -> jax.Array:
+    def finger_contacts(self, d: mjx.Data, world=None) -> jax.Array:
         """[3] 1.0 where finger 1, finger 2, the thumb touch the tube, else 0.0."""
-        return mjx_side().finger_contacts_mjx(d, self.ids, self.config.contact_dist)
+        return self.trial_finger_contacts(d, world)
 
     def tube_pose(self, d) -> jax.Array:
         """[7] the tube's qpos (MJX or C MuJoCo data)."""
@@ -162,7 +164,8 @@ class PickPlaceTask(LazyMjx):
     def simulate(self, policy: Policy, context: jax.Array | None = None) -> Trace:
         """Run one trial in MJX; its per-step :class:`Trace` (fields [P*T, ...])."""
         sc, n, ir = self.scene, self.dmp.n_steps, self.release_index
-        d = self.reset(context)
+        world = self.trial_world(policy, context)  # None for the JAX implementation
+        d = self.reset(context, world)
         q0 = self.tube_pose(d)
 
         def body(carry, i):
@@ -172,7 +175,7 @@ class PickPlaceTask(LazyMjx):
             d = self.physics_step(d, ctl.target, (ctl.target - prev) / self.config.dmp_dt, ctl.x[HAND])
             tq = self.tube_pose(d)
             ok = ok & sc.healthy(jnp, d.qpos, d.qvel)
-            obs = sc.observe(p, j, ctl, self.finger_contacts(d), tq)
+            obs = sc.observe(p, j, ctl, self.finger_contacts(d, world), tq)
             term = jnp.where((p == 1) & (j == ir), obs.terminal, term)
             row = dict(cost=obs.cost, G=obs.G, x=ctl.x, target=ctl.target, tube=tq, avoid=ctl.avoid,
                        dist=ctl.dist, acc=ctl.acc, held=obs.held)
@@ -240,20 +243,7 @@ class PickPlaceTask(LazyMjx):
     def _native_traces(self, theta, goal) -> Trace:
         """Host side of :meth:`native_rollout`: theta [..., P, D, B], goal [..., P, D]."""
         self.native.start()
-        lead = np.shape(theta)[:-3]
-        n = int(np.prod(lead, dtype=int))
-        flat = lambda a: np.reshape(np.asarray(a), (n,) + np.shape(a)[len(lead):])  # noqa: E731
-        tr = self.native.traces(flat(theta), flat(goal))
-        dtype = np.asarray(theta).dtype
-        cast = lambda a: np.reshape(a, lead + a.shape[1:]).astype(bool if a.dtype == bool else dtype)  # noqa: E731
-        return Trace(*(cast(a) for a in tr))
-
-    @property
-    def native(self) -> NativePickPlace:
-        """The C MuJoCo engine (:class:`envs.pickplace.native.NativePickPlace`), made on first use."""
-        if self._native is None:
-            self._native = NativePickPlace(self.scene)
-        return self._native
+        return over_leading(self.native.traces, (theta, goal), 3)
 
     def native_replay(self, policy: Policy, context=None, on_step: Callable | None = None) -> dict:
         """The trial in C MuJoCo (the engine of ``envs/pickplace/native.py``), for rendering

@@ -27,47 +27,36 @@ import numpy as np
 
 from .. import hand
 from ..lockstep import Lockstep
-from ..workers import Pool
-from .config import PickPlaceConfig
+from ..workers import PoolEngine
 from .scene import HAND, HAND_QUAT, POS, PickPlaceScene, Trace
 from pi2jax.types import Policy
 
 __all__ = ["NativePickPlace", "Trace"]
 
 
-class NativePickPlace:
-    """The C MuJoCo engine of pick-and-place: batches of trials shared out over processes.
+class NativePickPlace(PoolEngine):
+    """The C MuJoCo engine of pick-and-place: batches of trials shared out over processes
+    (:class:`envs.workers.PoolEngine`).
 
     Args:
         scene: a :class:`PickPlaceScene` (a task's is ``task.scene``).
         workers: worker processes (default: one per core); 1 simulates in-process.
     """
 
+    scene_type = PickPlaceScene
+
     def __init__(self, scene: PickPlaceScene, workers: int | None = None):
-        self.scene = s = scene
-        self.pool = Pool(f"{__name__}:NativePickPlace", s.config, workers)
+        super().__init__(scene, workers)
+        s = scene
         over_n = (None, None, 0, 0, 0)  # p, j shared; policy, state / control, tube pose per trial
         self._control = jax.jit(jax.vmap(s.control, in_axes=over_n))
         self._observe = jax.jit(jax.vmap(s.observe, in_axes=over_n))
         self._init = jax.jit(jax.vmap(s.initial_state))
 
-    @classmethod
-    def from_config(cls, config: PickPlaceConfig) -> "NativePickPlace":
-        """The in-process engine of a worker (:mod:`envs._worker`)."""
-        return cls(PickPlaceScene(config), workers=1)
-
-    def start(self) -> None:
-        """Start the worker processes (once; each boots in the background)."""
-        self.pool.start()
-
-    def close(self) -> None:
-        """End the worker processes (they are started again when needed)."""
-        self.pool.close()
-
     def traces(self, theta: np.ndarray, goal: np.ndarray) -> Trace:
         """Simulate N trials: theta [N, P, D, B], goal [N, P, D]; a :class:`Trace` with [N]
         leading (fields [N, P*T, ...])."""
-        return self.pool.run(self.simulate, [np.asarray(theta), np.asarray(goal)], Trace)
+        return self.run([np.asarray(theta), np.asarray(goal)], Trace)
 
     def simulate(self, theta, goal, on_step: Callable | None = None) -> Trace:
         """:meth:`traces` in this process (``on_step(mj_model, mj_data)`` of the first trial

@@ -267,6 +267,9 @@ def _optional(task: Any, who: str, groups: tuple[int, ...]) -> dict[str, Any]:
                 raise TaskError(f"{who}: plot_replaces is {v!r}; it must be a tuple of names among "
                                 f"{', '.join(GENERIC_PLOTS)}")
             v = tuple(v)
+        elif attr == "mjx_impl":
+            if v not in ("jax", "warp"):
+                raise TaskError(f"{who}: mjx_impl is {v!r}; it must be 'jax' or 'warp'")
         elif not callable(v):
             raise TaskError(f"{who}: {attr} is {_kind(v)}; it must be a method {_SIGNATURES[attr]}")
         out[attr] = v
@@ -326,6 +329,31 @@ def _remember(task: Task, caps: Capabilities) -> None:
         object.__setattr__(task, _CAPABILITIES_ATTR, (id(task), caps))  # frozen dataclasses too
     except (AttributeError, TypeError):  # __slots__, a built-in type: checked on every call
         pass
+
+
+class TaskView:
+    """A task as an engine runs it: the same task with the engine's ``rollout``.
+
+    It holds, named one by one, the attributes of the ``Task`` protocol (``name``, ``dmp``,
+    ``n_primitives``, ``noise_groups``, ``contexts``, ``initial_policy``), the task's checked
+    optional capabilities (:class:`~pi2jax.types.Capabilities`, the same values) and
+    ``rollout``; nothing else of the task is reachable through it (``task`` is the task
+    itself, for what is not the engine's concern).
+
+    Args:
+        task: the task. rollout: ``(policy, context) -> Rollout``, the engine's.
+        engine: the engine's name (``native``: C MuJoCo).
+    """
+
+    def __init__(self, task: Task, rollout: Callable, engine: str):
+        caps = capabilities(task)
+        self.task, self.engine, self.rollout = task, engine, rollout
+        self.name, self.dmp, self.n_primitives = task.name, task.dmp, task.n_primitives
+        self.noise_groups, self.contexts, self.initial_policy = task.noise_groups, task.contexts, task.initial_policy
+        for attr in OPTIONAL_CAPABILITIES:
+            value = getattr(caps, attr)
+            if value is not None or (attr == "success_metric" and caps.success_declared):
+                setattr(self, attr, value)
 
 
 def check_rollout(task: Task, rollout: Any, caps: Capabilities | None = None) -> Rollout:
