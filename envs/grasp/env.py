@@ -178,31 +178,7 @@ class GraspTask(LazyMjx, NativeEngineOwner):
         world = self.trial_world(policy, context)  # None for the JAX implementation
         traj = self.trajectory(policy)
         d = self.reset(context, world)
-        start = self.bottle_pos(d)
-
-        def advance(carry, x, vel):
-            dd, ok, low = carry
-            dd = self.physics_step(dd, x, vel)
-            return dd, ok & self._finite(dd), jnp.minimum(low, self.lowest_hand_z(dd))
-
-        carry = (d, jnp.bool_(True), self.lowest_hand_z(d))
-        carry, _ = jax.lax.scan(lambda c, xs: (advance(c, xs[0], xs[1][POS]), None), carry,
-                                (traj.x, traj.xd))
-        lift_start = self.bottle_pos(carry[0])
-        pos, vel = self.lift_commands(traj.x[-1])
-
-        def lift_step(carry, xs):
-            carry = advance(carry, traj.x[-1].at[POS].set(xs[0]), xs[1])
-            dd = carry[0]
-            return carry, (self.finger_contacts(dd, world), self.bottle_pos(dd)[2] - lift_start[2],
-                           tilt_cos(jnp, self._bottle_quat(dd)))
-
-        (d, ok, low), (touch, brise, up) = jax.lax.scan(lift_step, carry, (pos, vel))
-        end = self.bottle_pos(d)
-        ok = ok & self.scene.moved_ok(jnp, start, end)
-        rise = jnp.asarray(self.lift_rise, touch.dtype)
-        outcome = Outcome(ok=ok, per_finger=self.lift_score(jnp, touch, brise, up, rise),
-                          lift=jnp.nan_to_num(end[2] - start[2]), upright_cos=up[-1], lowest_z=jnp.nan_to_num(low))
+        outcome = self.scene.episode(jnp, _MjxEngine(self, world), d, traj.x, traj.xd)
         return self.costs_from_outcome(traj, outcome)
 
     def lift_score(self, xp, contacts, bottle_rise, upright_cos, rise):
@@ -281,3 +257,27 @@ def make(overrides: Mapping[str, Any] | None = None) -> GraspTask:
     """Build the task from config overrides (strict: an unknown key is an error)."""
     return GraspTask(strict.from_dict(GraspConfig, dict(overrides or {}), "env"))
 
+
+class _MjxEngine:
+    """The MJX physics of one grasp trial as :meth:`GraspScene.episode` sees it
+    (:class:`envs.episode.Engine`); ``world``: the trial's world for ``env.impl=warp``."""
+
+    def __init__(self, task: GraspTask, world):
+        self.task, self.world = task, world
+
+    def step(self, d, cmd: hand.Command):
+        t = self.task
+        return mjx_side().step_mjx(t.mjx_model, d, t.ids, t.arm, cmd, t.config.substeps)
+
+    def healthy(self, d):
+        return self.task._finite(d)
+
+    def obj_pose(self, d):
+        o = self.task.ids.obj_qadr
+        return d.qpos[o:o + 7]
+
+    def lowest_z(self, d):
+        return self.task.lowest_hand_z(d)
+
+    def finger_contacts(self, d):
+        return self.task.finger_contacts(d, self.world)

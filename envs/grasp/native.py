@@ -56,40 +56,11 @@ class NativeGrasp(PoolEngine):
     def simulate(self, x, xd, contexts, on_step: Callable | None = None) -> Outcome:
         """:meth:`outcomes` in this process (``on_step(mj_model, mj_data)`` of the first
         trial after every DMP and lift step)."""
-        s, cfg = self.scene, self.scene.config
+        s = self.scene
         x, xd, contexts = (np.asarray(a, float) for a in (x, xd, contexts))
-        n = x.shape[0]
-        sim = Lockstep(s.mj_model, s.ids, s.arm, cfg, n)
-        starts = s.bottle_rest[None] + contexts
-        sim.reset(s.x0[POS], s.x0[QUAT], s.x0[HAND], starts)
-        ok = np.ones(n, bool)
-        low = sim.lowest_z()
-
-        def advance(cmd):
-            nonlocal ok, low
-            sim.step(cmd, on_step)
-            ok &= sim.healthy()
-            low = np.minimum(low, sim.lowest_z())
-
-        for i in range(x.shape[1]):
-            advance(hand.Command(x[:, i, POS], hand.normalize_quat(np, x[:, i, QUAT]), xd[:, i, POS], x[:, i, HAND]))
-        lift_start = sim.obj_pose()[:, 2]
-        last = x[:, -1]
-        quat = hand.normalize_quat(np, last[:, QUAT])
-        touch, brise, up = [], [], []
-        for dz, vz in zip(s.lift_rise, s.lift_rate):
-            advance(hand.Command(last[:, POS] + np.array([0.0, 0.0, dz]), quat,
-                                 np.broadcast_to([0.0, 0.0, vz], (n, 3)), last[:, HAND]))
-            pose = sim.obj_pose()
-            touch.append(sim.finger_contacts())
-            brise.append(pose[:, 2] - lift_start)
-            up.append(hand.tilt_cos(np, pose[:, 3:7]))
-        end = sim.obj_pose()[:, :3]
-        ok &= s.moved_ok(np, starts, end)
-        touch, brise, up = np.stack(touch, 1), np.stack(brise, 1), np.stack(up, 1)  # [N, L, ...]
-        per_finger = s.lift_score(np, touch, brise, up, np.asarray(s.lift_rise, float))
-        return Outcome(ok=ok, per_finger=per_finger, lift=np.nan_to_num(end[:, 2] - starts[:, 2]),
-                       upright_cos=up[:, -1], lowest_z=np.nan_to_num(low))
+        sim = Lockstep(s.mj_model, s.ids, s.arm, s.config, x.shape[0])
+        sim.reset(s.x0[POS], s.x0[QUAT], s.x0[HAND], s.bottle_rest[None] + contexts)
+        return s.episode(np, _LockstepEngine(on_step), sim, x, xd)
 
     def rollout(self, x_traj: np.ndarray, context, xd: np.ndarray, on_step: Callable | None = None) -> dict:
         """Replay one trial (``on_step(mj_model, mj_data)`` after every DMP and lift step).
@@ -107,3 +78,27 @@ class NativeGrasp(PoolEngine):
                 "bottle_lift": lift, "lifted": float(lifted), "blowup": not ok,
                 "lowest_hand_z": float(o.lowest_z[0])}
 
+
+class _LockstepEngine:
+    """N C MuJoCo trials in lockstep as :meth:`GraspScene.episode` sees them
+    (:class:`envs.episode.Engine`): ``on_step(mj_model, mj_data)`` of the first trial after
+    every step."""
+
+    def __init__(self, on_step: Callable | None = None):
+        self.on_step = on_step
+
+    def step(self, sim: Lockstep, cmd: hand.Command) -> Lockstep:
+        sim.step(cmd, self.on_step)
+        return sim
+
+    def healthy(self, sim: Lockstep):
+        return sim.healthy()
+
+    def obj_pose(self, sim: Lockstep):
+        return sim.obj_pose()
+
+    def lowest_z(self, sim: Lockstep):
+        return sim.lowest_z()
+
+    def finger_contacts(self, sim: Lockstep):
+        return sim.finger_contacts()

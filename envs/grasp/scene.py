@@ -22,7 +22,7 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
-from .. import hand
+from .. import episode, hand
 from .config import DURATION, GraspConfig, quat_pitch
 from pi2jax import dmp
 from pi2jax.types import Rollout
@@ -166,6 +166,59 @@ class GraspScene:
     def lift_score(self, xp, contacts, bottle_rise, upright_cos, rise):
         """Eq. 24 per finger (:func:`lift_success` with this scene's config); both engines."""
         return lift_success(xp, self.config, contacts, bottle_rise, upright_cos, rise)
+
+    def episode(self, xp, engine, state, x, xd) -> Outcome:
+        """The trial's physics, written once for every engine (:mod:`envs.episode`): the
+        DMP (the arm towards the palm pose of every step, its velocity as feed-forward, the
+        servos towards the finger targets), then the scripted lift (the palm raised by
+        ``lift_rise`` from the DMP's last pose, the fingers held), reading the finger contacts,
+        the bottle's rise and its tilt at every lift step.
+
+        Args:
+            xp: ``jax.numpy`` (one trial, MJX) or ``numpy`` (N trials in lockstep, C MuJoCo).
+            engine: the physics (:class:`envs.episode.Engine`); state: its state after the reset.
+            x, xd: [T, D] (JAX) or [N, T, D] (NumPy) DMP positions and velocities.
+
+        Returns:
+            The trial's :class:`Outcome` ([N] leading in NumPy).
+        """
+        lead = x.shape[:-2]
+        f = x.dtype
+        start = engine.obj_pose(state)[..., :3]
+
+        def advance(carry, cmd):
+            st, ok, low = carry
+            st = engine.step(st, cmd)
+            return st, ok & engine.healthy(st), xp.minimum(low, engine.lowest_z(st))
+
+        def dmp_step(carry, xs):
+            xi, xdi = xs
+            cmd = hand.Command(xi[..., POS], hand.normalize_quat(xp, xi[..., QUAT]), xdi[..., POS], xi[..., HAND])
+            return advance(carry, cmd), None
+
+        time_first = (lambda a: a) if xp is np else (lambda a: xp.moveaxis(a, -2, 0))  # noqa: E731
+        carry = (state, xp.ones(lead, bool), engine.lowest_z(state))
+        carry, _ = episode.scan(xp, dmp_step, carry, (time_first(x), time_first(xd)))
+        lift_start = engine.obj_pose(carry[0])[..., 2]
+        last = x[..., -1, :]
+        quat = hand.normalize_quat(xp, last[..., QUAT])
+        up = xp.asarray([0.0, 0.0, 1.0], f)
+        rise, rate = (xp.asarray(a, f) for a in (self.lift_rise, self.lift_rate))
+        steps = (rise, rate) if xp is not np else tuple(np.broadcast_to(a, lead + a.shape) for a in (rise, rate))
+
+        def lift_step(carry, xs):
+            dz, vz = xs
+            carry = advance(carry, hand.Command(last[..., POS] + up * dz[..., None], quat, up * vz[..., None],
+                                                last[..., HAND]))
+            pose = engine.obj_pose(carry[0])
+            return carry, (engine.finger_contacts(carry[0]), pose[..., 2] - lift_start, tilt_cos(xp, pose[..., 3:7]))
+
+        (st, ok, low), (touch, brise, upright) = episode.scan(xp, lift_step, carry, steps)
+        end = engine.obj_pose(st)[..., :3]
+        ok = ok & self.moved_ok(xp, start, end)
+        return Outcome(ok=ok, per_finger=self.lift_score(xp, touch, brise, upright, rise),
+                       lift=xp.nan_to_num(end[..., 2] - start[..., 2]), upright_cos=upright[..., -1],
+                       lowest_z=xp.nan_to_num(low))
 
     def costs_from_outcome(self, traj: dmp.Trajectory, outcome: Outcome) -> Rollout:
         """Rollout from the trial's physics outcome (either engine): Eq. 23 immediate, Eq. 24
