@@ -105,10 +105,10 @@ def cpu_rows(a, tmp: str) -> list[tuple]:
     return rows
 
 
-def steps_per_trial(task) -> int:
-    """Physics steps of one trial of a grasp or pick-and-place task."""
+def steps_per_trial(cfg, task) -> int:
+    """Physics steps of one trial of a grasp or pick-and-place task (``cfg``: its config)."""
     c = task.config
-    if hasattr(c, "n_lift"):  # the grasp: the DMP then the lift
+    if cfg.env["name"] == "grasp":  # the DMP then the lift
         return (task.dmp.n_steps + c.n_lift) * c.substeps
     return 2 * task.scene.dmp.n_steps * c.substeps  # pick-and-place: two primitives
 
@@ -121,12 +121,13 @@ def native_steps_per_s(config: str, n_trials: int) -> tuple[float, int]:
 
     from pi2jax import config as config_lib
 
-    exp = config_lib.build(config_lib.load(os.path.join(CONFIGS, config), ["run.backend=native"]))
+    cfg = config_lib.load(os.path.join(CONFIGS, config), ["run.backend=native"])
+    exp = config_lib.build(cfg)
     task = exp.task
     nat = task.native
     rng = np.random.default_rng(0)
     pol = task.initial_policy()
-    if hasattr(task.config, "n_lift"):
+    if cfg.env["name"] == "grasp":
         traj = task.trajectory(pol)
         x, xd = np.asarray(traj.x), np.asarray(traj.xd)
         ctx = np.resize(np.asarray(task.contexts), (n_trials, 3))
@@ -144,7 +145,7 @@ def native_steps_per_s(config: str, n_trials: int) -> tuple[float, int]:
     run(n_trials)
     dt = time.perf_counter() - t
     nat.close()
-    return n_trials * steps_per_trial(task) / dt, workers
+    return n_trials * steps_per_trial(cfg, task) / dt, workers
 
 
 def train_throughput(run_dir: str, sessions: int) -> tuple[float, float]:
@@ -155,12 +156,13 @@ def train_throughput(run_dir: str, sessions: int) -> tuple[float, float]:
 
     rows = [json.loads(line) for line in open(os.path.join(run_dir, "metrics.jsonl")) if line.strip()]
     times = [r["update_time"] for r in rows if r.get("update_time") is not None][1:]
-    exp = config_lib.build(config_lib.load(os.path.join(run_dir, "config.yaml")))
+    cfg = config_lib.load(os.path.join(run_dir, "config.yaml"))
+    exp = config_lib.build(cfg)
     task, cfg = exp.task, exp.learner
     c = int(task.contexts.shape[0])
     trials = sessions * (cfg.n_trials + 1) * c
     med = statistics.median(times)
-    return trials * steps_per_trial(task) / med, med
+    return trials * steps_per_trial(cfg, task) / med, med
 
 
 def paper_once(cache: str, out: str, sessions: int | None, jobs: int) -> float:
