@@ -1,0 +1,100 @@
+#!/usr/bin/env python
+"""MJX's two implementations trained side by side: the same config, sessions and seed with
+``env.impl=jax`` and ``env.impl=warp``, each a whole ``train.py`` process timed here.
+
+Per implementation: wall seconds (compilation included, a fresh cache), median seconds per
+update, the initial and final noise-free cost over sessions (mean [95 % bootstrap interval]),
+and the scene's success over sessions at the end (grasp: the mean share of contexts lifted;
+pick-and-place: sessions whose tube is placed, [95 % Wilson interval]). Then Warp minus JAX
+of the final cost with a bootstrap interval of the difference of means (the sessions of the
+two runs are independent draws): the implementations agree where it holds 0.
+
+    python bench/bench_impls.py configs/grasp_x.yaml --sessions 50
+    python bench/bench_impls.py configs/pickplace_up.yaml --sessions 50 --json out.json
+    python bench/bench_impls.py configs/test_grasp.yaml --sessions 3 run.n_updates=2   # a CPU smoke run
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import sys
+import tempfile
+
+import numpy as np
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from bench_startup import REPO, run_once  # noqa: E402
+
+from pi2jax import config as config_lib  # noqa: E402
+from pi2jax import stats, tasks, trainer  # noqa: E402
+
+
+def success(run_dir: str) -> dict:
+    """The scene's success at the end of a run, over its sessions."""
+    hist = trainer.load_history(run_dir)
+    c = hist["components"]
+    cfg = config_lib.load(os.path.join(run_dir, "config.yaml"), recorded=True)
+    if cfg.env["name"] == "grasp":
+        return dict(kind="share of contexts lifted", **stats.summary(c["success"][-1]))
+    env = {k: v for k, v in cfg.env.items() if k != "name"}
+    scene = tasks.make(cfg.env["name"], env).scene
+    placed = np.asarray(scene.placed(np, {k: v[-1] for k, v in c.items()})) > 0.5
+    return dict(kind="sessions placing the tube", **stats.count(placed))
+
+
+def measure(config: str, impl: str, sessions: int, overrides: list[str], tmp: str) -> dict:
+    out = os.path.join(tmp, impl)
+    wall, compiled = run_once(config, os.path.join(tmp, f"cache-{impl}"), out,
+                              [f"env.impl={impl}", "run.backend=mjx", "run.plots=false", f"run.n_sessions={sessions}",
+                               *overrides])
+    hist = trainer.load_history(out)
+    cost = np.asarray(hist["cost"])  # [updates + 1, S]
+    times = [float(t) for t in np.asarray(hist["update_time"], float) if np.isfinite(t)][1:]
+    return dict(impl=impl, wall_s=wall, programs=compiled, update_s=statistics.median(times) if times else None,
+                initial=stats.summary(cost[0]), final=stats.summary(cost[-1]), final_values=cost[-1].tolist(),
+                success=success(out))
+
+
+def difference(a: list[float], b: list[float], n_boot: int = 10000, seed: int = 0) -> dict:
+    """mean(b) - mean(a) with a bootstrap interval (independent resamples of a and b)."""
+    a, b = np.asarray(a), np.asarray(b)
+    rng = np.random.default_rng(seed)
+    d = rng.choice(b, (n_boot, b.size)).mean(1) - rng.choice(a, (n_boot, a.size)).mean(1)
+    lo, hi = np.quantile(d, [0.025, 0.975])
+    return dict(mean=float(b.mean() - a.mean()), lo=float(lo), hi=float(hi), agree=bool(lo <= 0.0 <= hi))
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("config")
+    p.add_argument("overrides", nargs="*", metavar="key=value")
+    p.add_argument("--sessions", type=int, default=50)
+    p.add_argument("--impls", nargs="+", default=["jax", "warp"], choices=("jax", "warp"))
+    p.add_argument("--json", help="write the figures here")
+    a = p.parse_intermixed_args(argv)
+    with tempfile.TemporaryDirectory(prefix="pi2jax-impls-") as tmp:
+        rows = [measure(a.config, impl, a.sessions, a.overrides, tmp) for impl in a.impls]
+    by = {r["impl"]: r for r in rows}
+    diff = difference(by["jax"]["final_values"], by["warp"]["final_values"]) if len(by) == 2 else None
+    print(f"config: {os.path.relpath(os.path.abspath(a.config), REPO)} {' '.join(a.overrides)}; {a.sessions} sessions")
+    print(f"{'impl':<5} {'wall s':>7} {'programs':>8} {'s/update':>8}  {'initial cost':<26} {'final cost':<26} success")
+    for r in rows:
+        s = r["success"]
+        succ = stats.fmt_count(s) if "k" in s else stats.fmt(s)
+        print(f"{r['impl']:<5} {r['wall_s']:>7.1f} {r['programs']:>8d} {r['update_s'] or float('nan'):>8.2f}  "
+              f"{stats.fmt(r['initial']):<26} {stats.fmt(r['final']):<26} {succ} ({s['kind']})")
+    if diff:
+        print(f"final cost, warp - jax: {diff['mean']:+.4f} [{diff['lo']:+.4f}, {diff['hi']:+.4f}]: "
+              f"{'agree' if diff['agree'] else 'differ'} (95 % bootstrap interval of the difference)")
+    if a.json:
+        with open(a.json, "w") as f:
+            json.dump(dict(config=a.config, overrides=a.overrides, sessions=a.sessions, rows=rows, warp_minus_jax=diff),
+                      f, indent=1)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
