@@ -51,8 +51,6 @@ __all__ = [
     "dmp_noise",
     "csa_constants",
     "csa_factor",
-    "START_LEVELS",
-    "start_multipliers",
     "bounded_covariance",
 ]
 
@@ -596,11 +594,6 @@ def csa_constants(n: Any, mu_eff: Any) -> tuple[Any, Any, Any]:
     return c, d, chi
 
 
-CSA_DAMPING = 1.0
-START_GEOMETRIC = False
-PI2_FIRST = 0
-
-
 def csa_factor(path: jax.Array, step: jax.Array, explored: jax.Array, mu_eff: jax.Array) -> tuple[jax.Array, jax.Array]:
     """One cumulative step-size adaptation (CSA) of the exploration: the evolution path and
     the factor that scales every standard deviation.
@@ -623,26 +616,7 @@ def csa_factor(path: jax.Array, step: jax.Array, explored: jax.Array, mu_eff: ja
     dtype = path.dtype
     n = jnp.maximum(jnp.sum(explored), 1).astype(dtype)
     c, d, chi = csa_constants(n, mu_eff.astype(dtype))
-    d = d * CSA_DAMPING
     y = jnp.where(explored, step, 0.0)
     path = (1.0 - c) * path + jnp.sqrt(c * (2.0 - c) * mu_eff) * y
     factor = jnp.exp((c / d) * (jnp.linalg.norm(path) / chi - 1.0))
     return path, factor
-
-
-START_LEVELS: tuple[float, float] | None = (0.25, 16.0)
-"""The range of exploration levels of the first update of ``covariance='csa'`` (the batch
-as a tuner, once): its K trials explore at levels spread geometrically from ``START_LEVELS[0]``
-to ``START_LEVELS[1]`` times the initial standard deviations (:func:`start_multipliers`), and
-the update restarts the step size at the level the weighted trials favour (the
-probability-weighted mean square of their whitened perturbations). None: no spread."""
-
-
-def start_multipliers(n_trials: int, levels: Sequence[float] | None = START_LEVELS) -> np.ndarray:
-    """[K] standard-deviation multiplier of each trial of the first ``csa`` update:
-    ``lo (hi / lo)^(k / (K - 1))``, k = 0 .. K-1 (all 1 with ``levels`` None or K = 1)."""
-    k = int(n_trials)
-    if levels is None or k < 2:
-        return np.ones(k)
-    lo, hi = float(levels[0]), float(levels[1])
-    return lo * (hi / lo) ** (np.arange(k) / (k - 1))

@@ -30,8 +30,6 @@ steps, ``D`` DMP dimensions, ``B`` basis functions.
 
 from __future__ import annotations
 
-import dataclasses
-
 import numbers
 from typing import Any, Callable, NamedTuple
 
@@ -205,9 +203,6 @@ def ask(state: LearnerState, cfg: LearnerConfig) -> tuple[Samples, LearnerState]
         eps_theta, eps_goal = exploration.sample_covariance(k_noise, state.covar, cfg.n_trials)
         if cfg.covariance == "levels":  # --- self-setting exploration: K trials at several levels
             m = jnp.asarray(exploration.level_multipliers(cfg.n_trials), eps_theta.dtype)
-            eps_theta, eps_goal = eps_theta * m[:, None, None, None], eps_goal * m[:, None, None]
-        if cfg.covariance == "csa":  # --- self-setting exploration: the first update spreads the levels
-            m = jnp.where(state.update == 0, jnp.asarray(exploration.start_multipliers(cfg.n_trials, exploration.START_LEVELS), eps_theta.dtype), 1.0)
             eps_theta, eps_goal = eps_theta * m[:, None, None, None], eps_goal * m[:, None, None]
     else:
         eps_theta, eps_goal = exploration.sample_noise(k_noise, state.noise, cfg.n_trials, cfg.dmp.n_basis)
@@ -481,21 +476,6 @@ def _csa_step(state: LearnerState, new: Covariance, probs: jax.Array, ctg: Costs
         _hyper(cfg.covariance_min, cov.shape.dtype),
         _hyper(cfg.covariance_max, cov.shape.dtype),
     )
-    if exploration.START_LEVELS is not None:  # --- self-setting exploration: restart at the favoured level
-        z = jnp.concatenate([jnp.reshape(ctg.eps.theta, (ctg.eps.theta.shape[0], -1)),
-                             jnp.reshape(ctg.eps.goal, (ctg.eps.goal.shape[0], -1))], axis=1)
-        z = jnp.where(explored, z / jnp.where(std > 0, std, 1.0), 0.0)  # [M, N] whitened perturbations
-        per = jnp.sum(z**2, axis=1) / jnp.maximum(jnp.sum(explored), 1)  # [M] squared level of each trial
-        if exploration.START_GEOMETRIC:
-            level2 = jnp.exp(jnp.sum(w * jnp.log(jnp.maximum(per, 1e-30))) / jnp.maximum(jnp.sum(w), 1e-30))
-        else:
-            level2 = jnp.sum(w * per) / jnp.maximum(jnp.sum(w), 1e-30)
-        restart = exploration.bounded_covariance(
-            Covariance(shape=cov.shape * level2, goal=cov.goal * level2), covar_init,
-            _hyper(cfg.covariance_min, cov.shape.dtype), _hyper(cfg.covariance_max, cov.shape.dtype))
-        first = state.update == 0
-        scaled = jax.tree.map(lambda a, b: jnp.where(first, a, b), restart, scaled)
-        path = jnp.where(first, 0.0, path)
     return scaled._replace(path_shape=path[:n].reshape(std_shape.shape), path_goal=path[n:].reshape(std_goal.shape))
 
 
@@ -581,22 +561,14 @@ def tell_with_metrics(
     ctg = evaluate_costs(state.policy, trials.policy, trials.costs, cfg)
     valid = ctg.valid & trials.valid
     policy = state.policy
-    early = cfg.covariance == "csa" and cfg.weighting == "pibb" and exploration.PI2_FIRST > 0
-    cfg_pi2 = dataclasses.replace(cfg, weighting="pi2") if early else cfg
-    first = state.update < exploration.PI2_FIRST
     if cfg.explores_shape:
-        theta = shape_step(policy.theta, ctg, valid, cfg)
-        if early:
-            theta = jnp.where(first, shape_step(policy.theta, ctg, valid, cfg_pi2), theta)
-        policy = policy._replace(theta=theta)
+        policy = policy._replace(theta=shape_step(policy.theta, ctg, valid, cfg))
     if cfg.explores_goal:
         policy = policy._replace(goal=goal_step(policy.goal, ctg, valid, cfg))
     update = state.update + 1
     covar, noise = state.covar, None
     if cfg.adapts_covariance:
         covar = covariance_step(state, ctg, valid, cfg)
-        if early:
-            covar = jax.tree.map(lambda a, b: jnp.where(first, a, b), covariance_step(state, ctg, valid, cfg_pi2), covar)
         noise = exploration.covariance_noise(covar)
     else:
         noise = exploration.decayed(state.noise_init, cfg.decay, update, cfg.decay_of)
