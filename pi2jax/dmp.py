@@ -256,6 +256,29 @@ def _normalized_basis(cfg: DmpConfig, s: jax.Array) -> tuple[jax.Array, jax.Arra
     return w, w * s[..., None] / jnp.sum(w, axis=-1, keepdims=True)
 
 
+_ROW_TILE = 8  # rows of XLA's CPU matrix-vector tile
+
+
+def _rows_dot(theta: jax.Array, phi: jax.Array) -> jax.Array:
+    """``theta @ phi`` ([..., D, B] @ [B] -> [..., D]) with each row rounded alike wherever it
+    stands in a batch.
+
+    Under ``vmap`` over sessions (or trials) the phase is shared, so XLA multiplies one
+    [rows, B] matrix, ``rows = (batch) x D``, by ``phi``. XLA's CPU matrix-vector code sums
+    the rows in tiles of 8 rows; each full tile adds the 8 lanes of its rows' partial sums
+    in one order (an AVX-style horizontal add), the rows of the last, partial tile in
+    another. The last ``rows mod 8`` rows of a batch, the last session's last dimensions,
+    would come out one float32 ulp away from the same row of every other session. Padding
+    D with zero rows to a multiple of 8 puts every row of every batch in a full tile; the
+    zero rows are sliced off, and every row is the sum the full tiles give (the same in a
+    batch of one)."""
+    d = theta.shape[-2]
+    pad = -d % _ROW_TILE
+    if pad:
+        theta = jnp.pad(theta, [(0, 0)] * (theta.ndim - 2) + [(0, pad), (0, 0)])
+    return (theta @ phi)[..., :d]
+
+
 def basis_vector(cfg: DmpConfig, s: jax.Array, x0: jax.Array, goal: jax.Array) -> jax.Array:
     """Basis vector g_t of Eq. 2 for every dimension.
 
@@ -305,7 +328,7 @@ def step(
     tau = cfg.duration
     w, phi = _normalized_basis(cfg, state.s)
     amp = _amplitude(cfg, x0, goal)
-    forcing = amp * (theta @ phi)
+    forcing = amp * _rows_dot(theta, phi)
     a = (cfg.alpha * (cfg.beta_ * (state.g - state.x) - tau * state.v) + forcing) / tau**2
     if coupling is not None:
         a = a + coupling
