@@ -15,8 +15,10 @@ cost as the trainer's learning curves (:func:`pi2jax.trainer.evaluate_policy`, w
 mean over ``C``), but keeping the ``C`` axis. The S learned policies and the initial policy
 go through one jitted program ``vmap_S(vmap_C(task.rollout))``, the shape of the trainer's
 evaluation, so the report reproduces the run's learning curve. :func:`per_policy` scores each
-policy on its own instead (``lax.map_S(vmap_C(task.rollout))``): the same policy gets the same
-score wherever it stands in the batch, which a vectorised batch does not guarantee.
+policy on its own instead (``lax.map_S(vmap_C(task.rollout))``): its numbers are those of the
+policy alone, whatever the size of the batch. (A vectorised batch, too, gives the same policy
+the same score wherever it stands in it, but its sums may round the last bit otherwise in a
+batch of another size.)
 
 Output: a table per context (cost, success and every ``Rollout.metrics`` entry: mean ± std
 and [min, max] over sessions, and how many sessions reach ``success >= 0.9``) printed, and
@@ -130,19 +132,18 @@ def per_policy(task: tasks.Task, cfg: LearnerConfig) -> Callable[[Policy], Conte
     """Jitted ``policies [S, ...] -> ContextEvaluation`` (``cost [S, C]``, metrics [S, C])
     in which every policy's numbers depend on that policy alone.
 
-    :func:`batched_per_context` vectorises over the S policies, and XLA's CPU code rounds
-    the last elements of a vectorised loop (the tail that fills no whole vector register)
-    differently: the last session of a batch of identical policies gets a DMP trajectory one
-    float32 ulp away from the others', which a borderline grasp contact turns into another
-    outcome (cost 0.558 against 0.456 for the same initial grasp policy). Here the S policies
-    go through one compiled program for a single policy over the C contexts, mapped over S
-    with :func:`jax.lax.map` (each iteration runs the same code on its own policy), so the
-    same policy gets the same score wherever it stands in the batch and however many there
-    are. A task run in C MuJoCo in stages simulates all S x C trials of the batch in one
-    host call (float64, each trial on its own ``MjData``, so independent of its neighbours).
+    Here the S policies go through one compiled program for a single policy over the C
+    contexts, mapped over S with :func:`jax.lax.map` (each iteration runs the same code on
+    its own policy), so the same policy gets the same score wherever it stands in the batch
+    and however many there are. A task run in C MuJoCo in stages simulates all S x C trials
+    of the batch in one host call (float64, each trial on its own ``MjData``, so independent
+    of its neighbours).
 
-    The trainer's learning curves are evaluated as one vectorised batch, so they may differ
-    from this evaluation where such a rounding flips an outcome.
+    :func:`batched_per_context` (the trainer's learning curves, ``--evaluate``) vectorises
+    over the S policies: it too gives the same policy the same score wherever it stands in
+    the batch (the DMP's forcing term rounds every session's trajectory alike,
+    :mod:`pi2jax.dmp`), but it is another program, whose sums (the acceleration and control
+    costs) may differ from these in the last float32 bit.
     """
     stages = batch.native_stages(task)
     if stages is None:
@@ -403,8 +404,8 @@ def evaluate_policies(run: LoadedRun, policies: dict[str, Policy], *, as_trained
     Args:
         as_trained: False (the default): :func:`per_policy`, each policy's score its own;
             True: :func:`batched_per_context`, the trainer's vectorised shape, which reproduces
-            the run's learning curve bit for bit and with it the trainer's rounding at the
-            batch's last elements.
+            the run's learning curve bit for bit (its sums rounded as the trainer's batch
+            rounds them).
     """
     exp = run.experiment
     make = batched_per_context if as_trained else per_policy

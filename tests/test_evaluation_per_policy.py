@@ -1,7 +1,7 @@
 """``pi2jax.evaluate.per_policy``: the score of a policy is a function of that policy alone,
-not of where it stands in the batch or of how many policies are evaluated beside it (the
-vectorised evaluation rounds the last elements of a batch differently, which a borderline
-grasp contact turns into another outcome)."""
+not of where it stands in the batch or of how many policies are evaluated beside it (a
+last-bit difference in a DMP trajectory can turn a borderline grasp contact into another
+outcome; the vectorised evaluation: tests/test_same_policy_every_session.py)."""
 
 import os
 

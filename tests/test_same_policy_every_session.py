@@ -8,6 +8,7 @@ states of a run give every session the same policy."""
 import os
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -51,6 +52,31 @@ def test_the_trainers_evaluation_scores_the_same_policy_alike_in_every_session(c
     _assert_evaluation_alike(jax.device_get(fns.evaluate(states)))
     if backend == "mjx":  # run.evaluation=fused: the policy beside the K exploratory motions
         _assert_evaluation_alike(jax.device_get(fns.update_evaluating(states)[2]))
+
+
+def _leaves(tree):
+    """(path, value) of every leaf, PRNG keys as their data."""
+    for path, leaf in jax.tree_util.tree_leaves_with_path(tree):
+        if jnp.issubdtype(leaf.dtype, jax.dtypes.prng_key):
+            leaf = jax.random.key_data(leaf)
+        yield jax.tree_util.keystr(path), leaf
+
+
+@pytest.mark.parametrize("config, backend, n_sessions, n_updates", [
+    pytest.param("configs/viapoint.yaml", "mjx", 3, 2, id="viapoint-3"),
+    pytest.param("configs/viapoint.yaml", "mjx", 50, 2, id="viapoint-50"),
+    pytest.param("configs/test_grasp.yaml", "native", 50, 1, id="grasp-native-50", marks=pytest.mark.slow),
+])
+def test_sessions_that_start_alike_stay_alike_through_the_updates(config, backend, n_sessions, n_updates):
+    """Session 0's state (its PRNG key too) in every slot: every update and evaluation of the
+    trainer (``Functions.step``) keeps every session bit for bit the same."""
+    exp = _experiment(config, backend, n_sessions)
+    fns = batch.functions(exp)
+    states = jax.tree.map(lambda a: jnp.broadcast_to(a[:1], a.shape), fns.init(0))
+    for u in range(n_updates):
+        states, info = fns.step(states)
+        for name, leaf in _leaves((states, info)):
+            _assert_alike(f"update {u + 1} {name}", jax.device_get(leaf))
 
 
 @pytest.mark.parametrize("config, backend", CASES)
