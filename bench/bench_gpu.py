@@ -191,7 +191,7 @@ def profile(name: str, a) -> dict:
     progs = {}
     out = dict(kind="profile", task=name, S=s, K=k, C=c, device=device_name(), cores=os.cpu_count())
     for p in a.programs:
-        prog, lo, co = compiled(fns.programs[p], states, fns.contexts)
+        prog, lo, co = compiled(fns.programs[p], states, fns.contexts, fns.params)
         fl, by = cost_analysis(prog)
         progs[p] = prog
         out[p] = dict(lower_s=lo, compile_s=co, flops=fl, bytes=by)
@@ -219,7 +219,7 @@ def profile(name: str, a) -> dict:
     dmp_fn = jax.jit(jax.vmap(trajectory)) if trajectory is not None else None
     with timing_lock(a.lock):
         for p, prog in progs.items():
-            out[p]["run_s"] = best(prog, states, fns.contexts, repeats=a.repeats)
+            out[p]["run_s"] = best(prog, states, fns.contexts, fns.params, repeats=a.repeats)
         out["bare_s"] = best(bare, d0, cmds, repeats=a.repeats)
         stages, dd = [], d_mid
         for label, f in stage_fns:

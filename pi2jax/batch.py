@@ -23,9 +23,13 @@ import jax.numpy as jnp
 import numpy as np
 
 from pi2jax import config as config_lib
-from pi2jax import learner, tasks
+from pi2jax import learners, tasks
 from pi2jax.config import ConfigError, Experiment
-from pi2jax.learner import Costs, LearnerConfig, LearnerState, Policy
+from pi2jax.learner_types import Costs, LearnerConfig
+from pi2jax.learners.base import Learner, expected_costs, policy_control_cost
+from pi2jax.types import Policy
+
+LearnerState = Any  # a learner's state: any pytree with policy, noise and update (learners.HasPolicy)
 
 __all__ = [
     "Evaluation",
@@ -39,6 +43,7 @@ __all__ = [
     "session_sharding",
     "batched",
     "functions",
+    "learner_of",
     "resolve_backend",
     "backend_task",
     "native_stages",
@@ -115,29 +120,40 @@ def _explore_cost(costs: Costs) -> jax.Array:
     return jnp.nanmean(jnp.where(jnp.isfinite(total), total, jnp.nan))
 
 
-def session_update(task: tasks.Task, cfg: LearnerConfig, state: LearnerState, contexts=None) -> tuple[LearnerState, jax.Array]:
-    """One PI² update of one session: ask, K x C rollouts, expected costs over C, tell.
+def _learner(cfg: LearnerConfig, learner: Learner | None, params: Any) -> tuple[Learner, Any]:
+    """The learner (default: the one ``cfg`` names) and its params (default: its own)."""
+    lrn = learners.from_config(cfg) if learner is None else learner
+    return lrn, (lrn.default_params if params is None else params)
+
+
+def session_update(task: tasks.Task, cfg: LearnerConfig, state: LearnerState, contexts=None, *,
+                   learner: Learner | None = None, params: Any = None) -> tuple[LearnerState, jax.Array]:
+    """One update of one session: ask, K x C rollouts, expected costs over C, tell.
 
     ``contexts`` [C, ...]: as in :func:`context_rollouts` (default ``task.contexts``).
+    ``learner``: any :class:`~pi2jax.learners.Learner` (default: the one ``cfg`` names,
+    :func:`pi2jax.learners.from_config`); ``params``: its params (default: its own).
 
     Returns:
         (next state, [] mean total cost of the exploratory motions).
     """
-    samples, state = learner.ask(state, cfg)
+    lrn, params = _learner(cfg, learner, params)
+    samples, state = lrn.ask(state, params)
     contexts = task.contexts if contexts is None else contexts
     per_trial = jax.vmap(tasks.checked_rollout(task), in_axes=(None, 0))  # over contexts C
     r = jax.vmap(per_trial, in_axes=(0, None))(samples.policy, contexts)  # immediate [K, C, P, T]
-    return _tell_rollouts(cfg, state, samples, r)
+    return _tell_rollouts(lrn, params, state, samples, r)
 
 
-def _tell_rollouts(cfg: LearnerConfig, state: LearnerState, samples, r) -> tuple[LearnerState, jax.Array]:
+def _tell_rollouts(lrn: Learner, params, state: LearnerState, samples, r) -> tuple[LearnerState, jax.Array]:
     """``tell`` from the rollouts [K, C] of the K samples: expected costs over C, then tell."""
-    costs = learner.expected_costs(Costs(immediate=r.immediate, terminal=r.terminal), axis=1)
-    return learner.tell(state, samples, costs, cfg), _explore_cost(costs)
+    costs = expected_costs(Costs(immediate=r.immediate, terminal=r.terminal), axis=1)
+    return lrn.tell(state, samples, costs, params)[0], _explore_cost(costs)
 
 
 def session_update_evaluating(task: tasks.Task, cfg: LearnerConfig, state: LearnerState,
-                              contexts=None) -> tuple[LearnerState, jax.Array, Evaluation]:
+                              contexts=None, *, learner: Learner | None = None,
+                              params: Any = None) -> tuple[LearnerState, jax.Array, Evaluation]:
     """One update of one session with the noise-free evaluation of its *current* policy in
     the same batch: the K exploratory motions and the policy itself are simulated together,
     ``vmap_{K+1}(vmap_C(task.rollout))`` (one sequential physics scan instead of two).
@@ -146,16 +162,19 @@ def session_update_evaluating(task: tasks.Task, cfg: LearnerConfig, state: Learn
     (``run.evaluation=fused``) records it as the learning-curve point of the previous update,
     so each update still costs one batch of ``(K + 1) x C`` trials.
 
+    ``learner``, ``params``: as in :func:`session_update`.
+
     Returns:
         (next state, [] mean total cost of the exploratory motions (as :func:`session_update`),
         Evaluation of ``state.policy`` (as :func:`evaluate_policy`)).
     """
-    samples, next_state = learner.ask(state, cfg)
+    lrn, params = _learner(cfg, learner, params)
+    samples, next_state = lrn.ask(state, params)
     contexts = task.contexts if contexts is None else contexts
     both = _with_current(samples, state)
     per_trial = jax.vmap(tasks.checked_rollout(task), in_axes=(None, 0))  # over contexts C
     r = jax.vmap(per_trial, in_axes=(0, None))(both, contexts)  # immediate [K + 1, C, P, T]
-    return _tell_evaluating(cfg, state, next_state, samples, r)
+    return _tell_evaluating(cfg, lrn, params, state, next_state, samples, r)
 
 
 def _with_current(samples, state: LearnerState) -> Policy:
@@ -163,17 +182,18 @@ def _with_current(samples, state: LearnerState) -> Policy:
     return jax.tree.map(lambda k, p: jnp.concatenate([k, p[None]]), samples.policy, state.policy)
 
 
-def _tell_evaluating(cfg, state, next_state, samples, r) -> tuple[LearnerState, jax.Array, Evaluation]:
+def _tell_evaluating(cfg, lrn, params, state, next_state, samples, r) -> tuple[LearnerState, jax.Array, Evaluation]:
     """:func:`session_update_evaluating` after its rollouts r [K + 1, C]."""
     head = jax.tree.map(lambda a: a[:-1], r)
-    next_state, explore = _tell_rollouts(cfg, next_state, samples, head)
+    next_state, explore = _tell_rollouts(lrn, params, next_state, samples, head)
     per_context = jnp.sum(r.immediate[-1], axis=(1, 2)) + jnp.sum(r.terminal[-1], axis=1)  # [C]
-    control = jnp.sum(learner.policy_control_cost(state.policy, cfg))
+    control = jnp.sum(policy_control_cost(state.policy, cfg))
     evaluation = _evaluation(per_context, control, {k: v[-1] for k, v in r.metrics.items()})
     return next_state, explore, evaluation
 
 
-def init_sessions(key: jax.Array, policy: Policy, noise, cfg: LearnerConfig, n_sessions: int) -> LearnerState:
+def init_sessions(key: jax.Array, policy: Policy, noise, cfg: LearnerConfig, n_sessions: int, *,
+                  learner: Learner | None = None, params: Any = None) -> LearnerState:
     """Initial states of S sessions from the same policy and noise.
 
     Args:
@@ -182,12 +202,14 @@ def init_sessions(key: jax.Array, policy: Policy, noise, cfg: LearnerConfig, n_s
         noise: initial noise magnitudes (fields [P, D]).
         cfg: learner settings.
         n_sessions: S.
+        learner, params: as in :func:`session_update`.
 
     Returns:
-        LearnerState with a leading S axis on every leaf.
+        The learner's state with a leading S axis on every leaf.
     """
+    lrn, params = _learner(cfg, learner, params)
     keys = jax.vmap(lambda s: jax.random.fold_in(key, s))(jnp.arange(n_sessions))
-    return jax.vmap(lambda k: learner.init(k, policy, noise, cfg))(keys)
+    return jax.vmap(lambda k: lrn.init(k, policy, noise, params))(keys)
 
 
 class Functions(NamedTuple):
@@ -202,16 +224,19 @@ class Functions(NamedTuple):
             (K + 1) x C trials per session; ``run.evaluation=fused``).
 
     jax.jit compiles on the first call, so only the functions a run calls are compiled.
-    ``programs`` holds the jitted functions of ``(states, contexts)`` behind ``evaluate``,
-    ``update`` and ``update_evaluating`` (the contexts [C, ...] are ``contexts``).
+    ``programs`` holds the jitted functions of ``(states, contexts, params)`` behind
+    ``evaluate``, ``update`` and ``update_evaluating`` (the contexts [C, ...] are
+    ``contexts``, the learner's params ``params``: arguments, not constants, so experiments
+    that differ only in them, e.g. in the PI²SEQ strategy, compile one program).
     """
 
     init: Callable[[int], LearnerState]
     evaluate: Callable[[LearnerState], Evaluation]
     update: Callable[[LearnerState], tuple[LearnerState, jax.Array]]
     update_evaluating: Callable[[LearnerState], tuple[LearnerState, jax.Array, Evaluation]]
-    programs: dict | None = None  # the jitted (states, contexts) -> ... behind the three
+    programs: dict | None = None  # the jitted (states, contexts, params) -> ... behind the three
     contexts: jax.Array | None = None
+    params: Any = None
 
     def step(self, states: LearnerState) -> tuple[LearnerState, StepInfo]:
         """One update of every session, then the evaluation of the updated policies.
@@ -250,34 +275,40 @@ def session_sharding(n_devices: int = 1, n_sessions: int | None = None):
     return jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("sessions"))
 
 
-def batched(task: tasks.Task, cfg: LearnerConfig, policy: Policy, noise, n_sessions: int, sharding=None) -> Functions:
+def batched(task: tasks.Task, cfg: LearnerConfig, policy: Policy, noise, n_sessions: int, sharding=None, *,
+            learner: Learner | None = None, params: Any = None) -> Functions:
     """vmap over the session axis S and jit :func:`init_sessions`, evaluation and step.
 
     Args:
         task, cfg, policy, noise, n_sessions: the experiment.
         sharding: from :func:`session_sharding`; None keeps everything on one device.
+        learner: any :class:`~pi2jax.learners.Learner` (default: the one ``cfg`` names).
+        params: its params (default: its own), an argument of the programs.
     """
+    lrn, params = _learner(cfg, learner, params)
     shard = {} if sharding is None else dict(out_shardings=sharding)
-    # the contexts are an argument (replicated), not constants of the program: experiments
-    # that differ only in them (grasp along x or y, other offsets) compile one program,
-    # which the persistent compilation cache then serves to both
+    # the contexts and the learner's params are arguments (replicated), not constants of the
+    # program: experiments that differ only in them (grasp along x or y, the PI²SEQ
+    # strategies) compile one program, which the persistent compilation cache then serves
     replicated = None if sharding is None else jax.sharding.NamedSharding(sharding.mesh, jax.sharding.PartitionSpec())
-    shard_io = {} if sharding is None else dict(in_shardings=(sharding, replicated), out_shardings=sharding)
+    shard_io = {} if sharding is None else dict(in_shardings=(sharding, replicated, replicated), out_shardings=sharding)
     contexts = jnp.asarray(task.contexts)
-    init = jax.jit(lambda seed: init_sessions(jax.random.key(seed), policy, noise, cfg, n_sessions), **shard)
-    over_s = lambda f: jax.vmap(f, in_axes=(0, None))  # noqa: E731
-    evaluate = jax.jit(over_s(lambda s, c: evaluate_policy(task, cfg, s.policy, c)), **shard_io)
-    update = jax.jit(over_s(lambda s, c: session_update(task, cfg, s, c)), **shard_io)
-    update_evaluating = jax.jit(over_s(lambda s, c: session_update_evaluating(task, cfg, s, c)), **shard_io)
-    return Functions(init=init, evaluate=lambda states: evaluate(states, contexts),
-                     update=lambda states: update(states, contexts),
-                     update_evaluating=lambda states: update_evaluating(states, contexts),
+    init = jax.jit(lambda seed: init_sessions(jax.random.key(seed), policy, noise, cfg, n_sessions, learner=lrn,
+                                              params=params), **shard)
+    over_s = lambda f: jax.vmap(f, in_axes=(0, None, None))  # noqa: E731
+    evaluate = jax.jit(over_s(lambda s, c, p: evaluate_policy(task, cfg, s.policy, c)), **shard_io)
+    update = jax.jit(over_s(lambda s, c, p: session_update(task, cfg, s, c, learner=lrn, params=p)), **shard_io)
+    update_evaluating = jax.jit(over_s(lambda s, c, p: session_update_evaluating(task, cfg, s, c, learner=lrn, params=p)),
+                                **shard_io)
+    return Functions(init=init, evaluate=lambda states: evaluate(states, contexts, params),
+                     update=lambda states: update(states, contexts, params),
+                     update_evaluating=lambda states: update_evaluating(states, contexts, params),
                      programs={"evaluate": evaluate, "update": update, "update_evaluating": update_evaluating},
-                     contexts=contexts)
+                     contexts=contexts, params=params)
 
 
 def _staged_batched(task: tasks.Task, stages, cfg: LearnerConfig, policy: Policy, noise, n_sessions: int,
-                    sharding=None) -> Functions:
+                    sharding=None, *, learner: Learner | None = None, params: Any = None) -> Functions:
     """:func:`batched` for a task whose C MuJoCo rollout comes in stages
     (``native_prepare`` -> ``native_host`` -> ``native_finish``, :class:`pi2jax.types.HasNativeStages`).
 
@@ -287,10 +318,11 @@ def _staged_batched(task: tasks.Task, stages, cfg: LearnerConfig, policy: Policy
     way a second run of the same config compiles nothing. The numbers are those of
     :func:`batched` over ``native_rollout`` (the same functions, the same order).
     """
+    lrn, params = _learner(cfg, learner, params)
     shard = {} if sharding is None else dict(out_shardings=sharding)
     caps = tasks.check(task)
     contexts = jnp.asarray(task.contexts)
-    over_s = lambda f: jax.vmap(f, in_axes=(0, None))  # noqa: E731
+    over_s = lambda f: jax.vmap(f, in_axes=(0, None, None))  # noqa: E731
     prep_c = jax.vmap(stages.prepare, in_axes=(None, 0))  # one policy, contexts C
     prep_kc = jax.vmap(prep_c, in_axes=(0, None))  # policies [K], contexts C
 
@@ -300,48 +332,49 @@ def _staged_batched(task: tasks.Task, stages, cfg: LearnerConfig, policy: Policy
     fin_c = jax.vmap(finish, in_axes=(None, 0, 0, 0))
     fin_kc = jax.vmap(fin_c, in_axes=(0, None, 0, 0))
 
-    def ask(s, c):
-        samples, nxt = learner.ask(s, cfg)
+    def ask(s, c, p):
+        samples, nxt = lrn.ask(s, p)
         return samples, nxt, prep_kc(samples.policy, c)
 
-    def ask_evaluating(s, c):
-        samples, nxt = learner.ask(s, cfg)
+    def ask_evaluating(s, c, p):
+        samples, nxt = lrn.ask(s, p)
         return samples, nxt, prep_kc(_with_current(samples, s), c)
 
-    over_s4 = lambda f, n: jax.vmap(f, in_axes=(0,) * n + (None,))  # noqa: E731
+    over_s4 = lambda f, n: jax.vmap(f, in_axes=(0,) * n + (None, None))  # noqa: E731
     jit = lambda f: jax.jit(f, **shard)  # noqa: E731
-    ev_a = jit(over_s(lambda s, c: prep_c(s.policy, c)))
-    ev_b = jit(over_s4(lambda s, a, b, c: _evaluation(*context_costs(cfg, s.policy, fin_c(s.policy, c, a, b))), 3))
+    ev_a = jit(over_s(lambda s, c, p: prep_c(s.policy, c)))
+    ev_b = jit(over_s4(lambda s, a, b, c, p: _evaluation(*context_costs(cfg, s.policy, fin_c(s.policy, c, a, b))), 3))
     up_a = jit(over_s(ask))
-    up_b = jit(over_s4(lambda nxt, smp, a, b, c: _tell_rollouts(cfg, nxt, smp, fin_kc(smp.policy, c, a, b)), 4))
+    up_b = jit(over_s4(lambda nxt, smp, a, b, c, p: _tell_rollouts(lrn, p, nxt, smp, fin_kc(smp.policy, c, a, b)), 4))
     ue_a = jit(over_s(ask_evaluating))
-    ue_b = jit(over_s4(lambda s, nxt, smp, a, b, c: _tell_evaluating(
-        cfg, s, nxt, smp, fin_kc(_with_current(smp, s), c, a, b)), 5))
+    ue_b = jit(over_s4(lambda s, nxt, smp, a, b, c, p: _tell_evaluating(
+        cfg, lrn, p, s, nxt, smp, fin_kc(_with_current(smp, s), c, a, b)), 5))
     host = lambda a: stages.host(jax.device_get(a))  # noqa: E731
 
     def evaluate(states):
-        a = ev_a(states, contexts)
-        return ev_b(states, a, host(a), contexts)
+        a = ev_a(states, contexts, params)
+        return ev_b(states, a, host(a), contexts, params)
 
     def update(states):
-        samples, nxt, a = up_a(states, contexts)
-        return up_b(nxt, samples, a, host(a), contexts)
+        samples, nxt, a = up_a(states, contexts, params)
+        return up_b(nxt, samples, a, host(a), contexts, params)
 
     def update_evaluating(states):
-        samples, nxt, a = ue_a(states, contexts)
-        return ue_b(states, nxt, samples, a, host(a), contexts)
+        samples, nxt, a = ue_a(states, contexts, params)
+        return ue_b(states, nxt, samples, a, host(a), contexts, params)
 
-    init = jax.jit(lambda seed: init_sessions(jax.random.key(seed), policy, noise, cfg, n_sessions), **shard)
+    init = jax.jit(lambda seed: init_sessions(jax.random.key(seed), policy, noise, cfg, n_sessions, learner=lrn,
+                                              params=params), **shard)
     return Functions(init=init, evaluate=evaluate, update=update, update_evaluating=update_evaluating,
                      programs={"evaluate": (ev_a, ev_b), "update": (up_a, up_b),
                                "update_evaluating": (ue_a, ue_b)},
-                     contexts=contexts)
+                     contexts=contexts, params=params)
 
 
 def context_costs(cfg, policy: Policy, r) -> tuple[jax.Array, jax.Array, dict]:
     """:func:`context_rollouts`' result from the rollouts r [C] of ``policy``."""
     per_context = jnp.sum(r.immediate, axis=(1, 2)) + jnp.sum(r.terminal, axis=1)  # [C]
-    return per_context, jnp.sum(learner.policy_control_cost(policy, cfg)), dict(r.metrics)
+    return per_context, jnp.sum(policy_control_cost(policy, cfg)), dict(r.metrics)
 
 
 class NativeStages(NamedTuple):
@@ -405,6 +438,13 @@ def backend_task(task: tasks.Task, backend: str):
 _COMPILED: dict[Any, Functions] = {}
 
 
+def learner_of(exp: Experiment) -> Learner:
+    """The learner an experiment trains with: ``exp.make_learner`` (a constructor ``cfg ->
+    Learner``) applied to its settings, or the one they name (:func:`pi2jax.learners.from_config`)."""
+    make = learners.from_config if exp.make_learner is None else exp.make_learner
+    return make(exp.learner)
+
+
 def functions(exp: Experiment) -> Functions:
     """Compiled functions of an experiment, shared by its runs in one process."""
     backend = resolve_backend(exp.task, exp.config.run.backend)
@@ -412,6 +452,7 @@ def functions(exp: Experiment) -> Functions:
         backend,
         json.dumps(config_lib.to_dict(exp.config)["env"], sort_keys=True, default=str),
         exp.learner,
+        exp.make_learner,
         exp.config.run.n_sessions,
         tuple(np.asarray(exp.noise.shape).ravel()),
         tuple(np.asarray(exp.noise.goal).ravel()),
@@ -423,7 +464,9 @@ def functions(exp: Experiment) -> Functions:
         task = backend_task(exp.task, backend)
         stages = native_stages(task)
         args = (exp.learner, exp.policy, exp.noise, rc.n_sessions, sharding)
-        _COMPILED[key] = batched(task, *args) if stages is None else _staged_batched(task, stages, *args)
+        lrn = learner_of(exp)
+        _COMPILED[key] = (batched(task, *args, learner=lrn) if stages is None
+                          else _staged_batched(task, stages, *args, learner=lrn))
     return _COMPILED[key]
 
 

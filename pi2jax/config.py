@@ -22,7 +22,7 @@ import errno
 import os
 import stat
 import typing
-from typing import Any, Literal, Mapping, NamedTuple, Sequence
+from typing import Any, Callable, Literal, Mapping, NamedTuple, Sequence
 
 import jax
 import numpy as np
@@ -467,6 +467,8 @@ class Experiment(NamedTuple):
         warnings: ``warning: ...`` lines about settings that run but waste effort, e.g.
             shape noise on a dimension that amplitude scaling makes unlearnable
             (:func:`amplitude_warnings`); the trainer and ``--check`` print them.
+        make_learner: a constructor ``LearnerConfig -> Learner`` to train with instead of
+            the learner the settings name (None: :func:`pi2jax.learners.from_config`).
     """
 
     config: ExperimentConfig
@@ -475,6 +477,7 @@ class Experiment(NamedTuple):
     policy: Policy
     noise: Noise
     warnings: tuple[str, ...] = ()
+    make_learner: Callable[[LearnerConfig], Any] | None = None
 
 
 def _noise(exploration_cfg: ExplorationConfig, groups: Sequence[int], p: int) -> Noise:

@@ -7,8 +7,8 @@ hyperparameters (:data:`TRACEABLE`, and ``decay`` when it is a number) are its l
 config passes to ``jax.jit`` as a plain argument, equal configs share one compiled program,
 and ``jax.vmap`` over ``dataclasses.replace(cfg, eliteness=h)`` sweeps h in one program.
 
-The functions that use them (``init / ask / tell``) are in :mod:`pi2jax.learner`, which
-re-exports everything here. Axis letters: ``K`` trials, ``M`` kept trials, ``P``
+The learners that use them are in :mod:`pi2jax.learners` (:mod:`pi2jax.learner` keeps the
+config-taking ``init / ask / tell`` and re-exports everything here). Axis letters: ``K`` trials, ``M`` kept trials, ``P``
 primitives, ``T`` time steps, ``D`` DMP dimensions, ``B`` basis functions.
 """
 
@@ -42,9 +42,8 @@ __all__ = [
 
 REUSE_MODES = ("none", "best", "importance")
 OPTIMIZERS = ("pi2", "cma_es", "sep_cma_es", "simple_es")
-"""``pi2``: the PI² family of this module; ``cma_es`` / ``sep_cma_es`` / ``simple_es``: evosax
-(the ``baselines``
-extra) CMA_ES / Sep_CMA_ES / SimpleES over the same parameters, as baselines (:mod:`pi2jax.baselines`)."""
+"""``pi2``: the PI² family; ``cma_es`` / ``sep_cma_es`` / ``simple_es``: evosax (the ``baselines``
+extra) CMA_ES / Sep_CMA_ES / SimpleES over the same parameters (:mod:`pi2jax.learners.evosax_adapter`)."""
 
 
 class Samples(NamedTuple):
@@ -93,7 +92,8 @@ class Buffer(NamedTuple):
 
 
 class LearnerState(NamedTuple):
-    """State of one learning session.
+    """State of one learning session of the PI² family (:mod:`pi2jax.learners.path_integral`;
+    the evosax learners have their own, :class:`pi2jax.learners.EvosaxState`).
 
     Attributes:
         policy: current parameters (theta [P, D, B], goal [P, D]).
@@ -104,8 +104,6 @@ class LearnerState(NamedTuple):
         buffer: trials kept for the next update.
         covar: the adapted exploration covariance (``cfg.covariance`` ``diagonal`` or
             ``full``; ``noise`` then holds its magnitudes, for logs); None with ``decay``.
-        baseline: the state of a baseline optimiser (``cfg.optimizer`` other than ``pi2``),
-            else None.
     """
 
     policy: Policy
@@ -115,7 +113,6 @@ class LearnerState(NamedTuple):
     key: jax.Array
     buffer: Buffer
     covar: Covariance | None = None
-    baseline: Any = None
 
 
 class TellMetrics(NamedTuple):

@@ -12,7 +12,7 @@ The analysis reuses the library's programs: a grasp run is loaded with
 :func:`pi2jax.evaluate.load_run` and its policies go through one
 :func:`pi2jax.evaluate.batched_per_context` program on the run's backend
 (:func:`pi2jax.batch.backend_task`); learning curves and pick-and-place features come from
-the run's ``metrics.jsonl`` (:func:`pi2jax.trainer.load_history`). Statistics are
+the run's ``metrics.jsonl`` (:func:`pi2jax.metrics.load_history`). Statistics are
 :mod:`pi2jax.stats` over sessions: mean, sample std (ddof 1), 95 % percentile-bootstrap
 interval of the mean (10 000 resamples, seed 0), counts with Wilson 95 % intervals.
 
@@ -186,7 +186,8 @@ def grasp_analysis(run_dir: str) -> dict:
     import jax
     import jax.numpy as jnp
 
-    from pi2jax import batch, evaluate, trainer
+    from pi2jax import batch, evaluate
+    from pi2jax.metrics import load_history
     from pi2jax.learner import Policy
 
     run = evaluate.load_run(run_dir)
@@ -200,7 +201,7 @@ def grasp_analysis(run_dir: str) -> dict:
     thr = evaluate.SUCCESS_THRESHOLD
     success = np.asarray(ev["learned"].metrics["success"], float)  # [S, C]
     lifted = np.asarray(ev["learned"].metrics["lifted"], float) > 0.5  # [S, C]
-    hist = trainer.load_history(run_dir)
+    hist = load_history(run_dir)
     lifted_hist = hist["components"]["lifted"]  # [U, S], mean over C: 1 = lifted at every position
     goal_shift = hist["goal"][-1, :, 0, :3] - hist["goal"][0, :, 0, :3]  # [S, 3] primitive 0
     return dict(
@@ -228,9 +229,10 @@ def pickplace_analysis(run_dir: str) -> dict:
     F1 / F2: change of the z of g1 / g2; F3: change of the minimum y of DMP 2 (``min_y2``).
     """
     from pi2jax import config as config_lib
-    from pi2jax import tasks, trainer
+    from pi2jax import tasks
+    from pi2jax.metrics import load_history
 
-    hist = trainer.load_history(run_dir)
+    hist = load_history(run_dir)
     c, cost = hist["components"], hist["cost"]
     cfg = config_lib.load(os.path.join(run_dir, "config.yaml"), recorded=True)
     backend = cfg.run.backend  # as the run resolved it

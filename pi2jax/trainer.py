@@ -42,7 +42,7 @@ from pi2jax.batch import (  # noqa: F401  (re-exported: bench/ and scripts/ use 
 from pi2jax.checkpoint import CheckpointError, Checkpoints, set_aside_incomplete
 from pi2jax.config import ConfigError, Experiment, ExperimentConfig
 from pi2jax.errors import Diverged
-from pi2jax.learner import LearnerState
+from pi2jax.batch import LearnerState
 from pi2jax.run_dir import CHECKPOINT_DIR as CHECKPOINT_DIR_NAME
 from pi2jax.metrics import history_of_rows
 from pi2jax.run_dir import MetricsShape, RunDir, RunDirError, load_history, remove_leftovers
@@ -159,9 +159,10 @@ def _maybe_distributed(cfg: ExperimentConfig) -> None:
 _DISTRIBUTED = False
 
 
-def _build(cfg: ExperimentConfig, run_dir: str | None, cache: bool = True) -> Experiment:
+def _build(cfg: ExperimentConfig, run_dir: str | None, cache: bool = True, make_learner=None) -> Experiment:
     """Build the experiment and check all that can be checked before compiling (``cache``:
-    turn the persistent compilation cache on first)."""
+    turn the persistent compilation cache on first; ``make_learner``: a constructor ``cfg ->
+    Learner`` to train with instead of the one the config names)."""
     _maybe_distributed(cfg)
     if cache:
         compile_cache.enable(cfg.run.cache_dir)  # before anything compiles (the task's own set-up too)
@@ -169,7 +170,7 @@ def _build(cfg: ExperimentConfig, run_dir: str | None, cache: bool = True) -> Ex
     loggers_lib.check_available(cfg.run.loggers)  # a missing package: the extra to install
     backend = batch.resolve_backend(exp.task, cfg.run.backend)  # recorded as resolved: what ran
     run = dataclasses.replace(exp.config.run, out_dir=run_dir, backend=backend)
-    exp = exp._replace(config=dataclasses.replace(exp.config, run=run))
+    exp = exp._replace(config=dataclasses.replace(exp.config, run=run), make_learner=make_learner)
     batch.session_sharding(cfg.run.devices, cfg.run.n_sessions)
     batch.check_memory(exp)
     return exp
@@ -281,7 +282,7 @@ def _report(run: _Run, u: int, row: dict, say, progress_fn, checkpoint: bool, ba
 # ---------------------------------------------------------------------------- resume
 
 
-def _resume(config, overrides: Sequence[str], rd: RunDir, sig: Signals, say, progress_fn) -> _Run:
+def _resume(config, overrides: Sequence[str], rd: RunDir, sig: Signals, say, progress_fn, make_learner=None) -> _Run:
     """Check the resumed config, then lock the run directory and restore its latest
     readable checkpoint (a damaged newest one is set aside and the previous one used)."""
     rd.check_existing()
@@ -294,7 +295,7 @@ def _resume(config, overrides: Sequence[str], rd: RunDir, sig: Signals, say, pro
     else:
         cfg = _as_config(config, overrides)
         resume_lib.check_same_task(rd.path, yaml_cfg, cfg, config)  # before anything more specific
-    exp = _build(cfg, rd.path)  # the config is accepted before the lock is taken
+    exp = _build(cfg, rd.path, make_learner=make_learner)  # the config is accepted before the lock is taken
     rd.lock()
     if rd.read_config() != yaml_cfg:
         raise RunDirError(f"{rd.path}: its config.yaml changed while the resume was being checked; try again")
@@ -537,6 +538,7 @@ def train(
     handle_signals: bool = False,
     progress_fn: Callable[[int, dict], None] | None = None,
     in_memory: bool = False,
+    learner: Callable[[Any], Any] | None = None,
 ) -> tuple[LearnerState, dict[str, Any]]:
     """Run (or continue) an experiment.
 
@@ -570,6 +572,10 @@ def train(
             already uses stays), ``out_dir`` / ``run.out_dir`` are ignored; the history is
             built from the rows in memory. Takes no ``resume``, ``overwrite`` or
             ``handle_signals`` (Ctrl-C raises KeyboardInterrupt as usual).
+        learner: a constructor ``LearnerConfig -> Learner`` (:mod:`pi2jax.learners`, or
+            one of your own) to train with instead of the learner the config names; its
+            state needs ``policy``, ``noise`` and ``update`` (:class:`pi2jax.learners.HasPolicy`).
+            A resumed run needs the same one (its checkpoints hold that learner's state).
 
     Returns:
         (final batched LearnerState [S, ...] (``states.policy``: the final policies),
@@ -583,15 +589,16 @@ def train(
         raise RunDirError("resume and overwrite exclude each other: resume continues a run, overwrite replaces it")
     say = (lambda msg: log(printable(msg))) if log else (lambda msg: None)  # a path's newline escaped
     if in_memory:
-        return _train_in_memory(config, overrides, resume, overwrite, handle_signals, progress, say, progress_fn)
+        return _train_in_memory(config, overrides, resume, overwrite, handle_signals, progress, say, progress_fn,
+                                learner)
     with Signals(handle_signals) as sig:
         cfg, rd = _run_dir_of(config, overrides, out_dir, resume)
         sig.runs_in(rd.path, resume)  # what a stop names
         with rd:
             if resume:
-                run = _resume(config, overrides, rd, sig, say, progress_fn)
+                run = _resume(config, overrides, rd, sig, say, progress_fn, learner)
             else:
-                run = _start(_build(cfg, rd.path), rd, sig, create=True, overwrite=overwrite, say=say,
+                run = _start(_build(cfg, rd.path, make_learner=learner), rd, sig, create=True, overwrite=overwrite, say=say,
                              progress_fn=progress_fn)
             try:
                 with run.ckpts:
@@ -624,7 +631,7 @@ def _end_quietly(run: _Run, status: str) -> None:
         pass
 
 
-def _train_in_memory(config, overrides, resume, overwrite, handle_signals, progress, say, progress_fn):
+def _train_in_memory(config, overrides, resume, overwrite, handle_signals, progress, say, progress_fn, learner=None):
     """:func:`train` with ``in_memory``: the same loop, its rows kept in memory."""
     if resume or overwrite or handle_signals:
         given = [n for n, v in (("resume", resume), ("overwrite", overwrite), ("handle_signals", handle_signals)) if v]
@@ -636,7 +643,7 @@ def _train_in_memory(config, overrides, resume, overwrite, handle_signals, progr
         raise ConfigError(f"run.loggers={list(cfg.run.loggers)} write into a run directory, and in_memory=True has "
                           "none: pass progress_fn to send the rows elsewhere")
     cfg = dataclasses.replace(cfg, run=dataclasses.replace(cfg.run, out_dir=None))
-    exp = _build(cfg, None, cache=False)
+    exp = _build(cfg, None, cache=False, make_learner=learner)
     for line in exp.warnings:
         say(line)
     with Signals(False) as sig:

@@ -71,7 +71,7 @@ def test_grasp_along_x_and_y_is_one_program(backend):
         exp = config_lib.build(config_lib.load(f"{REPO}/configs/test_grasp.yaml", [*over, f"run.backend={backend}"]))
         fns = batch.batched(batch.backend_task(exp.task, backend), exp.learner, exp.policy, exp.noise, 2)
         states = jax.eval_shape(fns.init, 0)
-        texts.append(fns.programs["update"].lower(states, fns.contexts).as_text())
+        texts.append(fns.programs["update"].lower(states, fns.contexts, fns.params).as_text())
     # and the numbers JAX gives private functions (@_take_55) count what it lowered before
     texts = [re.sub(r"@([A-Za-z_][\w.]*?)_\d+\b", r"@\1", t) for t in texts]
     assert texts[1] == texts[2]

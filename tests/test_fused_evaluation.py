@@ -10,7 +10,7 @@ import jax
 import numpy as np
 import pytest
 
-from pi2jax import batch
+from pi2jax import batch, learner
 from pi2jax import config as config_lib
 from pi2jax.strict import ConfigError
 from pi2jax.trainer import train
@@ -55,7 +55,7 @@ def test_update_evaluating_is_update_plus_evaluation_of_the_input(jit):
     if jit:
         fused, sep, ev = jax.jit(fused), jax.jit(sep), jax.jit(ev)
     for seed in (0, 3):
-        state = jax.jit(lambda k: batch.learner.init(k, exp.policy, exp.noise, cfg))(jax.random.key(seed))
+        state = jax.jit(lambda k: learner.init(k, exp.policy, exp.noise, cfg))(jax.random.key(seed))
         state, _ = sep(state)  # a state with a filled trial buffer
         nxt, explore, evaluation = fused(state)
         nxt_ref, explore_ref = sep(state)

@@ -371,7 +371,7 @@ def test_evosax_baseline_jit_vmap_loop_and_checkpoint(name, n_same):
     assert int(loop[0].update) == n_same and loop[0].noise.shape.shape == (2, 2)
     batched = jax.jit(jax.vmap(lambda k: run(k, 3)))(keys)
     arrays = checkpoint.to_arrays(batched)
-    assert any(k.startswith("baseline.") for k in arrays)
+    assert any(k.startswith("es.") for k in arrays)
     back = checkpoint.from_arrays(arrays, jax.vmap(lambda k: learner.init(k, policy, noise, cfg))(keys))
     a = jax.vmap(lambda s: learner.step(s, cost_fn, cfg))(batched)
     b = jax.vmap(lambda s: learner.step(s, cost_fn, cfg))(back)

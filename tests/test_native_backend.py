@@ -120,9 +120,9 @@ def test_staged_programs_equal_the_callback_ones_and_hold_no_host_callback():
     for x, y in zip(_leaves(ev_staged), _leaves(ev_callback)):
         np.testing.assert_array_equal(x, y)
     first, second = staged.programs["update"]
-    text = first.lower(states, staged.contexts).as_text()
+    text = first.lower(states, staged.contexts, staged.params).as_text()
     assert "callback" not in text.lower()
-    assert "callback" in callback.programs["update"].lower(states, callback.contexts).as_text().lower()
+    assert "callback" in callback.programs["update"].lower(states, callback.contexts, callback.params).as_text().lower()
 
 
 @pytest.mark.slow  # three training runs

@@ -296,7 +296,7 @@ def test_baseline_all_invalid_update_keeps_its_distribution():
     nan = learner.Costs(jnp.full((K, P, T), jnp.nan), jnp.full((K, P), jnp.nan))
     new, m = learner.tell_with_metrics(state, samples, nan, cfg)
     assert bool(m.skipped) and int(new.update) == 1
-    _leaves_close(new.baseline, state.baseline, rtol=0, atol=0)
+    _leaves_close(new.es, state.es, rtol=0, atol=0)
     np.testing.assert_allclose(new.policy.theta, state.policy.theta, rtol=1e-12)
     good, m = learner.tell_with_metrics(state, samples, _cost_fn(samples.policy), cfg)
     assert not bool(m.skipped) and int(m.n_valid) == K
