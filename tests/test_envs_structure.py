@@ -366,3 +366,45 @@ def test_the_library_never_imports_envs():
         == ["x.py:1: import envs.grasp", "x.py:2: import pi2jax_envs.pickplace"]
     found = [r for p in _sources(("pi2jax",)) for r in envs_imports(p)]
     assert not found, "make the task through pi2jax.tasks.make instead:\n" + "\n".join(found)
+
+
+def library_graph(root: Path = ROOT / "pi2jax") -> dict[str, set[str]]:
+    """Module -> the modules of pi2jax/ it imports (at module level or inside a function).
+
+    ``from pkg import name`` imports the module ``pkg.name`` where there is one, else (a name
+    defined in ``pkg``) the package ``pkg`` itself; relative imports are resolved."""
+    mods = {}
+    for path in sorted(root.rglob("*.py")):
+        parts = list(path.relative_to(root.parent).with_suffix("").parts)
+        mods[".".join(parts[:-1] if parts[-1] == "__init__" else parts)] = path
+    graph = {}
+    for name, path in mods.items():
+        base = name.split(".") if path.name == "__init__.py" else name.split(".")[:-1]
+        out = set()
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            if isinstance(node, ast.Import):
+                out |= {a.name for a in node.names if a.name in mods}
+            elif isinstance(node, ast.ImportFrom):
+                mod = (".".join(base[: len(base) - node.level + 1] + ([node.module] if node.module else []))
+                       if node.level else (node.module or ""))
+                for a in node.names:
+                    target = f"{mod}.{a.name}"
+                    out |= {target} if target in mods else ({mod} if mod in mods else set())
+        graph[name] = out - {name}
+    return graph
+
+
+def test_the_library_graph_is_read_from_the_source():
+    graph = library_graph()
+    assert "pi2jax.learners" in graph["pi2jax.learner"]  # from pi2jax import learners: the module
+    assert "pi2jax.pi2" in graph["pi2jax.learners.path_integral"]  # from pi2jax import pi2 as eq
+    assert "pi2jax.report" in graph["pi2jax.trainer"]  # an import inside a function counts
+    assert "pi2jax" not in graph["pi2jax.batch"]  # from pi2jax import tasks names a module, not the package
+
+
+def test_no_import_circle_in_the_library():
+    """pi2jax/ imports in one direction: a module never reaches itself through its imports
+    (the learners, the trainer and the publishing modules included)."""
+    graph = library_graph()
+    found = _cycle(graph)
+    assert found is None, "import circle: " + " -> ".join(found)
