@@ -124,7 +124,11 @@ def from_arrays(arrays: dict[str, np.ndarray], template: Any) -> Any:
     names = [_name(p) for p, _ in leaves]
     extra = sorted(set(arrays) - set(names))
     if extra:
-        raise CheckpointError(f"checkpoint has entries the run does not: {extra}")
+        hint = ""
+        if any(n.startswith("baseline.") for n in extra):  # LearnerState.baseline, before EvosaxState
+            hint = ("; its baseline.* entries are the earlier layout of the evosax learners' state (now "
+                    "EvosaxState: es.*, origin.*), which this version does not continue: start the run afresh")
+        raise CheckpointError(f"checkpoint has entries the run does not: {extra}{hint}")
     out = []
     for name, (_, t) in zip(names, leaves):
         want = jax.random.key_data(t) if _is_key(t) else t

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import reference as ref
-from pi2jax import dmp, learner, pi2
+from pi2jax import dmp, learner, learners, pi2
 from pi2jax.exploration import Noise
 
 TOL = dict(rtol=1e-9, atol=1e-11)
@@ -94,9 +94,10 @@ def test_goal_and_sequence_eq15_19(rng):
 
 
 @pytest.mark.parametrize("strategy", ["shape", "goal", "greedy", "sequence"])
-@pytest.mark.parametrize("jit", [False, True])
+@pytest.mark.parametrize("jit", [False, True, "traced strategy"])
 def test_full_update_matches_reference(rng, strategy, jit):
-    """learner.tell == Eq. 7-11 + 14-16 / 17-22 transcribed, for every strategy."""
+    """learner.tell == Eq. 7-11 + 14-16 / 17-22 transcribed, for every strategy; also the
+    learner value (``pi2jax.learners.pi2``) with its strategy traced (jit over the params)."""
     cfg_d, c, h, s, theta, x0, goal, eps_theta, eps_goal, r, phi = _setup(rng, K=5, P=2)
     K, P = eps_theta.shape[:2]
     if strategy == "goal":
@@ -111,8 +112,13 @@ def test_full_update_matches_reference(rng, strategy, jit):
     eps = learner.Policy(theta=jnp.asarray(eps_theta), goal=jnp.asarray(eps_goal))
     samples = learner.Samples(policy=jax.tree.map(lambda m, e: m[None] + e, policy, eps), eps=eps)
     costs = learner.Costs(immediate=jnp.asarray(r), terminal=jnp.asarray(phi))
-    tell = jax.jit(learner.tell, static_argnums=3) if jit else learner.tell
-    new = tell(state, samples, costs, cfg)
+    if jit == "traced strategy":
+        lrn = learners.pi2(cfg)
+        params = lrn.default_params._replace(strategy=lrn.default_params.strategy.traced())
+        new = jax.jit(lambda s, x, c, p: lrn.tell(s, x, c, p)[0])(state, samples, costs, params)
+    else:
+        tell = jax.jit(learner.tell, static_argnums=3) if jit else learner.tell
+        new = tell(state, samples, costs, cfg)
     exp_theta, exp_goal = ref.pi2seq_update(
         theta, goal, x0, eps_theta, eps_goal, r, phi, c, h, s, r_ctrl * np.eye(cfg_d.n_basis), strategy
     )
