@@ -5,8 +5,10 @@ Modules:
     pi2: the PI² equations (Eq. 7-11 shape, 14-16 goal, 17-22 subgoals).
     exploration: noise magnitudes, decay, reuse of best trials, importance mixing.
     types: Policy, Rollout and the Task protocol (what environments depend on).
-    learner: learner state and pure init / ask / tell (tell as named steps), step; the
-        config is a pytree (jit it, vmap its hyperparameters), tell_with_metrics.
+    learners: learners as values, ``Learner(init, ask, tell, default_params)``: PI²,
+        PI^BB, PI²-CMA, evosax strategies, one table from the config (``from_config``).
+    learner: the config's learner called with the config (init / ask / tell, step,
+        tell_with_metrics); the config is a pytree (jit it, vmap its hyperparameters).
     tasks: finding tasks by name (entry points ``pi2jax.tasks``), physics-free toy tasks.
     xla_flags: the XLA flags pi2jax recommends on the CPU. ``import pi2jax`` leaves
         ``XLA_FLAGS`` alone; the command line applies them, and so can you, before your first
@@ -15,7 +17,7 @@ Modules:
         trials, and on jaxlib 0.10 the MJX programs compile 11-38 % slower.
 """
 
-from pi2jax import dmp, exploration, learner, pi2, strict, tasks, types, xla_flags
+from pi2jax import dmp, exploration, learner, learners, pi2, strict, tasks, types, xla_flags
 from pi2jax.exploration import Noise, Schedule
 from pi2jax.learner import (
     Costs,
@@ -36,6 +38,7 @@ __all__ = [
     "dmp",
     "exploration",
     "learner",
+    "learners",
     "pi2",
     "strict",
     "tasks",
