@@ -9,7 +9,7 @@ import pytest
 import yaml
 
 from pi2jax import config as C
-from pi2jax import learner, tasks, trainer
+from pi2jax import dmp, learner, tasks, trainer
 from pi2jax.strict import ConfigError
 from pi2jax.tasks import toy
 
@@ -80,7 +80,7 @@ def test_learner_section_is_derived_from_learner_config():
     fields = lambda cls: {f.name: (f.default, f.type) for f in dataclasses.fields(cls)}  # noqa: E731
     lc = {k: v for k, v in fields(learner.LearnerConfig).items() if k not in ("dmp", "n_primitives")}
     assert {k: v[0] for k, v in fields(C.LearnerSection).items()} == {k: v[0] for k, v in lc.items()}
-    assert C.LearnerSection().learner_config(learner.dmp.DmpConfig(n_dims=2), 3).n_primitives == 3
+    assert C.LearnerSection().learner_config(dmp.DmpConfig(n_dims=2), 3).n_primitives == 3
     with pytest.raises(ConfigError, match="unknown config key 'learner.n_trails'; did you mean 'learner.n_trials'"):
         C.from_mapping({**base(), "learner": {"n_trails": 3}})
 

@@ -408,3 +408,17 @@ def test_no_import_circle_in_the_library():
     graph = library_graph()
     found = _cycle(graph)
     assert found is None, "import circle: " + " -> ".join(found)
+
+
+def test_every_package_of_the_library_is_declared_for_the_wheel():
+    """A package folder missing from pyproject.toml's list works from a checkout but is left
+    out of an installed wheel."""
+    import tomllib
+
+    declared = set(tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"])
+    found = set()
+    for top, name in (("pi2jax", "pi2jax"), ("envs", "pi2jax_envs")):
+        for init in sorted((ROOT / top).rglob("__init__.py")):
+            parts = init.parent.relative_to(ROOT / top).parts
+            found.add(".".join((name, *parts)))
+    assert found <= declared, f"add to [tool.setuptools] packages: {sorted(found - declared)}"

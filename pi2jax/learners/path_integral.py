@@ -358,7 +358,7 @@ def evaluate_costs(policy: Policy, trials: Policy, costs: Costs, cfg: LearnerCon
     R = r * eye
     if isinstance(r, numbers.Real):  # known now: no control cost term at all for r = 0
         R_proj, with_control = (eye if r == 0 else R), r > 0
-    else:  # traced: both cases in one program (R = 0 adds exact zeros)
+    else:  # traced: both cases in one program (r = 0 adds exact zeros, also where theta + M eps overflows)
         R_proj, with_control = jnp.where(r == 0, eye, R), True
     valid = eq.valid_trials(costs.immediate, costs.terminal)
     immediate = jnp.where(valid[:, None, None], costs.immediate, 0.0)
@@ -369,6 +369,8 @@ def evaluate_costs(policy: Policy, trials: Policy, costs: Costs, cfg: LearnerCon
     def per_primitive(theta_p, eps_p, imm_p, term_p):
         coeff = eq.noise_coefficients(w, eps_p)  # [M, T, D]
         ctrl = eq.control_cost(theta_p, u, coeff, R) if with_control else None
+        if with_control and not isinstance(r, numbers.Real):
+            ctrl = jnp.where(r == 0, 0.0, ctrl)  # 0 * inf of an overflowing trial would be NaN
         return coeff, eq.cost_to_go(imm_p, term_p, ctrl)
 
     coeff, per_step = jax.vmap(per_primitive, in_axes=(0, 1, 1, 1))(
