@@ -218,3 +218,18 @@ def test_the_evosax_state_of_the_earlier_layout_is_refused_clearly():
     back = checkpoint.from_arrays(arrays, state)
     for a, b in zip(jax.tree.leaves(back.es), jax.tree.leaves(state.es)):
         np.testing.assert_array_equal(a, b)
+
+
+def test_a_traced_zero_control_cost_adds_exact_zeros_where_the_control_cost_overflows():
+    """float32 trials so far out that ``|theta + M eps|^2`` overflows: r = 0 as a traced
+    value learns as r = 0 as a constant (no ``0 * inf = NaN``)."""
+    cfg = _cfg(strategy="shape", control_cost=0.0)
+    lrn = learners.from_config(cfg)
+    policy = jax.tree.map(lambda x: x.astype(jnp.float32), _policy())
+    state = lrn.init(jax.random.key(0), policy, Noise(shape=1e19, goal=0.0), lrn.default_params)
+    samples, state = lrn.ask(state, lrn.default_params)
+    costs = learner.Costs(immediate=jnp.ones((K, P, cfg.dmp.n_steps)), terminal=jnp.zeros((K, P)))
+    want = lrn.tell(state, samples, costs, lrn.default_params)[0]
+    got = jax.jit(lambda p: lrn.tell(state, samples, costs, p)[0])(lrn.default_params)
+    assert bool(jnp.all(jnp.isfinite(want.policy.theta)))
+    np.testing.assert_array_equal(got.policy.theta, want.policy.theta)
