@@ -13,8 +13,10 @@ with the same strict checks as training. Overrides that change the shape of the 
 Every policy is rolled out once per context with :func:`per_context_evaluation`, the same
 cost as the trainer's learning curves (:func:`pi2jax.trainer.evaluate_policy`, which is its
 mean over ``C``), but keeping the ``C`` axis. The S learned policies and the initial policy
-go through one jitted program ``vmap_S(vmap_C(task.rollout))`` (the initial policy repeated S
-times, so the learned batch has the shape of the trainer's evaluation).
+go through one jitted program ``vmap_S(vmap_C(task.rollout))``, the shape of the trainer's
+evaluation, so the report reproduces the run's learning curve. :func:`per_policy` scores each
+policy on its own instead (``lax.map_S(vmap_C(task.rollout))``): the same policy gets the same
+score wherever it stands in the batch, which a vectorised batch does not guarantee.
 
 Output: a table per context (cost, success and every ``Rollout.metrics`` entry: mean ± std
 and [min, max] over sessions, and how many sessions reach ``success >= 0.9``) printed, and
@@ -30,7 +32,7 @@ from __future__ import annotations
 import math
 import os
 import sys
-from typing import Any, Callable, NamedTuple, Sequence
+from typing import Callable, NamedTuple, Sequence
 
 import jax
 import jax.numpy as jnp
@@ -52,6 +54,9 @@ __all__ = [
     "LoadedRun",
     "per_context_evaluation",
     "batched_per_context",
+    "per_policy",
+    "initial_policies",
+    "evaluate_policies",
     "context_label",
     "load_run",
     "eval_name",
@@ -121,6 +126,47 @@ def batched_per_context(task: tasks.Task, cfg: LearnerConfig) -> Callable[[Polic
     return run
 
 
+def per_policy(task: tasks.Task, cfg: LearnerConfig) -> Callable[[Policy], ContextEvaluation]:
+    """Jitted ``policies [S, ...] -> ContextEvaluation`` (``cost [S, C]``, metrics [S, C])
+    in which every policy's numbers depend on that policy alone.
+
+    :func:`batched_per_context` vectorises over the S policies, and XLA's CPU code rounds
+    the last elements of a vectorised loop (the tail that fills no whole vector register)
+    differently: the last session of a batch of identical policies gets a DMP trajectory one
+    float32 ulp away from the others', which a borderline grasp contact turns into another
+    outcome (cost 0.558 against 0.456 for the same initial grasp policy). Here the S policies
+    go through one compiled program for a single policy over the C contexts, mapped over S
+    with :func:`jax.lax.map` (each iteration runs the same code on its own policy), so the
+    same policy gets the same score wherever it stands in the batch and however many there
+    are. A task run in C MuJoCo in stages simulates all S x C trials of the batch in one
+    host call (float64, each trial on its own ``MjData``, so independent of its neighbours).
+
+    The trainer's learning curves are evaluated as one vectorised batch, so they may differ
+    from this evaluation where such a rounding flips an outcome.
+    """
+    stages = batch.native_stages(task)
+    if stages is None:
+        return jax.jit(lambda ps: jax.lax.map(lambda p: per_context_evaluation(task, cfg, p), ps))
+    caps = tasks.check(task)
+    contexts = jnp.asarray(task.contexts)
+    prepare = jax.jit(lambda ps: jax.lax.map(lambda p: jax.vmap(stages.prepare, in_axes=(None, 0))(p, contexts), ps))
+
+    def finish(args):
+        p, a, b = args
+        one = lambda c, aa, bb: tasks.check_rollout(task, stages.finish(p, c, aa, bb), caps)  # noqa: E731
+        per_context, control, metrics = batch.context_costs(cfg, p, jax.vmap(one)(contexts, a, b))
+        metrics["control_cost"] = jnp.broadcast_to(control, per_context.shape)
+        return ContextEvaluation(cost=per_context + control, metrics=metrics)
+
+    finish_all = jax.jit(lambda ps, a, b: jax.lax.map(finish, (ps, a, b)))
+
+    def run(policies: Policy) -> ContextEvaluation:
+        a = prepare(policies)
+        return finish_all(policies, a, stages.host(jax.device_get(a)))
+
+    return run
+
+
 # ---------------------------------------------------------------------------- run directory
 
 
@@ -145,15 +191,12 @@ class LoadedRun(NamedTuple):
 
 
 def _changed_keys(base: dict, overrides: Sequence[str]) -> list[str]:
-    """``key=value`` of the overrides whose value differs from the run's config."""
-    out = []
-    for key, value in config_lib.parse_overrides(overrides):
-        node: Any = base
-        for part in key.split("."):
-            node = node.get(part, None) if isinstance(node, dict) else None
-        if node != value:
-            out.append(f"{key}={value!r}")
-    return out
+    """``key=value`` of the fields the overrides change in the run's config
+    (:func:`pi2jax.resume.diff`, the one comparison of two configs)."""
+    from pi2jax import resume as resume_lib
+
+    changed = resume_lib.diff(base, config_lib.apply_overrides(base, overrides))
+    return [f"{key}={new!r}" for key, (_old, new) in changed.items()]
 
 
 def load_run(run_dir: str | os.PathLike, overrides: Sequence[str] = ()) -> LoadedRun:
@@ -345,17 +388,41 @@ def context_label(ctx: np.ndarray) -> str:
     return "[" + ", ".join(f"{x:+.3f}" for x in flat) + "]"
 
 
+def initial_policies(run: LoadedRun) -> Policy:
+    """The run's initial policy repeated once per session (theta [S, P, D, B], goal [S, P, D])."""
+    s = int(run.learned.theta.shape[0])
+    return jax.tree.map(lambda a: jnp.broadcast_to(jnp.asarray(a), (s, *np.shape(a))), run.experiment.policy)
+
+
+def evaluate_policies(run: LoadedRun, policies: dict[str, Policy], *, as_trained: bool = False
+                      ) -> dict[str, ContextEvaluation]:
+    """Batches of policies of a :class:`LoadedRun` (e.g. the learned ones, the initial one,
+    ablations mixing both) through one compiled program on the run's backend, in the run's
+    contexts; each result on the host, ``cost [S, C]``.
+
+    Args:
+        as_trained: False (the default): :func:`per_policy`, each policy's score its own;
+            True: :func:`batched_per_context`, the trainer's vectorised shape, which reproduces
+            the run's learning curve bit for bit and with it the trainer's rounding at the
+            batch's last elements.
+    """
+    exp = run.experiment
+    make = batched_per_context if as_trained else per_policy
+    fn = make(batch.backend_task(exp.task, exp.config.run.backend), exp.learner)
+    return {name: jax.device_get(fn(p)) for name, p in policies.items()}
+
+
 def evaluate_loaded(run: LoadedRun, threshold: float = SUCCESS_THRESHOLD) -> dict:
     """Evaluate a :class:`LoadedRun`; returns the report (see :func:`evaluate_run`)."""
     exp = run.experiment
     task = exp.task
-    # The learned policies are one batch of S, the shape of the trainer's evaluation: MJX
-    # contacts of a borderline grasp can flip with the rounding of a differently shaped
-    # program. The initial policy goes through the same compiled program, repeated S times.
-    fn = batched_per_context(batch.backend_task(task, exp.config.run.backend), exp.learner)
-    s = int(run.learned.theta.shape[0])
-    learned = jax.device_get(fn(run.learned))  # cost [S, C]
-    init = jax.device_get(fn(jax.tree.map(lambda a: jnp.broadcast_to(jnp.asarray(a), (s, *np.shape(a))), exp.policy)))
+    # The learned policies are one batch of S in the trainer's shape (batched_per_context), so
+    # that the report reproduces the run's learning curve; the initial policy goes through the
+    # same program, repeated S times, and its first row is reported. A score that depends on
+    # the policy alone, wherever it stands in the batch: per_policy (scripts/paper analyses
+    # with it).
+    ev = evaluate_policies(run, {"learned": run.learned, "initial": initial_policies(run)}, as_trained=True)
+    learned, init = ev["learned"], ev["initial"]  # cost [S, C]
     cost = np.concatenate([np.asarray(init.cost, float)[:1], np.asarray(learned.cost, float)])  # [1 + S, C]
     metrics = {k: np.concatenate([np.asarray(init.metrics[k], float)[:1], np.asarray(v, float)])
                for k, v in learned.metrics.items()}

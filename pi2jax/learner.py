@@ -3,7 +3,9 @@
 
 Each function here looks up the learner the config names (:func:`pi2jax.learners.from_config`:
 PI² / PI²SEQ by default, PI^BB with ``weighting='pibb'``, PI²-CMA with ``covariance=
-'diagonal' | 'full'``, an evosax strategy with ``optimizer='cma_es'``, ...) and calls it
+'diagonal' | 'full'``, exploration that sets itself with ``covariance='csa'`` (the diagonal
+covariance also scaled by cumulative step-size adaptation) or ``'levels'`` (the trials
+drawn at several exploration levels), an evosax strategy with ``optimizer='cma_es'``, ...) and calls it
 with the config's own hyperparameters, so that code written against the config keeps
 working; the learners themselves, as values, are :mod:`pi2jax.learners`. All functions are
 jit-able and vmap-able over a leading session axis ``S``::
@@ -19,7 +21,7 @@ traced, e.g. ``jax.vmap(lambda h: tell(state, samples, costs, dataclasses.replac
 eliteness=h)))(hs)`` sweeps h in one program. :func:`tell_with_metrics` also returns what
 the update saw (:class:`TellMetrics`). The named steps of the PI² update
 (:func:`gather_trials`, :func:`evaluate_costs`, :func:`shape_step`, :func:`goal_step`,
-:func:`covariance_step`, :func:`refill_buffer`) are those of
+:func:`covariance_step`, :func:`csa_step`, :func:`refill_buffer`) are those of
 :mod:`pi2jax.learners.path_integral`, re-exported.
 
 Axis letters: ``S`` sessions, ``K`` trials, ``C`` contexts, ``P`` primitives, ``T`` time
@@ -50,6 +52,7 @@ from pi2jax.learners.path_integral import (
     CostsToGo,
     Trials,
     covariance_step,
+    csa_step,
     evaluate_costs,
     gather_trials,
     goal_probabilities,
@@ -93,6 +96,7 @@ __all__ = [
     "shape_probabilities",
     "goal_probabilities",
     "covariance_step",
+    "csa_step",
     "refill_buffer",
     "policy_control_cost",
 ]
@@ -133,8 +137,9 @@ def tell(state, samples: Samples, costs: Costs, cfg: LearnerConfig) -> Any:
 
     For the PI² family: shapes with Eq. 7-11 from each primitive's own per-step cost-to-go
     (``weighting='pibb'``: from each trial's total cost), goals with Eq. 14-16 (``greedy``)
-    or Eq. 17-22 (``goal``, ``sequence``); with ``covariance`` ``diagonal`` / ``full`` the
-    exploration covariance is re-estimated instead of decayed. With ``optimizer`` other
+    or Eq. 17-22 (``goal``, ``sequence``); with ``covariance`` ``diagonal`` / ``full`` /
+    ``levels`` / ``csa`` the exploration covariance is re-estimated instead of decayed
+    (``csa``: and scaled by cumulative step-size adaptation). With ``optimizer`` other
     than ``pi2``, the evosax strategy's update. Reused trials keep their costs and are
     re-expressed relative to the current parameters.
 

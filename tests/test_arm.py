@@ -1,5 +1,5 @@
 """The WAM arm that carries the hand with ``env.arm=wam`` (``envs/assets/wam.xml``,
-``envs/hand.py``): the MJX and C MuJoCo arm steps agree, MJX's Jacobian is ``mj_jac``'s, the
+``envs/hand.py``, its controller ``envs/arm_control.py``): the MJX and C MuJoCo arm steps agree, MJX's Jacobian is ``mj_jac``'s, the
 inverse kinematics reaches the initial hand pose, the hand cannot leave the arm's workspace,
 the base placement gives the pick-and-place shelves the reach the docstring states, the
 engines agree on costs of random pick-and-place policies, and a bad ``env.arm`` is refused.
@@ -120,37 +120,11 @@ def test_the_hand_cannot_leave_the_workspace(scene, request):
             q = d.qpos[ids.arm_qadr]
             worst = max(worst, np.max(ids.arm_range[:, 0] - q), np.max(q - ids.arm_range[:, 1]))
         assert max(far_dist) <= REACH + 1e-3, max(far_dist)
-        # rad: the soft limit constraints give way by little; driven this far, a wrist joint
-        # meets its limit at up to ~19 rad/s and overshoots by ~0.06 rad before it is stopped
-        assert worst < 0.08, worst
+        # rad: the controller's reference stays inside the ranges and the soft limit
+        # constraints give way by little (measured, grasp scene: 0.022 rad at the 5 ms
+        # physics step, 0.079 rad at this fixture's 10 ms)
+        assert worst < 0.09, worst
         assert np.all(np.isfinite(d.qpos))
-
-
-def test_the_null_space_term_does_not_act_on_the_palm_and_both_array_modules_agree(pickplace):
-    m, ids, arm = pickplace.mj_model, pickplace.ids, pickplace.arm
-    d = mujoco.MjData(m)
-    rng = np.random.default_rng(0)
-    d.qpos[ids.arm_qadr] = ids.arm_home + rng.normal(0, 0.2, 7)
-    d.qvel[ids.arm_dadr] = rng.normal(0, 0.5, 7)
-    mujoco.mj_forward(m, d)
-    b = ids.hand_body
-    jp, jr = hand.palm_jacobian_native(m, d, ids)
-    # a command at the current pose and velocity: no task wrench, only the posture term
-    v = jp @ d.qvel[ids.arm_dadr]
-    cmd = hand.native_command(d.xpos[b].copy(), d.xquat[b].copy(), v, np.zeros(4))
-    args = (d.xpos[b], d.xquat[b], jp, jr, d.qpos[ids.arm_qadr], d.qvel[ids.arm_dadr])
-    no_rot = hand.Arm(kr=0.0, dr=0.0)  # the orientation PD off: the posture term alone
-    tau = hand.arm_torques(np, no_rot, ids, cmd, *args)
-    assert np.linalg.norm(tau) > 0.1  # the posture term acts ...
-    # ... in J's null space: its part in the range of J^T (torques a palm wrench makes) is
-    # small, of the order lam^2 / (smallest singular value of J)^2
-    j = np.vstack([jp, jr])
-    in_range = j.T @ np.linalg.pinv(j.T) @ tau
-    assert np.linalg.norm(in_range) < 0.02 * np.linalg.norm(tau), np.linalg.norm(in_range) / np.linalg.norm(tau)
-    full = hand.arm_torques(np, arm, ids, cmd, *args)
-    full_jnp = hand.arm_torques(jnp, arm, ids, jax.tree.map(jnp.asarray, cmd), *map(jnp.asarray, args))
-    np.testing.assert_allclose(np.asarray(full_jnp), full, rtol=1e-5, atol=1e-6)
-    assert np.all(np.abs(full) <= ids.torque_limit)
 
 
 @pytest.mark.slow  # compiles MJX
@@ -217,9 +191,11 @@ def test_the_mjx_and_c_mujoco_arm_steps_agree(scene, request):
 def test_the_engines_agree_on_pickplace_costs_with_the_arm():
     """As ``tests/test_pickplace_native.py`` for the free hand: the demonstration and random
     policies in both engines; a trial disagrees when its total cost differs by more than 25 %
-    or the tube is placed in one engine only; at most 30 % of the trials may. (At the test
-    mode's 1 s primitives the arm cannot follow the demonstration closely enough to hold the
-    tube, so the trials are not placed, and dropping is where the engines part most.)"""
+    or the tube is placed in one engine only; at most 30 % of the trials may. (The test
+    mode's 1 s primitives run the demonstration 2.5 times faster than the full-size 2.5 s,
+    with 6 times its accelerations: within its torque limits the arm does not place the tube
+    in either engine there, and dropping is where the engines part most. At full size it
+    does, ``tests/test_arm_control.py``.)"""
     exp = config_lib.build(config_lib.load(PP_CONFIG, ["env.arm=wam"]))
     task = exp.task
     assert task.ids.arm == "wam"
@@ -245,3 +221,15 @@ def test_a_bad_arm_is_a_config_error_naming_the_field():
     with pytest.raises(strict.ConfigError, match=r"env\.arm.*bogus"):
         GraspConfig(arm="bogus")
     assert PickPlaceConfig().arm == "free" and GraspConfig().arm == "free"
+
+
+@pytest.mark.slow  # compiles the full-size MJX rollout (~3 min on a 2-core CPU)
+def test_the_demonstration_places_the_tube_in_mjx_at_full_size():
+    """The gate of ``tests/test_arm_control.py`` in MJX, moving up (the harder direction):
+    the tube placed, and the total cost within 5 % of C MuJoCo's (measured: 0.254 and
+    0.259; moving down 0.315 and 0.323)."""
+    task = PickPlaceTask(PickPlaceConfig(arm="wam", direction="up"))
+    r = jax.tree.map(np.asarray, jax.jit(task.rollout)(task.initial_policy(), task.contexts[0]))
+    assert task.scene.placed(np, r.metrics) == 1.0, r.metrics
+    native = task.native_replay(task.initial_policy())
+    assert float(r.metrics["cost_total"]) == pytest.approx(native["cost_total"], rel=0.05)

@@ -58,6 +58,10 @@ def _cost_fn(cfg):
     (dict(covariance="diagonal"), learners.pi2_cma),
     (dict(covariance="full"), learners.pi2_cma),
     (dict(weighting="pibb", covariance="diagonal"), learners.pibb_cma),
+    (dict(covariance="csa"), learners.pi2_csa),
+    (dict(weighting="pibb", covariance="csa"), learners.pibb_csa),
+    (dict(covariance="levels"), learners.pi2_levels),
+    (dict(weighting="pibb", covariance="levels"), learners.pibb_levels),
     (dict(optimizer="cma_es"), learners.cma),
     (dict(optimizer="sep_cma_es"), learners.sep_cma),
     (dict(optimizer="simple_es"), learners.simple_es),
@@ -82,6 +86,31 @@ def test_the_table_maps_every_config_to_its_constructor(fields, constructor):
         np.testing.assert_array_equal(a, b)
 
 
+def test_the_table_has_a_learner_for_every_combination_the_config_accepts():
+    """Every (optimizer, weighting, covariance) that ``LearnerConfig`` accepts has a row,
+    and every row is one it accepts."""
+    import itertools
+
+    from pi2jax import pi2
+
+    accepted = set()
+    for key in itertools.product(learner.OPTIMIZERS, pi2.WEIGHTINGS, learner.COVARIANCE_MODES):
+        try:
+            _cfg(**dict(zip(("optimizer", "weighting", "covariance"), key)))
+        except ValueError:
+            continue
+        accepted.add(key)
+    assert accepted == set(learners.TABLE)
+
+
+def test_each_covariance_mode_has_its_exploration_rule():
+    for mode in learner.COVARIANCE_MODES:
+        assert path_integral.rule_of(_cfg(covariance=mode)).name == mode
+    assert path_integral.CSA.initial is not None and path_integral.LEVELS.trial_scale is not None
+    with pytest.raises(ValueError, match="'diagonal' or 'full', got 'csa'"):
+        path_integral.adapted("csa")
+
+
 def test_a_combination_without_a_learner_is_named():
     cfg = dataclasses.replace(_cfg(), weighting="pibb")
     object.__setattr__(cfg, "optimizer", "cma_es")  # past the config's own check
@@ -98,7 +127,10 @@ def test_an_unknown_strategy_is_named():
 
 
 FAMILY = [(dict(reuse="best", n_reuse=2), "pi2 + reuse"), (dict(weighting="pibb", reuse="importance"), "pibb + importance"),
-          (dict(covariance="diagonal"), "pi2_cma"), (dict(weighting="pibb", covariance="full"), "pibb_cma")]
+          (dict(covariance="diagonal"), "pi2_cma"), (dict(weighting="pibb", covariance="full"), "pibb_cma"),
+          (dict(weighting="pibb", covariance="csa", covariance_rate=0.3), "pibb_csa"),
+          (dict(covariance="csa", reuse="best", n_reuse=2), "pi2_csa + reuse"),
+          (dict(covariance="levels"), "pi2_levels")]
 
 
 STRATEGIES = ("shape", "goal", "greedy", "sequence")

@@ -6,6 +6,8 @@
 | :func:`pi2` | ``path_integral.py`` | PI² / PI²SEQ, the paper (per-step weighting, decaying exploration) |
 | :func:`pibb` | ``path_integral.py`` | PI^BB (weights from each trial's total cost) |
 | :func:`pi2_cma`, :func:`pibb_cma` | ``path_integral.py`` | the same with the covariance adapted (PI²-CMA) |
+| :func:`pi2_csa`, :func:`pibb_csa` | ``path_integral.py`` | self-setting: the adapted covariance also scaled by cumulative step-size adaptation |
+| :func:`pi2_levels`, :func:`pibb_levels` | ``path_integral.py`` | self-setting: the trials drawn at several exploration levels |
 | :func:`cma`, :func:`sep_cma`, :func:`simple_es`, :func:`evosax_learner` | ``evosax_adapter.py`` | evosax strategies over the explored parameters |
 
 :func:`from_config` maps a config's ``learner.optimizer``, ``learner.weighting`` and
@@ -32,7 +34,18 @@ from pi2jax.learners.base import (
     total_costs,
 )
 from pi2jax.learners.evosax_adapter import EvosaxState, cma, evosax_learner, sep_cma, simple_es
-from pi2jax.learners.path_integral import Pi2Params, StrategyMask, pi2, pi2_cma, pibb, pibb_cma
+from pi2jax.learners.path_integral import (
+    Pi2Params,
+    StrategyMask,
+    pi2,
+    pi2_cma,
+    pi2_csa,
+    pi2_levels,
+    pibb,
+    pibb_cma,
+    pibb_csa,
+    pibb_levels,
+)
 
 __all__ = [
     "Learner",
@@ -49,6 +62,10 @@ __all__ = [
     "pibb",
     "pi2_cma",
     "pibb_cma",
+    "pi2_csa",
+    "pibb_csa",
+    "pi2_levels",
+    "pibb_levels",
     "cma",
     "sep_cma",
     "simple_es",
@@ -69,6 +86,10 @@ TABLE: dict[tuple[str, str, str], Constructor] = {
     ("pi2", "pi2", "full"): pi2_cma,
     ("pi2", "pibb", "diagonal"): pibb_cma,
     ("pi2", "pibb", "full"): pibb_cma,
+    ("pi2", "pi2", "csa"): pi2_csa,
+    ("pi2", "pibb", "csa"): pibb_csa,
+    ("pi2", "pi2", "levels"): pi2_levels,
+    ("pi2", "pibb", "levels"): pibb_levels,
     ("cma_es", "pi2", "decay"): cma,
     ("sep_cma_es", "pi2", "decay"): sep_cma,
     ("simple_es", "pi2", "decay"): simple_es,

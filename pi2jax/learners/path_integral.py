@@ -1,4 +1,5 @@
-"""The PI² family as learners: PI² / PI²SEQ (the paper), PI^BB, PI²-CMA and PI^BB-CMA.
+"""The PI² family as learners: PI² / PI²SEQ (the paper), PI^BB, PI²-CMA and PI^BB-CMA, and
+their self-setting exploration (CSA, levels).
 
 One session optimises the shape ``theta`` and goal ``g`` of every primitive of a
 sequence. ``ask`` draws K exploratory parameter sets (Eq. 6, 12-13); ``tell`` applies the
@@ -8,9 +9,13 @@ parts chosen when the learner is built, not by a mode read inside the update:
 * the **shape weighting**: per time step from each primitive's cost-to-go (Eq. 7-11,
   :data:`PER_STEP`, PI²) or from each trial's total cost (:data:`EPISODE`, PI^BB, Stulp &
   Sigaud 2013);
-* the **exploration rule**: ``gamma^u Sigma_init`` (:data:`DECAY`, Section IV-D) or the
+* the **exploration rule**: ``gamma^u Sigma_init`` (:data:`DECAY`, Section IV-D), the
   covariance re-estimated from the weighted trials (:func:`adapted`, PI²-CMA, Stulp &
-  Sigaud 2012, ``diagonal`` or ``full``).
+  Sigaud 2012, ``diagonal`` or ``full``), or exploration that sets itself: :data:`CSA`
+  (the diagonal covariance re-estimated, then scaled by cumulative step-size adaptation,
+  :func:`pi2jax.exploration.csa_factor`) or :data:`LEVELS` (the diagonal covariance
+  re-estimated from trials that ``ask`` draws at several exploration levels at once,
+  :func:`pi2jax.exploration.level_multipliers`).
 
 The hyperparameters are :class:`Pi2Params`, and so is the PI²SEQ strategy
 (:class:`StrategyMask`: which of shapes and goals are explored and learned, and whether a
@@ -31,6 +36,7 @@ time steps, ``D`` DMP dimensions, ``B`` basis functions.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import numbers
 from typing import Any, Callable, NamedTuple
 
@@ -54,6 +60,10 @@ __all__ = [
     "EPISODE",
     "DECAY",
     "adapted",
+    "CSA",
+    "LEVELS",
+    "RULES",
+    "rule_of",
     "Trials",
     "CostsToGo",
     "params_of",
@@ -62,6 +72,10 @@ __all__ = [
     "pibb",
     "pi2_cma",
     "pibb_cma",
+    "pi2_csa",
+    "pibb_csa",
+    "pi2_levels",
+    "pibb_levels",
     "broadcast_noise",
     "init",
     "ask",
@@ -73,6 +87,7 @@ __all__ = [
     "shape_step",
     "goal_step",
     "covariance_step",
+    "csa_step",
     "refill_buffer",
 ]
 
@@ -175,7 +190,8 @@ def _check_shapes(policy: Policy, cfg: LearnerConfig) -> None:
             raise ValueError(f"{name} has shape {tuple(got)}, expected (P, D[, B]) = {want}")
 
 
-def init(key: jax.Array, policy: Policy, noise: Noise, cfg: LearnerConfig, params: Pi2Params | None = None) -> LearnerState:
+def init(key: jax.Array, policy: Policy, noise: Noise, cfg: LearnerConfig, params: Pi2Params | None = None,
+         rule: ExplorationRule | None = None) -> LearnerState:
     """Initial state of one session.
 
     Args:
@@ -185,12 +201,15 @@ def init(key: jax.Array, policy: Policy, noise: Noise, cfg: LearnerConfig, param
             (:func:`broadcast_noise`: ``Noise(20.0, 0.0)`` explores every shape weight
             with std 20 and no goal).
         cfg: learner settings. params: unused (the state does not depend on them).
+        rule: the exploration rule (default: ``cfg``'s, :func:`rule_of`); its ``initial``
+            gives the state's covariance.
 
     The state has no zero-size leaf (a plain ``orbax.checkpoint.StandardCheckpointer``
-    saves it): without reuse the buffer's trial fields are None, and with the decay rule
-    so is ``covar``.
+    saves it): without reuse the buffer's trial fields are None, with the decay rule so is
+    ``covar``, and the covariance's evolution paths are None but with :data:`CSA`.
     """
     del params
+    rule = rule or rule_of(cfg)
     policy = jax.tree.map(jnp.asarray, policy)
     _check_shapes(policy, cfg)
     noise = broadcast_noise(noise, cfg, policy.theta.dtype)
@@ -209,7 +228,7 @@ def init(key: jax.Array, policy: Policy, noise: Noise, cfg: LearnerConfig, param
         )
     else:
         buffer = Buffer(policy=None, costs=None, valid=None, mean=policy, noise=noise)
-    covar = exploration.initial_covariance(noise, cfg.dmp.n_basis, True) if cfg.adapts_covariance else None
+    covar = None if rule.initial is None else rule.initial(noise, cfg.dmp.n_basis)
     return LearnerState(
         policy=policy,
         noise=noise,
@@ -221,20 +240,30 @@ def init(key: jax.Array, policy: Policy, noise: Noise, cfg: LearnerConfig, param
     )
 
 
-def ask(state: LearnerState, cfg: LearnerConfig, params: Pi2Params | None = None) -> tuple[Samples, LearnerState]:
+def ask(state: LearnerState, cfg: LearnerConfig, params: Pi2Params | None = None,
+        rule: ExplorationRule | None = None) -> tuple[Samples, LearnerState]:
     """Draw K exploratory parameter sets (Eq. 6, 12-13): from the magnitudes ``noise``, or
-    from the adapted covariance when the state has one; a part the strategy does not
-    explore gets zero exploration.
+    from the adapted covariance when the state has one; trial k's deviation times the
+    rule's ``trial_scale(K)[k]`` where it has one (:data:`LEVELS`); a part the strategy
+    does not explore gets zero exploration.
+
+    Args:
+        state: learner state. cfg: learner settings. params: its hyperparameters (default:
+            ``cfg``'s). rule: the exploration rule (default: ``cfg``'s, :func:`rule_of`).
 
     Returns:
         (samples with a leading K axis, state with its key advanced).
     """
     mask = (params_of(cfg) if params is None else params).strategy
+    rule = rule or rule_of(cfg)
     key, k_noise = jax.random.split(state.key)
     if state.covar is not None:
         eps_theta, eps_goal = exploration.sample_covariance(k_noise, state.covar, cfg.n_trials)
     else:
         eps_theta, eps_goal = exploration.sample_noise(k_noise, state.noise, cfg.n_trials, cfg.dmp.n_basis)
+    if rule.trial_scale is not None:  # [K] standard-deviation multiplier of each trial
+        m = jnp.asarray(rule.trial_scale(cfg.n_trials), eps_theta.dtype)
+        eps_theta, eps_goal = eps_theta * m[:, None, None, None], eps_goal * m[:, None, None]
     eps_theta = _select(mask.shape, lambda: eps_theta, jnp.zeros_like(eps_theta))
     eps_goal = _select(mask.goal, lambda: eps_goal, jnp.zeros_like(eps_goal))
     eps = Policy(theta=eps_theta, goal=eps_goal)
@@ -474,7 +503,8 @@ def goal_step(goal: jax.Array, ctg: CostsToGo, valid: jax.Array, cfg: LearnerCon
 
 
 def covariance_step(state: LearnerState, ctg: CostsToGo, valid: jax.Array, cfg: LearnerConfig,
-                    params: Pi2Params | None = None, weighting: Weighting | None = None) -> Covariance:
+                    params: Pi2Params | None = None, weighting: Weighting | None = None,
+                    diagonal: bool | None = None) -> Covariance:
     """The exploration covariance after one update (PI²-CMA, Stulp & Sigaud 2012).
 
     Each block is re-estimated from the trials around the mean they were drawn from, with
@@ -482,14 +512,18 @@ def covariance_step(state: LearnerState, ctg: CostsToGo, valid: jax.Array, cfg: 
     averaged over time for :data:`PER_STEP`, per trial for :data:`EPISODE`; goals from the
     goal probabilities), then filtered and bounded (:func:`exploration.adapted_covariance`).
     A dimension that is not explored (Sigma_init = 0, or its strategy does not learn it)
-    keeps its covariance; with no valid trial the covariance is unchanged.
+    keeps its covariance; with no valid trial the covariance is unchanged. Evolution paths
+    (:data:`CSA`) pass through unchanged (:func:`csa_step` moves them).
 
     Args:
         state: learner state before the update. ctg: costs-to-go of the trials.
-        valid: [M] bool. cfg: learner settings (``covariance``: ``diagonal`` or ``full``).
-        params: its hyperparameters (default: ``cfg``'s). weighting: default ``cfg``'s.
+        valid: [M] bool. cfg: learner settings. params: its hyperparameters (default:
+            ``cfg``'s). weighting: default ``cfg``'s.
+        diagonal: the blocks are diagonal (default: ``cfg.covariance`` is not ``full``;
+            the rules :func:`adapted`, :data:`CSA` and :data:`LEVELS` fix it when built).
     """
     params = params_of(cfg) if params is None else params
+    diagonal = cfg.covariance != "full" if diagonal is None else diagonal
     cov = state.covar
     probs = shape_probabilities(ctg, valid, cfg, params, weighting)  # [P, M, T']
     shape_est = jax.vmap(eq.covariance_estimate, in_axes=(0, 1))(probs, ctg.eps.theta)  # [P, D, B, B]
@@ -501,15 +535,61 @@ def covariance_step(state: LearnerState, ctg: CostsToGo, valid: jax.Array, cfg: 
         Covariance(shape=shape_est, goal=goal_est),
         covar_init,
         _hyper(params.covariance_rate, cov.shape.dtype),
-        cfg.covariance == "diagonal",
+        diagonal,
         _hyper(params.covariance_min, cov.shape.dtype),
         _hyper(params.covariance_max, cov.shape.dtype),
     )
-    new = Covariance(
+    new = cov._replace(
         shape=_select(params.strategy.shape, lambda: new.shape, cov.shape),
         goal=_select(params.strategy.goal, lambda: new.goal, cov.goal),
     )
     return jax.tree.map(lambda n, o: jnp.where(jnp.any(valid), n, o), new, cov)
+
+
+def csa_step(state: LearnerState, new: Covariance, ctg: CostsToGo, valid: jax.Array, cfg: LearnerConfig,
+             params: Pi2Params | None = None, weighting: Weighting | None = None) -> Covariance:
+    """The re-estimated covariance ``new`` (:func:`covariance_step`) scaled by the step-size
+    factor of cumulative step-size adaptation (:func:`pi2jax.exploration.csa_factor`), from
+    this update's change of the mean in units of the standard deviations the trials were
+    drawn with (``state.covar``), then bounded again (:func:`exploration.bounded_covariance`);
+    the evolution paths advance. Parameters the strategy does not learn, or with zero
+    exploration, count not in the path; with no valid trial covariance and paths stay.
+
+    Args:
+        state: learner state before the update (its ``covar`` has evolution paths).
+        new: the covariance :func:`covariance_step` re-estimated. ctg: costs-to-go of the
+            trials. valid: [M] bool. cfg: learner settings. params: its hyperparameters
+            (default: ``cfg``'s). weighting: default ``cfg``'s.
+    """
+    params = params_of(cfg) if params is None else params
+    weighting = weighting or _weighting(cfg)
+    mask = params.strategy
+    cov, policy = state.covar, state.policy
+    dtype = cov.shape.dtype
+    std_shape = jnp.sqrt(jnp.maximum(jnp.diagonal(cov.shape, axis1=-2, axis2=-1), 0.0))  # [P, D, B]
+    std_goal = jnp.sqrt(jnp.maximum(cov.goal, 0.0))  # [P, D]
+    d_shape = _select(mask.shape, lambda: shape_step(policy.theta, ctg, valid, cfg, params, weighting) - policy.theta,
+                      0.0 * std_shape)
+    d_goal = _select(mask.goal, lambda: goal_step(policy.goal, ctg, valid, cfg, params) - policy.goal, 0.0 * std_goal)
+    std = jnp.concatenate([std_shape.reshape(-1), std_goal.reshape(-1)])
+    explored = jnp.concatenate([jnp.broadcast_to(jnp.asarray(mask.shape, bool), (std_shape.size,)),
+                                jnp.broadcast_to(jnp.asarray(mask.goal, bool), (std_goal.size,))]) & (std > 0)
+    step = jnp.concatenate([jnp.reshape(d_shape, -1), jnp.reshape(d_goal, -1)]) / jnp.where(std > 0, std, 1.0)
+    probs = shape_probabilities(ctg, valid, cfg, params, weighting)  # [P, M, T']
+    w = jnp.mean(probs, axis=(0, 2))  # [M] the trials' probabilities, averaged over P (and T)
+    mu_eff = 1.0 / jnp.maximum(jnp.sum(w**2), 1e-30)
+    path = jnp.concatenate([cov.path_shape.reshape(-1), cov.path_goal.reshape(-1)])
+    path, factor = exploration.csa_factor(path, step, explored, mu_eff)
+    n = std_shape.size
+    covar_init = exploration.initial_covariance(state.noise_init, cfg.dmp.n_basis, True)
+    scaled = exploration.bounded_covariance(
+        Covariance(shape=new.shape * factor**2, goal=new.goal * factor**2),
+        covar_init,
+        _hyper(params.covariance_min, dtype),
+        _hyper(params.covariance_max, dtype),
+    )
+    scaled = scaled._replace(path_shape=path[:n].reshape(std_shape.shape), path_goal=path[n:].reshape(std_goal.shape))
+    return jax.tree.map(lambda a, o: jnp.where(jnp.any(valid), a, o), scaled, cov)
 
 
 def refill_buffer(state: LearnerState, trials: Trials, ctg: CostsToGo, valid: jax.Array, cfg: LearnerConfig) -> Buffer:
@@ -527,16 +607,22 @@ def refill_buffer(state: LearnerState, trials: Trials, ctg: CostsToGo, valid: ja
 
 
 class ExplorationRule(NamedTuple):
-    """How the exploration evolves after an update (a part of the learner, chosen when built).
+    """How the exploration evolves (a part of the learner, chosen when built).
 
     Attributes:
         name: its ``LearnerConfig.covariance`` name.
         step: ``(state, ctg, valid, update, cfg, params, weighting) -> (covar or None,
             noise)``, from the state before the update and the new update count.
+        initial: ``(noise [P, D], n_basis) -> Covariance``, the state's covariance at
+            :func:`init`; None: the state has none (the magnitudes ``noise`` are sampled).
+        trial_scale: ``K -> [K]`` standard-deviation multiplier of each trial in
+            :func:`ask`, or None (all 1).
     """
 
     name: str
     step: Callable[..., tuple[Covariance | None, Noise]]
+    initial: Callable[[Noise, int], Covariance] | None = None
+    trial_scale: Callable[[int], np.ndarray] | None = None
 
 
 def _decay_step(state, ctg, valid, update, cfg, params, weighting):
@@ -544,9 +630,19 @@ def _decay_step(state, ctg, valid, update, cfg, params, weighting):
     return state.covar, exploration.decayed(state.noise_init, decay, update, cfg.decay_of)
 
 
-def _adapt_step(state, ctg, valid, update, cfg, params, weighting):
-    covar = covariance_step(state, ctg, valid, cfg, params, weighting)
+def _adapt_step(diagonal, state, ctg, valid, update, cfg, params, weighting):
+    covar = covariance_step(state, ctg, valid, cfg, params, weighting, diagonal)
     return covar, exploration.covariance_noise(covar)
+
+
+def _csa_rule_step(state, ctg, valid, update, cfg, params, weighting):
+    covar = covariance_step(state, ctg, valid, cfg, params, weighting, True)
+    covar = csa_step(state, covar, ctg, valid, cfg, params, weighting)
+    return covar, exploration.covariance_noise(covar)
+
+
+def _initial(path: bool) -> Callable[[Noise, int], Covariance]:
+    return lambda noise, n_basis: exploration.initial_covariance(noise, n_basis, True, path=path)
 
 
 DECAY = ExplorationRule("decay", _decay_step)
@@ -555,7 +651,28 @@ DECAY = ExplorationRule("decay", _decay_step)
 
 def adapted(structure: str) -> ExplorationRule:
     """The covariance re-estimated every update (PI²-CMA), ``diagonal`` or ``full``."""
-    return ExplorationRule(structure, _adapt_step)
+    if structure not in ("diagonal", "full"):
+        raise ValueError(f"covariance structure must be 'diagonal' or 'full', got {structure!r}")
+    return ExplorationRule(structure, functools.partial(_adapt_step, structure == "diagonal"), _initial(False))
+
+
+CSA = ExplorationRule("csa", _csa_rule_step, _initial(True))
+"""Self-setting exploration: the diagonal covariance re-estimated every update
+(:func:`covariance_step`), then scaled by cumulative step-size adaptation (:func:`csa_step`):
+it grows while successive updates keep their direction and shrinks while they cancel."""
+
+LEVELS = ExplorationRule("levels", functools.partial(_adapt_step, True), _initial(False), exploration.level_multipliers)
+"""Self-setting exploration: :func:`ask` draws the K trials at several exploration levels at
+once (:func:`pi2jax.exploration.level_multipliers`), and the diagonal covariance
+re-estimated from them moves towards the level whose trials win."""
+
+RULES = {rule.name: rule for rule in (DECAY, adapted("diagonal"), adapted("full"), CSA, LEVELS)}
+"""``LearnerConfig.covariance`` -> its exploration rule."""
+
+
+def rule_of(cfg: LearnerConfig) -> ExplorationRule:
+    """The exploration rule ``cfg.covariance`` names (:data:`RULES`)."""
+    return RULES[cfg.covariance]
 
 
 def tell(state: LearnerState, samples: Samples, costs: Costs, cfg: LearnerConfig, params: Pi2Params | None = None,
@@ -582,7 +699,7 @@ def tell(state: LearnerState, samples: Samples, costs: Costs, cfg: LearnerConfig
     check_costs(samples, costs, cfg)
     params = params_of(cfg) if params is None else params
     weighting = weighting or _weighting(cfg)
-    rule = rule or (DECAY if not cfg.adapts_covariance else adapted(cfg.covariance))
+    rule = rule or rule_of(cfg)
     key, k_mix = jax.random.split(state.key)
     trials = gather_trials(k_mix, state, samples, costs, cfg, params)
     ctg = evaluate_costs(state.policy, trials.policy, trials.costs, cfg, params)
@@ -618,13 +735,14 @@ def path_integral(cfg: LearnerConfig, weighting: Weighting, rule: ExplorationRul
             strategy become ``default_params``). Its ``weighting`` is not read (``weighting``
             is), its ``covariance`` is set to ``rule``'s (the state holds a covariance or not).
         weighting: :data:`PER_STEP` or :data:`EPISODE` (or your own :class:`Weighting`).
-        rule: :data:`DECAY` or :func:`adapted` (or your own :class:`ExplorationRule`).
+        rule: :data:`DECAY`, :func:`adapted`, :data:`CSA` or :data:`LEVELS` (or your own
+            :class:`ExplorationRule`).
     """
-    if rule.name in exploration.COVARIANCE_MODES and rule.name != cfg.covariance:  # init allocates the covariance by it
+    if rule.name in exploration.COVARIANCE_MODES and rule.name != cfg.covariance:  # the settings name what it runs
         cfg = dataclasses.replace(cfg, covariance=rule.name)
     return Learner(
-        init=lambda key, policy, noise, params: init(key, policy, noise, cfg),
-        ask=lambda state, params: ask(state, cfg, params),
+        init=lambda key, policy, noise, params: init(key, policy, noise, cfg, rule=rule),
+        ask=lambda state, params: ask(state, cfg, params, rule),
         tell=lambda state, samples, costs, params: tell(state, samples, costs, cfg, params, weighting, rule),
         default_params=params_of(cfg),
     )
@@ -652,7 +770,27 @@ def pibb_cma(cfg: LearnerConfig, structure: str | None = None) -> Learner[Learne
 
 
 def _structure(cfg: LearnerConfig, structure: str | None) -> str:
-    s = structure or (cfg.covariance if cfg.covariance != "decay" else "diagonal")
+    s = structure or (cfg.covariance if cfg.covariance in ("diagonal", "full") else "diagonal")
     if s not in ("diagonal", "full"):
         raise ValueError(f"covariance structure must be 'diagonal' or 'full', got {s!r}")
     return s
+
+
+def pi2_csa(cfg: LearnerConfig) -> Learner[LearnerState, Pi2Params]:
+    """PI²-CSA: per-step weighting, exploration set by step-size adaptation (:data:`CSA`)."""
+    return path_integral(cfg, PER_STEP, CSA)
+
+
+def pibb_csa(cfg: LearnerConfig) -> Learner[LearnerState, Pi2Params]:
+    """PI^BB-CSA: total-cost weighting, exploration set by step-size adaptation (:data:`CSA`)."""
+    return path_integral(cfg, EPISODE, CSA)
+
+
+def pi2_levels(cfg: LearnerConfig) -> Learner[LearnerState, Pi2Params]:
+    """PI²-levels: per-step weighting, trials at several exploration levels (:data:`LEVELS`)."""
+    return path_integral(cfg, PER_STEP, LEVELS)
+
+
+def pibb_levels(cfg: LearnerConfig) -> Learner[LearnerState, Pi2Params]:
+    """PI^BB-levels: total-cost weighting, trials at several exploration levels (:data:`LEVELS`)."""
+    return path_integral(cfg, EPISODE, LEVELS)
