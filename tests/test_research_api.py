@@ -351,8 +351,9 @@ def test_noise_per_group_is_what_configs_build():
 
 @pytest.mark.parametrize(
     "fields",
-    [{}, {"reuse": "best", "n_reuse": 2}, {"reuse": "importance"}, {"covariance": "full"}],
-    ids=["none", "best", "importance", "covariance"],
+    [{}, {"reuse": "best", "n_reuse": 2}, {"reuse": "importance"}, {"covariance": "full"}, {"covariance": "csa"},
+     {"covariance": "levels"}],
+    ids=["none", "best", "importance", "covariance", "csa", "levels"],
 )
 def test_state_saves_with_a_plain_standard_checkpointer(tmp_path, fields):
     cfg = _cfg(**fields)
