@@ -378,36 +378,10 @@ def context_costs(cfg, policy: Policy, r) -> tuple[jax.Array, jax.Array, dict]:
     return per_context, jnp.sum(policy_control_cost(policy, cfg)), dict(r.metrics)
 
 
-class NativeStages(NamedTuple):
-    """The C MuJoCo rollout of a task in three stages (:class:`pi2jax.types.HasNativeStages`)."""
-
-    prepare: Callable
-    host: Callable
-    finish: Callable
-
-
-class _NativeView(tasks.TaskView):
-    """A task whose ``rollout`` is its C MuJoCo one (``run.backend=native``): the task's
-    protocol attributes and capabilities (:class:`pi2jax.tasks.TaskView`), and ``stages``,
-    its :class:`NativeStages` or None."""
-
-    def __init__(self, task: tasks.Task):
-        caps = tasks.capabilities(task)
-        super().__init__(task, caps.native_rollout, "native")
-        self.stages = (NativeStages(caps.native_prepare, caps.native_host, caps.native_finish)
-                       if caps.native_stages else None)
-
-
-def native_stages(task: tasks.Task) -> NativeStages | None:
-    """The :class:`NativeStages` of a task as :func:`backend_task` gives it for the native
-    backend, or None (the MJX task, or a native rollout that is not staged)."""
-    return task.stages if isinstance(task, _NativeView) else None
-
-
-def native_view(task: tasks.Task) -> _NativeView:
-    """The task as the C MuJoCo engine runs it (``rollout`` = its ``native_rollout``, with
-    its stages where it has them)."""
-    return _NativeView(task)
+# the C MuJoCo view of a task lives with the engine table (re-exported here)
+NativeStages = engines.NativeStages
+native_stages = engines.native_stages
+native_view = engines.native_view
 
 
 def resolve_backend(task: tasks.Task, backend: str) -> str:
@@ -423,7 +397,7 @@ def resolve_backend(task: tasks.Task, backend: str) -> str:
 
 def backend_task(task: tasks.Task, backend: str):
     """The task as the engine of ``backend`` runs it (:func:`pi2jax.engines.select`): for
-    C MuJoCo a :class:`_NativeView`; for MJX the task itself, whose device model, where it
+    C MuJoCo a :class:`pi2jax.engines.NativeView`; for MJX the task itself, whose device model, where it
     builds it on first use (``prepare_mjx``, :class:`pi2jax.types.HasPrepareMjx`), is built
     here, before any program is traced."""
     return engines.select(task, backend).view(task)

@@ -24,7 +24,7 @@ import jax
 from pi2jax import tasks
 from pi2jax.errors import ConfigError
 
-__all__ = ["Backend", "BACKENDS", "register", "select"]
+__all__ = ["Backend", "BACKENDS", "NativeStages", "NativeView", "native_stages", "native_view", "register", "select"]
 
 
 class Backend(NamedTuple):
@@ -56,10 +56,36 @@ def _mjx_view(task):
     return task
 
 
-def _native_view(task):
-    from pi2jax import batch  # the staged C MuJoCo view lives with the staged runner
+class NativeStages(NamedTuple):
+    """The C MuJoCo rollout of a task in three stages (:class:`pi2jax.types.HasNativeStages`)."""
 
-    return batch.native_view(task)
+    prepare: Callable
+    host: Callable
+    finish: Callable
+
+
+class NativeView(tasks.TaskView):
+    """A task whose ``rollout`` is its C MuJoCo one (``run.backend=native``): the task's
+    protocol attributes and capabilities (:class:`pi2jax.tasks.TaskView`), and ``stages``,
+    its :class:`NativeStages` or None."""
+
+    def __init__(self, task: tasks.Task):
+        caps = tasks.capabilities(task)
+        super().__init__(task, caps.native_rollout, "native")
+        self.stages = (NativeStages(caps.native_prepare, caps.native_host, caps.native_finish)
+                       if caps.native_stages else None)
+
+
+def native_stages(task: tasks.Task) -> NativeStages | None:
+    """The :class:`NativeStages` of a task as :func:`backend_task` gives it for the native
+    backend, or None (the MJX task, or a native rollout that is not staged)."""
+    return task.stages if isinstance(task, NativeView) else None
+
+
+def native_view(task: tasks.Task) -> NativeView:
+    """The task as the C MuJoCo engine runs it (``rollout`` = its ``native_rollout``, with
+    its stages where it has them)."""
+    return NativeView(task)
 
 
 BACKENDS: list[Backend] = [
@@ -69,7 +95,7 @@ BACKENDS: list[Backend] = [
                                if c.native_rollout is None else
                                "it simulates in C MuJoCo, but env.impl=warp asks for MJX's Warp implementation: use "
                                "run.backend=mjx (or auto) with env.impl=warp, or env.impl=jax"),
-            auto=lambda c, platform: platform == "cpu", view=_native_view),
+            auto=lambda c, platform: platform == "cpu", view=native_view),
     Backend("mjx-warp", "mjx", runs=lambda c: c.mjx_impl == "warp", refusal=lambda c: "env.impl is not warp",
             auto=lambda c, platform: True, view=_mjx_view),
     Backend("mjx-jax", "mjx", runs=lambda c: c.mjx_impl != "warp", refusal=lambda c: "env.impl is warp",
