@@ -3,7 +3,9 @@ Python loop in NumPy for C MuJoCo.
 
 A scene writes its episode once, as ``step(carry, x) -> (carry, y)`` over an array module
 ``xp`` and an :class:`Engine` (the physics: ``step`` the state with a command, read what the
-costs need), and runs it with :func:`scan`:
+costs need), and runs it with :func:`scan` (per-step inputs ``xs``: the grasp's DMP
+trajectory and lift) or :func:`loop` (the step's index only: a closed loop, as
+pick-and-place's, whose commands come from the state):
 
 * ``xp`` = ``jax.numpy``: one trial (the batch is ``vmap``), the time axis of ``xs`` and of
   the outputs first, ``lax.scan``;
@@ -22,9 +24,10 @@ from __future__ import annotations
 from typing import Any, Callable, Protocol
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
-__all__ = ["Engine", "scan"]
+__all__ = ["Engine", "scan", "loop"]
 
 
 class Engine(Protocol):
@@ -62,9 +65,32 @@ def scan(xp, step: Callable, carry, xs):
         return jax.lax.scan(step, carry, xs)
     leaves = jax.tree.leaves(xs)
     length = np.shape(leaves[0])[1] if leaves else 0
+    return _python_loop(lambda c, i: step(c, jax.tree.map(lambda a: a[:, i], xs)), carry, length)
+
+
+def loop(xp, step: Callable, carry, length: int):
+    """``step(carry, i) -> (carry, y)`` for ``i`` in ``range(length)``, the step's index the
+    same for every trial (a closed loop whose inputs come from the state, not from ``xs``).
+
+    Args:
+        xp: ``jax.numpy`` (``lax.scan`` over ``jnp.arange(length)``: ``i`` a traced int32) or
+            ``numpy`` (a Python loop: ``i`` a Python int, the ``y`` stacked along axis 1).
+        step: one step; ``y`` a pytree of arrays, or None.
+        carry: the initial carry. length: the number of steps.
+
+    Returns:
+        (final carry, the ``y`` of every step stacked along the steps' axis, or None).
+    """
+    if xp is not np:
+        return jax.lax.scan(step, carry, jnp.arange(length))
+    return _python_loop(step, carry, length)
+
+
+def _python_loop(step: Callable, carry, length: int):
+    """``step(carry, i)`` for ``i`` in ``range(length)``, the ``y`` stacked along axis 1."""
     ys = []
     for i in range(length):
-        carry, y = step(carry, jax.tree.map(lambda a: a[:, i], xs))
+        carry, y = step(carry, i)
         ys.append(y)
     if not ys or ys[0] is None:
         return carry, None

@@ -23,7 +23,7 @@ import numpy as np
 
 from . import hand
 
-__all__ = ["Lockstep", "BAD_WARNINGS"]
+__all__ = ["Lockstep", "LockstepEngine", "BAD_WARNINGS"]
 
 BAD_WARNINGS = np.array([mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADQVEL,
                          mujoco.mjtWarning.mjWARN_BADQACC], dtype=int)
@@ -116,3 +116,28 @@ class Lockstep:
         """[N, 7] the object's free-joint qpos."""
         o = self.ids.obj_qadr
         return self.gather("qpos", slice(o, o + 7))
+
+
+class LockstepEngine:
+    """N C MuJoCo trials in lockstep as a scene's episode sees them
+    (:class:`envs.episode.Engine`, the state a :class:`Lockstep`, stepped in place):
+    ``on_step(mj_model, mj_data)`` of the first trial after every step."""
+
+    def __init__(self, on_step: Callable | None = None):
+        self.on_step = on_step
+
+    def step(self, sim: Lockstep, cmd: hand.Command) -> Lockstep:
+        sim.step(cmd, self.on_step)
+        return sim
+
+    def healthy(self, sim: Lockstep) -> np.ndarray:
+        return sim.healthy()
+
+    def obj_pose(self, sim: Lockstep) -> np.ndarray:
+        return sim.obj_pose()
+
+    def lowest_z(self, sim: Lockstep) -> np.ndarray:
+        return sim.lowest_z()
+
+    def finger_contacts(self, sim: Lockstep) -> np.ndarray:
+        return sim.finger_contacts()

@@ -1,10 +1,13 @@
 """The MJX side of a task, made when it is first needed: a run in C MuJoCo
 (``run.backend=native``) then never imports ``mujoco.mjx`` (about a second of start-up, and
-its messages about a missing Warp)."""
+its messages about a missing Warp). :class:`MjxEngine` is one MJX trial as a scene's episode
+sees it."""
 
 from __future__ import annotations
 
-__all__ = ["LazyMjx", "mjx_side"]
+from . import hand
+
+__all__ = ["LazyMjx", "MjxEngine", "mjx_side"]
 
 
 class LazyMjx:
@@ -116,3 +119,40 @@ def mjx_side():
     from . import hand_mjx
 
     return hand_mjx
+
+
+class MjxEngine:
+    """The MJX physics of one trial of ``task`` (a :class:`LazyMjx` task with ``scene``,
+    ``ids``, ``arm`` and ``config``) as its scene's episode sees it
+    (:class:`envs.episode.Engine`, the state an ``mjx.Data``); ``world``: the trial's world
+    for ``env.impl=warp`` (:meth:`LazyMjx.trial_world`), else None."""
+
+    def __init__(self, task, world=None):
+        self.task, self.world = task, world
+
+    def step(self, d, cmd: hand.Command):
+        """One DMP step: ``substeps`` MJX steps with the arm's law towards ``cmd``."""
+        t = self.task
+        return mjx_side().step_mjx(t.mjx_model, d, t.ids, t.arm, cmd, t.config.substeps)
+
+    def healthy(self, d):
+        """[] False once the physics blew up (the scene's ``healthy``)."""
+        import jax.numpy as jnp
+
+        return self.task.scene.healthy(jnp, d.qpos, d.qvel)
+
+    def obj_pose(self, d):
+        """[7] the object's free-joint qpos."""
+        o = self.task.ids.obj_qadr
+        return d.qpos[o:o + 7]
+
+    def lowest_z(self, d):
+        """[] lowest point of the hand's collision capsules (m)."""
+        import jax.numpy as jnp
+
+        t = self.task
+        return hand.lowest_z(jnp, d.geom_xpos, d.geom_xmat, t.mjx_model.geom_size, t.ids)
+
+    def finger_contacts(self, d):
+        """[3] finger contacts with the object (:meth:`LazyMjx.trial_finger_contacts`)."""
+        return self.task.trial_finger_contacts(d, self.world)

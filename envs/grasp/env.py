@@ -51,7 +51,7 @@ if TYPE_CHECKING:  # mujoco.mjx is imported where an MJX rollout is traced (Lazy
     from mujoco import mjx
 
 from .. import hand
-from ..mjx_lazy import LazyMjx, mjx_side
+from ..mjx_lazy import LazyMjx, MjxEngine, mjx_side
 from ..workers import NativeEngineOwner, over_leading
 from .config import ROBUST_GRASP, GraspConfig, quat_pitch
 from .native import NativeGrasp
@@ -160,10 +160,6 @@ class GraspTask(LazyMjx, NativeEngineOwner):
     def _bottle_quat(self, d) -> jax.Array:
         return d.qpos[self.ids.obj_qadr + 3:self.ids.obj_qadr + 7]
 
-    def _finite(self, d) -> jax.Array:
-        """False once the physics blew up (:meth:`GraspScene.healthy`)."""
-        return self.scene.healthy(jnp, d.qpos, d.qvel)
-
     def rollout(self, policy: Policy, context: jax.Array) -> Rollout:
         """Simulate one trial (DMP, then the scripted lift) in one context.
 
@@ -178,7 +174,7 @@ class GraspTask(LazyMjx, NativeEngineOwner):
         world = self.trial_world(policy, context)  # None for the JAX implementation
         traj = self.trajectory(policy)
         d = self.reset(context, world)
-        outcome = self.scene.episode(jnp, _MjxEngine(self, world), d, traj.x, traj.xd)
+        outcome = self.scene.episode(jnp, MjxEngine(self, world), d, traj.x, traj.xd)
         return self.costs_from_outcome(traj, outcome)
 
     def lift_score(self, xp, contacts, bottle_rise, upright_cos, rise):
@@ -257,27 +253,3 @@ def make(overrides: Mapping[str, Any] | None = None) -> GraspTask:
     """Build the task from config overrides (strict: an unknown key is an error)."""
     return GraspTask(strict.from_dict(GraspConfig, dict(overrides or {}), "env"))
 
-
-class _MjxEngine:
-    """The MJX physics of one grasp trial as :meth:`GraspScene.episode` sees it
-    (:class:`envs.episode.Engine`); ``world``: the trial's world for ``env.impl=warp``."""
-
-    def __init__(self, task: GraspTask, world):
-        self.task, self.world = task, world
-
-    def step(self, d, cmd: hand.Command):
-        t = self.task
-        return mjx_side().step_mjx(t.mjx_model, d, t.ids, t.arm, cmd, t.config.substeps)
-
-    def healthy(self, d):
-        return self.task._finite(d)
-
-    def obj_pose(self, d):
-        o = self.task.ids.obj_qadr
-        return d.qpos[o:o + 7]
-
-    def lowest_z(self, d):
-        return self.task.lowest_hand_z(d)
-
-    def finger_contacts(self, d):
-        return self.task.finger_contacts(d, self.world)

@@ -21,8 +21,7 @@ from typing import Callable
 
 import numpy as np
 
-from .. import hand
-from ..lockstep import Lockstep
+from ..lockstep import Lockstep, LockstepEngine
 from ..workers import PoolEngine, native_workers
 from .scene import HAND, POS, QUAT, GraspScene, Outcome
 
@@ -60,7 +59,7 @@ class NativeGrasp(PoolEngine):
         x, xd, contexts = (np.asarray(a, float) for a in (x, xd, contexts))
         sim = Lockstep(s.mj_model, s.ids, s.arm, s.config, x.shape[0])
         sim.reset(s.x0[POS], s.x0[QUAT], s.x0[HAND], s.bottle_rest[None] + contexts)
-        return s.episode(np, _LockstepEngine(on_step), sim, x, xd)
+        return s.episode(np, LockstepEngine(on_step), sim, x, xd)
 
     def rollout(self, x_traj: np.ndarray, context, xd: np.ndarray, on_step: Callable | None = None) -> dict:
         """Replay one trial (``on_step(mj_model, mj_data)`` after every DMP and lift step).
@@ -78,27 +77,3 @@ class NativeGrasp(PoolEngine):
                 "bottle_lift": lift, "lifted": float(lifted), "blowup": not ok,
                 "lowest_hand_z": float(o.lowest_z[0])}
 
-
-class _LockstepEngine:
-    """N C MuJoCo trials in lockstep as :meth:`GraspScene.episode` sees them
-    (:class:`envs.episode.Engine`): ``on_step(mj_model, mj_data)`` of the first trial after
-    every step."""
-
-    def __init__(self, on_step: Callable | None = None):
-        self.on_step = on_step
-
-    def step(self, sim: Lockstep, cmd: hand.Command) -> Lockstep:
-        sim.step(cmd, self.on_step)
-        return sim
-
-    def healthy(self, sim: Lockstep):
-        return sim.healthy()
-
-    def obj_pose(self, sim: Lockstep):
-        return sim.obj_pose()
-
-    def lowest_z(self, sim: Lockstep):
-        return sim.lowest_z()
-
-    def finger_contacts(self, sim: Lockstep):
-        return sim.finger_contacts()

@@ -54,7 +54,7 @@ if TYPE_CHECKING:  # mujoco.mjx is imported where an MJX rollout is traced (Lazy
     from mujoco import mjx
 
 from .. import hand
-from ..mjx_lazy import LazyMjx, mjx_side
+from ..mjx_lazy import LazyMjx, MjxEngine, mjx_side
 from ..workers import NativeEngineOwner, over_leading
 from .config import PickPlaceConfig
 from .geometry import TUBE_HALF, TUBE_RADIUS, avoidance, soft_reach, tube_silhouette
@@ -163,29 +163,10 @@ class PickPlaceTask(LazyMjx, NativeEngineOwner):
         return d.qpos[self.ids.obj_qadr:self.ids.obj_qadr + 7]
 
     def simulate(self, policy: Policy, context: jax.Array | None = None) -> Trace:
-        """Run one trial in MJX; its per-step :class:`Trace` (fields [P*T, ...])."""
-        sc, n, ir = self.scene, self.dmp.n_steps, self.release_index
+        """Run one trial in MJX (:meth:`PickPlaceScene.episode`); its per-step :class:`Trace`
+        (fields [P*T, ...])."""
         world = self.trial_world(policy, context)  # None for the JAX implementation
-        d = self.reset(context, world)
-        q0 = self.tube_pose(d)
-
-        def body(carry, i):
-            d, state, prev, ok, term = carry
-            p, j = i // n, i % n
-            ctl = sc.control(p, j, policy, state, self.tube_pose(d))
-            d = self.physics_step(d, ctl.target, (ctl.target - prev) / self.config.dmp_dt, ctl.x[HAND])
-            tq = self.tube_pose(d)
-            ok = ok & sc.healthy(jnp, d.qpos, d.qvel)
-            obs = sc.observe(p, j, ctl, self.finger_contacts(d, world), tq)
-            term = jnp.where((p == 1) & (j == ir), obs.terminal, term)
-            row = dict(cost=obs.cost, G=obs.G, x=ctl.x, target=ctl.target, tube=tq, avoid=ctl.avoid,
-                       dist=ctl.dist, acc=ctl.acc, held=obs.held)
-            return (d, ctl.state, ctl.target, ok, term), row
-
-        prev0 = jnp.asarray(self.x_rest[POS], d.qpos.dtype)
-        carry0 = (d, sc.initial_state(policy), prev0, jnp.bool_(True), jnp.zeros((), d.qpos.dtype))
-        (d, _, _, ok, term), rows = jax.lax.scan(body, carry0, jnp.arange(2 * n))
-        return Trace(**rows, ok=ok & sc.moved_ok(jnp, q0[:3], rows["tube"][-1, :3]), terminal=term)
+        return self.scene.episode(jnp, MjxEngine(self, world), self.reset(context, world), policy)
 
     def costs_from_trace(self, tr: Trace, policy: Policy) -> Rollout:
         """Rollout (immediate [2, T], terminal [2], metrics) from a :class:`Trace`

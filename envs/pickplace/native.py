@@ -25,8 +25,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .. import hand
-from ..lockstep import Lockstep
+from ..lockstep import Lockstep, LockstepEngine
 from ..workers import PoolEngine
 from .scene import HAND, HAND_QUAT, POS, PickPlaceScene, Trace
 from pi2jax.types import Policy
@@ -45,53 +44,21 @@ class NativePickPlace(PoolEngine):
 
     scene_type = PickPlaceScene
 
-    def __init__(self, scene: PickPlaceScene, workers: int | None = None):
-        super().__init__(scene, workers)
-        s = scene
-        over_n = (None, None, 0, 0, 0)  # p, j shared; policy, state / control, tube pose per trial
-        self._control = jax.jit(jax.vmap(s.control, in_axes=over_n))
-        self._observe = jax.jit(jax.vmap(s.observe, in_axes=over_n))
-        self._init = jax.jit(jax.vmap(s.initial_state))
-
     def traces(self, theta: np.ndarray, goal: np.ndarray) -> Trace:
         """Simulate N trials: theta [N, P, D, B], goal [N, P, D]; a :class:`Trace` with [N]
         leading (fields [N, P*T, ...])."""
         return self.run([np.asarray(theta), np.asarray(goal)], Trace)
 
     def simulate(self, theta, goal, on_step: Callable | None = None) -> Trace:
-        """:meth:`traces` in this process (``on_step(mj_model, mj_data)`` of the first trial
-        after every DMP step)."""
-        s, c = self.scene, self.scene.config
+        """:meth:`traces` in this process (:meth:`PickPlaceScene.episode` over the N trials
+        in lockstep; ``on_step(mj_model, mj_data)`` of the first trial after every DMP step)."""
+        s = self.scene
         f = np.asarray(theta).dtype
         pol = Policy(theta=jnp.asarray(theta), goal=jnp.asarray(goal, f))
-        n_trials, n, ir = pol.theta.shape[0], s.dmp.n_steps, s.release_index
-        sim = Lockstep(s.mj_model, s.ids, s.arm, c, n_trials)
+        n_trials = pol.theta.shape[0]
+        sim = Lockstep(s.mj_model, s.ids, s.arm, s.config, n_trials)
         sim.reset(s.x_rest[POS], HAND_QUAT, s.x_rest[HAND], np.broadcast_to(s.tube_start, (n_trials, 3)))
-        q0 = sim.obj_pose()
-        state = self._init(pol)
-        quat = np.broadcast_to(hand.normalize_quat(np, HAND_QUAT), (n_trials, 4))
-        prev = np.broadcast_to(s.x_rest[POS], (n_trials, 3))
-        ok, term = np.ones(n_trials, bool), np.zeros(n_trials)
-        rows = {k: [] for k in ("cost", "G", "x", "target", "tube", "avoid", "dist", "acc", "held")}
-        tube = q0
-        for i in range(2 * n):
-            p, j = i // n, i % n
-            ctl = self._control(p, j, pol, state, tube.astype(f))
-            state = ctl.state
-            x, target = np.asarray(ctl.x, float), np.asarray(ctl.target, float)
-            sim.step(hand.Command(target, quat, (target - prev) / c.dmp_dt, x[:, HAND]), on_step)
-            prev = target
-            tube = sim.obj_pose()
-            ok &= sim.healthy()
-            obs = self._observe(p, j, ctl, sim.finger_contacts().astype(f), tube.astype(f))
-            if p == 1 and j == ir:
-                term = np.asarray(obs.terminal, float)
-            for k, v in (("cost", obs.cost), ("G", obs.G), ("x", x), ("target", target), ("tube", tube),
-                         ("avoid", ctl.avoid), ("dist", ctl.dist), ("acc", ctl.acc), ("held", obs.held)):
-                rows[k].append(np.asarray(v, float))
-        cols = {k: np.stack(v, axis=1) for k, v in rows.items()}  # [N, P*T, ...]
-        ok &= s.moved_ok(np, q0[:, :3], tube[:, :3])
-        return Trace(**cols, ok=ok, terminal=term)
+        return s.episode(np, LockstepEngine(on_step), sim, pol)
 
     def rollout(self, policy: Policy, on_step: Callable | None = None):
         """One trial in this process: (its Rollout as NumPy (immediate [2, T], terminal [2],

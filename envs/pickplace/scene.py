@@ -27,7 +27,7 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
-from .. import hand
+from .. import episode, hand
 from .config import PickPlaceConfig
 from .demonstration import demonstration
 from .geometry import TUBE_RADIUS, avoidance, soft_reach, tube_silhouette
@@ -238,6 +238,7 @@ class PickPlaceScene:
                                             self.source_top, self.target_top))
         self.g_demo = self._demo[:, -1]
         self._init_policy = None
+        self._batched_law = None
 
     # ------------------------------------------------------------------ policy
     def demonstration(self) -> np.ndarray:
@@ -313,6 +314,68 @@ class PickPlaceScene:
         """The largest immediate cost of one step (a blown-up trial gets it at every step)."""
         c = self.config
         return (c.grasp_weight + c.avoid_gain * c.avoid_range + c.acc_cap / c.acc_divisor) / self.dmp.n_steps
+
+    def batched_law(self):
+        """(:meth:`control`, :meth:`observe`, :meth:`initial_state`) jitted and vmapped over
+        the N trials of a lockstep batch (the step's ``p``, ``j`` shared), made once."""
+        if self._batched_law is None:
+            over_n = (None, None, 0, 0, 0)  # p, j shared; policy, state / control, tube pose per trial
+            self._batched_law = (jax.jit(jax.vmap(self.control, in_axes=over_n)),
+                                 jax.jit(jax.vmap(self.observe, in_axes=over_n)), jax.jit(jax.vmap(self.initial_state)))
+        return self._batched_law
+
+    def episode(self, xp, engine, state, policy: Policy) -> Trace:
+        """The trial's closed loop, written once for every engine (:mod:`envs.episode`): both
+        DMPs, every step :meth:`control` from the tube pose before it, the arm towards the
+        commanded palm position (its velocity from the last one, the fixed orientation
+        ``HAND_QUAT``) and the servos towards the hand dims for one DMP step of physics, then
+        :meth:`observe` of the finger contacts and the tube pose after it.
+
+        The control law and its cost side run in the policy's dtype, the physics in the
+        engine's: MJX (``xp = jax.numpy``) calls :meth:`control` and :meth:`observe` on one
+        trial inside its scan; C MuJoCo (``xp = numpy``, N trials in lockstep, float64) calls
+        them jitted and vmapped over the N trials (:meth:`batched_law`), casting between.
+
+        Args:
+            xp: ``jax.numpy`` (one trial, MJX) or ``numpy`` (N trials in lockstep, C MuJoCo).
+            engine: the physics (:class:`envs.episode.Engine`); state: its state after the reset.
+            policy: theta [P, D, B], goal [P, D] ([N] leading in NumPy, as JAX arrays).
+
+        Returns:
+            The trial's :class:`Trace` (fields [P*T, ...]; [N, P*T, ...] in NumPy).
+        """
+        n, ir, dt = self.dmp.n_steps, self.release_index, self.config.dmp_dt
+        if xp is np:
+            control, observe, initial_state = self.batched_law()
+            f = policy.theta.dtype
+            to_law = lambda a: a.astype(f)  # noqa: E731  (the physics' float64 to the law's dtype)
+            to_physics = lambda a: np.asarray(a, float)  # noqa: E731
+        else:
+            control, observe, initial_state = self.control, self.observe, self.initial_state
+            to_law = to_physics = lambda a: a  # noqa: E731
+        q0 = engine.obj_pose(state)
+        lead = q0.shape[:-1]
+        quat = hand.normalize_quat(np, HAND_QUAT)  # = HAND_QUAT, a unit quaternion
+
+        def step(carry, i):
+            st, law_state, prev, ok, term = carry
+            p, j = i // n, i % n
+            ctl = control(p, j, policy, law_state, to_law(engine.obj_pose(st)))
+            x, target = to_physics(ctl.x), to_physics(ctl.target)
+            q = xp.broadcast_to(xp.asarray(quat, target.dtype), target.shape[:-1] + (4,))
+            st = engine.step(st, hand.Command(target, q, (target - prev) / dt, x[..., HAND]))
+            tube = engine.obj_pose(st)
+            ok = ok & engine.healthy(st)
+            obs = observe(p, j, ctl, to_law(engine.finger_contacts(st)), to_law(tube))
+            term = xp.where((p == 1) & (j == ir), to_physics(obs.terminal), term)
+            row = dict(cost=obs.cost, G=obs.G, x=x, target=target, tube=tube, avoid=ctl.avoid, dist=ctl.dist,
+                       acc=ctl.acc, held=obs.held)
+            return (st, ctl.state, target, ok, term), {k: to_physics(v) for k, v in row.items()}
+
+        prev0 = xp.broadcast_to(xp.asarray(self.x_rest[POS], q0.dtype), lead + (3,))
+        carry = (state, initial_state(policy), prev0, xp.ones(lead, bool), xp.zeros(lead, q0.dtype))
+        (_, _, _, ok, term), rows = episode.loop(xp, step, carry, 2 * n)
+        return Trace(**rows, ok=ok & self.moved_ok(xp, q0[..., :3], rows["tube"][..., -1, :3]), terminal=term)
 
     # ------------------------------------------------------------------ tests and costs
     def healthy(self, xp, qpos, qvel):
