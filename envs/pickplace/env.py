@@ -36,8 +36,9 @@ Cost (Eq. 26), per primitive, immediate costs divided by N = T:
 Blow-ups (non-finite or huge state, ``max_qpos`` / ``max_speed``, or the tube >
   ``blowup_dist`` from its start) get the worst finite cost: every immediate cost at its
   maximum and the terminal cost at ``terminal_cap``.
-Engines: the control law, costs and tests are :class:`envs.pickplace.scene.PickPlaceScene`'s,
-  shared by this MJX rollout and the C MuJoCo engine (``native.py``, ``run.backend=native``).
+Engines: the trial's closed loop (:meth:`envs.pickplace.scene.PickPlaceScene.episode`), the
+  control law, costs and tests are the scene's, shared by this MJX rollout and the C MuJoCo
+  engine (``native.py``, ``run.backend=native``).
 
 Axis letters: ``P`` = 2 primitives, ``T`` DMP steps per primitive, ``D`` = 7 dims, ``B`` kernels.
 """

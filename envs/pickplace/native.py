@@ -1,12 +1,14 @@
 """The pick-and-place trial in C MuJoCo: many trials stepped in lockstep on all cores.
 
 The same scene (:class:`envs.pickplace.scene.PickPlaceScene`: model, addresses, arm,
-shelves, blow-up test), closed-loop control law and cost side (``PickPlaceScene.control``
-and ``PickPlaceScene.observe``, the very JAX functions the MJX rollout calls, here jitted
-and vmapped over the N trials of a batch and called once per DMP step), arm law
-(:func:`envs.hand.wrench`), servos and contact reading (:func:`envs.hand.contact_fingers`) as
-the MJX rollout (:meth:`PickPlaceTask.rollout`); both engines return a :class:`Trace` per
-trial, from which :meth:`PickPlaceScene.costs_from_trace` computes the costs. The control
+shelves, blow-up test), the same episode (:meth:`PickPlaceScene.episode`, here over NumPy and
+the lockstep batch, :class:`envs.lockstep.LockstepEngine`), so the same closed-loop control
+law and cost side (``PickPlaceScene.control`` and ``PickPlaceScene.observe``, the very JAX
+functions the MJX rollout calls, here jitted and vmapped over the N trials of a batch and
+called once per DMP step), arm law (:func:`envs.hand.wrench`), servos and contact reading
+(:func:`envs.hand.contact_fingers`) as the MJX rollout (:meth:`PickPlaceTask.rollout`); both
+engines return a :class:`Trace` per trial, from which :meth:`PickPlaceScene.costs_from_trace`
+computes the costs. The control
 runs in the policy's dtype (float32 as MJX), the physics in C MuJoCo's float64 with its own
 collision routines (``tests/test_pickplace_native.py`` counts where the engines disagree).
 
