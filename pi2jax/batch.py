@@ -36,6 +36,7 @@ __all__ = [
     "StepInfo",
     "Functions",
     "context_rollouts",
+    "staged_contexts",
     "evaluate_policy",
     "session_update",
     "session_update_evaluating",
@@ -321,16 +322,10 @@ def _staged_batched(task: tasks.Task, stages, cfg: LearnerConfig, policy: Policy
     """
     lrn, params = _learner(cfg, learner, params)
     shard = {} if sharding is None else dict(out_shardings=sharding)
-    caps = tasks.check(task)
     contexts = jnp.asarray(task.contexts)
     over_s = lambda f: jax.vmap(f, in_axes=(0, None, None))  # noqa: E731
-    prep_c = jax.vmap(stages.prepare, in_axes=(None, 0))  # one policy, contexts C
+    prep_c, fin_c = staged_contexts(task, stages)  # one policy, contexts C
     prep_kc = jax.vmap(prep_c, in_axes=(0, None))  # policies [K], contexts C
-
-    def finish(p, c, a, b):
-        return tasks.check_rollout(task, stages.finish(p, c, a, b), caps)
-
-    fin_c = jax.vmap(finish, in_axes=(None, 0, 0, 0))
     fin_kc = jax.vmap(fin_c, in_axes=(0, None, 0, 0))
 
     def ask(s, c, p):
@@ -370,6 +365,20 @@ def _staged_batched(task: tasks.Task, stages, cfg: LearnerConfig, policy: Policy
                      programs={"evaluate": (ev_a, ev_b), "update": (up_a, up_b),
                                "update_evaluating": (ue_a, ue_b)},
                      contexts=contexts, params=params)
+
+
+def staged_contexts(task: tasks.Task, stages: "NativeStages") -> tuple[Callable, Callable]:
+    """The stages of one policy's C MuJoCo rollouts in every context: ``prepare(policy,
+    contexts [C, ...])`` (the first stage vmapped over C) and ``finish(policy, contexts, a,
+    b)`` (the last, vmapped over C, each rollout checked against the task's contract), ``b``
+    the host's result for ``a``. The staged :func:`batched` and ``pi2jax.evaluate`` map them
+    over policies."""
+    caps = tasks.check(task)
+
+    def finish(p, c, a, b):
+        return tasks.check_rollout(task, stages.finish(p, c, a, b), caps)
+
+    return jax.vmap(stages.prepare, in_axes=(None, 0)), jax.vmap(finish, in_axes=(None, 0, 0, 0))
 
 
 def context_costs(cfg, policy: Policy, r) -> tuple[jax.Array, jax.Array, dict]:

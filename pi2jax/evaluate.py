@@ -106,26 +106,7 @@ def batched_per_context(task: tasks.Task, cfg: LearnerConfig) -> Callable[[Polic
     For a task run in C MuJoCo in stages (``batch.backend_task(task, "native")`` of a task
     with :class:`pi2jax.types.HasNativeStages`), two jitted programs with the host's batch
     between them, as the trainer's (cacheable: no host callback inside)."""
-    stages = batch.native_stages(task)
-    if stages is None:
-        return jax.jit(jax.vmap(lambda p: per_context_evaluation(task, cfg, p)))
-    caps = tasks.check(task)
-    contexts = jnp.asarray(task.contexts)
-    prepare = jax.jit(jax.vmap(lambda p: jax.vmap(stages.prepare, in_axes=(None, 0))(p, contexts)))
-
-    def finish(p, a, b):
-        one = lambda c, aa, bb: tasks.check_rollout(task, stages.finish(p, c, aa, bb), caps)  # noqa: E731
-        per_context, control, metrics = batch.context_costs(cfg, p, jax.vmap(one)(contexts, a, b))
-        metrics["control_cost"] = jnp.broadcast_to(control, per_context.shape)
-        return ContextEvaluation(cost=per_context + control, metrics=metrics)
-
-    finish_all = jax.jit(jax.vmap(finish))
-
-    def run(policies: Policy) -> ContextEvaluation:
-        a = prepare(policies)
-        return finish_all(policies, a, stages.host(jax.device_get(a)))
-
-    return run
+    return _over_policies(task, cfg, jax.vmap)
 
 
 def per_policy(task: tasks.Task, cfg: LearnerConfig) -> Callable[[Policy], ContextEvaluation]:
@@ -145,21 +126,27 @@ def per_policy(task: tasks.Task, cfg: LearnerConfig) -> Callable[[Policy], Conte
     :mod:`pi2jax.dmp`), but it is another program, whose sums (the acceleration and control
     costs) may differ from these in the last float32 bit.
     """
+    return _over_policies(task, cfg, lambda f: lambda *xs: jax.lax.map(lambda args: f(*args), xs))
+
+
+def _over_policies(task: tasks.Task, cfg: LearnerConfig, over: Callable) -> Callable[[Policy], ContextEvaluation]:
+    """:func:`per_context_evaluation` of S policies, ``over`` the policies' axis
+    (``over(f)``: ``f`` of one policy's arguments mapped over S, as :func:`jax.vmap` does);
+    for a staged C MuJoCo task the stages of :func:`pi2jax.batch.staged_contexts` with the
+    host's batch between its two programs."""
     stages = batch.native_stages(task)
     if stages is None:
-        return jax.jit(lambda ps: jax.lax.map(lambda p: per_context_evaluation(task, cfg, p), ps))
-    caps = tasks.check(task)
+        return jax.jit(over(lambda p: per_context_evaluation(task, cfg, p)))
     contexts = jnp.asarray(task.contexts)
-    prepare = jax.jit(lambda ps: jax.lax.map(lambda p: jax.vmap(stages.prepare, in_axes=(None, 0))(p, contexts), ps))
+    prep_c, fin_c = batch.staged_contexts(task, stages)
 
-    def finish(args):
-        p, a, b = args
-        one = lambda c, aa, bb: tasks.check_rollout(task, stages.finish(p, c, aa, bb), caps)  # noqa: E731
-        per_context, control, metrics = batch.context_costs(cfg, p, jax.vmap(one)(contexts, a, b))
+    def finish(p, a, b):
+        per_context, control, metrics = batch.context_costs(cfg, p, fin_c(p, contexts, a, b))
         metrics["control_cost"] = jnp.broadcast_to(control, per_context.shape)
         return ContextEvaluation(cost=per_context + control, metrics=metrics)
 
-    finish_all = jax.jit(lambda ps, a, b: jax.lax.map(finish, (ps, a, b)))
+    prepare = jax.jit(over(lambda p: prep_c(p, contexts)))
+    finish_all = jax.jit(over(finish))
 
     def run(policies: Policy) -> ContextEvaluation:
         a = prepare(policies)
