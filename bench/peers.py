@@ -140,16 +140,12 @@ def _total_cost_fn(exp, cfg: LearnerConfig) -> Callable:
     return costs, mean_cost, np.asarray(baselines.flatten(policy0, scfg), float)
 
 
-def run_evosax(exp, cfg: LearnerConfig, name: str, sigma: float, seeds: np.ndarray, n_updates: int):
-    """evosax strategy ``name`` straight on the raw flat parameters, std_init = sigma."""
-    import evosax.algorithms as algorithms
+def _evosax_session(es, x0, costs_fn, mean_cost, n_updates: int):
+    """``session(key, std_init)``: one evosax run of ``n_updates`` from ``x0``, the noise-free
+    cost of its mean after each update."""
 
-    costs_fn, mean_cost, x0 = _total_cost_fn(exp, cfg)
-    x0 = jnp.asarray(x0)
-    es = getattr(algorithms, name)(population_size=cfg.n_trials, solution=x0)
-    params = es.default_params.replace(std_init=jnp.asarray(sigma, x0.dtype))
-
-    def session(key):
+    def session(key, s):
+        params = es.default_params.replace(std_init=jnp.asarray(s, x0.dtype))
         k0, key = jax.random.split(key)
         state = es.init(k0, x0, params)
 
@@ -162,7 +158,18 @@ def run_evosax(exp, cfg: LearnerConfig, name: str, sigma: float, seeds: np.ndarr
 
         return jax.lax.scan(body, (state, key), None, n_updates)[1]
 
-    run = jax.jit(jax.vmap(session))
+    return session
+
+
+def run_evosax(exp, cfg: LearnerConfig, name: str, sigma: float, seeds: np.ndarray, n_updates: int):
+    """evosax strategy ``name`` straight on the raw flat parameters, std_init = sigma."""
+    import evosax.algorithms as algorithms
+
+    costs_fn, mean_cost, x0 = _total_cost_fn(exp, cfg)
+    x0 = jnp.asarray(x0)
+    es = getattr(algorithms, name)(population_size=cfg.n_trials, solution=x0)
+    session = _evosax_session(es, x0, costs_fn, mean_cost, n_updates)
+    run = jax.jit(jax.vmap(lambda key: session(key, jnp.asarray(sigma))))
     keys = jax.vmap(jax.random.key)(jnp.asarray(seeds))
     jax.block_until_ready(run(keys))
     t = time.perf_counter()
@@ -358,20 +365,7 @@ def _batched_evosax(exp, name: str, keys, sigma, n_updates: int) -> np.ndarray:
     x0 = jnp.asarray(x0)
     es = getattr(algorithms, name)(population_size=cfg.n_trials, solution=x0)
 
-    def session(key, s):
-        params = es.default_params.replace(std_init=s.astype(x0.dtype))
-        k0, key = jax.random.split(key)
-        state = es.init(k0, x0, params)
-
-        def body(carry, _):
-            state, key = carry
-            key, ka, kt = jax.random.split(key, 3)
-            x, state = es.ask(ka, state, params)
-            state, _ = es.tell(kt, x, costs_fn(x), state, params)
-            return (state, key), mean_cost(state.mean)
-
-        return jax.lax.scan(body, (state, key), None, n_updates)[1]
-
+    session = _evosax_session(es, x0, costs_fn, mean_cost, n_updates)
     return np.asarray(jax.block_until_ready(jax.jit(jax.vmap(session))(keys, jnp.asarray(sigma))), float)
 
 
