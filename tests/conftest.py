@@ -1,9 +1,12 @@
 """Shared fixtures (x64, keys, paths) and the test tiers.
 
-Tiers: ``python3 -m pytest -m "not slow"`` runs the equation, learner, config and toy
-trainer tests; ``python3 -m pytest`` runs everything but ``very_slow`` (compiled MJX,
-train.py subprocesses, sharding too); ``-m very_slow`` selects the tests too slow for the
-full suite (they are skipped unless the marker expression names them).
+Tiers (markers in pyproject.toml): ``python3 -m pytest -m "not slow and not medium"`` is
+the fast tier (equations, configs, run directories, the toy trainer); ``-m "not slow"`` adds
+the ``medium`` tests (learner jit / vmap / loop sweeps, C MuJoCo parity, toy studies) and is
+the README's test command; ``-m slow`` is the rest (compiled MJX, train.py subprocesses,
+sharding, the repeated variants of a sweep), which ``.ci/run`` runs after it; ``-m
+very_slow`` selects the tests too slow for any of these (they are skipped unless the marker
+expression names them).
 """
 
 import os

@@ -17,6 +17,8 @@ from pi2jax.exploration import Noise
 from pi2jax.strict import ConfigError
 from pi2jax.tasks import toy
 
+pytestmark = pytest.mark.medium
+
 SCALINGS = ("amplitude", "none")
 
 

@@ -21,6 +21,8 @@ from pi2jax_envs.pickplace import scene as pp_scene
 from pi2jax_envs.pickplace.config import PickPlaceConfig
 from pi2jax_envs.pickplace.env import PickPlaceTask
 
+pytestmark = pytest.mark.medium
+
 
 @pytest.fixture(scope="module")
 def scene():

@@ -15,6 +15,8 @@ from pi2jax.strict import ConfigError
 
 from toyrun import REPO, TEST_CONFIG, TRAIN
 
+pytestmark = pytest.mark.medium
+
 
 def test_auto_is_under_the_users_cache_directory(monkeypatch, tmp_path):
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))

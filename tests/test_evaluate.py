@@ -17,7 +17,7 @@ from pi2jax.trainer import evaluate_policy, load_history, train
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 TOY = os.path.join(REPO, "configs", "test_viapoint.yaml")
 
-pytestmark = pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")
+pytestmark = [pytest.mark.medium, pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")]
 
 
 def file_hashes(run_dir, skip=(evaluate.EVAL_DIR,)):

@@ -14,6 +14,8 @@ from pi2jax import batch, evaluate
 from pi2jax import config as config_lib
 from pi2jax.learner import Policy
 
+pytestmark = pytest.mark.medium
+
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 

@@ -17,7 +17,7 @@ from pi2jax import dmp, exploration, learner, resume
 from pi2jax.exploration import Noise, Schedule
 from pi2jax.strict import ConfigError
 
-pytestmark = pytest.mark.usefixtures("x64")
+pytestmark = [pytest.mark.medium, pytest.mark.usefixtures("x64")]
 
 REPO = Path(__file__).resolve().parent.parent
 GAMMA = 0.85

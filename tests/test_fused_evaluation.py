@@ -21,7 +21,7 @@ from test_train import N, assert_same_run, metrics_rows, run  # noqa: E402
 
 FUSED = ["run.evaluation=fused"]
 
-pytestmark = pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")
+pytestmark = [pytest.mark.medium, pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")]
 
 
 @pytest.fixture(scope="module")

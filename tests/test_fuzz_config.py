@@ -18,7 +18,7 @@ CONFIGS = sorted(glob.glob(os.path.join(REPO, "configs", "*.yaml")))
 TOY = [p for p in CONFIGS if yaml.safe_load(open(p))["env"]["name"] in ("viapoint", "goal_target", "two_primitives")]
 PHYSICS = [p for p in CONFIGS if p not in TOY]
 
-pytestmark = pytest.mark.filterwarnings("ignore::UserWarning")
+pytestmark = [pytest.mark.medium, pytest.mark.filterwarnings("ignore::UserWarning")]
 
 BAD_VALUES = st.one_of(
     st.sampled_from([None, True, False, "", "x", [], {}, [1, 2], {"a": 1}, [[1.0]], [None], 3, -1, 0, 1, 2,

@@ -14,6 +14,8 @@ import yaml
 from pi2jax import plots, tasks, trainer
 import toyrun
 
+pytestmark = pytest.mark.medium
+
 REPO = toyrun.REPO
 
 

@@ -12,7 +12,7 @@ from pi2jax import dmp, exploration, learner, pi2
 from pi2jax.exploration import Noise
 
 
-pytestmark = pytest.mark.usefixtures("x64")
+pytestmark = [pytest.mark.medium, pytest.mark.usefixtures("x64")]
 
 
 P_, D_, B_, T_ = 2, 2, 4, 10

@@ -19,6 +19,8 @@ from pi2jax.exploration import Noise
 from pi2jax.learners import path_integral
 from pi2jax.types import Policy
 
+pytestmark = pytest.mark.medium
+
 REPO = Path(__file__).resolve().parent.parent
 VIAPOINT = str(REPO / "configs" / "test_viapoint.yaml")
 K, P, D, B = 6, 2, 2, 4
@@ -137,7 +139,8 @@ STRATEGIES = ("shape", "goal", "greedy", "sequence")
 
 
 @pytest.mark.usefixtures("x64")
-@pytest.mark.parametrize("fields", [f for f, _ in FAMILY], ids=[n for _, n in FAMILY])
+@pytest.mark.parametrize("fields", [pytest.param(f, id=n, marks=() if n in ("pi2 + reuse", "pibb_csa") else pytest.mark.slow)
+                                    for f, n in FAMILY])
 def test_a_traced_strategy_learns_as_the_constant_one(fields):
     """Two updates of each strategy with the strategy as [] bool arrays (one jitted
     program, vmapped over the four strategies) equal those with the strategy as Python

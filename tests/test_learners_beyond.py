@@ -14,7 +14,7 @@ from pi2jax.exploration import Covariance, Noise
 
 TOL = dict(rtol=1e-9, atol=1e-11)
 
-pytestmark = pytest.mark.usefixtures("x64")
+pytestmark = [pytest.mark.medium, pytest.mark.usefixtures("x64")]
 
 
 @pytest.fixture(params=[0, 1, 2])
@@ -225,7 +225,7 @@ def _api_setup(fields, P=2, D=2, B=4, T=10, K=5):
     return cfg, policy, noise, cost_fn
 
 
-@pytest.mark.parametrize("fields", VARIANTS)
+@pytest.mark.parametrize("fields", [VARIANTS[0], *(pytest.param(v, marks=pytest.mark.slow) for v in VARIANTS[1:])])
 def test_step_jit_and_vmap_match_loop(fields):
     cfg, policy, noise, cost_fn = _api_setup(fields)
     keys = jax.random.split(jax.random.key(5), 3)
@@ -347,7 +347,7 @@ def test_evosax_baseline_learns_and_batches(name):
     assert np.all(np.asarray(after) < 0.2 * np.asarray(before))
 
 
-@pytest.mark.parametrize("name,n_same", [("sep_cma_es", 3), ("cma_es", 1)])
+@pytest.mark.parametrize("name,n_same", [pytest.param("sep_cma_es", 3, marks=pytest.mark.slow), ("cma_es", 1)])
 def test_evosax_baseline_jit_vmap_loop_and_checkpoint(name, n_same):
     """jit == vmap == loop, over 3 updates for Sep_CMA_ES but one for CMA_ES: evosax's
     CMA_ES samples with the eigenvectors of C, whose signs the eigensolver picks anew in

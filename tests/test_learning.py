@@ -3,9 +3,12 @@
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from pi2jax import learner, tasks
 from pi2jax.exploration import Noise
+
+pytestmark = pytest.mark.medium
 
 
 def _rollout_costs(task):

@@ -21,6 +21,8 @@ from pi2jax_envs.grasp.native import NativeGrasp
 
 from toyrun import REPO, perturbed_policies
 
+pytestmark = pytest.mark.medium
+
 GRASP = f"{REPO}/configs/test_grasp.yaml"
 # engines disagree (|success difference| > 0.1) on borderline random grasps: C MuJoCo and MJX
 # use different cylinder-capsule collision routines and float64 / float32; at most this share
@@ -64,6 +66,7 @@ def test_lockstep_batch_is_trial_by_trial_replay_bitwise(exp, policies):
         assert r["bottle_lift"] == one.lift[i] and r["lowest_hand_z"] == one.lowest_z[i]
 
 
+@pytest.mark.slow
 def test_the_engines_agree_on_the_initial_policy_and_most_random_ones(exp, policies, native):
     mjx = per_trial(exp.task, exp.task.rollout, policies)
     sm, sn = np.asarray(mjx.metrics["success"]), np.asarray(native.metrics["success"])
@@ -102,6 +105,7 @@ def _leaves(tree):
             for a in jax.tree.leaves(tree)]
 
 
+@pytest.mark.slow
 def test_staged_programs_equal_the_callback_ones_and_hold_no_host_callback():
     """The trainer's native programs run the C MuJoCo batch between two jitted halves
     (cacheable); they give what one program with the host callback gives, bitwise."""
@@ -151,6 +155,7 @@ def test_the_run_records_the_backend_it_resolved(tmp_path):
     assert yaml.safe_load((tmp_path / "toy" / "config.yaml").read_text())["run"]["backend"] == "mjx"
 
 
+@pytest.mark.slow
 def test_one_worker_pool_runs_at_a_time(exp):
     """A process that makes one engine after another (experiments in a row) keeps the
     processes of the last one only; an ended pool starts again when it is used."""

@@ -20,6 +20,8 @@ from pi2jax_envs.pickplace.native import NativePickPlace, Trace
 
 from toyrun import REPO, perturbed_policies
 
+pytestmark = pytest.mark.medium
+
 CONFIG = f"{REPO}/configs/test_pickplace.yaml"
 N_RANDOM = 11  # random policies besides the demonstration
 # C MuJoCo and MJX collide the 12-sided tube with the hand and the shelves through different
@@ -50,6 +52,7 @@ def native(exp, policies):
     return per_trial(exp.task, exp.task.native_rollout, policies)
 
 
+@pytest.mark.slow
 def test_lockstep_over_workers_is_the_in_process_batch_bitwise_and_the_replay_closely(exp, policies):
     task = exp.task
     theta, goal = np.asarray(policies.theta[:8]), np.asarray(policies.goal[:8])
@@ -70,6 +73,7 @@ def test_lockstep_over_workers_is_the_in_process_batch_bitwise_and_the_replay_cl
     np.testing.assert_allclose(tr.tube, one.tube[2], atol=1e-4)
 
 
+@pytest.mark.slow
 def test_the_engines_agree_on_the_demonstration_and_most_random_policies(exp, policies, native):
     task = exp.task
     mjx = per_trial(task, task.rollout, policies)

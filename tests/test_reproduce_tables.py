@@ -17,6 +17,8 @@ from pi2jax import config as config_lib
 from pi2jax import stats
 from pi2jax.run_dir import RunDir
 
+pytestmark = pytest.mark.medium
+
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 _spec = importlib.util.spec_from_file_location("reproduce_paper", os.path.join(REPO, "scripts", "reproduce_paper.py"))
 rp = importlib.util.module_from_spec(_spec)

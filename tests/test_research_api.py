@@ -19,7 +19,7 @@ from pi2jax import dmp, exploration, learner
 from pi2jax.exploration import Noise, Schedule
 from pi2jax.strict import ConfigError
 
-pytestmark = [pytest.mark.usefixtures("x64"), pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")]
+pytestmark = [pytest.mark.medium, pytest.mark.usefixtures("x64"), pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")]
 
 REPO = Path(__file__).resolve().parent.parent
 P, D, B, K = 2, 2, 4, 6
@@ -63,7 +63,8 @@ def _one_update(cfg, seed=0):
 # --- 1. the config as a plain jit argument ---------------------------------------------
 
 
-@pytest.mark.parametrize("fields", [{}, {"reuse": "best", "n_reuse": 2}, {"covariance": "diagonal", "weighting": "pibb"}])
+@pytest.mark.parametrize("fields", [{}, *(pytest.param(f, marks=pytest.mark.slow)
+                                          for f in ({"reuse": "best", "n_reuse": 2}, {"covariance": "diagonal", "weighting": "pibb"}))])
 def test_jit_takes_the_config_as_a_plain_argument(fields):
     cfg = _cfg(**fields)
     key = jax.random.key(3)

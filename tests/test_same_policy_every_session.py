@@ -15,6 +15,8 @@ import pytest
 from pi2jax import batch, evaluate
 from pi2jax import config as config_lib
 
+pytestmark = pytest.mark.medium
+
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 

@@ -14,7 +14,7 @@ from pi2jax import config as config_lib, dmp, exploration, learner, tasks
 from pi2jax.exploration import Noise
 from pi2jax.tasks import toy, via
 
-pytestmark = pytest.mark.usefixtures("x64")
+pytestmark = [pytest.mark.medium, pytest.mark.usefixtures("x64")]
 
 
 # ----------------------------------------------------------------------------- CSA
@@ -158,7 +158,7 @@ def test_levels_mode_draws_at_its_multipliers():
     np.testing.assert_allclose(out["levels"].goal, out["diagonal"].goal * m[:, None, None], rtol=1e-12)
 
 
-@pytest.mark.parametrize("strategy", ["shape", "sequence"])
+@pytest.mark.parametrize("strategy", [pytest.param("shape", marks=pytest.mark.slow), "sequence"])
 def test_csa_mode_jit_and_vmap_match_a_loop(strategy):
     task = toy.make("two_primitives", dict(n_basis=4, dt=0.05))
     cfg = learner.LearnerConfig(dmp=task.dmp, n_primitives=2, n_trials=6, strategy=strategy, weighting="pibb",

@@ -12,6 +12,8 @@ from pi2jax.plots import DimGroup
 from pi2jax.tasks import toy
 from pi2jax.types import Capabilities
 
+pytestmark = pytest.mark.medium
+
 PNG = b"\x89PNG\r\n\x1a\n"
 
 

@@ -14,6 +14,8 @@ import pytest
 
 from pi2jax import xla_flags
 
+pytestmark = pytest.mark.medium
+
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SCHEDULER = "xla_cpu_enable_concurrency_optimized_scheduler"
 EMITTERS = "xla_cpu_use_fusion_emitters"
