@@ -234,6 +234,7 @@ def test_literal_and_dict_fields_refuse_booleans_too():
 # --- through the command line ---------------------------------------------------------------
 
 
+@pytest.mark.medium
 def test_train_check_refuses_a_bomb_with_one_line(tmp_path):
     path = write(tmp_path, bomb(9, 712))
     start = time.perf_counter()

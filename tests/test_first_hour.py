@@ -161,6 +161,7 @@ def _offset_task(overrides):
     return task
 
 
+@pytest.mark.medium
 def test_evaluate_outside_the_trained_contexts_warns(tmp_path):
     tasks.register("viapoint_offsets", _offset_task)
     data = toyrun.config(n_updates=1, plots=False)

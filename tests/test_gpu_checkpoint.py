@@ -32,6 +32,7 @@ def _rows(path):
 
 @pytest.mark.skipif(not os.path.exists(FIXTURE), reason="no GPU-made fixture: make one on a GPU as docs/gpu.md "
                     "(Checkpoints across devices) says and copy it to tests/fixtures/")
+@pytest.mark.medium
 def test_gpu_checkpoint_resumes_on_cpu(tmp_path):
     with tarfile.open(FIXTURE) as tar:
         tar.extractall(tmp_path, filter="data")

@@ -60,6 +60,7 @@ def _cost_means(run):
         return {r["update"]: r["cost_mean"] for r in map(json.loads, f)}
 
 
+@pytest.mark.medium
 def test_tensorboard_gets_the_rows_of_metrics_and_a_resume_extends_them(tmp_path):
     pytest.importorskip("tensorboardX")
     out = str(tmp_path / "run")

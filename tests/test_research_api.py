@@ -352,9 +352,9 @@ def test_noise_per_group_is_what_configs_build():
 
 @pytest.mark.parametrize(
     "fields",
-    [{}, {"reuse": "best", "n_reuse": 2}, {"reuse": "importance"}, {"covariance": "full"}, {"covariance": "csa"},
-     {"covariance": "levels"}],
-    ids=["none", "best", "importance", "covariance", "csa", "levels"],
+    [pytest.param(f, id=n, marks=() if n in ("none", "csa") else pytest.mark.slow)
+     for f, n in [({}, "none"), ({"reuse": "best", "n_reuse": 2}, "best"), ({"reuse": "importance"}, "importance"),
+                  ({"covariance": "full"}, "covariance"), ({"covariance": "csa"}, "csa"), ({"covariance": "levels"}, "levels")]],
 )
 def test_state_saves_with_a_plain_standard_checkpointer(tmp_path, fields):
     cfg = _cfg(**fields)

@@ -59,6 +59,7 @@ def copy(finished, tmp_path):
 # ----------------------------------------------------------------------------- one writer
 
 
+@pytest.mark.medium
 def test_second_writer_refused_with_pid_and_first_keeps_every_row(tmp_path):
     out = tmp_path / "run"
     out.mkdir()  # two fresh runs on one empty --out-dir
@@ -107,6 +108,7 @@ def test_read_metrics_skips_only_damaged_lines(tmp_path):
     assert any("incomplete last line" in p for p in read.problems)
 
 
+@pytest.mark.medium
 def test_resume_after_damaged_metrics_keeps_every_good_row(copy):
     lines = (copy / "metrics.jsonl").read_text().splitlines(keepends=True)
     original = [json.loads(line) for line in lines]

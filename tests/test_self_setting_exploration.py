@@ -268,6 +268,7 @@ def test_yaml_takes_the_new_modes(configs_dir):
 # ----------------------------------------------------------------------------- the benchmark
 
 
+@pytest.mark.slow
 def test_suite_benchmark_runs_and_ranks(repo_root, tmp_path, capsys, monkeypatch):
     """bench/peers.py --suite at a tiny size: every sigma of the grid and the untuned run in one
     program per method, sigma_0 chosen per budget on the tuning seeds, ratios to the best peer."""

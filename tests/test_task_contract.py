@@ -238,6 +238,7 @@ def test_the_scenes_keep_the_contract_and_their_capabilities():
 # ---------------------------------------------------------------------------- docs/own_task.md
 
 
+@pytest.mark.medium
 def test_the_own_task_example_runs_and_learns(tmp_path, monkeypatch):
     """Every Python block of docs/own_task.md, in order, in a fresh namespace."""
     text = (REPO_ROOT / "docs" / "own_task.md").read_text()
