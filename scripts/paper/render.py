@@ -339,14 +339,19 @@ def headline(records: dict[str, dict]) -> str:
              + ", ".join(f"{len(ids)} {v}" for v, ids in sorted(counts.items(), key=lambda kv: -len(kv[1]))) + "."
              + (f" The committed records lack {'; '.join(lacking)}: the claims that need them are not measured until "
                 "they are published again." if lacking else ""), "",
-             *summary(vs, numbered)]
+             " ".join(f"**{v[0].upper() + v[1:]}**: {', '.join(ids)}." for v, ids in _in_order(counts))]
     if arm:
         av = verdicts(arm, PICKPLACE_CLAIMS)
         lines += ["", f"On the WAM arm, the {len(av)} pick-and-place claims: " + ", ".join(
-            f"{len(ids)} {v} ({', '.join(ids)})" for v, ids in sorted(_count(av).items(), key=lambda kv: -len(kv[1])))
-            + "."]
-    lines += ["", "Stated changes: " + "; ".join(f"({i}) {c}" for i, c in enumerate(numbered, 1)) + ".", HEADLINE_END]
+            f"{len(ids)} {v} ({', '.join(ids)})" for v, ids in _in_order(_count(av))) + "."]
+    lines += ["", f"Each claim with what was measured, its rule and the {len(numbered)} stated changes: "
+              "[docs/results.md](docs/results.md).", HEADLINE_END]
     return "\n".join(lines)
+
+
+def _in_order(counts: dict[str, list[str]]) -> list[tuple[str, list[str]]]:
+    """Verdicts with their claim ids, the most frequent first."""
+    return sorted(counts.items(), key=lambda kv: -len(kv[1]))
 
 
 def _pickplace_headline(records: dict[str, dict], label: str, strategies: str) -> list[list[str]]:
