@@ -59,7 +59,8 @@ def test_a_second_run_of_the_same_config_compiles_nothing(tmp_path):
     assert run("b") == first  # and the second run adds none: it compiled nothing
 
 
-@pytest.mark.parametrize("backend", ["native", pytest.param("mjx", marks=pytest.mark.slow)])  # MJX: a long trace
+@pytest.mark.slow  # two grasp traces, C MuJoCo and MJX (a long trace)
+@pytest.mark.parametrize("backend", ["native", "mjx"])
 def test_grasp_along_x_and_y_is_one_program(backend):
     """The axis and offsets are data (the contexts argument), not constants of the program."""
     from pi2jax import batch

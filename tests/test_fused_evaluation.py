@@ -43,7 +43,7 @@ def _experiment(*overrides):
                                                          "test_viapoint.yaml"), list(overrides)))
 
 
-@pytest.mark.parametrize("jit", [True, False])
+@pytest.mark.parametrize("jit", [True, pytest.param(False, marks=pytest.mark.slow)])
 def test_update_evaluating_is_update_plus_evaluation_of_the_input(jit):
     """One session: the next state is :func:`session_update`'s, the evaluation is that of the
     policy before the update (fresh states of a few seeds, jit and no jit)."""

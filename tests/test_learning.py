@@ -67,6 +67,7 @@ def test_known_optimal_goal_is_recovered():
     assert np.all(final < c0 / 100)
 
 
+@pytest.mark.slow  # a 3-session study of two strategies
 def test_greedy_subgoals_end_worse_than_pi2seq():
     """Fig. 15 in miniature: the first primitive's own cost pulls g1 to the start, the
     second's cost pulls it away; greedy ends with a higher total cost than PI²SEQ."""

@@ -472,6 +472,7 @@ def test_importance_mixing_as_documented():
 # --- the docs' snippet ---------------------------------------------------------------------------
 
 
+@pytest.mark.slow  # the snippet trains as written
 def test_docs_snippet_runs_as_written(capsys):
     text = (REPO / "docs" / "learners.md").read_text()
     section = text.split("## Using the learner in your own JAX code", 1)[1].split("\n## ", 1)[0]

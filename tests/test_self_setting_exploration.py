@@ -158,7 +158,8 @@ def test_levels_mode_draws_at_its_multipliers():
     np.testing.assert_allclose(out["levels"].goal, out["diagonal"].goal * m[:, None, None], rtol=1e-12)
 
 
-@pytest.mark.parametrize("strategy", [pytest.param("shape", marks=pytest.mark.slow), "sequence"])
+@pytest.mark.slow  # a loop of eager CSA updates beside the jitted and batched ones
+@pytest.mark.parametrize("strategy", ["shape", "sequence"])
 def test_csa_mode_jit_and_vmap_match_a_loop(strategy):
     task = toy.make("two_primitives", dict(n_basis=4, dt=0.05))
     cfg = learner.LearnerConfig(dmp=task.dmp, n_primitives=2, n_trials=6, strategy=strategy, weighting="pibb",
