@@ -718,10 +718,17 @@ def versions(packages=PACKAGES) -> dict[str, str | None]:
     return out
 
 
+# tracked paths whose changes do not make a checkout "dirty" (git pathspecs): documentation,
+# including the published result records, which nothing a run executes reads
+NOT_CODE = (":(exclude)docs", ":(exclude)*.md")
+
+
 def git_state(path: str | None = None) -> dict | None:
     """``{"commit", "dirty"}`` of the git checkout the code at ``path`` (default: this
     package's parent folder) is the top of, or None (no checkout, no git, or the folder is
-    only inside some other repository). ``dirty``: tracked files differ from the commit.
+    only inside some other repository). ``dirty``: tracked files differ from the commit,
+    the documentation aside (:data:`NOT_CODE`: ``docs/`` and Markdown files, which no run
+    reads), so that publishing results into ``docs/`` does not make the next run "dirty".
 
     Outside a checkout (a copy of one on another machine, without ``.git``) the commit is
     read from ``PI2JAX_GIT_COMMIT`` and the flag from ``PI2JAX_GIT_DIRTY`` (``0``: none)."""
@@ -744,7 +751,7 @@ def _git_checkout(root: str) -> dict | None:
     try:
         if os.path.realpath(git("rev-parse", "--show-toplevel")) != os.path.realpath(root):
             return None
-        return {"commit": git("rev-parse", "HEAD"), "dirty": bool(git("status", "--porcelain", "--untracked-files=no"))}
+        return {"commit": git("rev-parse", "HEAD"), "dirty": bool(git("status", "--porcelain", "--untracked-files=no", "--", ".", *NOT_CODE))}
     except (OSError, subprocess.SubprocessError, ValueError):
         return None
 

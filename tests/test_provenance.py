@@ -119,3 +119,33 @@ def test_git_state_outside_a_checkout(tmp_path, monkeypatch):
     monkeypatch.setenv("PI2JAX_GIT_COMMIT", "0123abc")
     monkeypatch.setenv("PI2JAX_GIT_DIRTY", "0")
     assert run_dir.git_state(str(tmp_path)) == {"commit": "0123abc", "dirty": False, "from": "PI2JAX_GIT_COMMIT"}
+
+
+def test_git_state_is_dirty_for_code_but_not_for_documentation(tmp_path):
+    """Publishing records into docs/ (or editing a README) leaves a checkout clean; a changed
+    source file or config makes it dirty. A real repository, made here."""
+    import subprocess
+
+    from pi2jax import run_dir
+
+    def git(*args):
+        subprocess.run(["git", "-C", str(tmp_path), *args], check=True, capture_output=True,
+                       env={**os.environ, "GIT_AUTHOR_NAME": "t", "GIT_AUTHOR_EMAIL": "t@t",
+                            "GIT_COMMITTER_NAME": "t", "GIT_COMMITTER_EMAIL": "t@t"})
+
+    for rel in ("pi2jax/dmp.py", "configs/a.yaml", "docs/results/a.json", "docs/results.md", "README.md"):
+        (tmp_path / rel).parent.mkdir(parents=True, exist_ok=True)
+        (tmp_path / rel).write_text("v1\n")
+    git("init", "-q")
+    git("add", "-A")
+    git("commit", "-qm", "v1")
+    assert run_dir.git_state(str(tmp_path))["dirty"] is False
+    for rel in ("docs/results/a.json", "docs/results.md", "README.md"):
+        (tmp_path / rel).write_text("v2\n")
+    assert run_dir.git_state(str(tmp_path))["dirty"] is False
+    for rel in ("pi2jax/dmp.py", "configs/a.yaml"):
+        (tmp_path / rel).write_text("v2\n")
+        assert run_dir.git_state(str(tmp_path))["dirty"] is True
+        git("checkout", "-q", "--", rel)
+    (tmp_path / "new.py").write_text("untracked\n")  # untracked files do not count, as before
+    assert run_dir.git_state(str(tmp_path))["dirty"] is False
