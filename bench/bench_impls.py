@@ -12,6 +12,9 @@ two runs are independent draws): the implementations agree where it holds 0.
     python bench/bench_impls.py configs/grasp_x.yaml --sessions 50
     python bench/bench_impls.py configs/pickplace_up.yaml --sessions 50 --json out.json
     python bench/bench_impls.py configs/test_grasp.yaml --sessions 3 run.n_updates=2   # a CPU smoke run
+
+On a machine that allows only short commands, one implementation per command, the second
+compared with the first: ``--impls jax --json jax.json``, then ``--impls warp --with jax.json``.
 """
 
 from __future__ import annotations
@@ -45,9 +48,9 @@ def success(run_dir: str) -> dict:
     return dict(kind="sessions placing the tube", **stats.count(placed))
 
 
-def measure(config: str, impl: str, sessions: int, overrides: list[str], tmp: str) -> dict:
+def measure(config: str, impl: str, sessions: int, overrides: list[str], tmp: str, cache_dir: str | None = None) -> dict:
     out = os.path.join(tmp, impl)
-    wall, compiled = run_once(config, os.path.join(tmp, f"cache-{impl}"), out,
+    wall, compiled = run_once(config, os.path.join(cache_dir or tmp, f"cache-{impl}"), out,
                               [f"env.impl={impl}", "run.backend=mjx", "run.plots=false", f"run.n_sessions={sessions}",
                                *overrides])
     hist = trainer.load_history(out)
@@ -73,27 +76,45 @@ def main(argv=None) -> int:
     p.add_argument("overrides", nargs="*", metavar="key=value")
     p.add_argument("--sessions", type=int, default=50)
     p.add_argument("--impls", nargs="+", default=["jax", "warp"], choices=("jax", "warp"))
-    p.add_argument("--json", help="write the figures here")
+    p.add_argument("--json", help="write the figures here (after each implementation)")
+    p.add_argument("--cache-dir", help="keep each implementation's compilation cache in DIR/cache-<impl> "
+                   "(default: fresh temporary ones, so every wall time is cold)")
+    p.add_argument("--with", dest="earlier", metavar="JSON",
+                   help="rows an earlier run wrote with --json (another --impls, e.g. on another call of a "
+                        "time-limited machine), compared with this run's")
     a = p.parse_intermixed_args(argv)
+    print(f"config: {os.path.relpath(os.path.abspath(a.config), REPO)} {' '.join(a.overrides)}; {a.sessions} sessions")
+    print(f"{'impl':<5} {'wall s':>7} {'programs':>8} {'s/update':>8}  {'initial cost':<26} {'final cost':<26} success",
+          flush=True)
+    rows = []
+    if a.earlier:
+        with open(a.earlier) as f:
+            rows = [r for r in json.load(f)["rows"] if r["impl"] not in a.impls]
     with tempfile.TemporaryDirectory(prefix="pi2jax-impls-") as tmp:
-        rows = [measure(a.config, impl, a.sessions, a.overrides, tmp) for impl in a.impls]
+        for impl in a.impls:  # each row printed and saved as soon as it is measured
+            r = measure(a.config, impl, a.sessions, a.overrides, tmp, a.cache_dir)
+            rows.append(r)
+            s = r["success"]
+            succ = stats.fmt_count(s) if "k" in s else stats.fmt(s)
+            print(f"{r['impl']:<5} {r['wall_s']:>7.1f} {r['programs']:>8d} {r['update_s'] or float('nan'):>8.2f}  "
+                  f"{stats.fmt(r['initial']):<26} {stats.fmt(r['final']):<26} {succ} ({s['kind']})", flush=True)
+            _save(a, rows, None)
     by = {r["impl"]: r for r in rows}
     diff = difference(by["jax"]["final_values"], by["warp"]["final_values"]) if len(by) == 2 else None
-    print(f"config: {os.path.relpath(os.path.abspath(a.config), REPO)} {' '.join(a.overrides)}; {a.sessions} sessions")
-    print(f"{'impl':<5} {'wall s':>7} {'programs':>8} {'s/update':>8}  {'initial cost':<26} {'final cost':<26} success")
-    for r in rows:
-        s = r["success"]
-        succ = stats.fmt_count(s) if "k" in s else stats.fmt(s)
-        print(f"{r['impl']:<5} {r['wall_s']:>7.1f} {r['programs']:>8d} {r['update_s'] or float('nan'):>8.2f}  "
-              f"{stats.fmt(r['initial']):<26} {stats.fmt(r['final']):<26} {succ} ({s['kind']})")
     if diff:
         print(f"final cost, warp - jax: {diff['mean']:+.4f} [{diff['lo']:+.4f}, {diff['hi']:+.4f}]: "
               f"{'agree' if diff['agree'] else 'differ'} (95 % bootstrap interval of the difference)")
+    _save(a, rows, diff)
+    return 0
+
+
+def _save(a, rows: list[dict], diff: dict | None) -> None:
+    """The figures so far into ``--json`` (rewritten after every implementation, so a run cut
+    short keeps what it measured)."""
     if a.json:
         with open(a.json, "w") as f:
             json.dump(dict(config=a.config, overrides=a.overrides, sessions=a.sessions, rows=rows, warp_minus_jax=diff),
                       f, indent=1)
-    return 0
 
 
 if __name__ == "__main__":
