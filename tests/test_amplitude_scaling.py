@@ -196,6 +196,7 @@ def _learn(task, noise, n_updates, n_sessions):
     return np.asarray(paths), {k: np.asarray(v) for k, v in metrics.items()}
 
 
+@pytest.mark.slow  # two toy trainings
 def test_start_equal_to_goal_learns_only_without_scaling_and_the_warning_says_so():
     """reach_obstacle: y starts and ends at 0, the disc sits on the straight line."""
     tasks.register("reach_obstacle", toy.reach_obstacle)

@@ -96,6 +96,7 @@ def test_sampled_noise_after_u_updates():
         np.testing.assert_allclose(goal_std, factor, rtol=0.05)
 
 
+@pytest.mark.slow  # jitted learners of every covariance mode
 def test_decay_of_through_a_jitted_config_and_covariance_modes():
     policy = learner.Policy(theta=jnp.zeros((1, 2, 5)), goal=jnp.zeros((1, 2)))
     cfg = _cfg("variance", n_trials=8, decay=0.7)

@@ -91,6 +91,7 @@ def check(tmp_path_factory, capsys, example):
     return rc
 
 
+@pytest.mark.slow  # many toy configs built and checked
 @settings(max_examples=250, deadline=None, suppress_health_check=list(HealthCheck), derandomize=True)
 @given(example=mutated(TOY))
 def test_mutated_toy_configs(tmp_path_factory, capsys, example):

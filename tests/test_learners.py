@@ -139,7 +139,7 @@ STRATEGIES = ("shape", "goal", "greedy", "sequence")
 
 
 @pytest.mark.usefixtures("x64")
-@pytest.mark.parametrize("fields", [pytest.param(f, id=n, marks=() if n in ("pi2 + reuse", "pibb_csa") else pytest.mark.slow)
+@pytest.mark.parametrize("fields", [pytest.param(f, id=n, marks=() if n == "pibb_csa" else pytest.mark.slow)
                                     for f, n in FAMILY])
 def test_a_traced_strategy_learns_as_the_constant_one(fields):
     """Two updates of each strategy with the strategy as [] bool arrays (one jitted

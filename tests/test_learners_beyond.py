@@ -159,7 +159,7 @@ def _reference_covariance(state, cfg, Ps, Pg, eps_theta, eps_goal):
 
 
 @pytest.mark.parametrize("strategy", ["shape", "goal", "greedy", "sequence"])
-@pytest.mark.parametrize("jit", [False, True])
+@pytest.mark.parametrize("jit", [False, pytest.param(True, marks=pytest.mark.slow)])  # jitted: the slow tier
 def test_pibb_update_matches_reference(rng, strategy, jit):
     cfg, state, samples, costs, args = _learner_case(rng, strategy, weighting="pibb")
     new = _maybe_jit(learner.tell, jit, static_argnums=3)(state, samples, costs, cfg)
@@ -172,7 +172,7 @@ def test_pibb_update_matches_reference(rng, strategy, jit):
 @pytest.mark.parametrize("weighting", ["pi2", "pibb"])
 @pytest.mark.parametrize("mode,rate,low,high", [("full", 1.0, 0.0, None), ("full", 0.4, 0.1, 3.0), ("diagonal", 0.3, 0.2, None)])
 @pytest.mark.parametrize("strategy", ["shape", "goal", "sequence"])
-@pytest.mark.parametrize("jit", [False, True])
+@pytest.mark.parametrize("jit", [False, pytest.param(True, marks=pytest.mark.slow)])  # jitted: the slow tier
 def test_covariance_adaptation_update_matches_reference(rng, weighting, mode, rate, low, high, strategy, jit):
     fields = dict(weighting=weighting, covariance=mode, covariance_rate=rate, covariance_min=low, covariance_max=high)
     cfg, state, samples, costs, args = _learner_case(rng, strategy, **fields)
@@ -265,7 +265,7 @@ def test_default_state_and_checkpoint_unchanged():
     assert jax.tree.structure(back) == jax.tree.structure(state)
 
 
-@pytest.mark.parametrize("fields", VARIANTS[1:])
+@pytest.mark.parametrize("fields", [VARIANTS[1], *(pytest.param(v, marks=pytest.mark.slow) for v in VARIANTS[2:])])
 def test_covariance_state_checkpoints_bitwise(fields):
     cfg, policy, noise, cost_fn = _api_setup(fields)
     state = learner.step(learner.init(jax.random.key(0), policy, noise, cfg), cost_fn, cfg)
@@ -332,6 +332,7 @@ def _viapoint_costs(fields, n_updates, sigma=20.0, n_sessions=3):
 
 @pytest.mark.parametrize("fields", [dict(weighting="pibb", covariance="diagonal", covariance_rate=0.3),
                                     dict(weighting="pibb", covariance="full", covariance_rate=0.3)])
+@pytest.mark.slow  # a learning study
 def test_covariance_adaptation_learns_the_viapoint(fields):
     before, after = _viapoint_costs(fields, 40)
     assert np.all(np.asarray(after) < 0.2 * np.asarray(before))

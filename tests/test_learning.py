@@ -53,6 +53,7 @@ def test_viapoint_cost_falls_tenfold_in_50_updates():
     assert np.all(final < c0 / 10), (c0, final)
 
 
+@pytest.mark.slow  # a learning study
 def test_viapoint_with_reuse_and_importance_mixing_also_learn():
     for reuse, n in (("best", 3), ("importance", 0)):
         _, c0, final, _ = _run("viapoint", "shape", 20.0, 0.0, n_updates=30, n_sessions=2, reuse=reuse, n_reuse=n)

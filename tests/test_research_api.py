@@ -352,7 +352,7 @@ def test_noise_per_group_is_what_configs_build():
 
 @pytest.mark.parametrize(
     "fields",
-    [pytest.param(f, id=n, marks=() if n in ("none", "csa") else pytest.mark.slow)
+    [pytest.param(f, id=n, marks=() if n == "none" else pytest.mark.slow)
      for f, n in [({}, "none"), ({"reuse": "best", "n_reuse": 2}, "best"), ({"reuse": "importance"}, "importance"),
                   ({"covariance": "full"}, "covariance"), ({"covariance": "csa"}, "csa"), ({"covariance": "levels"}, "levels")]],
 )

@@ -44,7 +44,7 @@ CASES = [pytest.param("configs/viapoint.yaml", "mjx", id="viapoint"),
          pytest.param("configs/test_grasp.yaml", "native", id="grasp-native", marks=pytest.mark.slow)]
 
 
-@pytest.mark.parametrize("n_sessions", [3, 50])
+@pytest.mark.parametrize("n_sessions", [3, pytest.param(50, marks=pytest.mark.slow)])
 @pytest.mark.parametrize("config, backend", CASES)
 def test_the_trainers_evaluation_scores_the_same_policy_alike_in_every_session(config, backend, n_sessions):
     exp = _experiment(config, backend, n_sessions)
@@ -66,7 +66,7 @@ def _leaves(tree):
 
 @pytest.mark.parametrize("config, backend, n_sessions, n_updates", [
     pytest.param("configs/viapoint.yaml", "mjx", 3, 2, id="viapoint-3"),
-    pytest.param("configs/viapoint.yaml", "mjx", 50, 2, id="viapoint-50"),
+    pytest.param("configs/viapoint.yaml", "mjx", 50, 2, id="viapoint-50", marks=pytest.mark.slow),
     pytest.param("configs/test_grasp.yaml", "native", 50, 1, id="grasp-native-50", marks=pytest.mark.slow),
 ])
 def test_sessions_that_start_alike_stay_alike_through_the_updates(config, backend, n_sessions, n_updates):

@@ -36,6 +36,7 @@ def _train(tmp_path, env, n_updates=4, sessions=2):
     return out, history
 
 
+@pytest.mark.slow  # a toy run and its figures
 def test_a_toy_run_writes_trajectories_and_paths_with_one_panel_per_dimension(tmp_path, figures):
     out, history = _train(tmp_path, {"name": "two_primitives", "n_basis": 5, "dt": 0.02})
     for name in ("dmp_trajectories.png", "dmp_paths.png", "learning_curve.png"):
