@@ -89,7 +89,13 @@ def main(argv=None) -> int:
     rows = []
     if a.earlier:
         with open(a.earlier) as f:
-            rows = [r for r in json.load(f)["rows"] if r["impl"] not in a.impls]
+            earlier = json.load(f)
+        same = dict(config=os.path.abspath(a.config), overrides=a.overrides, sessions=a.sessions)
+        theirs = dict(config=os.path.abspath(earlier["config"]), overrides=earlier["overrides"],
+                      sessions=earlier["sessions"])
+        if theirs != same:
+            raise SystemExit(f"--with {a.earlier}: measured {theirs}, not {same}; nothing to compare")
+        rows = [r for r in earlier["rows"] if r["impl"] not in a.impls]
     with tempfile.TemporaryDirectory(prefix="pi2jax-impls-") as tmp:
         for impl in a.impls:  # each row printed and saved as soon as it is measured
             r = measure(a.config, impl, a.sessions, a.overrides, tmp, a.cache_dir)

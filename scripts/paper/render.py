@@ -336,7 +336,7 @@ def headline(records: dict[str, dict]) -> str:
     lines = [HEADLINE_BEGIN, *_table(["experiment", "measure", "paper", "ours"], rows),
              f"Sessions per experiment: {', '.join(sizes)}; μ ± σ over sessions [95 % bootstrap interval]; counts "
              f"[95 % Wilson interval]. The {len(vs)} claims of Sec. IV-C and V-C: "
-             + ", ".join(f"{len(ids)} {v}" for v, ids in sorted(counts.items(), key=lambda kv: -len(kv[1]))) + "."
+             + ", ".join(f"{len(ids)} {v}" for v, ids in _in_order(counts)) + "."
              + (f" The committed records lack {'; '.join(lacking)}: the claims that need them are not measured until "
                 "they are published again." if lacking else ""), "",
              " ".join(f"**{v[0].upper() + v[1:]}**: {', '.join(ids)}." for v, ids in _in_order(counts))]
