@@ -8,6 +8,7 @@ from __future__ import annotations
 import importlib.util
 
 import jax
+import numpy as np
 import jax.numpy as jnp
 import mujoco
 from mujoco import mjx
@@ -16,7 +17,7 @@ from mujoco.mjx._src import support as mjx_support
 from . import arm_control, hand
 from pi2jax import strict
 
-__all__ = ["put_model", "reset_mjx", "step_mjx", "palm_jacobian_mjx", "finger_contacts_mjx"]
+__all__ = ["put_model", "reset_mjx", "mul_m", "step_mjx", "palm_jacobian_mjx", "finger_contacts_mjx"]
 
 
 def put_model(m: mujoco.MjModel, impl: str, warp_graph: str = "auto") -> mjx.Model:
@@ -49,6 +50,25 @@ def reset_mjx(mm: mjx.Model, d0: mjx.Data, ids: hand.Ids, hand_pos, hand_quat, f
     return mjx.forward(mm, d)
 
 
+def mul_m(mm: mjx.Model, d: mjx.Data, vec: jax.Array) -> jax.Array:
+    """``M(q) vec`` [nv] for Data of either implementation.
+
+    ``mjx.support.mul_m`` picks the layout of ``M`` from the model's Jacobian option, which
+    holds for the JAX implementation only: Warp keeps ``M`` in MuJoCo's compressed rows
+    (``M_rowadr``, ``M_rownnz``, ``M_colind``; the diagonal last in each row) whatever that
+    option says. The layout is read from the array itself: [nv, nv] is dense, [nC] is the
+    lower triangle in compressed rows."""
+    M = d._impl.M
+    if M.ndim == 2:
+        return M @ vec
+    rowadr, rownnz, colind = (np.asarray(a) for a in (mm.M_rowadr, mm.M_rownnz, mm.M_colind))
+    rows = np.repeat(np.arange(mm.nv), rownnz - 1)  # the off-diagonal entries, row by row
+    adr = np.concatenate([rowadr[r] + np.arange(rownnz[r] - 1) for r in range(mm.nv)]).astype(np.int64)
+    cols = colind[adr]
+    out = M[rowadr + rownnz - 1] * vec
+    return out.at[rows].add(M[adr] * vec[cols]).at[cols].add(M[adr] * vec[rows])
+
+
 def step_mjx(mm: mjx.Model, d: mjx.Data, ids: hand.Ids, arm: hand.Arm, cmd: hand.Command, n: int) -> mjx.Data:
     """Command the hand and run ``n`` MJX steps (one DMP step), the arm's wrench (free hand)
     or joint torques (WAM) renewed every step."""
@@ -58,11 +78,11 @@ def step_mjx(mm: mjx.Model, d: mjx.Data, ids: hand.Ids, arm: hand.Arm, cmd: hand
         qa, da = jnp.asarray(ids.arm_qadr), jnp.asarray(ids.arm_dadr)
 
         def one_wam(s, dd):
-            def mul_m(qdd):  # M(q) qdd on the arm's joints, the other dofs' accelerations zero
-                return mjx_support.mul_m(mm, dd, jnp.zeros(mm.nv, qdd.dtype).at[da].set(qdd))[da]
+            def arm_mul_m(qdd):  # M(q) qdd on the arm's joints, the other dofs' accelerations zero
+                return mul_m(mm, dd, jnp.zeros(mm.nv, qdd.dtype).at[da].set(qdd))[da]
 
             tau, ud = arm_control.control(jnp, arm.wam, dd.userdata, cmd, s, n, dd.qpos[qa], dd.qvel[da],
-                                          dd.qfrc_bias[da], dd.qfrc_passive[da], mul_m)
+                                          dd.qfrc_bias[da], dd.qfrc_passive[da], arm_mul_m)
             dt = dd.qpos.dtype
             return mjx.step(mm, dd.replace(qfrc_applied=dd.qfrc_applied.at[da].set(tau.astype(dt)),
                                            userdata=ud.astype(dt)))

@@ -127,6 +127,29 @@ def test_the_hand_cannot_leave_the_workspace(scene, request):
         assert np.all(np.isfinite(d.qpos))
 
 
+@pytest.mark.parametrize("layout", ["dense", "compressed rows"])
+def test_mul_m_is_mj_mulM_in_either_layout_of_M(pickplace, layout):
+    """The JAX implementation keeps ``M`` dense with this model's Jacobian option, Warp in
+    MuJoCo's compressed rows whatever the option (tests/test_warp_engine.py checks Warp's)."""
+    from types import SimpleNamespace
+
+    m = pickplace.scene.mj_model
+    d = mujoco.MjData(m)
+    rng = np.random.default_rng(7)
+    d.qpos[:] = m.qpos0 + 0.2 * rng.normal(size=m.nq)
+    mujoco.mj_forward(m, d)
+    v = rng.normal(size=m.nv)
+    want = np.zeros(m.nv)
+    mujoco.mj_mulM(m, d, want, v)
+    if layout == "dense":
+        M = np.zeros((m.nv, m.nv))
+        mujoco.mj_fullM(m, d, M)
+    else:
+        M = d.M.copy()
+    got = hand_mjx.mul_m(m, SimpleNamespace(_impl=SimpleNamespace(M=jnp.asarray(M))), jnp.asarray(v))
+    np.testing.assert_allclose(np.asarray(got), want, rtol=1e-5, atol=1e-6 * np.abs(want).max())  # float32
+
+
 @pytest.mark.slow  # compiles MJX
 def test_the_mjx_jacobian_is_mj_jac(pickplace):
     from mujoco import mjx
