@@ -5,9 +5,26 @@ sees it."""
 
 from __future__ import annotations
 
+import importlib.util
+
 from . import hand
 
-__all__ = ["LazyMjx", "MjxEngine", "mjx_side"]
+__all__ = ["LazyMjx", "MjxEngine", "mjx_side", "resolve_impl"]
+
+
+def resolve_impl(impl: str, platform: str | None = None) -> str:
+    """The MJX implementation ``env.impl`` names on JAX's ``platform`` (default: JAX's
+    default backend): ``auto`` is ``warp`` on a GPU where the ``warp-lang`` package is
+    installed (MuJoCo Warp steps the scenes' batches several times faster there, docs/gpu.md)
+    and ``jax`` elsewhere (on a CPU the C MuJoCo engine runs the scenes, and Warp's CPU device
+    is slower than MJX's JAX implementation); ``jax`` and ``warp`` are themselves."""
+    if impl != "auto":
+        return impl
+    if platform is None:
+        import jax
+
+        platform = jax.default_backend()
+    return "warp" if platform == "gpu" and importlib.util.find_spec("warp") is not None else "jax"
 
 
 class LazyMjx:
@@ -26,13 +43,14 @@ class LazyMjx:
     _mjx_model_ = None
     _data0_ = None
     _warp_capacity_ = None
+    _mjx_impl_ = None
 
     def prepare_mjx(self) -> None:
         """Build the MJX model and data now: ``pi2jax.batch.backend_task`` calls it for the
         MJX backend, so that they are built before, not while, the trainer's programs are
         traced. For ``env.impl=warp`` the model and the per-world capacities (the Data
         itself depends on the batch: :meth:`trial_data0`)."""
-        if self.config.impl == "warp":
+        if self.mjx_impl == "warp":
             from . import mjx_warp
 
             _ = self.mjx_model
@@ -43,13 +61,16 @@ class LazyMjx:
 
     @property
     def mjx_impl(self) -> str:
-        """``env.impl``: the MJX implementation of :meth:`rollout` (``jax`` or ``warp``)."""
-        return self.config.impl
+        """The MJX implementation of :meth:`rollout` (``jax`` or ``warp``): ``env.impl``,
+        ``auto`` resolved once, when first asked (:func:`resolve_impl`)."""
+        if self._mjx_impl_ is None:
+            self._mjx_impl_ = resolve_impl(self.config.impl)
+        return self._mjx_impl_
 
     def trial_world(self, *inputs):
         """The trial's world among the batch (:func:`envs.mjx_warp.world` of the rollout's
         inputs) for ``env.impl=warp``, else None."""
-        if self.config.impl != "warp":
+        if self.mjx_impl != "warp":
             return None
         from . import mjx_warp
 
@@ -77,7 +98,7 @@ class LazyMjx:
         return mjx_warp.finger_contacts(d, self.ids, self.config.contact_dist, world)
 
     def _check_impl(self) -> None:
-        if self.config.impl != "jax":
+        if self.config.impl == "warp":  # auto never asks for a missing warp-lang
             _ = self.mjx_model
 
     @property
@@ -88,7 +109,7 @@ class LazyMjx:
             from . import hand_mjx
 
             with jax.ensure_compile_time_eval():  # concrete arrays, also when first read inside a trace
-                self._mjx_model_ = hand_mjx.put_model(self.mj_model, self.config.impl,
+                self._mjx_model_ = hand_mjx.put_model(self.mj_model, self.mjx_impl,
                                                       self.config.warp_graph)
         return self._mjx_model_
 
@@ -102,7 +123,7 @@ class LazyMjx:
             import jax
             from mujoco import mjx
 
-            if self.config.impl == "warp":  # Warp's Data depends on the batch: trial_data0
+            if self.mjx_impl == "warp":  # Warp's Data depends on the batch: trial_data0
                 raise AttributeError("env.impl=warp: a trial's data is trial_data0(world), sized to its batch")
             model = self.mjx_model
             with jax.ensure_compile_time_eval():

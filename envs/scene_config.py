@@ -25,7 +25,7 @@ __all__ = ["SceneConfig", "ARM_MAX_FORCE", "ARM_MAX_TORQUE", "ARMS", "DMP_SCALIN
 ARM_MAX_FORCE = 40.0  # N, the order of a Barrett WAM's end-effector force (envs/hand.py)
 ARM_MAX_TORQUE = 5.0  # N m
 DMP_SCALINGS = ("amplitude", "none")
-IMPLS = ("jax", "warp")
+IMPLS = ("auto", "jax", "warp")
 WARP_GRAPHS = ("auto", "none", "jax", "warp")
 ARMS = ("free", "wam")
 
@@ -43,9 +43,11 @@ class SceneConfig:
         substeps: physics steps per DMP step (physics time step = dmp_dt / substeps).
         solver_iterations: Newton iterations of the constraint solver.
         ls_iterations: line-search iterations of the constraint solver.
-        impl: the MJX implementation ``mjx.put_model`` is given: ``jax`` (any device) or
+        impl: the MJX implementation ``mjx.put_model`` is given: ``jax`` (any device),
             ``warp`` (MuJoCo Warp: NVIDIA GPUs, or Warp's CPU device; needs the ``warp-lang``
-            package, the ``warp`` extra; ``envs/mjx_warp.py``). The C MuJoCo engine ignores it.
+            package, the ``warp`` extra; ``envs/mjx_warp.py``) or ``auto``: Warp on a GPU
+            where ``warp-lang`` is installed (faster there, docs/gpu.md), else JAX
+            (:func:`envs.mjx_lazy.resolve_impl`). The C MuJoCo engine ignores it.
         warp_graph: CUDA graph capture of Warp's calls (``env.impl=warp``): ``auto`` (none on
             a GPU, where Warp's own capture inside XLA's callback can fail with "unknown
             stream"; JAX's on the CPU), ``none``, ``jax`` (XLA's command buffers) or
@@ -69,7 +71,7 @@ class SceneConfig:
     substeps: int = 2
     solver_iterations: int = 4
     ls_iterations: int = 8
-    impl: Literal["jax", "warp"] = "jax"
+    impl: Literal["auto", "jax", "warp"] = "auto"
     warp_graph: Literal["auto", "none", "jax", "warp"] = "auto"
     arm: Literal["free", "wam"] = "free"
     arm_max_force: float = ARM_MAX_FORCE

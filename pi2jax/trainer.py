@@ -25,7 +25,7 @@ from typing import Any, Callable, Mapping, Sequence
 import jax
 import numpy as np
 
-from pi2jax import batch, compile_cache, engines, plots, stats, resume as resume_lib
+from pi2jax import batch, compile_cache, engines, plots, stats, tasks, resume as resume_lib
 from pi2jax import config as config_lib
 from pi2jax import loggers as loggers_lib
 from pi2jax import run_dir as run_dir_lib
@@ -209,8 +209,12 @@ def _session(exp: Experiment, first_update: int) -> dict:
     rc = exp.config.run
     devices = jax.devices()
     used = devices if rc.devices == 0 else devices[: max(rc.devices, 1)]
+    env = config_lib.to_dict(exp.config)["env"]
+    impl = tasks.capabilities(exp.task).mjx_impl
+    if impl is not None and "impl" in env:
+        env["impl"] = impl  # env.impl=auto as resolved on this machine
     engine = {"name": engines.select(exp.task, rc.backend).name,
-              **run_dir_lib.engine_record(rc.backend, config_lib.to_dict(exp.config)["env"], jax.default_backend())}
+              **run_dir_lib.engine_record(rc.backend, env, jax.default_backend())}
     return run_dir_lib.session_record(first_update, rc.backend, [str(d) for d in used], jax.default_backend(), engine)
 
 

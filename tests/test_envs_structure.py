@@ -165,7 +165,7 @@ def test_scene_fields_reach_the_task(name):
     groups = plots.dim_groups(t, t.dmp.n_dims)  # the task's names, not "noise group 1, d0..."
     assert [len(g.dims) for g in groups] == list(t.noise_groups) and groups[0].unit == "m"
     assert set(t.cost_terms) >= {"terminal"}
-    for key, value, match in (("impl", "cuda", r"env.impl: 'cuda' is not one of \['jax', 'warp'\]"),
+    for key, value, match in (("impl", "cuda", r"env.impl: 'cuda' is not one of \['auto', 'jax', 'warp'\]"),
                               ("dmp_scaling", "both", "env.dmp_scaling: 'both' is not one of"),
                               ("max_speed", -1.0, "env.max_speed must be > 0")):
         with pytest.raises(strict.ConfigError, match=match):
@@ -181,6 +181,22 @@ def test_impl_warp_without_warp_lang_is_a_clear_error():
         pytest.skip("warp-lang is installed")
     with pytest.raises(strict.ConfigError, match="env.impl=warp needs the warp-lang package"):
         tasks.make("grasp", {"impl": "warp", "dmp_dt": 0.05})
+
+
+def test_impl_auto_is_warp_on_a_gpu_with_warp_lang_and_jax_elsewhere(monkeypatch):
+    import importlib.util
+
+    from pi2jax import tasks
+    from pi2jax_envs import mjx_lazy
+
+    has_warp = importlib.util.find_spec("warp") is not None
+    assert mjx_lazy.resolve_impl("auto", "cpu") == "jax"
+    assert mjx_lazy.resolve_impl("auto", "gpu") == ("warp" if has_warp else "jax")
+    assert mjx_lazy.resolve_impl("jax", "gpu") == "jax" and mjx_lazy.resolve_impl("warp", "cpu") == "warp"
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "warp" else object())
+    assert mjx_lazy.resolve_impl("auto", "gpu") == "jax"  # no warp-lang: never asked for
+    t = tasks.make("grasp", {"dmp_dt": 0.05})
+    assert t.config.impl == "auto" and tasks.capabilities(t).mjx_impl == "jax"  # this CPU
 
 
 # ---------------------------------------------------------------------------- the library

@@ -92,8 +92,12 @@ def test_a_warp_task_stays_on_mjx_and_the_run_records_its_engine():
     assert engine_record("native", env, "cpu") == {"simulator": "native"}
 
 
+ARMS = {"grasp": [], "pickplace": [], "pickplace-wam": ["env.arm=wam"]}  # the paper's pick-and-place is on the WAM
+
+
 def _rollouts(name: str, impl: str, policies):
-    exp = config_lib.build(config_lib.load(f"{REPO}/configs/test_{name}.yaml", [f"env.impl={impl}"]))
+    scene, over = name.split("-")[0], ARMS[name]
+    exp = config_lib.build(config_lib.load(f"{REPO}/configs/test_{scene}.yaml", [f"env.impl={impl}", *over]))
     task = exp.task
     f = jax.jit(jax.vmap(jax.vmap(task.rollout, in_axes=(None, 0)), in_axes=(0, None)))  # [N, C]
     r = jax.tree.map(np.asarray, f(policies, task.contexts))
@@ -101,10 +105,10 @@ def _rollouts(name: str, impl: str, policies):
     return total.ravel(), {k: v.ravel() for k, v in r.metrics.items()}
 
 
-@pytest.fixture(scope="module", params=["grasp", "pickplace"])
+@pytest.fixture(scope="module", params=list(ARMS))
 def both(request):
     name = request.param
-    exp = config_lib.build(config_lib.load(f"{REPO}/configs/test_{name}.yaml"))
+    exp = config_lib.build(config_lib.load(f"{REPO}/configs/test_{name.split('-')[0]}.yaml", ARMS[name]))
     policies = perturbed_policies(exp, 5 if name == "grasp" else 11)  # 30 grasp trials (x 5 contexts), 12 pick-and-place
     return name, _rollouts(name, "jax", policies), _rollouts(name, "warp", policies)
 
@@ -127,14 +131,14 @@ def test_warp_and_jax_give_the_same_trials_nearly_the_same_costs(both):
 
 
 @pytest.mark.slow  # a training run on Warp
-@pytest.mark.parametrize("name", ["grasp", "pickplace"])
+@pytest.mark.parametrize("name", ["grasp", "pickplace"])  # the WAM's test-size runs first rise, in C MuJoCo too
 def test_env_impl_warp_learns(tmp_path, name):
     import json
 
     from pi2jax.trainer import train
 
-    over = ["env.impl=warp", "run.plots=false", "run.n_updates=4", "run.checkpoint_every=4"]
-    _, hist = train(f"{REPO}/configs/test_{name}.yaml", out_dir=tmp_path / "run", overrides=over)
+    over = ["env.impl=warp", "run.plots=false", "run.n_updates=4", "run.checkpoint_every=4", *ARMS[name]]
+    _, hist = train(f"{REPO}/configs/test_{name.split('-')[0]}.yaml", out_dir=tmp_path / "run", overrides=over)
     cost = np.asarray(hist["cost"])  # [updates + 1, S]
     assert np.all(np.isfinite(cost))
     assert cost[-1].mean() < cost[0].mean(), cost
