@@ -74,8 +74,8 @@ DEVIATIONS: tuple[Deviation, ...] = (
               "no reach limit (env.reach_limit off), an assumption the paper does not make either way",
               ("pickplace",)),
     Deviation("The arm (`env.arm=wam`)",
-              "the hand on a WAM-like arm model whose torque limits, damping and control law are this "
-              "project's (docs/physics.md), with the palm force bound raised to 150 N", ("arm",)),
+              "the hand on a WAM-like arm model (link lengths and masses from Barrett's documents; joint damping, "
+              "armature and torque limits assumed; docs/physics.md) driven by the paper's control law at 200 Hz (the paper's: 300 Hz)", ("arm",)),
 )
 
 
