@@ -12,19 +12,21 @@ from . import hand
 __all__ = ["LazyMjx", "MjxEngine", "mjx_side", "resolve_impl"]
 
 
-def resolve_impl(impl: str, platform: str | None = None) -> str:
+def resolve_impl(impl: str, platform: str | None = None, warp_measured: bool = True) -> str:
     """The MJX implementation ``env.impl`` names on JAX's ``platform`` (default: JAX's
     default backend): ``auto`` is ``warp`` on a GPU where the ``warp-lang`` package is
-    installed (MuJoCo Warp steps the scenes' batches several times faster there, docs/gpu.md)
-    and ``jax`` elsewhere (on a CPU the C MuJoCo engine runs the scenes, and Warp's CPU device
-    is slower than MJX's JAX implementation); ``jax`` and ``warp`` are themselves."""
+    installed and the scene's Warp training has been measured to match its JAX training
+    (``warp_measured``, :attr:`LazyMjx.warp_measured`; docs/gpu.md), ``jax`` elsewhere (on
+    a CPU the C MuJoCo engine runs the scenes, and Warp's CPU device is slower than MJX's JAX
+    implementation); ``jax`` and ``warp`` are themselves."""
     if impl != "auto":
         return impl
     if platform is None:
         import jax
 
         platform = jax.default_backend()
-    return "warp" if platform == "gpu" and importlib.util.find_spec("warp") is not None else "jax"
+    ok = platform == "gpu" and warp_measured and importlib.util.find_spec("warp") is not None
+    return "warp" if ok else "jax"
 
 
 class LazyMjx:
@@ -44,6 +46,9 @@ class LazyMjx:
     _data0_ = None
     _warp_capacity_ = None
     _mjx_impl_ = None
+    # whether env.impl=auto picks Warp on a GPU: set by a scene whose 50-session Warp and JAX
+    # trainings were measured on one and agree within their intervals (docs/gpu.md)
+    warp_measured = False
 
     def prepare_mjx(self) -> None:
         """Build the MJX model and data now: ``pi2jax.batch.backend_task`` calls it for the
@@ -64,7 +69,7 @@ class LazyMjx:
         """The MJX implementation of :meth:`rollout` (``jax`` or ``warp``): ``env.impl``,
         ``auto`` resolved once, when first asked (:func:`resolve_impl`)."""
         if self._mjx_impl_ is None:
-            self._mjx_impl_ = resolve_impl(self.config.impl)
+            self._mjx_impl_ = resolve_impl(self.config.impl, warp_measured=self.warp_measured)
         return self._mjx_impl_
 
     def trial_world(self, *inputs):

@@ -29,9 +29,11 @@ XLA hands to the callback, wraps that stream anew in every call, and a released 
 unregisters the stream for all of them, so a later capture begins on a stream Warp no longer
 knows (``warp/native/warp.cu``, ``wp_cuda_graph_begin_capture``). Without capture
 (``GraphMode.NONE``) the callback only launches kernels on XLA's stream and never looks the
-stream up, so ``auto`` uses it on a GPU; ``warp`` and ``jax`` (XLA's own command buffers) are
-there to measure. On Warp's CPU device only ``none`` and ``jax`` exist (``auto``: MJX's
-default there, ``jax``).
+stream up, but it is slow: on one H200, 50 grasp sessions trained at 35-59 s per update
+without capture and 1.3 s with Warp's (the JAX implementation: 2.9 s), where the capture
+did not fail. So ``auto`` is Warp's capture on a GPU, and ``none`` is the fallback where it
+fails; ``jax`` (XLA's own command buffers) is there to measure. On Warp's CPU device only
+``none`` and ``jax`` exist (``auto``: MJX's default there, ``jax``).
 
 Warp compiles its kernels on first use and keeps them in its kernel cache, which
 :func:`pi2jax.compile_cache.enable` puts beside JAX's compilation cache (``WARP_CACHE_PATH``).
@@ -83,7 +85,7 @@ def graph_mode(name: str, platform: str | None = None):
     platform = platform or jax.default_backend()
     modes = wp.JaxCallableGraphMode
     if name == "auto":
-        return modes.NONE if platform != "cpu" else modes.JAX
+        return modes.WARP if platform != "cpu" else modes.JAX
     if name not in GRAPH_MODES:
         raise strict.ConfigError(f"env.warp_graph must be one of {list(GRAPH_MODES)}, got {name!r}")
     if name == "warp" and platform == "cpu":

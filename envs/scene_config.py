@@ -46,11 +46,13 @@ class SceneConfig:
         impl: the MJX implementation ``mjx.put_model`` is given: ``jax`` (any device),
             ``warp`` (MuJoCo Warp: NVIDIA GPUs, or Warp's CPU device; needs the ``warp-lang``
             package, the ``warp`` extra; ``envs/mjx_warp.py``) or ``auto``: Warp on a GPU
-            where ``warp-lang`` is installed (faster there, docs/gpu.md), else JAX
+            where ``warp-lang`` is installed, for a scene whose Warp training was measured
+            to be faster there with the same results (the grasp; docs/gpu.md), else JAX
             (:func:`envs.mjx_lazy.resolve_impl`). The C MuJoCo engine ignores it.
-        warp_graph: CUDA graph capture of Warp's calls (``env.impl=warp``): ``auto`` (none on
-            a GPU, where Warp's own capture inside XLA's callback can fail with "unknown
-            stream"; JAX's on the CPU), ``none``, ``jax`` (XLA's command buffers) or
+        warp_graph: CUDA graph capture of Warp's calls (``env.impl=warp``): ``auto`` (Warp's
+            own on a GPU, about 27x faster there than none for the grasp; JAX's on the CPU),
+            ``none`` (kernels launched one by one: the fallback if Warp's capture fails
+            inside XLA's callback with "unknown stream"), ``jax`` (XLA's command buffers) or
             ``warp`` (Warp captures and replays a graph per call; GPU only).
         arm: what carries the hand: ``free`` (a free body moved by the bounded wrench at the
             palm; it reaches any pose) or ``wam`` (the wrist of a 7-DOF Barrett WAM-like arm,

@@ -798,14 +798,14 @@ def session_record(first_update: int, simulator: str, devices: list[str], platfo
 def engine_record(simulator: str, env: dict, platform_name: str) -> dict:
     """The engine of a run for ``meta.json``: the resolved ``run.backend``, and for ``mjx``
     the MJX implementation (``env.impl``) and, for Warp, its CUDA graph mode
-    (``env.warp_graph``; ``auto`` is ``none`` on a GPU and ``jax`` on the CPU) and the
+    (``env.warp_graph``; ``auto`` is ``warp`` on a GPU and ``jax`` on the CPU) and the
     platform Warp ran on."""
     out = {"simulator": simulator}
     if simulator == "mjx" and "impl" in env:
         out["impl"] = env["impl"]
         if env["impl"] == "warp":
             graph = env.get("warp_graph", "auto")
-            out["warp_graph"] = graph if graph != "auto" else ("jax" if platform_name == "cpu" else "none")
+            out["warp_graph"] = graph if graph != "auto" else ("jax" if platform_name == "cpu" else "warp")
             out["warp_device"] = platform_name
     return out
 

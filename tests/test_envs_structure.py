@@ -193,6 +193,11 @@ def test_impl_auto_is_warp_on_a_gpu_with_warp_lang_and_jax_elsewhere(monkeypatch
     assert mjx_lazy.resolve_impl("auto", "cpu") == "jax"
     assert mjx_lazy.resolve_impl("auto", "gpu") == ("warp" if has_warp else "jax")
     assert mjx_lazy.resolve_impl("jax", "gpu") == "jax" and mjx_lazy.resolve_impl("warp", "cpu") == "warp"
+    assert mjx_lazy.resolve_impl("auto", "gpu", warp_measured=False) == "jax"  # a scene not measured on Warp
+    from pi2jax_envs.grasp.env import GraspTask
+    from pi2jax_envs.pickplace.env import PickPlaceTask
+
+    assert GraspTask.warp_measured and not PickPlaceTask.warp_measured  # docs/gpu.md: what was measured
     monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "warp" else object())
     assert mjx_lazy.resolve_impl("auto", "gpu") == "jax"  # no warp-lang: never asked for
     t = tasks.make("grasp", {"dmp_dt": 0.05})

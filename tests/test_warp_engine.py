@@ -2,7 +2,7 @@
 
 Fast: the world index a trial derives from the ``vmap``s around it is MJX's flattened world
 order (outer axes first) under any nesting, ``jit`` and ``lax.scan``; the CUDA graph mode
-``auto`` is the capture-free one on a GPU; ``run.backend`` keeps a Warp task on MJX; the
+``auto`` is Warp's own capture on a GPU; ``run.backend`` keeps a Warp task on MJX; the
 engine is recorded for ``meta.json``.
 
 Slow (compiled programs): at the test configs' sizes the Warp and JAX implementations give
@@ -65,11 +65,11 @@ def test_the_world_index_is_mjx_s_flattened_order_under_any_nesting():
         jnp.zeros(2), jnp.zeros(3)), 2 * np.arange(6).reshape(3, 2))
 
 
-def test_graph_capture_is_off_on_a_gpu_and_warp_s_own_refused_on_the_cpu():
+def test_graph_capture_is_warp_s_own_on_a_gpu_and_refused_on_the_cpu():
     import warp as wp
 
     modes = wp.JaxCallableGraphMode
-    assert mjx_warp.graph_mode("auto", "gpu") == modes.NONE  # Warp's capture fails in XLA's callback
+    assert mjx_warp.graph_mode("auto", "gpu") == modes.WARP  # 1.3 s per grasp update against 35 s without
     assert mjx_warp.graph_mode("auto", "cpu") == modes.JAX
     assert mjx_warp.graph_mode("warp", "gpu") == modes.WARP
     with pytest.raises(config_lib.ConfigError, match="env.warp_graph=warp"):
@@ -88,7 +88,7 @@ def test_a_warp_task_stays_on_mjx_and_the_run_records_its_engine():
     env = config_lib.to_dict(exp.config)["env"]
     assert engine_record("mjx", env, "cpu") == {"simulator": "mjx", "impl": "warp", "warp_graph": "jax",
                                                 "warp_device": "cpu"}
-    assert engine_record("mjx", env, "gpu")["warp_graph"] == "none"
+    assert engine_record("mjx", env, "gpu")["warp_graph"] == "warp"
     assert engine_record("native", env, "cpu") == {"simulator": "native"}
 
 

@@ -96,6 +96,8 @@ class GraspTask(LazyMjx, NativeEngineOwner):
     success_metric = "success"
     metric_units = METRIC_UNITS
     plot_replaces = ("dmp_paths",)
+    context_fields = ("axis", "offsets")  # grasp along x and along y: one program, other contexts
+    warp_measured = True  # grasp_x at 50 sessions on one H200: Warp 1.3 s per update, JAX 2.9 s, same final cost
     native_engine = NativeGrasp  # the C MuJoCo engine (``native``, made on first use)
 
     def __init__(self, config: GraspConfig):
