@@ -83,6 +83,7 @@ _LAZY = {
     "load_config": ("pi2jax.config", "load"),
     "ConfigError": ("pi2jax.strict", "ConfigError"),
     "train": ("pi2jax.trainer", "train"),
+    "train_group": ("pi2jax.trainer", "train_group"),
     "load_history": ("pi2jax.trainer", "load_history"),
     "Checkpoints": ("pi2jax.checkpoint", "Checkpoints"),
 }

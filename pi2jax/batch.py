@@ -44,6 +44,9 @@ __all__ = [
     "session_sharding",
     "batched",
     "functions",
+    "GroupFunctions",
+    "group_mismatch",
+    "group_functions",
     "learner_of",
     "resolve_backend",
     "backend_task",
@@ -445,6 +448,97 @@ def functions(exp: Experiment) -> Functions:
         _COMPILED[key] = (batched(task, *args, learner=lrn) if stages is None
                           else _staged_batched(task, stages, *args, learner=lrn))
     return _COMPILED[key]
+
+
+# the settings experiments of one batch may differ in: the learner's PI²SEQ strategy (a
+# traced mask, :class:`pi2jax.learners.path_integral.StrategyMask`), where the run lives and
+# what it is called, and its seed (the initial states are made per experiment)
+GROUP_FREE = ("name", "learner.strategy", "run.seed", "run.out_dir")
+
+
+def _flat(d: dict, prefix: str = "") -> dict:
+    out = {}
+    for k, v in d.items():
+        key = f"{prefix}{k}"
+        out.update(_flat(v, key + ".") if isinstance(v, dict) else {key: v})
+    return out
+
+
+def group_mismatch(exps: list[Experiment]) -> list[str]:
+    """Why ``exps`` cannot train as one batch (:func:`group_functions`); empty if they can.
+
+    They can when one program serves them all: their configs differ only in
+    :data:`GROUP_FREE` and in the fields their task declares as choosing only its contexts
+    (``context_fields``, :class:`pi2jax.types.HasContextFields`), with as many contexts each;
+    their engine runs each rollout inside the program (MJX, or a task in JAX: not the C
+    MuJoCo engine, whose host stage sits between two programs), on one device."""
+    if len(exps) < 2:
+        return []
+    first = exps[0]
+    caps = tasks.capabilities(first.task)
+    free = set(GROUP_FREE) | {f"env.{f}" for f in (caps.context_fields or ())}
+    base = _flat(config_lib.to_dict(first.config))
+    out = []
+    for e in exps[1:]:
+        other = _flat(config_lib.to_dict(e.config))
+        for key in sorted(set(base) | set(other)):
+            if key not in free and base.get(key) != other.get(key):
+                out.append(f"{e.config.name}: {key} is {other.get(key)!r}, {first.config.name}: {base.get(key)!r}")
+        if np.shape(e.task.contexts) != np.shape(first.task.contexts):
+            out.append(f"{e.config.name}: contexts {np.shape(e.task.contexts)}, {first.config.name}: "
+                       f"{np.shape(first.task.contexts)}")
+        if e.make_learner is not first.make_learner:
+            out.append(f"{e.config.name}: another learner constructor")
+    for e in exps:
+        backend = resolve_backend(e.task, e.config.run.backend)
+        if native_stages(backend_task(e.task, backend)) is not None:
+            out.append(f"{e.config.name}: run.backend={backend} simulates in C MuJoCo between two programs; "
+                       "one batch needs run.backend=mjx")
+            break
+    if first.config.run.devices != 1:
+        out.append(f"run.devices={first.config.run.devices}: one batch of experiments runs on one device")
+    return out
+
+
+class GroupFunctions(NamedTuple):
+    """The programs of E experiments that share them (:func:`group_mismatch` empty), run as
+    one batch: every leaf of the states [E, S, ...], their contexts [E, C, ...] and learner
+    params [E, ...] stacked along a leading experiment axis.
+
+    Attributes:
+        members: each experiment's own :class:`Functions` (its ``init``; its programs, vmapped
+            over E, are the group's).
+        evaluate: ``states [E, S] -> Evaluation [E, S]``.
+        update: ``states -> (states, explore_cost [E, S])``.
+        update_evaluating: ``states -> (next states, explore_cost, Evaluation)``.
+    """
+
+    members: list
+    evaluate: Callable
+    update: Callable
+    update_evaluating: Callable
+
+
+def group_functions(exps: list[Experiment]) -> GroupFunctions:
+    """One batch of experiments (sessions x experiments): the first experiment's programs
+    vmapped over the experiment axis, the others' contexts and params as data.
+
+    Raises:
+        ConfigError: the experiments cannot share one batch (:func:`group_mismatch`).
+    """
+    why = group_mismatch(exps)
+    if why:
+        raise ConfigError("these experiments cannot train in one batch: " + "; ".join(why))
+    members = [functions(e) for e in exps]
+    stack = lambda *xs: jnp.stack([jnp.asarray(x) for x in xs])  # noqa: E731
+    contexts = jax.tree.map(stack, *[m.contexts for m in members])
+    params = jax.tree.map(stack, *[m.params for m in members])
+    progs = members[0].programs
+    over_e = lambda name: jax.jit(jax.vmap(progs[name], in_axes=(0, 0, 0)))  # noqa: E731
+    ev, up, ue = over_e("evaluate"), over_e("update"), over_e("update_evaluating")
+    return GroupFunctions(members=members, evaluate=lambda states: ev(states, contexts, params),
+                          update=lambda states: up(states, contexts, params),
+                          update_evaluating=lambda states: ue(states, contexts, params))
 
 
 def memory_estimate(exp: Experiment) -> int:

@@ -258,6 +258,9 @@ def parse_args(argv, prog: str = "train.py"):
     p.add_argument("--list-configs", action="store_true", help="list the example configs installed with pi2jax")
     p.add_argument("--version", action=_VersionAction, nargs=0,
                    help="print the versions of pi2jax, JAX, jaxlib, MuJoCo, MJX and Python")
+    p.add_argument("--batch-over", metavar="KEY=V1,V2,...",
+                   help="train one run per value of KEY (e.g. learner.strategy=shape,goal,greedy,sequence) as one "
+                        "batch in this process, each in OUT_DIR/<value>; the runs must share their programs")
     p.add_argument("--no-cache", action="store_true",
                    help="no persistent compilation cache (run.cache_dir=null; default: under ~/.cache/pi2jax)")
     # taken by _main before this parser (each has its own: --evaluate --help, ...); listed so
@@ -298,6 +301,19 @@ def parse_args(argv, prog: str = "train.py"):
         p.error("--resume and --overwrite exclude each other (--resume continues a run, --overwrite replaces it)")
     if a.resume is not None and a.out_dir is not None and os.path.abspath(a.resume) != os.path.abspath(a.out_dir):
         p.error("--resume RUNDIR and --out-dir disagree")
+    if a.batch_over is not None:
+        key, sep, values = a.batch_over.partition("=")
+        vals = [v for v in values.split(",") if v]
+        if not sep or not key or len(vals) < 1 or len(set(vals)) != len(vals):
+            p.error(f"--batch-over expects KEY=V1,V2,... with distinct values, got {printable(a.batch_over, 120)!r}")
+        if any("/" in v or v in (".", "..") for v in vals):
+            p.error(f"--batch-over: each value names a run directory, so none may be '.', '..' or hold '/': {vals}")
+        if config is None or a.resume is not None or a.check:
+            p.error("--batch-over starts new runs from a config; it takes no --resume or --check "
+                    "(resume each run on its own: --resume OUT_DIR/<value>)")
+        if any(o.split("=", 1)[0] == key for o in overrides):
+            p.error(f"--batch-over {key}: the same key is also given as an override")
+        a.batch_over = (key, vals)
     if a.no_cache:
         overrides.append("run.cache_dir=null")
     return a, config, overrides
@@ -445,6 +461,9 @@ def _run(a, config, overrides, prog: str, sig: Signals) -> int:
                     print(f"{prog}: error: {printable(_one_line(report['refusal']))}", file=sys.stderr)
                     return 2
                 return 0
+            if a.batch_over is not None:
+                _train_batch(a, config, overrides, log)
+                return 0
             train(
                 config,
                 out_dir=a.resume if a.resume is not None else a.out_dir,
@@ -482,6 +501,21 @@ def _run(a, config, overrides, prog: str, sig: Signals) -> int:
                 else "maximum recursion depth exceeded")
         return _failure(prog, sig, what, None)
     return 0
+
+
+def _train_batch(a, config, overrides, log) -> None:
+    """``--batch-over KEY=V1,V2,...``: one run per value, in ``OUT_DIR/<value>``, named
+    ``<name>_<value>``, trained as one batch (:func:`pi2jax.trainer.train_group`)."""
+    from pi2jax import config as config_lib
+    from pi2jax.trainer import train_group
+
+    key, values = a.batch_over
+    cfg = config_lib.load(config, overrides)
+    out = a.out_dir if a.out_dir is not None else cfg.run.out_dir
+    if out is None:
+        raise config_lib.ConfigError("run.out_dir is not set and no --out-dir was given")
+    runs = [(config, os.path.join(out, v), [*overrides, f"{key}={v}", f"name={cfg.name}_{v}"]) for v in values]
+    train_group(runs, overwrite=a.overwrite, log=log, handle_signals=True)
 
 
 @contextlib.contextmanager

@@ -6,7 +6,9 @@
 (orbax). Everything that can be checked is checked before anything is compiled or written;
 SIGINT / SIGTERM are handled for the whole run (``handle_signals``). ``train(...,
 in_memory=True)`` runs the same loop without a run directory (notebooks): nothing is
-written, the history and final states are returned. :func:`check_run` is ``--check``: what
+written, the history and final states are returned. :func:`train_group` trains experiments
+that share their programs as one batch (sessions x experiments), each in its own run
+directory. :func:`check_run` is ``--check``: what
 a run would do, found without compiling or writing. ``train.py`` / ``pi2jax-train``
 (:mod:`pi2jax.cli`) is a thin command line on these.
 
@@ -16,6 +18,7 @@ steps, ``D`` DMP dimensions, ``B`` basis functions.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import os
 import shutil
@@ -23,6 +26,7 @@ import time
 from typing import Any, Callable, Mapping, Sequence
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
 from pi2jax import batch, compile_cache, engines, plots, stats, tasks, resume as resume_lib
@@ -62,6 +66,8 @@ __all__ = [
     "batched",
     "load_history",
     "train",
+    "train_group",
+    "check_group",
     "validate",
     "check_run",
     "format_check",
@@ -775,3 +781,198 @@ def format_check(report: dict[str, Any]) -> str:
     ]
     w = max(len(k) for k, _ in lines)
     return "\n".join([f"{k:<{w}}  {v}" for k, v in lines] + list(report.get("warnings", ())))
+
+
+# ---------------------------------------------------------------------------- experiments in one batch
+#
+# Several experiments trained in one batch, in one process: sessions x experiments.
+#
+# On a GPU the paper's experiments are latency-bound: one update of 50 sessions leaves most of
+# the card idle, and seven processes taking turns on it each compile their own programs.
+# Experiments whose programs are the same, up to data (the grasp along x and along y: other
+# contexts; the four PI²SEQ strategies: another traced mask), train here as one batch: their
+# states are stacked along a leading experiment axis E and every update is one call of the
+# first experiment's program vmapped over E (:func:`pi2jax.batch.group_functions`), so the
+# group compiles each program once and fills the device E times as much.
+#
+# Each experiment keeps its own run directory, exactly as :func:`pi2jax.train` writes it
+# (``config.yaml``, ``meta.json``, ``metrics.jsonl``, checkpoints, the final policy, plots and
+# report), and its numbers are those of training it alone up to float32 reduction order. A
+# stopped group leaves every member's last checkpoint; each member then resumes on its own
+# (``train.py --resume DIR``).
+#
+#     from pi2jax import train_group
+#     train_group([("configs/pickplace_up.yaml", f"runs/{s}", [f"learner.strategy={s}"])
+#                  for s in ("shape", "goal", "greedy", "sequence")], log=print)
+#
+# ``train.py CONFIG --batch-over learner.strategy=shape,goal,greedy,sequence`` is the same
+# from the command line.
+
+
+def _stack_members(trees: list):
+    return jax.tree.map(lambda *xs: jnp.stack(xs), *trees)  # on the device (PRNG keys included)
+
+
+def _take(tree, i: int):
+    return jax.tree.map(lambda x: x[i], tree)
+
+
+def train_group(runs: Sequence[tuple[Any, str | os.PathLike, Sequence[str]]], *, overwrite: bool = False,
+                log: Callable[[str], None] | None = None, handle_signals: bool = False,
+                progress_fn: Callable[[int, int, dict], None] | None = None) -> list[tuple[Any, dict]]:
+    """Train experiments as one batch (see the module docstring).
+
+    Args:
+        runs: ``(config, out_dir, overrides)`` per experiment, as :func:`pi2jax.train` takes
+            them; the configs may differ only where one program serves them all
+            (:func:`pi2jax.batch.group_mismatch`).
+        overwrite: replace existing run directories (only ones that hold a run).
+        log: one-line messages, each prefixed with the experiment's name.
+        handle_signals: as in :func:`pi2jax.train`: SIGINT / SIGTERM stop at the next update,
+            every member saves a checkpoint, and :class:`pi2jax.Interrupted` is raised.
+        progress_fn: ``progress_fn(member, update, row)`` for every member's metrics row.
+
+    Returns:
+        Per experiment, in order: (final states [S, ...], history), as :func:`pi2jax.train`.
+
+    Raises:
+        ConfigError: a bad config, or experiments that cannot share a batch (all checked
+            before anything is compiled or written); RunDirError, CheckpointError,
+            Interrupted as :func:`pi2jax.train`.
+    """
+    if len(runs) < 1:
+        raise ConfigError("train_group needs at least one experiment")
+    with Signals(handle_signals) as sig, contextlib.ExitStack() as opened:
+        cfgs, rds = [], []
+        for config, out_dir, overrides in runs:
+            cfg, rd = _run_dir_of(config, list(overrides), out_dir, resume=False)
+            cfgs.append(cfg)
+            rds.append(rd)
+        paths = [os.path.realpath(rd.path) for rd in rds]
+        if len(set(paths)) != len(paths):
+            raise ConfigError(f"the experiments of one batch need distinct run directories, got {paths}")
+        exps = [_build(cfg, rd.path) for cfg, rd in zip(cfgs, rds)]
+        why = batch.group_mismatch(exps)
+        if why:
+            raise ConfigError("these experiments cannot train in one batch: " + "; ".join(why))
+        for rd in rds:
+            rd.check_new(overwrite)  # all of them before any is created
+        sig.runs_in(rds[0].path)
+        names = [e.config.name for e in exps]
+        says = [(lambda msg, n=n: log(printable(f"{n}: {msg}"))) if log else (lambda msg: None) for n in names]
+        group = batch.group_functions(exps)
+        members = _start_group(exps, rds, group, sig, overwrite, says, progress_fn, opened)
+        try:
+            with contextlib.ExitStack() as ck:
+                for m in members:
+                    ck.enter_context(m.ckpts)
+                _group_loop(members, group, sig, says, progress_fn)
+            return [(m.states, _finish(m, sig, say)) for m, say in zip(members, says)]
+        except BaseException as e:
+            for m in members:
+                _end_quietly(m, _status_of(e))
+                _close_quietly(m)
+            raise
+        finally:
+            for m in members:
+                m.close_loggers()
+
+
+def _start_group(exps, rds, group: batch.GroupFunctions, sig: Signals, overwrite: bool, says, progress_fn, opened) -> list:
+    """Create every run directory (locked, with ``meta.json``), make each experiment's
+    initial states, evaluate them in one batch (update 0) and save checkpoint 0 of each."""
+    sig.stop_if_signalled(None, created=False)
+    members = []
+    t0 = time.perf_counter()
+    for exp, rd, fns, say in zip(exps, rds, group.members, says):
+        for line in exp.warnings:
+            say(line)
+        opened.enter_context(rd)
+        meta = {"sessions": [_session(exp, 0)]}
+        meta["sessions"][-1]["batch"] = [e.config.name for e in exps]  # trained with these, in one batch
+        rd.create(exp.config, overwrite=overwrite, meta=meta)
+        ckpts = Checkpoints(rd.checkpoint_dir, keep=exp.config.run.keep_checkpoints, fd=rd.checkpoints_fd())
+        run = _Run(exp, rd, ckpts, fns, fns.init(exp.config.run.seed), start=0, elapsed0=0.0)
+        run.meta = meta
+        members.append(run)
+    try:
+        ev = _group_evaluate(members, group)
+        elapsed = time.perf_counter() - t0
+        for i, (m, say) in enumerate(zip(members, says)):
+            row = _record(m, 0, _take(ev, i), None, None, elapsed)
+            m.emit(row)
+            _report(m, 0, row, say, None if progress_fn is None else _member_fn(progress_fn, i),
+                            checkpoint=False)
+            m.save(0)
+            m.elapsed0 = elapsed
+    except BaseException as e:
+        for m in members:
+            _end_quietly(m, _status_of(e))
+            _close_quietly(m)
+            m.ckpts.close()
+        raise
+    sig.stop_if_signalled(0)
+    return members
+
+
+def _member_fn(progress_fn, i: int):
+    return lambda u, row: progress_fn(i, u, row)
+
+
+def _group_evaluate(members, group: batch.GroupFunctions):
+    """Evaluation of every member's states [E, S]; fused, the next update of each is
+    computed in the same batch and kept in its ``ahead``."""
+    states = _stack_members([m.states for m in members])
+    if not members[0].fused:
+        return group.evaluate(states)
+    nxt, explore, ev = group.update_evaluating(states)
+    for i, m in enumerate(members):
+        m.ahead = (_take(nxt, i), _take(explore, i))
+    return ev
+
+
+def _group_loop(members, group: batch.GroupFunctions, sig: Signals, says, progress_fn) -> None:
+    """Update all members in lockstep until ``run.n_updates`` or a signal (then each saves
+    and :class:`pi2jax.Interrupted` is raised); each saves every ``checkpoint_every``."""
+    rc = members[0].exp.config.run
+    u = saved = 0
+    t_start = time.perf_counter()
+    while u < rc.n_updates and sig.signum is None:
+        t0 = time.perf_counter()
+        if members[0].fused:
+            for m in members:
+                m.states, _ = m.ahead
+            explore = _stack_members([m.ahead[1] for m in members])
+            ev = _group_evaluate(members, group)
+        else:
+            states, explore = group.update(_stack_members([m.states for m in members]))
+            for i, m in enumerate(members):
+                m.states = _take(states, i)
+            ev = _group_evaluate(members, group)
+        dt = time.perf_counter() - t0
+        u += 1
+        checkpoint = u % rc.checkpoint_every == 0 or u == rc.n_updates
+        for i, (m, say) in enumerate(zip(members, says)):
+            row = _record(m, u, _take(ev, i), np.asarray(explore[i]), dt,
+                                  m.elapsed0 + time.perf_counter() - t_start)
+            m.emit(row)
+            if checkpoint:
+                m.save(u)
+            _report(m, u, row, say, None if progress_fn is None else _member_fn(progress_fn, i),
+                            checkpoint=checkpoint)
+        saved = u if checkpoint else saved
+    if saved != u:
+        for m in members:
+            m.save(u)
+    sig.stop_if_signalled(u)
+
+
+def check_group(runs: Sequence[tuple[Any, str | os.PathLike, Sequence[str]]]) -> list[str]:
+    """Why these experiments cannot train in one batch (empty: they can), without writing
+    or compiling anything."""
+    exps = []
+    for config, out_dir, overrides in runs:
+        cfg, rd = _run_dir_of(config, list(overrides), out_dir, resume=False)
+        exps.append(_build(cfg, rd.path, cache=False))
+    return batch.group_mismatch(exps)
+

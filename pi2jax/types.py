@@ -262,6 +262,17 @@ class HasMjxImpl(Protocol):
     mjx_impl: str
 
 
+@runtime_checkable
+class HasContextFields(Protocol):
+    """``context_fields``: the names of the task's config fields (the ``env`` section) that
+    choose only its contexts, the [C, ...] data the trainer's programs take as an argument
+    (grasp: the axis and the offsets of the object). Experiments whose configs differ only
+    in these (and in the learner's traced settings) run one program, so they can train in
+    one batch (:func:`pi2jax.group.train_group`)."""
+
+    context_fields: tuple[str, ...]
+
+
 # attribute name -> its protocol; pi2jax.tasks checks each one a task has
 OPTIONAL_CAPABILITIES: dict[str, type] = {
     "config": HasConfig,
@@ -277,6 +288,7 @@ OPTIONAL_CAPABILITIES: dict[str, type] = {
     **{name: HasNativeStages for name in NATIVE_STAGES},
     "prepare_mjx": HasPrepareMjx,
     "mjx_impl": HasMjxImpl,
+    "context_fields": HasContextFields,
 }
 
 
@@ -298,6 +310,7 @@ class Capabilities(NamedTuple):
         plot, trajectory, native_rollout, native_replay, native_prepare, native_host,
             native_finish, prepare_mjx: the bound methods, or None.
         mjx_impl: ``"jax"`` or ``"warp"`` (:class:`HasMjxImpl`), or None (a task without MJX).
+        context_fields: env fields that choose only the contexts (:class:`HasContextFields`), or None.
     """
 
     name: str
@@ -317,6 +330,7 @@ class Capabilities(NamedTuple):
     metric_units: dict[str, str] | None = None
     plot_replaces: tuple[str, ...] | None = None
     mjx_impl: str | None = None
+    context_fields: tuple[str, ...] | None = None
 
     @property
     def native_stages(self) -> bool:

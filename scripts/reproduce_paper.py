@@ -4,6 +4,7 @@
     python3 scripts/reproduce_paper.py --sessions 50 --publish docs/results
     python3 scripts/reproduce_paper.py --laptop                            # a small sample on a CPU, publishes nothing
     python3 scripts/reproduce_paper.py --quick --only pickplace,strategies  # CPU test-mode configs
+    python3 scripts/reproduce_paper.py --batch --sessions 50 --publish docs/results  # GPU: shared programs, one batch
     python3 scripts/reproduce_paper.py --analyse-only --only grasp \\
         --run grasp_x=runs/native_x50 --run grasp_y=runs/native_y50 --publish docs/results
     python3 scripts/reproduce_paper.py --render-only docs/results          # docs/results.md from the JSON
@@ -67,6 +68,9 @@ def parse_args(argv):
     ap.add_argument("--sessions", type=int, default=None, help="sessions per experiment (default: the config's)")
     ap.add_argument("--only", default=None, help="comma-separated experiments or groups (grasp, pickplace, strategies, learners, arm)")
     ap.add_argument("--jobs", type=int, default=1, help="experiments at once, each in its own process")
+    ap.add_argument("--batch", action="store_true",
+                    help="train the experiments that share their programs (the grasp axes, the pick-and-place "
+                         "strategies) as one batch in this process (MJX: a GPU); the others one after another")
     ap.add_argument("--analyse-only", "--analyze-only", dest="analyse_only", action="store_true",
                     help="no training: analyse the finished runs")
     ap.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE",
@@ -81,7 +85,10 @@ def parse_args(argv):
         ap.error(f"--sessions must be at least 1, got {args.sessions}")
     if args.jobs < 1:
         ap.error(f"--jobs must be at least 1, got {args.jobs}")
+    if args.batch and (args.jobs > 1 or args.analyse_only):
+        ap.error("--batch trains in this process: it takes no --jobs or --analyse-only")
     args.strict = args.publish is not None  # --publish given: the provenance rules apply
+    args.batched = {}  # name -> (seconds of its batch, the batch's names), filled by --batch
     if args.laptop:
         if args.publish or args.render_only or args.quick:
             ap.error("--laptop publishes nothing and uses the full configs: leave out --publish, --render-only, --quick")
@@ -132,6 +139,46 @@ def train(name: str, run_dir: str, config: str, overrides: list[str]) -> str:
     return "trained"
 
 
+def batches(args) -> list[list[str]]:
+    """The selected experiments that have no run yet, in batches whose members share their
+    programs (``pi2jax.trainer.check_group``: same config up to the strategy or the
+    contexts, an engine that runs inside the program); an experiment that shares with none
+    is a batch of one."""
+    from pi2jax.trainer import check_group
+
+    out: list[list[str]] = []
+    for name in args.names:
+        run_dir, config, overrides, _ = plan(args, name)
+        if os.path.isfile(os.path.join(run_dir, CONFIG_FILE)):
+            continue  # finished, resumable or another config's: train() decides
+        for b in out:
+            members = [plan(args, n) for n in (*b, name)]
+            if not check_group([(c, d, o) for d, c, o, _ in members]):
+                b.append(name)
+                break
+        else:
+            out.append([name])
+    return out
+
+
+def train_batches(args) -> None:
+    """``--batch``: every batch of :func:`batches` with more than one member trained as one
+    (``pi2jax.train_group``); the analysis then finds their runs finished."""
+    from pi2jax import train_group
+
+    for b in batches(args):
+        if len(b) < 2:
+            continue
+        print(f"== one batch: {', '.join(b)}", flush=True)
+        t0 = time.perf_counter()
+        runs = [(c, d, o) for d, c, o, _ in (plan(args, n) for n in b)]
+        train_group(runs, overwrite=True, log=lambda m: print(f"   {m}", flush=True))
+        seconds = time.perf_counter() - t0
+        for name in b:  # each record states the batch's time, and that it was a batch
+            args.batched[name] = (seconds, b)
+        print(f"== batch of {len(b)} trained in {seconds:.0f} s", flush=True)
+
+
 COMMAND_ENV = "REPRODUCE_PAPER_COMMAND"  # a --jobs child records its parent's command
 
 
@@ -145,6 +192,9 @@ def one(args, argv, name: str) -> float:
     t0 = time.perf_counter()
     done = "analysed only" if args.analyse_only else train(name, run_dir, config, overrides)
     t_train = time.perf_counter() - t0
+    if name in args.batched:
+        t_train, members = args.batched[name]
+        done = f"trained in one batch with {', '.join(n for n in members if n != name)}"
     if not os.path.isfile(os.path.join(run_dir, FINAL_POLICY_FILE)):
         print(f"== {name}: no finished run in {run_dir}, skipped", flush=True)
         return time.perf_counter() - t0
@@ -156,7 +206,8 @@ def one(args, argv, name: str) -> float:
     t1 = time.perf_counter()
     res = paper.analyse(name, run_dir)
     t_analysis = time.perf_counter() - t1
-    seconds = {"analysis": t_analysis, **({"train": t_train} if done in ("trained", "resumed") else {})}
+    seconds = {"analysis": t_analysis,
+               **({"train": t_train} if done in ("trained", "resumed") or name in args.batched else {})}
     # a run analysed as found may have been made otherwise than this command says: a stated change
     extra = [*extra, *(f"the run differs: {d}" for d in paper.config_difference(run_dir, config, overrides))]
     rec = paper.record(name, run_dir, res, command=command_line(argv), config=config,
@@ -283,6 +334,11 @@ def main(argv=None) -> int:
         from pi2jax import compile_cache
 
         compile_cache.enable(args.cache_dir or None)
+        if args.batch:
+            try:
+                train_batches(args)
+            except Exception as e:  # noqa: BLE001  (one line; each experiment then trains alone)
+                print(f"== --batch failed: {type(e).__name__}: {e}", flush=True)
         for name in args.names:
             try:
                 one(args, argv, name)

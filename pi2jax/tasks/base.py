@@ -267,6 +267,10 @@ def _optional(task: Any, who: str, groups: tuple[int, ...]) -> dict[str, Any]:
                 raise TaskError(f"{who}: plot_replaces is {v!r}; it must be a tuple of names among "
                                 f"{', '.join(GENERIC_PLOTS)}")
             v = tuple(v)
+        elif attr == "context_fields":
+            if isinstance(v, str) or not isinstance(v, (tuple, list)) or not all(isinstance(n, str) for n in v):
+                raise TaskError(f"{who}: context_fields is {v!r}; it must be a tuple of env field names")
+            v = tuple(v)
         elif attr == "mjx_impl":
             if v not in ("jax", "warp"):
                 raise TaskError(f"{who}: mjx_impl is {v!r}; it must be 'jax' or 'warp'")
