@@ -87,6 +87,24 @@ def test_reach_limit_and_amplitude_factor_switches():
             assert float(ctl.target[2]) == pytest.approx(float(ctl.x[2]))
 
 
+def test_a_tube_knocked_off_the_shelves_lands_on_the_floor(task):
+    """The floor collides with the tube (only): a tube dropped beside the shelves lies on it
+    instead of falling on (which the blow-up test took for exploding physics)."""
+    import mujoco
+
+    m = task.mj_model
+    d = mujoco.MjData(m)
+    b = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "tube")
+    adr = m.jnt_qposadr[m.body_jntadr[b]]
+    d.qpos[adr:adr + 3] = [0.8, -0.6, 1.0]  # beside the cupboard, 1 m up
+    d.qvel[m.jnt_dofadr[m.body_jntadr[b]]:][:3] = [1.0, 0.5, 0.0]  # knocked sideways
+    for _ in range(int(2.0 / m.opt.timestep)):
+        mujoco.mj_step(m, d)
+    z = d.xpos[b, 2]
+    assert 0.0 < z < 0.2, z  # lying or standing on the floor (radius 4 cm, half-height 15 cm)
+    assert task.scene.moved_ok(np, np.array([0.0, 0.12, 1.45]), d.xpos[b])  # not a blow-up
+
+
 def test_native_replay_calls_back_once_per_step(task):
     seen = []
     r = task.native_replay(task.initial_policy(), on_step=lambda m, d: seen.append(d.time))

@@ -15,7 +15,9 @@ __all__ = ["PickPlaceConfig"]
 class PickPlaceConfig(SceneConfig):
     """Settings of the pick-and-place task (strict: unknown keys are errors); the physics,
     DMP, arm and blow-up fields are :class:`envs.scene_config.SceneConfig`'s, with two
-    defaults of this task: ``dmp_scaling = none`` and ``blowup_dist = 3.0`` m.
+    defaults of this task: ``dmp_scaling = none`` and ``blowup_dist = 10.0`` m (a tube knocked
+    off the shelves lands on the floor and can roll a few metres: 3.3 m in one trial of a
+    WAM run; exploding physics goes much farther).
 
     Attributes:
         direction: ``up`` (to shelf4) or ``down`` (to shelf2).
@@ -79,7 +81,7 @@ class PickPlaceConfig(SceneConfig):
     reach_softness: float = 0.01
     amplitude_factor: bool = False
     dmp_scaling: Literal["amplitude", "none"] = "none"
-    blowup_dist: float = 3.0
+    blowup_dist: float = 10.0
     avoid_range: float = 0.15
     avoid_gain: float = 30.0
     avoid_z_scale: float = 1.0 / 3.0

@@ -14,9 +14,11 @@
     shelves    boxes; only shelf2..shelf4 collide (shelf1 and the cupboard walls are visual);
     hand       capsules (hand.xml).
   Collision bits (hand.xml's convention): tube contype 1 / conaffinity 3, shelves 1 / 2,
-  hand 2 / 0, so the pairs are tube-hand (7 capsules x 2 contacts), tube-shelf (3 boards x
-  4 contacts) and hand-shelf (7 capsules x 3 boards x 2 contacts; envs/pickplace/env.py turns
-  off the board that is neither source nor target: 54 contact slots in MJX).
+  hand 2 / 0, floor 0 / 1, so the pairs are tube-hand (7 capsules x 2 contacts), tube-shelf
+  (3 boards x 4 contacts), tube-floor (a tube dropped beside the shelves or knocked off them
+  lands there instead of falling on, which the blow-up test took for exploding physics) and
+  hand-shelf (7 capsules x 3 boards x 2 contacts; envs/pickplace/env.py turns off the board
+  that is neither source nor target).
   Cameras: "closeup" (the source and the target shelf from the robot's side, 1.4 m from the
   tube: pi2jax.render's default), "overview" (from the robot's side, left and above) and
   "side" (from +x). Colours and cameras change no physics: palm light grey, fingers orange
@@ -65,7 +67,7 @@
     <camera name="closeup" pos="-0.70 -1.10 1.85" xyaxes="0.864 -0.504 0.000 0.123 0.211 0.970"/>
     <camera name="overview" pos="-1.2 -1.6 2.2" xyaxes="0.8 -0.6 0 0.22 0.3 0.93"/>
     <camera name="side" pos="2.2 0.0 1.4" xyaxes="0 1 0 0 0 1"/>
-    <geom name="floor" type="plane" size="2 2 0.05" pos="0 0 0" contype="0" conaffinity="0"
+    <geom name="floor" type="plane" size="2 2 0.05" pos="0 0 0" contype="0" conaffinity="1"
           rgba="0.5 0.5 0.5 1"/>
     <geom name="shelf1" class="shelf" pos="0 0.2 0.29" contype="0" conaffinity="0"/>
     <geom name="shelf2" class="shelf" pos="0 0.2 0.79"/>
