@@ -58,6 +58,15 @@ def test_each_run_of_a_batch_equals_its_run_alone(strategies):
     assert len({tuple(np.round(f, 6)) for f in finals}) == len(STRATEGIES)
 
 
+def test_a_fused_evaluation_batch_equals_its_runs_alone(tmp_path):
+    over = [*OVER, "run.evaluation=fused"]
+    out = train_group([(_toy(s), tmp_path / "b" / s, over) for s in ("shape", "sequence")])
+    for s, (_, hist) in zip(("shape", "sequence"), out):
+        _, alone = train(_toy(s), out_dir=tmp_path / "a" / s, overrides=over)
+        np.testing.assert_allclose(hist["cost"], alone["cost"], rtol=2e-5, atol=1e-6)
+        np.testing.assert_allclose(hist["explore_cost"][1:], alone["explore_cost"][1:], rtol=2e-5, atol=1e-6)
+
+
 def test_a_batch_member_is_a_complete_run_that_resumes_alone(strategies):
     root, _, _ = strategies
     run = root / "batch" / "goal"
