@@ -39,6 +39,7 @@ def strategies(tmp_path_factory):
     return root, out, alone
 
 
+@pytest.mark.medium  # trains the toy task's runs, as a batch and alone
 def test_each_run_of_a_batch_equals_its_run_alone(strategies):
     root, out, alone = strategies
     for s, (states, hist), (states1, hist1) in zip(STRATEGIES, out, alone):
@@ -58,6 +59,7 @@ def test_each_run_of_a_batch_equals_its_run_alone(strategies):
     assert len({tuple(np.round(f, 6)) for f in finals}) == len(STRATEGIES)
 
 
+@pytest.mark.medium  # trains the toy task's runs, as a batch and alone
 def test_a_fused_evaluation_batch_equals_its_runs_alone(tmp_path):
     over = [*OVER, "run.evaluation=fused"]
     out = train_group([(_toy(s), tmp_path / "b" / s, over) for s in ("shape", "sequence")])
@@ -67,6 +69,7 @@ def test_a_fused_evaluation_batch_equals_its_runs_alone(tmp_path):
         np.testing.assert_allclose(hist["explore_cost"][1:], alone["explore_cost"][1:], rtol=2e-5, atol=1e-6)
 
 
+@pytest.mark.medium  # trains the toy task's runs, as a batch and alone
 def test_a_batch_member_is_a_complete_run_that_resumes_alone(strategies):
     root, _, _ = strategies
     run = root / "batch" / "goal"
