@@ -820,7 +820,7 @@ def _take(tree, i: int):
 def train_group(runs: Sequence[tuple[Any, str | os.PathLike, Sequence[str]]], *, overwrite: bool = False,
                 log: Callable[[str], None] | None = None, handle_signals: bool = False,
                 progress_fn: Callable[[int, int, dict], None] | None = None) -> list[tuple[Any, dict]]:
-    """Train experiments as one batch (see the module docstring).
+    """Train experiments as one batch (see the comment that opens this section).
 
     Args:
         runs: ``(config, out_dir, overrides)`` per experiment, as :func:`pi2jax.train` takes
@@ -861,11 +861,10 @@ def train_group(runs: Sequence[tuple[Any, str | os.PathLike, Sequence[str]]], *,
         names = [e.config.name for e in exps]
         says = [(lambda msg, n=n: log(printable(f"{n}: {msg}"))) if log else (lambda msg: None) for n in names]
         group = batch.group_functions(exps)
-        members = _start_group(exps, rds, group, sig, overwrite, says, progress_fn, opened)
+        members: list[_Run] = []  # filled as each run directory is created
         try:
             with contextlib.ExitStack() as ck:
-                for m in members:
-                    ck.enter_context(m.ckpts)
+                _start_group(exps, rds, group, sig, overwrite, says, progress_fn, opened, members, ck)
                 _group_loop(members, group, sig, says, progress_fn)
             return [(m.states, _finish(m, sig, say)) for m, say in zip(members, says)]
         except BaseException as e:
@@ -878,11 +877,12 @@ def train_group(runs: Sequence[tuple[Any, str | os.PathLike, Sequence[str]]], *,
                 m.close_loggers()
 
 
-def _start_group(exps, rds, group: batch.GroupFunctions, sig: Signals, overwrite: bool, says, progress_fn, opened) -> list:
-    """Create every run directory (locked, with ``meta.json``), make each experiment's
-    initial states, evaluate them in one batch (update 0) and save checkpoint 0 of each."""
+def _start_group(exps, rds, group: batch.GroupFunctions, sig: Signals, overwrite: bool, says, progress_fn, opened,
+                 members: list, ckpts_stack: contextlib.ExitStack) -> None:
+    """Create every run directory (locked, with ``meta.json``) and append its run to
+    ``members`` (its checkpoints closed by ``ckpts_stack``), make each experiment's initial
+    states, evaluate them in one batch (update 0) and save checkpoint 0 of each."""
     sig.stop_if_signalled(None, created=False)
-    members = []
     t0 = time.perf_counter()
     for exp, rd, fns, say in zip(exps, rds, group.members, says):
         for line in exp.warnings:
@@ -891,28 +891,20 @@ def _start_group(exps, rds, group: batch.GroupFunctions, sig: Signals, overwrite
         meta = {"sessions": [_session(exp, 0)]}
         meta["sessions"][-1]["batch"] = [e.config.name for e in exps]  # trained with these, in one batch
         rd.create(exp.config, overwrite=overwrite, meta=meta)
-        ckpts = Checkpoints(rd.checkpoint_dir, keep=exp.config.run.keep_checkpoints, fd=rd.checkpoints_fd())
+        ckpts = ckpts_stack.enter_context(
+            Checkpoints(rd.checkpoint_dir, keep=exp.config.run.keep_checkpoints, fd=rd.checkpoints_fd()))
         run = _Run(exp, rd, ckpts, fns, fns.init(exp.config.run.seed), start=0, elapsed0=0.0)
         run.meta = meta
         members.append(run)
-    try:
-        ev = _group_evaluate(members, group)
-        elapsed = time.perf_counter() - t0
-        for i, (m, say) in enumerate(zip(members, says)):
-            row = _record(m, 0, _take(ev, i), None, None, elapsed)
-            m.emit(row)
-            _report(m, 0, row, say, None if progress_fn is None else _member_fn(progress_fn, i),
-                            checkpoint=False)
-            m.save(0)
-            m.elapsed0 = elapsed
-    except BaseException as e:
-        for m in members:
-            _end_quietly(m, _status_of(e))
-            _close_quietly(m)
-            m.ckpts.close()
-        raise
+    ev = _group_evaluate(members, group)
+    elapsed = time.perf_counter() - t0
+    for i, (m, say) in enumerate(zip(members, says)):
+        row = _record(m, 0, _take(ev, i), None, None, elapsed)
+        m.emit(row)
+        _report(m, 0, row, say, None if progress_fn is None else _member_fn(progress_fn, i), checkpoint=False)
+        m.save(0)
+        m.elapsed0 = elapsed
     sig.stop_if_signalled(0)
-    return members
 
 
 def _member_fn(progress_fn, i: int):
