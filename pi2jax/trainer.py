@@ -797,7 +797,9 @@ def format_check(report: dict[str, Any]) -> str:
 #
 # Each experiment keeps its own run directory, exactly as :func:`pi2jax.train` writes it
 # (``config.yaml``, ``meta.json``, ``metrics.jsonl``, checkpoints, the final policy, plots and
-# report), and its numbers are those of training it alone up to float32 reduction order. A
+# report), and its numbers are those of training it alone up to float32 reduction order (in
+# contact-rich MJX physics that reordering can tip a borderline trial either way, as two
+# compilations of one config can; docs/gpu.md). A
 # stopped group leaves every member's last checkpoint; each member then resumes on its own
 # (``train.py --resume DIR``).
 #
