@@ -125,6 +125,7 @@ class World(NamedTuple):
 
 
 _SIZES: list[int] = []  # the vmap sizes met by the rule, outermost first (trace time only)
+_COUNTING: list[bool] = []  # non-empty while world() counts the levels
 
 
 @custom_batching.custom_vmap
@@ -134,6 +135,14 @@ def _world_index(token: jax.Array) -> jax.Array:
 
 @_world_index.def_vmap
 def _world_index_rule(axis_size, in_batched, token):
+    if not _COUNTING:
+        # a vmap applied to a function already traced (a jitted rollout, a jaxpr): its level
+        # would enter the index but not the world count that sized the Data and its contact
+        # list, so trials would read other worlds' contacts (or none), silently
+        raise RuntimeError(
+            "env.impl=warp: a vmap over an already traced rollout (e.g. jax.vmap(jax.jit(f))); the "
+            f"world count fixed when it was traced leaves out this level of {axis_size}. vmap the "
+            "function first, then jit it (jax.jit(jax.vmap(f))).")
     # the levels outside this one first (their rules run inside this call), then this level
     outer = _world_index(token[0] if in_batched[0] else token)
     _SIZES.append(int(axis_size))
@@ -148,13 +157,21 @@ def world(*trees) -> World:
     computed from all of them (always 0) is batched at every level, and each level's
     batching rule adds its own axis: index = ((i_1 n_2 + i_2) n_3 + i_3) ..., outermost
     first, as MJX flattens nested batches; n = n_1 n_2 n_3 ...
+
+    The ``vmap``s must enclose the trial when it is traced: a ``vmap`` applied afterwards to a
+    traced function (``jax.vmap(jax.jit(f))``) batches its jaxpr without running this again,
+    so ``n`` would leave that level out; its batching rule raises instead.
     """
     leaves = [jnp.asarray(x) for x in jax.tree.leaves(trees)]
     token = jnp.zeros((), jnp.int32)
     for x in leaves:
         token = token + jnp.sum(jnp.isnan(x) if jnp.issubdtype(x.dtype, jnp.inexact) else x != x).astype(jnp.int32) * 0
     del _SIZES[:]
-    index = _world_index(token)
+    _COUNTING.append(True)
+    try:
+        index = _world_index(token)
+    finally:
+        _COUNTING.pop()
     n = int(np.prod(_SIZES, dtype=np.int64)) if _SIZES else 1
     del _SIZES[:]
     return World(index=index, n=n)

@@ -534,7 +534,10 @@ def group_functions(exps: list[Experiment]) -> GroupFunctions:
     contexts = jax.tree.map(stack, *[m.contexts for m in members])
     params = jax.tree.map(stack, *[m.params for m in members])
     progs = members[0].programs
-    over_e = lambda name: jax.jit(jax.vmap(progs[name], in_axes=(0, 0, 0)))  # noqa: E731
+    # vmap the functions behind the jitted programs, then jit: a vmap over a jitted program
+    # batches its traced jaxpr, and Warp's trial would then not see the experiment axis when
+    # it sizes its Data for the batch's worlds (envs.mjx_warp.world)
+    over_e = lambda name: jax.jit(jax.vmap(progs[name].__wrapped__, in_axes=(0, 0, 0)))  # noqa: E731
     ev, up, ue = over_e("evaluate"), over_e("update"), over_e("update_evaluating")
     return GroupFunctions(members=members, evaluate=lambda states: ev(states, contexts, params),
                           update=lambda states: up(states, contexts, params),

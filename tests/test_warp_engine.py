@@ -1,7 +1,8 @@
 """``env.impl=warp``: MuJoCo Warp inside MJX as the engine of both scenes, on Warp's CPU device.
 
 Fast: the world index a trial derives from the ``vmap``s around it is MJX's flattened world
-order (outer axes first) under any nesting, ``jit`` and ``lax.scan``; the CUDA graph mode
+order (outer axes first) under any nesting, ``jit`` and ``lax.scan``, and a ``vmap`` over an already traced trial is refused (a batch of
+experiments vmaps before it jits); the CUDA graph mode
 ``auto`` is Warp's own capture on a GPU; ``run.backend`` keeps a Warp task on MJX; the
 engine is recorded for ``meta.json``.
 
@@ -63,6 +64,26 @@ def test_the_world_index_is_mjx_s_flattened_order_under_any_nesting():
 
     np.testing.assert_array_equal(jax.vmap(jax.vmap(scanned, in_axes=(0, None)), in_axes=(None, 0))(
         jnp.zeros(2), jnp.zeros(3)), 2 * np.arange(6).reshape(3, 2))
+
+
+def test_a_vmap_over_an_already_traced_trial_is_refused_not_miscounted():
+    # jax.vmap(jax.jit(f)) batches f's traced jaxpr: the world count fixed at its trace (the
+    # Data's contact capacity) would leave out the outer level, and its trials would read
+    # other worlds' contacts or none
+    trial = lambda x: mjx_warp.world(x).index  # noqa: E731
+    with pytest.raises(RuntimeError, match="vmap the function first"):
+        jax.vmap(jax.jit(jax.vmap(trial)))(jnp.zeros((2, 3)))
+
+
+def test_a_batch_of_experiments_counts_its_experiment_axis_in_the_world_count():
+    # pi2jax.batch.group_functions vmaps the functions behind its first member's jitted
+    # programs over the experiments, so Warp's trial sees every level: tracing it is enough
+    exps = [config_lib.build(config_lib.load(f"{REPO}/configs/test_grasp.yaml", [f"env.axis={a}", "env.impl=warp",
+                                                                                  "run.n_sessions=1"])) for a in "yx"]
+    group = batch.group_functions(exps)
+    states = jax.tree.map(lambda *xs: jnp.stack(xs), *[m.init(0) for m in group.members])
+    ev = jax.eval_shape(group.evaluate, states)
+    assert ev.cost.shape == (2, 1)
 
 
 def test_graph_capture_is_warp_s_own_on_a_gpu_and_refused_on_the_cpu():
@@ -128,6 +149,21 @@ def test_warp_and_jax_give_the_same_trials_nearly_the_same_costs(both):
     assert off.mean() <= PARITY_TOLERANCE, (name, cj, cw)
     assert stats.spearmanr(cj[~off], cw[~off]).statistic >= MIN_RANK_CORR, (name, cj, cw)
     np.testing.assert_array_equal(mw["blowup"], mj["blowup"])
+
+
+@pytest.mark.slow  # compiles Warp evaluations of a batch and of one experiment
+def test_a_member_of_a_warp_batch_gets_the_costs_it_gets_alone():
+    # grasp along y first, x second: x's worlds come after y's in the batch (the initial
+    # grasp along x is not borderline: C MuJoCo, MJX and Warp give it the same cost)
+    exps = [config_lib.build(config_lib.load(f"{REPO}/configs/test_grasp.yaml", [f"env.axis={a}", "env.impl=warp",
+                                                                                  "run.n_sessions=1"])) for a in "yx"]
+    group = batch.group_functions(exps)
+    states = jax.tree.map(lambda *xs: jnp.stack(xs), *[m.init(0) for m in group.members])
+    together = np.asarray(group.evaluate(states).cost)  # [E, S]
+    x = group.members[1]
+    alone = np.asarray(x.evaluate(x.init(0)).cost)
+    assert np.all(together < 0.9), together  # no member loses its contacts (the blow-up cost is 1)
+    np.testing.assert_allclose(together[1], alone, atol=1e-3)
 
 
 @pytest.mark.slow  # a training run on Warp
