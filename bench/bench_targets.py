@@ -57,14 +57,15 @@ def row(name: str, value: float | None, target: float | None, note: str = "", un
     if value is None:
         return (name, "not measured", goal, "-", note)
     shown = f"{value:.1f} s" if unit == "s" else (f"{value:.2f}{unit}" if unit else f"{value:g}")
+    missed = lambda r: f"missed by {(r - 1) * 100:.1f} %" if r < 1.01 else f"missed by {r:.2f}x"  # noqa: E731
     if target is None:
         verdict = "-"
     elif higher_is_better:
-        verdict = "met" if value >= target else f"missed by {target / value:.2f}x"
+        verdict = "met" if value >= target else missed(target / value)
     elif target == 0:
         verdict = "met" if value == 0 else f"missed ({value:g})"
     else:
-        verdict = "met" if value <= target else f"missed by {value / target:.2f}x"
+        verdict = "met" if value <= target else missed(value / target)
     return (name, shown, goal, verdict, note)
 
 
@@ -158,9 +159,9 @@ def train_throughput(run_dir: str, sessions: int) -> tuple[float, float]:
     times = [r["update_time"] for r in rows if r.get("update_time") is not None][1:]
     cfg = config_lib.load(os.path.join(run_dir, "config.yaml"))
     exp = config_lib.build(cfg)
-    task, cfg = exp.task, exp.learner
+    task = exp.task
     c = int(task.contexts.shape[0])
-    trials = sessions * (cfg.n_trials + 1) * c
+    trials = sessions * (exp.learner.n_trials + 1) * c
     med = statistics.median(times)
     return trials * steps_per_trial(cfg, task) / med, med
 
@@ -168,7 +169,8 @@ def train_throughput(run_dir: str, sessions: int) -> tuple[float, float]:
 def paper_once(cache: str, out: str, sessions: int | None, jobs: int) -> float:
     """Wall seconds of ``scripts/reproduce_paper.py`` (training and analysis) as a whole process."""
     cmd = [sys.executable, os.path.join(REPO, "scripts", "reproduce_paper.py"), "--out", out, "--cache-dir", cache,
-           "--jobs", str(jobs), "--publish", os.path.join(out, "results")]
+           *(["--batch"] if jobs == 0 else ["--jobs", str(jobs)]), "--publish", os.path.join(out, "results"),
+           "--allow-dirty", "--allow-other-commit"]  # timed records in a scratch folder, not docs/
     if sessions is not None:
         cmd += ["--sessions", str(sessions)]
     t0 = time.perf_counter()
@@ -204,7 +206,10 @@ TARGETS = {"cold": (60.0, {}), "warm": (0.0, dict(unit="")), "warm_s": (20.0, {}
 def gpu_rows(a, tmp: str, gpu: bool) -> list[tuple]:
     def named(key, value, note, impl="jax"):
         target, kw = TARGETS[key]
-        return row(NAMES[key].format(impl=impl).replace("1000", str(a.gpu_sessions)), value, target, note, **kw)
+        r = row(NAMES[key].format(impl=impl).replace("1000", str(a.gpu_sessions)), value, target, note, **kw)
+        if gpu:
+            print("  " + " | ".join(map(str, r)), flush=True)  # each figure as it is measured
+        return r
 
     if not gpu:
         return [named(k, None, "no GPU here") for k in NAMES]
@@ -248,12 +253,13 @@ def gpu_rows(a, tmp: str, gpu: bool) -> list[tuple]:
         rows.append(named("gpus2", None, f"{n_gpus} GPU here"))
     if "paper" in a.parts:
         cache = os.path.join(tmp, "xla-paper")
+        how = "--batch" if a.paper_jobs == 0 else f"--jobs {a.paper_jobs}"
         t = paper_once(cache, os.path.join(tmp, "paper0"), None, a.paper_jobs)
-        rows.append(named("paper", t, f"--jobs {a.paper_jobs}"))
+        rows.append(named("paper", t, how))
         t = paper_once(cache, os.path.join(tmp, "paper1"), None, a.paper_jobs)
-        rows.append(named("paper_warm", t, f"--jobs {a.paper_jobs}"))
+        rows.append(named("paper_warm", t, how))
         t = paper_once(cache, os.path.join(tmp, "paper50"), 50, a.paper_jobs)
-        rows.append(named("paper50", t, f"--jobs {a.paper_jobs}, warm cache"))
+        rows.append(named("paper50", t, f"{how}, warm cache"))
     else:
         rows += [named(k, None, "--parts paper") for k in ("paper", "paper_warm", "paper50")]
     return rows
@@ -271,7 +277,8 @@ def main(argv=None) -> int:
     p.add_argument("--pickplace-sessions", type=int, default=200, help="sessions of the pick-and-place GPU run")
     p.add_argument("--parts", nargs="+", default=["grasp", "pickplace", "paper"], choices=("grasp", "pickplace", "paper"),
                    help="which GPU rows: the 1000-session grasp (and 2 GPUs), pick-and-place, the whole paper")
-    p.add_argument("--paper-jobs", type=int, default=1, help="reproduce_paper.py --jobs of the whole-paper rows")
+    p.add_argument("--paper-jobs", type=int, default=0,
+                   help="reproduce_paper.py --jobs of the whole-paper rows (0: --batch, one process, shared programs)")
     p.add_argument("--lock", help="hold this file's lock during the GPU rows (benchmarks beside them time only after)")
     a = p.parse_args(argv)
     gpu = any(d.platform == "gpu" for d in jax.devices())

@@ -1,0 +1,58 @@
+"""``bench/bench_targets.py``'s arithmetic on real run directories (its GPU rows read them).
+
+The training throughput of a run is the physics steps of one update's trials, S (K + 1) C
+of them, over the median update time with the first (compiling) update left out; the
+verdicts say met or by how much a target is missed.
+"""
+
+import importlib.util
+import json
+import os
+import statistics
+
+import pytest
+
+from pi2jax import config as config_lib
+
+from toyrun import REPO
+
+_spec = importlib.util.spec_from_file_location("bench_targets", os.path.join(REPO, "bench", "bench_targets.py"))
+targets = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(targets)
+
+
+@pytest.fixture(scope="module")
+def grasp_run(tmp_path_factory):
+    from pi2jax.trainer import train
+
+    out = tmp_path_factory.mktemp("bt") / "run"
+    train(f"{REPO}/configs/test_grasp.yaml", out_dir=out,
+          overrides=["run.backend=native", "run.plots=false", "run.n_updates=3", "run.n_sessions=2"])
+    return out
+
+
+@pytest.mark.medium  # a short C MuJoCo training run
+def test_training_throughput_counts_one_update_s_trials_over_its_median_time(grasp_run):
+    sps, med = targets.train_throughput(str(grasp_run), 2)
+    rows = [json.loads(line) for line in open(grasp_run / "metrics.jsonl") if line.strip()]
+    times = [r["update_time"] for r in rows if r.get("update_time") is not None][1:]
+    assert med == pytest.approx(statistics.median(times))
+    cfg = config_lib.load(str(grasp_run / "config.yaml"))
+    exp = config_lib.build(cfg)
+    c = exp.task.config
+    per_trial = (exp.task.dmp.n_steps + c.n_lift) * c.substeps  # the DMP, then the lift
+    trials = 2 * (exp.learner.n_trials + 1) * int(exp.task.contexts.shape[0])
+    assert sps == pytest.approx(trials * per_trial / med)
+
+
+def test_a_pick_and_place_trial_is_its_two_primitives_physics_steps():
+    cfg = config_lib.load(f"{REPO}/configs/test_pickplace.yaml")
+    task = config_lib.build(cfg).task
+    assert targets.steps_per_trial(cfg, task) == 2 * task.scene.dmp.n_steps * task.config.substeps
+
+
+def test_verdicts_say_met_or_by_how_much_a_target_is_missed():
+    assert targets.row("a", 147.8, 60.0)[3] == "missed by 2.46x"
+    assert targets.row("a", 50.0, 60.0)[3] == "met"
+    assert targets.row("a", 19.98, 20.0, unit="x", higher_is_better=True)[3] == "missed by 0.1 %"
+    assert targets.row("a", None, 60.0)[1] == "not measured"
