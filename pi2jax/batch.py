@@ -3,9 +3,12 @@
 One update of one session (:func:`session_update`) is ``ask`` -> a rollout of every
 exploratory motion in every context ``vmap_K(vmap_C(task.rollout))`` -> ``expected_costs``
 over C -> ``tell``; :func:`evaluate_policy` is the noise-free evaluation of a policy (the
-paper's learning curves). :func:`batched` vmaps both over the session axis S, which leads
-every array of the batched state, and jits them; sessions are independent, so the S axis is
-sharded over devices without communication (:func:`session_sharding`). Nothing here touches
+paper's learning curves). :func:`batched` computes the same for S sessions at once and jits
+it: the learner's ``ask`` and ``tell`` vmapped over the session axis S, which leads every
+array of the batched state, and the S x K x C rollouts between them in one ``vmap`` over a
+flat trial axis (:func:`flat_rollouts`: a physics rollout's jaxpr is then batched once, not
+once per nested ``vmap``, which halves the time to trace a program); sessions are
+independent, so the S axis is sharded over devices without communication (:func:`session_sharding`). Nothing here touches
 the disk: the run directory is :mod:`pi2jax.run_dir`, the run itself :mod:`pi2jax.trainer`.
 
 Axis letters: ``S`` sessions, ``K`` trials, ``C`` contexts, ``P`` primitives, ``T`` time
@@ -36,6 +39,8 @@ __all__ = [
     "StepInfo",
     "Functions",
     "context_rollouts",
+    "flat_rollouts",
+    "program_bodies",
     "staged_contexts",
     "evaluate_policy",
     "session_update",
@@ -182,6 +187,65 @@ def session_update_evaluating(task: tasks.Task, cfg: LearnerConfig, state: Learn
     return _tell_evaluating(cfg, lrn, params, state, next_state, samples, r)
 
 
+def flat_rollouts(task: tasks.Task, policies: Policy, contexts, context_axes: int = 0) -> Any:
+    """The rollouts of policies [*L] (any leading axes: sessions, trials) in every context
+    [*M, C, ...], all L x C trials in one ``vmap`` over a flat trial axis: [*L, C] on every leaf.
+
+    ``context_axes`` = len(M): the contexts' own leading axes, the first of L (a batch of
+    experiments: contexts [E, C, ...] for policies [E, S, K]); 0: the same contexts for all.
+    The same numbers as ``vmap``s nested over L and C (each trial is its own ``task.rollout``),
+    but the rollout's jaxpr (MJX's step, its solver's loops) is batched once instead of once
+    per level, which takes most of the time of tracing a physics task's program.
+    """
+    lead = tuple(policies.theta.shape[:-3])  # theta [*L, P, D, B]
+    c = int(jax.tree.leaves(contexts)[0].shape[context_axes])
+    n = int(np.prod(lead, dtype=np.int64))
+    pol = jax.tree.map(lambda x: jnp.repeat(jnp.reshape(x, (n,) + x.shape[len(lead):]), c, axis=0), policies)
+
+    def spread(x):  # [*M, C, ...] -> [*L, C, ...] -> [L C, ...]
+        m, rest = x.shape[:context_axes], x.shape[context_axes:]
+        x = jnp.reshape(x, m + (1,) * (len(lead) - context_axes) + rest)
+        return jnp.reshape(jnp.broadcast_to(x, lead + rest), (n * c,) + rest[1:])
+
+    r = jax.vmap(tasks.checked_rollout(task))(pol, jax.tree.map(spread, contexts))  # [L C, ...]
+    return jax.tree.map(lambda x: jnp.reshape(x, lead + (c,) + x.shape[1:]), r)
+
+
+def program_bodies(task: tasks.Task, cfg: LearnerConfig, lrn: Learner, experiments: bool = False) -> dict:
+    """The functions behind :func:`batched`'s programs, not jitted: ``evaluate``, ``update``
+    and ``update_evaluating`` of ``(states, contexts, params)``.
+
+    The learner's ``ask`` and ``tell`` are vmapped over the sessions S (the params shared),
+    and every trial of the batch runs in one ``vmap`` (:func:`flat_rollouts`): the numbers of
+    :func:`session_update`, :func:`session_update_evaluating` and :func:`evaluate_policy`
+    vmapped over S. ``experiments``: a leading experiment axis E too (states [E, S, ...],
+    contexts [E, C, ...], params [E, ...]; :func:`group_functions`), its trials in the same
+    flat ``vmap``.
+    """
+    e = int(experiments)
+
+    def lift(f):  # f(params, *per-session args) over S (params shared), then over E
+        g = lambda p, *xs: jax.vmap(lambda *a: f(p, *a))(*xs)  # noqa: E731
+        return jax.vmap(g) if experiments else g
+
+    def evaluate(states, c, p):
+        r = flat_rollouts(task, states.policy, c, e)  # [E, S, C]
+        return lift(lambda p, pol, rs: _evaluation(*context_costs(cfg, pol, rs)))(p, states.policy, r)
+
+    def update(states, c, p):
+        samples, nxt = lift(lambda p, s: lrn.ask(s, p))(p, states)
+        r = flat_rollouts(task, samples.policy, c, e)  # [E, S, K, C]
+        return lift(lambda p, n, smp, rs: _tell_rollouts(lrn, p, n, smp, rs))(p, nxt, samples, r)
+
+    def update_evaluating(states, c, p):
+        samples, nxt = lift(lambda p, s: lrn.ask(s, p))(p, states)
+        both = lift(lambda p, smp, s: _with_current(smp, s))(p, samples, states)
+        r = flat_rollouts(task, both, c, e)  # [E, S, K + 1, C]
+        return lift(lambda p, s, n, smp, rs: _tell_evaluating(cfg, lrn, p, s, n, smp, rs))(p, states, nxt, samples, r)
+
+    return {"evaluate": evaluate, "update": update, "update_evaluating": update_evaluating}
+
+
 def _with_current(samples, state: LearnerState) -> Policy:
     """The K sampled policies and the session's current one: [K + 1]."""
     return jax.tree.map(lambda k, p: jnp.concatenate([k, p[None]]), samples.policy, state.policy)
@@ -229,6 +293,8 @@ class Functions(NamedTuple):
             (K + 1) x C trials per session; ``run.evaluation=fused``).
 
     jax.jit compiles on the first call, so only the functions a run calls are compiled.
+    ``grouped`` makes the functions behind the programs with a leading experiment axis
+    (:func:`program_bodies`), for :func:`group_functions`.
     ``programs`` holds the jitted functions of ``(states, contexts, params)`` behind
     ``evaluate``, ``update`` and ``update_evaluating`` (the contexts [C, ...] are
     ``contexts``, the learner's params ``params``: arguments, not constants, so experiments
@@ -242,6 +308,7 @@ class Functions(NamedTuple):
     programs: dict | None = None  # the jitted (states, contexts, params) -> ... behind the three
     contexts: jax.Array | None = None
     params: Any = None
+    grouped: Callable[[], dict] | None = None  # program_bodies(..., experiments=True): one batch of experiments
 
     def step(self, states: LearnerState) -> tuple[LearnerState, StepInfo]:
         """One update of every session, then the evaluation of the updated policies.
@@ -300,16 +367,15 @@ def batched(task: tasks.Task, cfg: LearnerConfig, policy: Policy, noise, n_sessi
     contexts = jnp.asarray(task.contexts)
     init = jax.jit(lambda seed: init_sessions(jax.random.key(seed), policy, noise, cfg, n_sessions, learner=lrn,
                                               params=params), **shard)
-    over_s = lambda f: jax.vmap(f, in_axes=(0, None, None))  # noqa: E731
-    evaluate = jax.jit(over_s(lambda s, c, p: evaluate_policy(task, cfg, s.policy, c)), **shard_io)
-    update = jax.jit(over_s(lambda s, c, p: session_update(task, cfg, s, c, learner=lrn, params=p)), **shard_io)
-    update_evaluating = jax.jit(over_s(lambda s, c, p: session_update_evaluating(task, cfg, s, c, learner=lrn, params=p)),
-                                **shard_io)
+    bodies = program_bodies(task, cfg, lrn)
+    evaluate, update, update_evaluating = (jax.jit(bodies[k], **shard_io)
+                                           for k in ("evaluate", "update", "update_evaluating"))
     return Functions(init=init, evaluate=lambda states: evaluate(states, contexts, params),
                      update=lambda states: update(states, contexts, params),
                      update_evaluating=lambda states: update_evaluating(states, contexts, params),
                      programs={"evaluate": evaluate, "update": update, "update_evaluating": update_evaluating},
-                     contexts=contexts, params=params)
+                     contexts=contexts, params=params,
+                     grouped=lambda: program_bodies(task, cfg, lrn, experiments=True))
 
 
 def _staged_batched(task: tasks.Task, stages, cfg: LearnerConfig, policy: Policy, noise, n_sessions: int,
@@ -533,12 +599,14 @@ def group_functions(exps: list[Experiment]) -> GroupFunctions:
     stack = lambda *xs: jnp.stack([jnp.asarray(x) for x in xs])  # noqa: E731
     contexts = jax.tree.map(stack, *[m.contexts for m in members])
     params = jax.tree.map(stack, *[m.params for m in members])
-    progs = members[0].programs
-    # vmap the functions behind the jitted programs, then jit: a vmap over a jitted program
-    # batches its traced jaxpr, and Warp's trial would then not see the experiment axis when
-    # it sizes its Data for the batch's worlds (envs.mjx_warp.world)
-    over_e = lambda name: jax.jit(jax.vmap(progs[name].__wrapped__, in_axes=(0, 0, 0)))  # noqa: E731
-    ev, up, ue = over_e("evaluate"), over_e("update"), over_e("update_evaluating")
+    # the first member's programs with an experiment axis, every trial of the batch in one
+    # flat vmap, jitted as a whole (a vmap over a jitted program would batch its traced jaxpr:
+    # Warp's trial would then not see the experiment axis when it sizes its Data for the
+    # batch's worlds, envs.mjx_warp.world)
+    if members[0].grouped is None:
+        raise ConfigError(f"{exps[0].config.name}: its programs have no batch of experiments (a C MuJoCo backend)")
+    progs = members[0].grouped()
+    ev, up, ue = (jax.jit(progs[k]) for k in ("evaluate", "update", "update_evaluating"))
     return GroupFunctions(members=members, evaluate=lambda states: ev(states, contexts, params),
                           update=lambda states: up(states, contexts, params),
                           update_evaluating=lambda states: ue(states, contexts, params))
