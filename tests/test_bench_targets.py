@@ -1,4 +1,5 @@
-"""``bench/bench_targets.py``'s arithmetic on real run directories (its GPU rows read them).
+"""``bench/bench_targets.py``'s arithmetic on real run directories (its GPU rows read them), and
+``bench/bench_trace.py`` on the toy task.
 
 The training throughput of a run is the physics steps of one update's trials, S (K + 1) C
 of them, over the median update time with the first (compiling) update left out; the
@@ -56,3 +57,13 @@ def test_verdicts_say_met_or_by_how_much_a_target_is_missed():
     assert targets.row("a", 50.0, 60.0)[3] == "met"
     assert targets.row("a", 19.98, 20.0, unit="x", higher_is_better=True)[3] == "missed by 0.1 %"
     assert targets.row("a", None, 60.0)[1] == "not measured"
+
+
+def test_bench_trace_times_one_experiment_and_a_batch_of_them(capsys):
+    spec = importlib.util.spec_from_file_location("bench_trace", os.path.join(REPO, "bench", "bench_trace.py"))
+    trace = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(trace)
+    assert trace.main([f"{REPO}/configs/test_viapoint.yaml", "--group", "run.seed=0,1"]) == 0
+    table = capsys.readouterr().out.split("| config |")[1].strip().splitlines()[2:]
+    assert [row.split(" | ")[1:3] for row in table] == [["evaluate", "1"], ["update", "1"], ["evaluate", "2"],
+                                                        ["update", "2"]]
