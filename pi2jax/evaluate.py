@@ -13,8 +13,9 @@ with the same strict checks as training. Overrides that change the shape of the 
 Every policy is rolled out once per context with :func:`per_context_evaluation`, the same
 cost as the trainer's learning curves (:func:`pi2jax.trainer.evaluate_policy`, which is its
 mean over ``C``), but keeping the ``C`` axis. The S learned policies and the initial policy
-go through one jitted program ``vmap_S(vmap_C(task.rollout))``, the shape of the trainer's
-evaluation, so the report reproduces the run's learning curve. :func:`per_policy` scores each
+go through one jitted program that runs all S x C trials in one ``vmap``
+(:func:`pi2jax.batch.flat_rollouts`), the shape of the trainer's evaluation, so the report
+reproduces the run's learning curve. :func:`per_policy` scores each
 policy on its own instead (``lax.map_S(vmap_C(task.rollout))``): its numbers are those of the
 policy alone, whatever the size of the batch. (A vectorised batch, too, gives the same policy
 the same score wherever it stands in it, but its sums may round the last bit otherwise in a
@@ -106,7 +107,20 @@ def batched_per_context(task: tasks.Task, cfg: LearnerConfig) -> Callable[[Polic
     For a task run in C MuJoCo in stages (``batch.backend_task(task, "native")`` of a task
     with :class:`pi2jax.types.HasNativeStages`), two jitted programs with the host's batch
     between them, as the trainer's (cacheable: no host callback inside)."""
-    return _over_policies(task, cfg, jax.vmap)
+    if batch.native_stages(task) is not None:
+        return _over_policies(task, cfg, jax.vmap)
+
+    def evaluate(policies):  # every S x C trial in one vmap, as the trainer's programs run them
+        r = batch.flat_rollouts(task, policies, task.contexts)  # [S, C]
+
+        def one(p, rs):
+            per_context, control, metrics = batch.context_costs(cfg, p, rs)
+            metrics["control_cost"] = jnp.broadcast_to(control, per_context.shape)
+            return ContextEvaluation(cost=per_context + control, metrics=metrics)
+
+        return jax.vmap(one)(policies, r)
+
+    return jax.jit(evaluate)
 
 
 def per_policy(task: tasks.Task, cfg: LearnerConfig) -> Callable[[Policy], ContextEvaluation]:
