@@ -40,6 +40,7 @@ __all__ = [
     "Functions",
     "context_rollouts",
     "flat_rollouts",
+    "flat_map",
     "program_bodies",
     "staged_contexts",
     "evaluate_policy",
@@ -197,6 +198,13 @@ def flat_rollouts(task: tasks.Task, policies: Policy, contexts, context_axes: in
     but the rollout's jaxpr (MJX's step, its solver's loops) is batched once instead of once
     per level, which takes most of the time of tracing a physics task's program.
     """
+    return flat_map(tasks.checked_rollout(task), policies, contexts, context_axes=context_axes)
+
+
+def flat_map(f: Callable, policies: Policy, contexts, *per_trial, context_axes: int = 0) -> Any:
+    """``f(policy, context, *args)`` of one trial for policies [*L] in every context [*M, C,
+    ...] (as in :func:`flat_rollouts`), ``per_trial`` pytrees [*L, C, ...] given trial by
+    trial, in one ``vmap`` over the flat L x C trials: every leaf of the result [*L, C, ...]."""
     lead = tuple(policies.theta.shape[:-3])  # theta [*L, P, D, B]
     c = int(jax.tree.leaves(contexts)[0].shape[context_axes])
     n = int(np.prod(lead, dtype=np.int64))
@@ -207,7 +215,8 @@ def flat_rollouts(task: tasks.Task, policies: Policy, contexts, context_axes: in
         x = jnp.reshape(x, m + (1,) * (len(lead) - context_axes) + rest)
         return jnp.reshape(jnp.broadcast_to(x, lead + rest), (n * c,) + rest[1:])
 
-    r = jax.vmap(tasks.checked_rollout(task))(pol, jax.tree.map(spread, contexts))  # [L C, ...]
+    flat = lambda x: jnp.reshape(x, (n * c,) + x.shape[len(lead) + 1:])  # noqa: E731  [*L, C, ...] -> [L C, ...]
+    r = jax.vmap(f)(pol, jax.tree.map(spread, contexts), *jax.tree.map(flat, per_trial))  # [L C, ...]
     return jax.tree.map(lambda x: jnp.reshape(x, lead + (c,) + x.shape[1:]), r)
 
 
@@ -387,33 +396,38 @@ def _staged_batched(task: tasks.Task, stages, cfg: LearnerConfig, policy: Policy
     host's C MuJoCo batch between them, rather than one program holding a host callback:
     JAX's persistent compilation cache never stores a program with a host callback, so this
     way a second run of the same config compiles nothing. The numbers are those of
-    :func:`batched` over ``native_rollout`` (the same functions, the same order).
+    :func:`batched` over ``native_rollout`` (the same functions, the same order, every
+    trial's stages in one ``vmap`` over the flat trial axis as there: :func:`flat_map`).
     """
     lrn, params = _learner(cfg, learner, params)
     shard = {} if sharding is None else dict(out_shardings=sharding)
     contexts = jnp.asarray(task.contexts)
-    over_s = lambda f: jax.vmap(f, in_axes=(0, None, None))  # noqa: E731
-    prep_c, fin_c = staged_contexts(task, stages)  # one policy, contexts C
-    prep_kc = jax.vmap(prep_c, in_axes=(0, None))  # policies [K], contexts C
-    fin_kc = jax.vmap(fin_c, in_axes=(0, None, 0, 0))
+    caps = tasks.check(task)
+    fin_1 = lambda p, c, a, b: tasks.check_rollout(task, stages.finish(p, c, a, b), caps)  # noqa: E731  one trial
+    # every trial's stage in one vmap over the flat S x K x C trials, as batched's programs
+    prep = lambda pols, c: flat_map(stages.prepare, pols, c)  # noqa: E731
+    fin = lambda pols, c, a, b: flat_map(fin_1, pols, c, a, b)  # noqa: E731
+    over_s = lambda f: lambda p, *xs: jax.vmap(lambda *a: f(p, *a))(*xs)  # noqa: E731  params shared
 
     def ask(s, c, p):
-        samples, nxt = lrn.ask(s, p)
-        return samples, nxt, prep_kc(samples.policy, c)
+        samples, nxt = over_s(lambda p, st: lrn.ask(st, p))(p, s)
+        return samples, nxt, prep(samples.policy, c)
 
     def ask_evaluating(s, c, p):
-        samples, nxt = lrn.ask(s, p)
-        return samples, nxt, prep_kc(_with_current(samples, s), c)
+        samples, nxt = over_s(lambda p, st: lrn.ask(st, p))(p, s)
+        both = jax.vmap(_with_current)(samples, s)
+        return samples, nxt, prep(both, c)
 
-    over_s4 = lambda f, n: jax.vmap(f, in_axes=(0,) * n + (None, None))  # noqa: E731
     jit = lambda f: jax.jit(f, **shard)  # noqa: E731
-    ev_a = jit(over_s(lambda s, c, p: prep_c(s.policy, c)))
-    ev_b = jit(over_s4(lambda s, a, b, c, p: _evaluation(*context_costs(cfg, s.policy, fin_c(s.policy, c, a, b))), 3))
-    up_a = jit(over_s(ask))
-    up_b = jit(over_s4(lambda nxt, smp, a, b, c, p: _tell_rollouts(lrn, p, nxt, smp, fin_kc(smp.policy, c, a, b)), 4))
-    ue_a = jit(over_s(ask_evaluating))
-    ue_b = jit(over_s4(lambda s, nxt, smp, a, b, c, p: _tell_evaluating(
-        cfg, lrn, p, s, nxt, smp, fin_kc(_with_current(smp, s), c, a, b)), 5))
+    ev_a = jit(lambda s, c, p: prep(s.policy, c))
+    ev_b = jit(lambda s, a, b, c, p: jax.vmap(lambda pol, rs: _evaluation(*context_costs(cfg, pol, rs)))(
+        s.policy, fin(s.policy, c, a, b)))
+    up_a = jit(ask)
+    up_b = jit(lambda nxt, smp, a, b, c, p: over_s(lambda p, n, sm, rs: _tell_rollouts(lrn, p, n, sm, rs))(
+        p, nxt, smp, fin(smp.policy, c, a, b)))
+    ue_a = jit(ask_evaluating)
+    ue_b = jit(lambda s, nxt, smp, a, b, c, p: over_s(lambda p, st, n, sm, rs: _tell_evaluating(cfg, lrn, p, st, n, sm, rs))(
+        p, s, nxt, smp, fin(jax.vmap(_with_current)(smp, s), c, a, b)))
     host = lambda a: stages.host(jax.device_get(a))  # noqa: E731
 
     def evaluate(states):

@@ -107,20 +107,25 @@ def batched_per_context(task: tasks.Task, cfg: LearnerConfig) -> Callable[[Polic
     For a task run in C MuJoCo in stages (``batch.backend_task(task, "native")`` of a task
     with :class:`pi2jax.types.HasNativeStages`), two jitted programs with the host's batch
     between them, as the trainer's (cacheable: no host callback inside)."""
-    if batch.native_stages(task) is not None:
-        return _over_policies(task, cfg, jax.vmap)
+    def one(p, rs):
+        per_context, control, metrics = batch.context_costs(cfg, p, rs)
+        metrics["control_cost"] = jnp.broadcast_to(control, per_context.shape)
+        return ContextEvaluation(cost=per_context + control, metrics=metrics)
 
-    def evaluate(policies):  # every S x C trial in one vmap, as the trainer's programs run them
-        r = batch.flat_rollouts(task, policies, task.contexts)  # [S, C]
+    contexts = jnp.asarray(task.contexts)
+    stages = batch.native_stages(task)
+    if stages is None:  # every S x C trial in one vmap, as the trainer's programs run them
+        return jax.jit(lambda pols: jax.vmap(one)(pols, batch.flat_rollouts(task, pols, contexts)))
+    caps = tasks.check(task)
+    fin_1 = lambda p, c, a, b: tasks.check_rollout(task, stages.finish(p, c, a, b), caps)  # noqa: E731
+    prepare = jax.jit(lambda pols: batch.flat_map(stages.prepare, pols, contexts))
+    finish = jax.jit(lambda pols, a, b: jax.vmap(one)(pols, batch.flat_map(fin_1, pols, contexts, a, b)))
 
-        def one(p, rs):
-            per_context, control, metrics = batch.context_costs(cfg, p, rs)
-            metrics["control_cost"] = jnp.broadcast_to(control, per_context.shape)
-            return ContextEvaluation(cost=per_context + control, metrics=metrics)
+    def run(policies: Policy) -> ContextEvaluation:
+        a = prepare(policies)
+        return finish(policies, a, stages.host(jax.device_get(a)))
 
-        return jax.vmap(one)(policies, r)
-
-    return jax.jit(evaluate)
+    return run
 
 
 def per_policy(task: tasks.Task, cfg: LearnerConfig) -> Callable[[Policy], ContextEvaluation]:

@@ -108,7 +108,8 @@ def _leaves(tree):
 @pytest.mark.slow
 def test_staged_programs_equal_the_callback_ones_and_hold_no_host_callback():
     """The trainer's native programs run the C MuJoCo batch between two jitted halves
-    (cacheable); they give what one program with the host callback gives, bitwise."""
+    (cacheable); they give what one program with the host callback gives, bitwise, in the
+    same layout (every trial in one vmap over the flat trial axis)."""
     e = config_lib.build(config_lib.load(GRASP, ["run.backend=native"]))
     view = batch.backend_task(e.task, "native")
     assert view.stages is not None and batch.tasks.capabilities(e.task).native_stages
@@ -120,7 +121,13 @@ def test_staged_programs_equal_the_callback_ones_and_hold_no_host_callback():
         for x, y in zip(_leaves(a), _leaves(b)):
             np.testing.assert_array_equal(x, y, err_msg=name)
     ev_staged = evaluate.batched_per_context(view, e.learner)(states.policy)
-    ev_callback = jax.jit(jax.vmap(lambda p: evaluate.per_context_evaluation(view, e.learner, p)))(states.policy)
+    def one(p, rs):  # per_context_evaluation from a policy's rollouts [C]
+        per_context, control, metrics = batch.context_costs(e.learner, p, rs)
+        metrics["control_cost"] = jnp.broadcast_to(control, per_context.shape)
+        return evaluate.ContextEvaluation(cost=per_context + control, metrics=metrics)
+
+    contexts = jnp.asarray(view.contexts)  # the callback rollouts laid out as the staged ones: one flat vmap
+    ev_callback = jax.jit(lambda pols: jax.vmap(one)(pols, batch.flat_rollouts(view, pols, contexts)))(states.policy)
     for x, y in zip(_leaves(ev_staged), _leaves(ev_callback)):
         np.testing.assert_array_equal(x, y)
     first, second = staged.programs["update"]
