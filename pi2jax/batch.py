@@ -8,8 +8,8 @@ it: the learner's ``ask`` and ``tell`` vmapped over the session axis S, which le
 array of the batched state, and the S x K x C rollouts between them in one ``vmap`` over a
 flat trial axis (:func:`flat_rollouts`: a physics rollout's jaxpr is then batched once, not
 once per nested ``vmap``, which halves the time to trace a program); sessions are
-independent, so the S axis is sharded over devices without communication (:func:`session_sharding`). Nothing here touches
-the disk: the run directory is :mod:`pi2jax.run_dir`, the run itself :mod:`pi2jax.trainer`.
+independent, so the S axis is sharded over devices without communication
+(:func:`session_sharding`). Nothing here touches the disk: the run directory is :mod:`pi2jax.run_dir`, the run itself :mod:`pi2jax.trainer`.
 
 Axis letters: ``S`` sessions, ``K`` trials, ``C`` contexts, ``P`` primitives, ``T`` time
 steps, ``D`` DMP dimensions, ``B`` basis functions.
