@@ -9,7 +9,8 @@ array of the batched state, and the S x K x C rollouts between them in one ``vma
 flat trial axis (:func:`flat_rollouts`: a physics rollout's jaxpr is then batched once, not
 once per nested ``vmap``, which halves the time to trace a program); sessions are
 independent, so the S axis is sharded over devices without communication
-(:func:`session_sharding`). Nothing here touches the disk: the run directory is :mod:`pi2jax.run_dir`, the run itself :mod:`pi2jax.trainer`.
+(:func:`session_sharding`). Nothing here touches the disk: the run directory is
+:mod:`pi2jax.run_dir`, the run itself :mod:`pi2jax.trainer`.
 
 Axis letters: ``S`` sessions, ``K`` trials, ``C`` contexts, ``P`` primitives, ``T`` time
 steps, ``D`` DMP dimensions, ``B`` basis functions.
