@@ -44,6 +44,7 @@ __all__ = [
     "flat_map",
     "program_bodies",
     "staged_contexts",
+    "staged_trials",
     "evaluate_policy",
     "session_update",
     "session_update_evaluating",
@@ -403,11 +404,7 @@ def _staged_batched(task: tasks.Task, stages, cfg: LearnerConfig, policy: Policy
     lrn, params = _learner(cfg, learner, params)
     shard = {} if sharding is None else dict(out_shardings=sharding)
     contexts = jnp.asarray(task.contexts)
-    caps = tasks.check(task)
-    fin_1 = lambda p, c, a, b: tasks.check_rollout(task, stages.finish(p, c, a, b), caps)  # noqa: E731  one trial
-    # every trial's stage in one vmap over the flat S x K x C trials, as batched's programs
-    prep = lambda pols, c: flat_map(stages.prepare, pols, c)  # noqa: E731
-    fin = lambda pols, c, a, b: flat_map(fin_1, pols, c, a, b)  # noqa: E731
+    prep, fin = staged_trials(task, stages)  # every trial's stage in one flat vmap, as batched's programs
     over_s = lambda f: lambda p, *xs: jax.vmap(lambda *a: f(p, *a))(*xs)  # noqa: E731  params shared
 
     def ask(s, c, p):
@@ -451,18 +448,29 @@ def _staged_batched(task: tasks.Task, stages, cfg: LearnerConfig, policy: Policy
                      contexts=contexts, params=params)
 
 
+def _checked_finish(task: tasks.Task, stages: "NativeStages") -> Callable:
+    """One trial's last stage, its rollout checked against the task's contract."""
+    caps = tasks.check(task)
+    return lambda p, c, a, b: tasks.check_rollout(task, stages.finish(p, c, a, b), caps)
+
+
 def staged_contexts(task: tasks.Task, stages: "NativeStages") -> tuple[Callable, Callable]:
     """The stages of one policy's C MuJoCo rollouts in every context: ``prepare(policy,
     contexts [C, ...])`` (the first stage vmapped over C) and ``finish(policy, contexts, a,
     b)`` (the last, vmapped over C, each rollout checked against the task's contract), ``b``
-    the host's result for ``a``. The staged :func:`batched` and ``pi2jax.evaluate`` map them
-    over policies."""
-    caps = tasks.check(task)
+    the host's result for ``a``. ``pi2jax.evaluate.per_policy`` maps them over policies."""
+    return (jax.vmap(stages.prepare, in_axes=(None, 0)),
+            jax.vmap(_checked_finish(task, stages), in_axes=(None, 0, 0, 0)))
 
-    def finish(p, c, a, b):
-        return tasks.check_rollout(task, stages.finish(p, c, a, b), caps)
 
-    return jax.vmap(stages.prepare, in_axes=(None, 0)), jax.vmap(finish, in_axes=(None, 0, 0, 0))
+def staged_trials(task: tasks.Task, stages: "NativeStages") -> tuple[Callable, Callable]:
+    """The stages of the C MuJoCo rollouts of policies [*L] in every context, all trials in
+    one ``vmap`` over the flat trial axis (:func:`flat_map`, the layout of :func:`batched`'s
+    programs): ``prepare(policies, contexts)`` -> a [*L, C, ...] and ``finish(policies,
+    contexts, a, b)`` -> checked rollouts [*L, C], ``b`` the host's result for ``a``."""
+    fin = _checked_finish(task, stages)
+    return (lambda pols, c: flat_map(stages.prepare, pols, c),
+            lambda pols, c, a, b: flat_map(fin, pols, c, a, b))
 
 
 def context_costs(cfg, policy: Policy, r) -> tuple[jax.Array, jax.Array, dict]:

@@ -96,8 +96,12 @@ def per_context_evaluation(task: tasks.Task, cfg: LearnerConfig, policy: Policy)
         cfg: learner settings (control cost r and T).
         policy: theta [P, D, B], goal [P, D].
     """
-    per_context, control, metrics = batch.context_rollouts(task, cfg, policy)
-    metrics["control_cost"] = jnp.broadcast_to(control, per_context.shape)
+    return _context_evaluation(*batch.context_rollouts(task, cfg, policy))
+
+
+def _context_evaluation(per_context: jax.Array, control: jax.Array, metrics: dict) -> ContextEvaluation:
+    """From the per-context costs [C], the control cost [] and the metrics {name: [C]}."""
+    metrics = {**metrics, "control_cost": jnp.broadcast_to(control, per_context.shape)}
     return ContextEvaluation(cost=per_context + control, metrics=metrics)
 
 
@@ -107,19 +111,14 @@ def batched_per_context(task: tasks.Task, cfg: LearnerConfig) -> Callable[[Polic
     For a task run in C MuJoCo in stages (``batch.backend_task(task, "native")`` of a task
     with :class:`pi2jax.types.HasNativeStages`), two jitted programs with the host's batch
     between them, as the trainer's (cacheable: no host callback inside)."""
-    def one(p, rs):
-        per_context, control, metrics = batch.context_costs(cfg, p, rs)
-        metrics["control_cost"] = jnp.broadcast_to(control, per_context.shape)
-        return ContextEvaluation(cost=per_context + control, metrics=metrics)
-
+    one = lambda p, rs: _context_evaluation(*batch.context_costs(cfg, p, rs))  # noqa: E731  rollouts [C]
     contexts = jnp.asarray(task.contexts)
     stages = batch.native_stages(task)
     if stages is None:  # every S x C trial in one vmap, as the trainer's programs run them
         return jax.jit(lambda pols: jax.vmap(one)(pols, batch.flat_rollouts(task, pols, contexts)))
-    caps = tasks.check(task)
-    fin_1 = lambda p, c, a, b: tasks.check_rollout(task, stages.finish(p, c, a, b), caps)  # noqa: E731
-    prepare = jax.jit(lambda pols: batch.flat_map(stages.prepare, pols, contexts))
-    finish = jax.jit(lambda pols, a, b: jax.vmap(one)(pols, batch.flat_map(fin_1, pols, contexts, a, b)))
+    prep, fin = batch.staged_trials(task, stages)
+    prepare = jax.jit(lambda pols: prep(pols, contexts))
+    finish = jax.jit(lambda pols, a, b: jax.vmap(one)(pols, fin(pols, contexts, a, b)))
 
     def run(policies: Policy) -> ContextEvaluation:
         a = prepare(policies)
@@ -160,9 +159,7 @@ def _over_policies(task: tasks.Task, cfg: LearnerConfig, over: Callable) -> Call
     prep_c, fin_c = batch.staged_contexts(task, stages)
 
     def finish(p, a, b):
-        per_context, control, metrics = batch.context_costs(cfg, p, fin_c(p, contexts, a, b))
-        metrics["control_cost"] = jnp.broadcast_to(control, per_context.shape)
-        return ContextEvaluation(cost=per_context + control, metrics=metrics)
+        return _context_evaluation(*batch.context_costs(cfg, p, fin_c(p, contexts, a, b)))
 
     prepare = jax.jit(over(lambda p: prep_c(p, contexts)))
     finish_all = jax.jit(over(finish))
