@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import functools
 import os
 import shutil
 import time
@@ -811,11 +812,21 @@ def format_check(report: dict[str, Any]) -> str:
 # from the command line.
 
 
+# Stacking and splitting the members' states run as one jitted program each, on the device
+# (PRNG keys included): leaf by leaf, every eager stack or index is a program of its own, and
+# compiling those took seconds per batch.
+@jax.jit
 def _stack_members(trees: list):
-    return jax.tree.map(lambda *xs: jnp.stack(xs), *trees)  # on the device (PRNG keys included)
+    return jax.tree.map(lambda *xs: jnp.stack(xs), *trees)
 
 
-def _take(tree, i: int):
+@functools.partial(jax.jit, static_argnums=1)
+def _unstack_members(tree, n: int) -> tuple:
+    return tuple(jax.tree.map(lambda x: x[i], tree) for i in range(n))
+
+
+def _take_host(tree, i: int):
+    """Member ``i`` of a tree already on the host (NumPy indexing, no program)."""
     return jax.tree.map(lambda x: x[i], tree)
 
 
@@ -900,8 +911,9 @@ def _start_group(exps, rds, group: batch.GroupFunctions, sig: Signals, overwrite
         members.append(run)
     ev = _group_evaluate(members, group)
     elapsed = time.perf_counter() - t0
+    ev = jax.device_get(ev)
     for i, (m, say) in enumerate(zip(members, says)):
-        row = _record(m, 0, _take(ev, i), None, None, elapsed)
+        row = _record(m, 0, _take_host(ev, i), None, None, elapsed)
         m.emit(row)
         _report(m, 0, row, say, None if progress_fn is None else _member_fn(progress_fn, i), checkpoint=False)
         m.save(0)
@@ -920,8 +932,8 @@ def _group_evaluate(members, group: batch.GroupFunctions):
     if not members[0].fused:
         return group.evaluate(states)
     nxt, explore, ev = group.update_evaluating(states)
-    for i, m in enumerate(members):
-        m.ahead = (_take(nxt, i), _take(explore, i))
+    for m, ahead in zip(members, zip(_unstack_members(nxt, len(members)), _unstack_members(explore, len(members)))):
+        m.ahead = ahead
     return ev
 
 
@@ -940,14 +952,15 @@ def _group_loop(members, group: batch.GroupFunctions, sig: Signals, says, progre
             ev = _group_evaluate(members, group)
         else:
             states, explore = group.update(_stack_members([m.states for m in members]))
-            for i, m in enumerate(members):
-                m.states = _take(states, i)
+            for m, st in zip(members, _unstack_members(states, len(members))):
+                m.states = st
             ev = _group_evaluate(members, group)
+        ev, explore = jax.device_get((ev, explore))
         dt = time.perf_counter() - t0
         u += 1
         checkpoint = u % rc.checkpoint_every == 0 or u == rc.n_updates
         for i, (m, say) in enumerate(zip(members, says)):
-            row = _record(m, u, _take(ev, i), np.asarray(explore[i]), dt,
+            row = _record(m, u, _take_host(ev, i), np.asarray(explore[i]), dt,
                                   m.elapsed0 + time.perf_counter() - t_start)
             m.emit(row)
             if checkpoint:

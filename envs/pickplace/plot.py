@@ -45,11 +45,13 @@ def plot_paths(task: Task, policies: Sequence[Policy], path: str, labels: Sequen
         path: output PNG.
         labels: legend labels. traces: precomputed ``Trace``s (skips simulation).
     """
-    from .native import NativePickPlace  # the engine of the replay
+    from .native import NativePickPlace, Trace  # the engine of the replay
 
-    if traces is None:
-        sim = NativePickPlace(task.scene, workers=1)
-        traces = [sim.rollout(p)[1] for p in policies]
+    if traces is None:  # all policies in one lockstep batch: one Python loop over the steps
+        theta = np.stack([np.asarray(p.theta, np.float32) for p in policies])
+        goal = np.stack([np.asarray(p.goal, np.float32) for p in policies])
+        batch = NativePickPlace(task.scene, workers=1).simulate(theta, goal)
+        traces = [Trace(*(np.asarray(v)[i] for v in batch)) for i in range(len(policies))]
     fig, ax = plt.subplots(figsize=(5, 6))
     _draw_shelves(ax, task)
     n = task.dmp.n_steps
