@@ -197,7 +197,7 @@ def test_impl_auto_is_warp_on_a_gpu_with_warp_lang_and_jax_elsewhere(monkeypatch
     from pi2jax_envs.grasp.env import GraspTask
     from pi2jax_envs.pickplace.env import PickPlaceTask
 
-    assert GraspTask.warp_measured and not PickPlaceTask.warp_measured  # docs/gpu.md: what was measured
+    assert GraspTask.warp_measured and PickPlaceTask.warp_measured  # docs/gpu.md: what was measured
     monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "warp" else object())
     assert mjx_lazy.resolve_impl("auto", "gpu") == "jax"  # no warp-lang: never asked for
     t = tasks.make("grasp", {"dmp_dt": 0.05})

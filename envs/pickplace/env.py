@@ -96,9 +96,9 @@ class PickPlaceTask(LazyMjx, NativeEngineOwner):
 
     name = "pickplace"
     n_primitives = 2
-    # env.impl=auto keeps JAX: pickplace_up at 50 sessions on one H100 trained at 14 s per
-    # update on Warp against 3.4 s on JAX (docs/gpu.md)
-    warp_measured = False
+    # pickplace_up at 50 sessions on one H100: Warp 2.1 s per update, JAX 3.45 s, final costs'
+    # intervals overlapping (docs/gpu.md)
+    warp_measured = True
     noise_groups = (3, 4)
     dim_groups = DIM_GROUPS
     cost_terms = COST_TERMS
