@@ -166,10 +166,16 @@ def train_throughput(run_dir: str, sessions: int) -> tuple[float, float]:
     return trials * steps_per_trial(cfg, task) / med, med
 
 
-def paper_once(cache: str, out: str, sessions: int | None, jobs: int) -> float:
+def paper_args(jobs: int, batch: bool = True) -> list[str]:
+    """How the whole-paper rows run ``scripts/reproduce_paper.py``: its batches (``--batch``)
+    ``jobs`` processes at a time (``--jobs``; 1: one process)."""
+    return [*(["--batch"] if batch else []), *(["--jobs", str(jobs)] if jobs > 1 else [])]
+
+
+def paper_once(cache: str, out: str, sessions: int | None, jobs: int, batch: bool = True) -> float:
     """Wall seconds of ``scripts/reproduce_paper.py`` (training and analysis) as a whole process."""
     cmd = [sys.executable, os.path.join(REPO, "scripts", "reproduce_paper.py"), "--out", out, "--cache-dir", cache,
-           *(["--batch"] if jobs == 0 else ["--jobs", str(jobs)]), "--publish", os.path.join(out, "results"),
+           *paper_args(jobs, batch), "--publish", os.path.join(out, "results"),
            "--allow-dirty", "--allow-other-commit"]  # timed records in a scratch folder, not docs/
     if sessions is not None:
         cmd += ["--sessions", str(sessions)]
@@ -253,12 +259,12 @@ def gpu_rows(a, tmp: str, gpu: bool) -> list[tuple]:
         rows.append(named("gpus2", None, f"{n_gpus} GPU here"))
     if "paper" in a.parts:
         cache = os.path.join(tmp, "xla-paper")
-        how = "--batch" if a.paper_jobs == 0 else f"--jobs {a.paper_jobs}"
-        t = paper_once(cache, os.path.join(tmp, "paper0"), None, a.paper_jobs)
+        how = " ".join(paper_args(a.paper_jobs, not a.paper_unbatched)) or "one process"
+        t = paper_once(cache, os.path.join(tmp, "paper0"), None, a.paper_jobs, not a.paper_unbatched)
         rows.append(named("paper", t, how))
-        t = paper_once(cache, os.path.join(tmp, "paper1"), None, a.paper_jobs)
+        t = paper_once(cache, os.path.join(tmp, "paper1"), None, a.paper_jobs, not a.paper_unbatched)
         rows.append(named("paper_warm", t, how))
-        t = paper_once(cache, os.path.join(tmp, "paper50"), 50, a.paper_jobs)
+        t = paper_once(cache, os.path.join(tmp, "paper50"), 50, a.paper_jobs, not a.paper_unbatched)
         rows.append(named("paper50", t, f"{how}, warm cache"))
     else:
         rows += [named(k, None, "--parts paper") for k in ("paper", "paper_warm", "paper50")]
@@ -277,8 +283,11 @@ def main(argv=None) -> int:
     p.add_argument("--pickplace-sessions", type=int, default=200, help="sessions of the pick-and-place GPU run")
     p.add_argument("--parts", nargs="+", default=["grasp", "pickplace", "paper"], choices=("grasp", "pickplace", "paper"),
                    help="which GPU rows: the 1000-session grasp (and 2 GPUs), pick-and-place, the whole paper")
-    p.add_argument("--paper-jobs", type=int, default=0,
-                   help="reproduce_paper.py --jobs of the whole-paper rows (0: --batch, one process, shared programs)")
+    p.add_argument("--paper-jobs", type=int, default=3,
+                   help="reproduce_paper.py --jobs of the whole-paper rows: its batches (grasp axes, strategies, "
+                        "pick-and-place down) this many processes at a time on the one GPU (1: one process)")
+    p.add_argument("--paper-unbatched", action="store_true",
+                   help="the whole-paper rows without --batch (each experiment its own programs)")
     p.add_argument("--lock", help="hold this file's lock during the GPU rows (benchmarks beside them time only after)")
     a = p.parse_args(argv)
     gpu = any(d.platform == "gpu" for d in jax.devices())

@@ -5,6 +5,7 @@
     python3 scripts/reproduce_paper.py --laptop                            # a small sample on a CPU, publishes nothing
     python3 scripts/reproduce_paper.py --quick --only pickplace,strategies  # CPU test-mode configs
     python3 scripts/reproduce_paper.py --batch --sessions 50 --publish docs/results  # GPU: shared programs, one batch
+    python3 scripts/reproduce_paper.py --batch --jobs 3                    # GPU: each batch in its own process, side by side
     python3 scripts/reproduce_paper.py --analyse-only --only grasp \\
         --run grasp_x=runs/native_x50 --run grasp_y=runs/native_y50 --publish docs/results
     python3 scripts/reproduce_paper.py --render-only docs/results          # docs/results.md from the JSON
@@ -67,10 +68,13 @@ def parse_args(argv):
     ap.add_argument("--quick", action="store_true", help="the test-mode configs (a CPU smoke run)")
     ap.add_argument("--sessions", type=int, default=None, help="sessions per experiment (default: the config's)")
     ap.add_argument("--only", default=None, help="comma-separated experiments or groups (grasp, pickplace, strategies, learners, arm)")
-    ap.add_argument("--jobs", type=int, default=1, help="experiments at once, each in its own process")
+    ap.add_argument("--jobs", type=int, default=1,
+                    help="experiments at once, each in its own process (with --batch: batches at once, each "
+                         "batch in its own process)")
     ap.add_argument("--batch", action="store_true",
                     help="train the experiments that share their programs (the grasp axes, the pick-and-place "
-                         "strategies) as one batch in this process (MJX: a GPU); the others one after another")
+                         "strategies) as one batch in one process (MJX: a GPU); the others one after another, "
+                         "or side by side with --jobs")
     ap.add_argument("--analyse-only", "--analyze-only", dest="analyse_only", action="store_true",
                     help="no training: analyse the finished runs")
     ap.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE",
@@ -85,8 +89,8 @@ def parse_args(argv):
         ap.error(f"--sessions must be at least 1, got {args.sessions}")
     if args.jobs < 1:
         ap.error(f"--jobs must be at least 1, got {args.jobs}")
-    if args.batch and (args.jobs > 1 or args.analyse_only):
-        ap.error("--batch trains in this process: it takes no --jobs or --analyse-only")
+    if args.batch and args.analyse_only:
+        ap.error("--batch trains: it takes no --analyse-only")
     args.strict = args.publish is not None  # --publish given: the provenance rules apply
     args.batched = {}  # name -> (seconds of its batch, the batch's names), filled by --batch
     if args.laptop:
@@ -238,9 +242,21 @@ def allowed(args, prov: dict) -> list[str]:
     return [f"{text} ({paper.ALLOW[kind]})" for kind, text in found]
 
 
+def units(args) -> list[list[str]]:
+    """What each ``--jobs`` child trains: one experiment each, or with ``--batch`` each batch of
+    :func:`batches` (the experiments that share their programs), every other experiment on
+    its own."""
+    if not args.batch:
+        return [[n] for n in args.names]
+    out = batches(args)
+    batched = {n for b in out for n in b}
+    return out + [[n] for n in args.names if n not in batched]
+
+
 def jobs(args, argv) -> list[str]:
-    """Run every selected experiment as a child process of this script, ``--jobs`` at a time;
-    returns the names that failed (their logs: ``--out/<name>.log``)."""
+    """Run every unit of :func:`units` as a child process of this script, ``--jobs`` at a
+    time (on a GPU, where the paper's batches leave the card latency-bound, side by side
+    they share it); returns the names that failed (their logs: ``--out/<first name>.log``)."""
     rest, skip = [], False
     for a in argv:  # the same options, minus --jobs / --only
         if skip:
@@ -251,22 +267,24 @@ def jobs(args, argv) -> list[str]:
             rest.append(a)
     os.makedirs(args.out, exist_ok=True)
     env = dict(os.environ, **{COMMAND_ENV: command_line(argv)})
-    pending, running, failed = list(args.names), {}, []
+    pending, running, failed = units(args), {}, []
     while pending or running:
         while pending and len(running) < args.jobs:
-            name = pending.pop(0)
+            unit = pending.pop(0)
+            name = unit[0]
             log = open(os.path.join(args.out, f"{name}.log"), "w")
-            cmd = [sys.executable, os.path.abspath(__file__), *rest, "--only", name, "--no-render"]
-            running[name] = (subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=env), log, time.perf_counter())
+            cmd = [sys.executable, os.path.abspath(__file__), *rest, "--only", ",".join(unit), "--no-render"]
+            running[name] = (subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=env), log,
+                             time.perf_counter(), unit)
         time.sleep(1.0)
-        for name, (proc, log, t) in list(running.items()):
+        for name, (proc, log, t, unit) in list(running.items()):
             if proc.poll() is not None:
                 log.close()
                 del running[name]
-                print(f"== {name}: exit {proc.returncode} after {time.perf_counter() - t:.0f} s "
+                print(f"== {', '.join(unit)}: exit {proc.returncode} after {time.perf_counter() - t:.0f} s "
                       f"(log {args.out}/{name}.log)", flush=True)
                 if proc.returncode:
-                    failed.append(name)
+                    failed.extend(unit)
     return failed
 
 

@@ -67,3 +67,10 @@ def test_bench_trace_times_one_experiment_and_a_batch_of_them(capsys):
     table = capsys.readouterr().out.split("| config |")[1].strip().splitlines()[2:]
     assert [row.split(" | ")[1:3] for row in table] == [["evaluate", "1"], ["update", "1"], ["evaluate", "2"],
                                                         ["update", "2"]]
+
+
+def test_the_whole_paper_rows_run_the_batches_side_by_side_by_default():
+    """The paper rows' reproduce_paper.py options: --batch, its batches --jobs at a time."""
+    assert targets.paper_args(3) == ["--batch", "--jobs", "3"]
+    assert targets.paper_args(1) == ["--batch"]
+    assert targets.paper_args(4, batch=False) == ["--jobs", "4"]

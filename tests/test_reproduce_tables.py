@@ -57,6 +57,19 @@ def test_command_line_options(capsys):
         assert word in capsys.readouterr().err
 
 
+def test_batch_with_jobs_gives_each_batch_its_own_process(tmp_path):
+    """--batch --jobs N: a child per batch of experiments that share their programs, one per
+    experiment outside a batch (nothing trained here: the units only)."""
+    args = rp.parse_args(["--quick", "--batch", "--jobs", "3", "--out", str(tmp_path), "--set", "run.backend=mjx"])
+    units = sorted(sorted(u) for u in rp.units(args))
+    assert units == sorted([["grasp_x", "grasp_y"], ["pickplace_down_sequence"],
+                            sorted(f"pickplace_up_{s}" for s in paper.STRATEGIES)])
+    plain = rp.parse_args(["--quick", "--jobs", "3", "--out", str(tmp_path)])
+    assert rp.units(plain) == [[n] for n in plain.names]
+    with pytest.raises(SystemExit):
+        rp.parse_args(["--batch", "--analyse-only"])
+
+
 def test_laptop_trains_both_grasp_axes_and_pick_and_place_up_in_c_mujoco_outside_docs():
     args = rp.parse_args(["--laptop"])
     assert args.names == ["grasp_x", "grasp_y", "pickplace_up_sequence"]
