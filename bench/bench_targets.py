@@ -30,6 +30,7 @@ import argparse
 import contextlib
 import json
 import os
+import re
 import statistics
 import subprocess
 import sys
@@ -186,7 +187,37 @@ def paper_once(cache: str, out: str, sessions: int | None, jobs: int, batch: boo
         f.write(proc.stdout + proc.stderr)
     if proc.returncode != 0:
         raise SystemExit(f"reproduce_paper.py failed ({proc.returncode}): {proc.stderr.strip()[-2000:]}")
-    return wall
+    return wall, paper_breakdown(proc.stdout)
+
+
+_BATCH = re.compile(r"^== one batch: (.+)$")
+_BATCH_DONE = re.compile(r"^== batch of \d+ trained in (\d+) s$")
+_ALONE = re.compile(r"^== (\S+): trained \((\d+) s\), analysed \((\d+) s\)")
+_ANALYSED = re.compile(r"^== \S+: trained in one batch with .*, analysed \((\d+) s\)")
+_CHILD = re.compile(r"^== (.+): exit \d+ after (\d+) s")
+
+
+def paper_breakdown(stdout: str) -> str:
+    """Where a ``reproduce_paper.py`` run's time went, from its log: each batch's and each
+    lone experiment's training seconds, the analyses' total, or with ``--jobs`` each child
+    process's seconds (they overlap)."""
+    parts, batch, analysis = [], None, 0
+    for line in stdout.splitlines():
+        if m := _BATCH.match(line):
+            batch = m.group(1).split(", ")
+        elif (m := _BATCH_DONE.match(line)) and batch:
+            parts.append(f"{'+'.join(batch)} {m.group(1)} s")
+            batch = None
+        elif m := _ALONE.match(line):
+            parts.append(f"{m.group(1)} {m.group(2)} s")
+            analysis += int(m.group(3))
+        elif m := _ANALYSED.match(line):
+            analysis += int(m.group(1))
+        elif m := _CHILD.match(line):
+            parts.append(f"{'+'.join(m.group(1).split(', '))} {m.group(2)} s (a process)")
+    if analysis:
+        parts.append(f"analyses {analysis} s")
+    return "; ".join(parts)
 
 
 NAMES = {
@@ -260,12 +291,12 @@ def gpu_rows(a, tmp: str, gpu: bool) -> list[tuple]:
     if "paper" in a.parts:
         cache = os.path.join(tmp, "xla-paper")
         how = " ".join(paper_args(a.paper_jobs, not a.paper_unbatched)) or "one process"
-        t = paper_once(cache, os.path.join(tmp, "paper0"), None, a.paper_jobs, not a.paper_unbatched)
-        rows.append(named("paper", t, how))
-        t = paper_once(cache, os.path.join(tmp, "paper1"), None, a.paper_jobs, not a.paper_unbatched)
-        rows.append(named("paper_warm", t, how))
-        t = paper_once(cache, os.path.join(tmp, "paper50"), 50, a.paper_jobs, not a.paper_unbatched)
-        rows.append(named("paper50", t, f"{how}, warm cache"))
+        t, where = paper_once(cache, os.path.join(tmp, "paper0"), None, a.paper_jobs, not a.paper_unbatched)
+        rows.append(named("paper", t, f"{how}: {where}"))
+        t, where = paper_once(cache, os.path.join(tmp, "paper1"), None, a.paper_jobs, not a.paper_unbatched)
+        rows.append(named("paper_warm", t, f"{how}: {where}"))
+        t, where = paper_once(cache, os.path.join(tmp, "paper50"), 50, a.paper_jobs, not a.paper_unbatched)
+        rows.append(named("paper50", t, f"{how}, warm cache: {where}"))
     else:
         rows += [named(k, None, "--parts paper") for k in ("paper", "paper_warm", "paper50")]
     return rows

@@ -74,3 +74,19 @@ def test_the_whole_paper_rows_run_the_batches_side_by_side_by_default():
     assert targets.paper_args(3) == ["--batch", "--jobs", "3"]
     assert targets.paper_args(1) == ["--batch"]
     assert targets.paper_args(4, batch=False) == ["--jobs", "4"]
+
+
+def test_the_whole_paper_rows_say_where_the_time_went():
+    """paper_breakdown reads reproduce_paper.py's own log lines (one process, then --jobs)."""
+    one = "\n".join([
+        "== one batch: grasp_x, grasp_y", "   grasp_x: update 0/10  cost 0.42 (initial policy, 58.4 s)",
+        "== batch of 2 trained in 88 s",
+        "== grasp_x: trained in one batch with grasp_y (88 s), analysed (11 s), 3 sessions x 10 updates -> r/grasp_x.json",
+        "== grasp_y: trained in one batch with grasp_x (88 s), analysed (10 s), 3 sessions x 10 updates -> r/grasp_y.json",
+        "== pickplace_down_sequence: trained (107 s), analysed (1 s), 5 sessions x 12 updates -> r/p.json",
+        "total 406 s for 7 experiments"])
+    assert targets.paper_breakdown(one) == "grasp_x+grasp_y 88 s; pickplace_down_sequence 107 s; analyses 22 s"
+    jobs = "\n".join(["== pickplace_down_sequence: exit 0 after 82 s (log o/pickplace_down_sequence.log)",
+                      "== grasp_x, grasp_y: exit 0 after 155 s (log o/grasp_x.log)"])
+    assert targets.paper_breakdown(jobs) == ("pickplace_down_sequence 82 s (a process); "
+                                             "grasp_x+grasp_y 155 s (a process)")
