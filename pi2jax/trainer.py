@@ -932,7 +932,7 @@ def _group_evaluate(members, group: batch.GroupFunctions):
     if not members[0].fused:
         return group.evaluate(states)
     nxt, explore, ev = group.update_evaluating(states)
-    for m, ahead in zip(members, zip(_unstack_members(nxt, len(members)), _unstack_members(explore, len(members)))):
+    for m, ahead in zip(members, _unstack_members((nxt, explore), len(members))):
         m.ahead = ahead
     return ev
 
