@@ -16,8 +16,8 @@ mean over ``C``), but keeping the ``C`` axis. The S learned policies and the ini
 go through one jitted program that runs all S x C trials in one ``vmap``
 (:func:`pi2jax.batch.flat_rollouts`), the shape of the trainer's evaluation, so the report
 reproduces the run's learning curve. :func:`per_policy` scores each
-policy on its own instead (``lax.map_S(vmap_C(task.rollout))``): its numbers are those of the
-policy alone, whatever the size of the batch. (A vectorised batch, too, gives the same policy
+policy on its own instead (``lax.map(vmap_8(vmap_C(task.rollout)))``, chunks of a fixed size):
+its numbers are those of the policy alone, whatever the size of the batch. (A vectorised batch, too, gives the same policy
 the same score wherever it stands in it, but its sums may round the last bit otherwise in a
 batch of another size.)
 
@@ -131,10 +131,10 @@ def per_policy(task: tasks.Task, cfg: LearnerConfig) -> Callable[[Policy], Conte
     """Jitted ``policies [S, ...] -> ContextEvaluation`` (``cost [S, C]``, metrics [S, C])
     in which every policy's numbers depend on that policy alone.
 
-    Here the S policies go through one compiled program for a single policy over the C
-    contexts, mapped over S with :func:`jax.lax.map` (each iteration runs the same code on
-    its own policy), so the same policy gets the same score wherever it stands in the batch
-    and however many there are. A task run in C MuJoCo in stages simulates all S x C trials
+    Here the S policies go through one compiled program, a ``vmap`` over a fixed number of
+    policies (:data:`POLICY_CHUNK`) x the C contexts, applied to the chunks of the batch one
+    after another with :func:`jax.lax.map` (the last chunk padded), so the same policy gets
+    the same score wherever it stands in the batch and however many there are. A task run in C MuJoCo in stages simulates all S x C trials
     of the batch in one host call (float64, each trial on its own ``MjData``, so independent
     of its neighbours).
 
@@ -144,7 +144,34 @@ def per_policy(task: tasks.Task, cfg: LearnerConfig) -> Callable[[Policy], Conte
     :mod:`pi2jax.dmp`), but it is another program, whose sums (the acceleration and control
     costs) may differ from these in the last float32 bit.
     """
-    return _over_policies(task, cfg, lambda f: lambda *xs: jax.lax.map(lambda args: f(*args), xs))
+    return _over_policies(task, cfg, lambda f: _in_chunks(f, POLICY_CHUNK))
+
+
+POLICY_CHUNK = 8
+"""Policies per step of :func:`per_policy`: a fixed size, so that every policy goes through the
+same program (a ``vmap`` of this many) however many are evaluated; the steps run one after
+another (:func:`jax.lax.map`). On a GPU, where a step of a few trials is latency-bound, this
+takes the evaluation of 200 policies from 200 steps to 25."""
+
+
+def _in_chunks(f: Callable, n: int) -> Callable:
+    """``f`` of one policy's arguments mapped over their leading axis ``S``: ``vmap`` over
+    chunks of ``n`` (the last one padded with copies of the first policy, whose results are
+    dropped), the chunks one after another with :func:`jax.lax.map`."""
+
+    def over(*xs):
+        s = jax.tree.leaves(xs)[0].shape[0]
+        k = -(-s // n)
+
+        def chunks(a):
+            if k * n > s:
+                a = jnp.concatenate([a, jnp.broadcast_to(a[:1], (k * n - s,) + a.shape[1:])])
+            return a.reshape((k, n) + a.shape[1:])
+
+        out = jax.lax.map(lambda args: jax.vmap(f)(*args), jax.tree.map(chunks, xs))
+        return jax.tree.map(lambda a: a.reshape((k * n,) + a.shape[2:])[:s], out)
+
+    return over
 
 
 def _over_policies(task: tasks.Task, cfg: LearnerConfig, over: Callable) -> Callable[[Policy], ContextEvaluation]:
@@ -411,9 +438,16 @@ def evaluate_policies(run: LoadedRun, policies: dict[str, Policy], *, as_trained
             rounds them).
     """
     exp = run.experiment
-    make = batched_per_context if as_trained else per_policy
-    fn = make(batch.backend_task(exp.task, exp.config.run.backend), exp.learner)
-    return {name: jax.device_get(fn(p)) for name, p in policies.items()}
+    if as_trained:
+        fn = batched_per_context(batch.backend_task(exp.task, exp.config.run.backend), exp.learner)
+        return {name: jax.device_get(fn(p)) for name, p in policies.items()}
+    # per policy, all the batches in one call: the chunks of the concatenation, one after another
+    fn = per_policy(batch.backend_task(exp.task, exp.config.run.backend), exp.learner)
+    sizes = [int(jax.tree.leaves(p)[0].shape[0]) for p in policies.values()]
+    ev = jax.device_get(fn(jax.tree.map(lambda *xs: jnp.concatenate(xs), *policies.values())))
+    ends = np.cumsum(sizes)
+    return {name: jax.tree.map(lambda a, e=e, n=n: a[e - n:e], ev)
+            for name, e, n in zip(policies, ends, sizes)}
 
 
 def evaluate_loaded(run: LoadedRun, threshold: float = SUCCESS_THRESHOLD) -> dict:

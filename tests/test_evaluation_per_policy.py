@@ -35,7 +35,7 @@ def test_the_same_policy_gets_the_same_score_wherever_it_stands(config, backend)
                goal=p.goal)
     fn = evaluate.per_policy(task, exp.learner)
     alone = jax.device_get(fn(_mixed(p, q, "a")))
-    pattern = "abaaabaaa"  # the first policy at the start, the middle and the end of the batch
+    pattern = "abaaabaaaba"  # the first policy at the start, the middle and the end, over two chunks of 8
     mixed = jax.device_get(fn(_mixed(p, q, pattern)))
     cost = np.asarray(mixed.cost)
     for i, c in enumerate(pattern):
