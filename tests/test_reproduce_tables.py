@@ -5,6 +5,7 @@ claim's verdict rule (with the Holm correction), records that predate the per-se
 and the training provenance, and the JSON -> markdown rendering."""
 
 import copy
+import importlib
 import importlib.util
 import os
 import re
@@ -188,6 +189,22 @@ def test_training_provenance_comes_from_meta_json_written_when_training_starts(t
     none = str(tmp_path / "none")
     os.makedirs(none)
     assert not paper.training(none)["known"]
+
+
+def test_the_physics_column_names_the_mjx_implementation_training_recorded(tmp_path):
+    from pi2jax import run_dir as run_dir_lib
+    render = importlib.import_module("paper.render")  # the module (the package exports its function render)
+
+    cfg = config_lib.load(os.path.join(REPO, "configs/test_pickplace.yaml"))
+    d = str(tmp_path / "run")
+    engine = run_dir_lib.engine_record("mjx", {"impl": "warp"}, "gpu")
+    session = run_dir_lib.session_record(0, "mjx", ["cuda:0"], "gpu", engine=engine)
+    with RunDir(d) as rd:
+        rd.create(cfg, meta={"sessions": [session]})
+    t = paper.training(d)
+    assert t["sessions"][0]["engine"] == engine
+    assert render._physics({"training": t}, {"backend": "mjx"}) == "mjx (warp on gpu)"
+    assert render._physics({}, {"backend": "native"}) == "native"  # records that predate it
 
 
 # ---------------------------------------------------------------------------- claims

@@ -24,7 +24,7 @@ PROVENANCE_FIELDS = ("command", "git_commit", "git_dirty", "machine", "date", "v
 # what --allow-dirty / --allow-other-commit let through (problems' kinds)
 ALLOW = {"dirty": "--allow-dirty", "commit": "--allow-other-commit"}
 _SESSION_FIELDS = ("start", "end", "status", "first_update", "last_update", "command", "host", "jax_backend",
-                   "simulator", "devices", "versions", "git")
+                   "simulator", "engine", "devices", "versions", "git")
 
 
 def _cpu_model() -> str:

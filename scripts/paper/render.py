@@ -94,6 +94,15 @@ def _training(p: dict) -> str:
     return commits + (" (modified)" if t.get("dirty") else "" if t.get("dirty") is False else " (tree state unknown)")
 
 
+def _physics(p: dict, res: dict) -> str:
+    """The record's physics: the run's backend and, where its training recorded them
+    (``meta.json``'s ``engine``), the MJX implementations, e.g. ``mjx (warp on gpu)``."""
+    sessions = (p.get("training") or {}).get("sessions") or ()
+    engines = [s["engine"] for s in sessions if isinstance(s.get("engine"), dict) and s["engine"].get("impl")]
+    impls = sorted({e["impl"] + (f" on {e['warp_device']}" if e.get("warp_device") else "") for e in engines})
+    return res.get("backend", "-") + (f" ({', '.join(impls)})" if impls else "")
+
+
 def _provenance_rows(records: dict[str, dict], numbered: list[str]) -> list[str]:
     rows = []
     for name, r in records.items():
@@ -106,7 +115,7 @@ def _provenance_rows(records: dict[str, dict], numbered: list[str]) -> list[str]
         secs = ([f"training {res['train_elapsed_s']:.0f} s (its metrics)"] if "train_elapsed_s" in res else []) \
             + [f"{k} {v:.0f} s" for k, v in r.get("seconds", {}).items() if k != "train"]
         allowed = "; ".join(p.get("allowed", ())) or "-"
-        rows.append([name, f"{res['sessions']} × {res['updates']}", res.get("backend", "-"), f"`{p['command']}`",
+        rows.append([name, f"{res['sessions']} × {res['updates']}", _physics(p, res), f"`{p['command']}`",
                      _training(p), commit, allowed, machine, p["date"], versions, ", ".join(secs) or "-",
                      _numbers(r["changes"], numbered), "; ".join(r.get("lacks", ())) or "-"])
     return _table(["experiment", "sessions × updates", "physics", "command", "trained at", "published at",
