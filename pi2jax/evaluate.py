@@ -15,11 +15,11 @@ cost as the trainer's learning curves (:func:`pi2jax.trainer.evaluate_policy`, w
 mean over ``C``), but keeping the ``C`` axis. The S learned policies and the initial policy
 go through one jitted program that runs all S x C trials in one ``vmap``
 (:func:`pi2jax.batch.flat_rollouts`), the shape of the trainer's evaluation, so the report
-reproduces the run's learning curve. :func:`per_policy` scores each
-policy on its own instead (``lax.map(vmap_8(vmap_C(task.rollout)))``, chunks of a fixed size):
-its numbers are those of the policy alone, whatever the size of the batch. (A vectorised batch, too, gives the same policy
-the same score wherever it stands in it, but its sums may round the last bit otherwise in a
-batch of another size.)
+reproduces the run's learning curve. :func:`per_policy` scores each policy on its own instead
+(``lax.map(vmap_8(vmap_C(task.rollout)))``, chunks of a fixed size): its numbers are those of
+the policy alone, whatever the size of the batch. (A vectorised batch, too, gives the same
+policy the same score wherever it stands in it, but its sums may round the last bit otherwise
+in a batch of another size.)
 
 Output: a table per context (cost, success and every ``Rollout.metrics`` entry: mean ± std
 and [min, max] over sessions, and how many sessions reach ``success >= 0.9``) printed, and
@@ -134,9 +134,9 @@ def per_policy(task: tasks.Task, cfg: LearnerConfig) -> Callable[[Policy], Conte
     Here the S policies go through one compiled program, a ``vmap`` over a fixed number of
     policies (:data:`POLICY_CHUNK`) x the C contexts, applied to the chunks of the batch one
     after another with :func:`jax.lax.map` (the last chunk padded), so the same policy gets
-    the same score wherever it stands in the batch and however many there are. A task run in C MuJoCo in stages simulates all S x C trials
-    of the batch in one host call (float64, each trial on its own ``MjData``, so independent
-    of its neighbours).
+    the same score wherever it stands in the batch and however many there are. A task run in
+    C MuJoCo in stages simulates all S x C trials of the batch in one host call (float64,
+    each trial on its own ``MjData``, so independent of its neighbours).
 
     :func:`batched_per_context` (the trainer's learning curves, ``--evaluate``) vectorises
     over the S policies: it too gives the same policy the same score wherever it stands in
