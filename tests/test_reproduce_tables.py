@@ -5,10 +5,10 @@ claim's verdict rule (with the Holm correction), records that predate the per-se
 and the training provenance, and the JSON -> markdown rendering."""
 
 import copy
-import importlib
 import importlib.util
 import os
 import re
+import sys
 import zlib
 
 import numpy as np
@@ -193,7 +193,7 @@ def test_training_provenance_comes_from_meta_json_written_when_training_starts(t
 
 def test_the_physics_column_names_the_mjx_implementation_training_recorded(tmp_path):
     from pi2jax import run_dir as run_dir_lib
-    render = importlib.import_module("paper.render")  # the module (the package exports its function render)
+    render = sys.modules[f"{paper.__name__}.render"]  # the module (the package exports its function render)
 
     cfg = config_lib.load(os.path.join(REPO, "configs/test_pickplace.yaml"))
     d = str(tmp_path / "run")
