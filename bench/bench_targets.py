@@ -173,8 +173,9 @@ def paper_args(jobs: int, batch: bool = True) -> list[str]:
     return [*(["--batch"] if batch else []), *(["--jobs", str(jobs)] if jobs > 1 else [])]
 
 
-def paper_once(cache: str, out: str, sessions: int | None, jobs: int, batch: bool = True) -> float:
-    """Wall seconds of ``scripts/reproduce_paper.py`` (training and analysis) as a whole process."""
+def paper_once(cache: str, out: str, sessions: int | None, jobs: int, batch: bool = True) -> tuple[float, str]:
+    """Wall seconds of ``scripts/reproduce_paper.py`` (training and analysis) as a whole process,
+    and where they went (:func:`paper_breakdown`)."""
     cmd = [sys.executable, os.path.join(REPO, "scripts", "reproduce_paper.py"), "--out", out, "--cache-dir", cache,
            *paper_args(jobs, batch), "--publish", os.path.join(out, "results"),
            "--allow-dirty", "--allow-other-commit"]  # timed records in a scratch folder, not docs/
