@@ -54,7 +54,7 @@ __all__ = [
     "bounded_covariance",
 ]
 
-COVARIANCE_MODES = ("decay", "diagonal", "full", "levels", "csa", "race", "csabb")
+COVARIANCE_MODES = ("decay", "diagonal", "full", "levels", "csa")
 """How the exploration magnitude evolves: ``decay`` (the paper, ``gamma^u Sigma_init``),
 ``diagonal`` or ``full`` (re-estimated from the weighted trials every update, PI²-CMA),
 ``levels`` (diagonal, re-estimated from trials drawn at several exploration levels at once:
@@ -538,18 +538,6 @@ def level_multipliers(n_trials: int, levels: Sequence[float] = LEVELS) -> np.nda
     """
     m = np.asarray([levels[k % len(levels)] for k in range(int(n_trials))], float)
     return m / np.sqrt(np.mean(m**2))
-
-
-RACE_SPREAD = 2.0
-
-
-def race_multipliers(n_trials: int, spread: float | None = None) -> np.ndarray:
-    """Experimental: trials alternately at sqrt(spread) and 1/sqrt(spread) (odd K: last at 1)."""
-    a = np.sqrt(RACE_SPREAD if spread is None else spread)
-    m = np.asarray([a if k % 2 == 0 else 1 / a for k in range(int(n_trials))], float)
-    if n_trials % 2:
-        m[-1] = 1.0
-    return m
 
 
 def dmp_gain(dmp_cfg: Any) -> float:

@@ -276,8 +276,8 @@ class LearnerConfig:
     decay_of: Literal["std", "variance"] = "variance"
     control_cost: float = 0.0
     min_refresh: float = 0.01
-    weighting: Literal["pi2", "pibb", "mix"] = "pi2"
-    covariance: Literal["decay", "diagonal", "full", "levels", "csa", "race", "csabb"] = "decay"
+    weighting: Literal["pi2", "pibb"] = "pi2"
+    covariance: Literal["decay", "diagonal", "full", "levels", "csa"] = "decay"
     covariance_rate: float = 1.0
     covariance_min: float = 0.0
     covariance_max: float | None = None

@@ -36,7 +36,7 @@ __all__ = [
     "covariance_estimate",
 ]
 
-WEIGHTINGS: tuple[str, ...] = ("pi2", "pibb", "mix")
+WEIGHTINGS: tuple[str, ...] = ("pi2", "pibb")
 """How the shape update weighs the trials:
 
 * ``pi2``: per time step, from the cost-to-go of each step, projected and averaged over

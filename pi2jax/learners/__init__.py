@@ -79,8 +79,6 @@ __all__ = [
 
 Constructor = Callable[[LearnerConfig], Learner]
 
-from pi2jax.learners import path_integral as _pi
-
 TABLE: dict[tuple[str, str, str], Constructor] = {
     ("pi2", "pi2", "decay"): pi2,
     ("pi2", "pibb", "decay"): pibb,
@@ -92,11 +90,6 @@ TABLE: dict[tuple[str, str, str], Constructor] = {
     ("pi2", "pibb", "csa"): pibb_csa,
     ("pi2", "pi2", "levels"): pi2_levels,
     ("pi2", "pibb", "levels"): pibb_levels,
-    ("pi2", "pi2", "race"): lambda c: _pi.path_integral(c, _pi.PER_STEP, _pi.RACE),
-    ("pi2", "pi2", "csabb"): lambda c: _pi.path_integral(c, _pi.PER_STEP, _pi.CSA_BB),
-    ("pi2", "mix", "csa"): lambda c: _pi.path_integral(c, _pi.MIX, _pi.CSA),
-    ("pi2", "mix", "race"): lambda c: _pi.path_integral(c, _pi.MIX, _pi.RACE),
-    ("pi2", "pibb", "race"): lambda c: _pi.path_integral(c, _pi.EPISODE, _pi.RACE),
     ("cma_es", "pi2", "decay"): cma,
     ("sep_cma_es", "pi2", "decay"): sep_cma,
     ("simple_es", "pi2", "decay"): simple_es,

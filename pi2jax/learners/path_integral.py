@@ -438,18 +438,7 @@ EPISODE = Weighting(
 )
 """PI^BB's: ``sum_k P_k eps_k`` with P from each trial's total cost (its cost-to-go at t = 0)."""
 
-MIX_ALPHA = 0.5
-SWITCH_AFTER = 0
-
-
-def _mix_update(probs, ctg):
-    a = MIX_ALPHA
-    return (1 - a) * PER_STEP.update(probs, ctg) + a * EPISODE.update(probs[:, :, :1], ctg)
-
-
-MIX = Weighting("mix", lambda per_step: per_step, _mix_update)
-
-WEIGHTINGS = {w.name: w for w in (PER_STEP, EPISODE, MIX)}
+WEIGHTINGS = {w.name: w for w in (PER_STEP, EPISODE)}
 
 
 def _weighting(cfg: LearnerConfig) -> Weighting:
@@ -589,11 +578,6 @@ def csa_step(state: LearnerState, new: Covariance, ctg: CostsToGo, valid: jax.Ar
     probs = shape_probabilities(ctg, valid, cfg, params, weighting)  # [P, M, T']
     w = jnp.mean(probs, axis=(0, 2))  # [M] the trials' probabilities, averaged over P (and T)
     mu_eff = 1.0 / jnp.maximum(jnp.sum(w**2), 1e-30)
-    if CSA_WHITEN and weighting.name in ("pi2", "mix"):
-        ys = _whitened_pi2_step(probs, ctg, std_shape, d_shape, MIX_ALPHA if weighting.name == "mix" else 0.0)  # [P, D, B] ~ N(0, I) at random
-        gp = goal_probabilities(ctg, valid, cfg, params)  # [M, P]
-        yg = d_goal / jnp.where(std_goal > 0, std_goal, 1.0) / jnp.sqrt(jnp.maximum(jnp.sum(gp**2, axis=0), 1e-30))[:, None]
-        step = jnp.concatenate([jnp.reshape(ys, -1), jnp.reshape(yg, -1)]) / jnp.sqrt(mu_eff)
     path = jnp.concatenate([cov.path_shape.reshape(-1), cov.path_goal.reshape(-1)])
     path, factor = exploration.csa_factor(path, step, explored, mu_eff)
     n = std_shape.size
@@ -606,25 +590,6 @@ def csa_step(state: LearnerState, new: Covariance, ctg: CostsToGo, valid: jax.Ar
     )
     scaled = scaled._replace(path_shape=path[:n].reshape(std_shape.shape), path_goal=path[n:].reshape(std_goal.shape))
     return jax.tree.map(lambda a, o: jnp.where(jnp.any(valid), a, o), scaled, cov)
-
-
-CSA_WHITEN = False
-
-
-def _whitened_pi2_step(probs, ctg, std_shape, d_shape, alpha=0.0):
-    """PI²'s shape step whitened by its covariance when the probabilities do not depend on
-    the noise: delta theta_pd = sum_k A_pk eps_kpd, A_pk[b, b'] = sum_t c_tb P_pkt w_tb'."""
-    n = ctg.kernel_w.shape[0]
-    time_w = (n - jnp.arange(n))[:, None] * ctg.kernel_w  # [T, B]
-    c = time_w * ctg.u / jnp.sum(time_w, axis=0)  # [T, B]
-    a = jnp.einsum("tb,pkt,tc->pkbc", c, probs, ctg.kernel_w)  # [P, M, B, B]
-    a = (1 - alpha) * a + alpha * probs[:, :, 0, None, None] * jnp.eye(a.shape[-1], dtype=a.dtype)
-    cov = jnp.einsum("pkbc,pdc,pkec->pdbe", a, std_shape**2, a)  # [P, D, B, B]
-    eye = jnp.eye(cov.shape[-1], dtype=cov.dtype)
-    scale = jnp.maximum(jnp.trace(cov, axis1=-2, axis2=-1) / cov.shape[-1], 1e-30)[..., None, None]
-    chol = jnp.linalg.cholesky(cov + 1e-9 * scale * eye)
-    y = jax.scipy.linalg.solve_triangular(chol, d_shape[..., None], lower=True)[..., 0]
-    return jnp.where(std_shape > 0, y, 0.0)
 
 
 def refill_buffer(state: LearnerState, trials: Trials, ctg: CostsToGo, valid: jax.Array, cfg: LearnerConfig) -> Buffer:
@@ -676,45 +641,6 @@ def _csa_rule_step(state, ctg, valid, update, cfg, params, weighting):
     return covar, exploration.covariance_noise(covar)
 
 
-RACE_RATE = 1.0
-"""Experimental: the race's step on log sigma per unit probability-weighted log level."""
-
-
-def _race_step(state, ctg, valid, update, cfg, params, weighting):
-    mask = params.strategy
-    cov = state.covar
-    dtype = cov.shape.dtype
-    std_shape = jnp.sqrt(jnp.maximum(jnp.diagonal(cov.shape, axis1=-2, axis2=-1), 0.0))  # [P, D, B]
-    std_goal = jnp.sqrt(jnp.maximum(cov.goal, 0.0))  # [P, D]
-    std = jnp.concatenate([std_shape.reshape(-1), std_goal.reshape(-1)])
-    explored = jnp.concatenate([jnp.broadcast_to(jnp.asarray(mask.shape, bool), (std_shape.size,)),
-                                jnp.broadcast_to(jnp.asarray(mask.goal, bool), (std_goal.size,))]) & (std > 0)
-    m = ctg.eps.theta.shape[0]
-    z = jnp.concatenate([ctg.eps.theta.reshape(m, -1), ctg.eps.goal.reshape(m, -1)], axis=1) / jnp.where(std > 0, std, 1.0)
-    z = jnp.where(explored[None], z, 0.0)
-    n = jnp.maximum(jnp.sum(explored), 1).astype(dtype)
-    level = 0.5 * jnp.log(jnp.maximum(jnp.sum(z**2, axis=1) / n, 1e-30))  # [M] realised log level
-    bias = 0.5 * (jax.scipy.special.digamma(n / 2) + jnp.log(2.0) - jnp.log(n))  # E level at random
-    w = jnp.mean(shape_probabilities(ctg, valid, cfg, params, EPISODE), axis=(0, 2))  # [M]
-    w = jnp.where(valid, w, 0.0)
-    shift = jnp.sum(w * (level - bias)) / jnp.maximum(jnp.sum(w), 1e-30)
-    factor = jnp.exp(RACE_RATE * shift)
-    if RACE_REESTIMATE:
-        base = covariance_step(state, ctg, valid, cfg, params, weighting, True)
-    else:
-        base = cov
-    covar_init = exploration.initial_covariance(state.noise_init, cfg.dmp.n_basis, True)
-    scaled = exploration.bounded_covariance(
-        Covariance(shape=base.shape * factor**2, goal=base.goal * factor**2), covar_init,
-        _hyper(params.covariance_min, dtype), _hyper(params.covariance_max, dtype))
-    scaled = cov._replace(shape=scaled.shape, goal=scaled.goal)
-    covar = jax.tree.map(lambda a, o: jnp.where(jnp.any(valid), a, o), scaled, cov)
-    return covar, exploration.covariance_noise(covar)
-
-
-RACE_REESTIMATE = False
-
-
 def _initial(path: bool) -> Callable[[Noise, int], Covariance]:
     return lambda noise, n_basis: exploration.initial_covariance(noise, n_basis, True, path=path)
 
@@ -740,15 +666,7 @@ LEVELS = ExplorationRule("levels", functools.partial(_adapt_step, True), _initia
 once (:func:`pi2jax.exploration.level_multipliers`), and the diagonal covariance
 re-estimated from them moves towards the level whose trials win."""
 
-def _csa_bb_step(state, ctg, valid, update, cfg, params, weighting):
-    return _csa_rule_step(state, ctg, valid, update, cfg, params, EPISODE)
-
-
-CSA_BB = ExplorationRule("csabb", _csa_bb_step, _initial(True))
-
-RACE = ExplorationRule("race", _race_step, _initial(False), lambda k: exploration.race_multipliers(k))
-
-RULES = {rule.name: rule for rule in (DECAY, adapted("diagonal"), adapted("full"), CSA, LEVELS, RACE, CSA_BB)}
+RULES = {rule.name: rule for rule in (DECAY, adapted("diagonal"), adapted("full"), CSA, LEVELS)}
 """``LearnerConfig.covariance`` -> its exploration rule."""
 
 
@@ -793,15 +711,6 @@ def tell(state: LearnerState, samples: Samples, costs: Costs, cfg: LearnerConfig
     policy = policy._replace(goal=_select(mask.goal, lambda: goal_step(policy.goal, ctg, valid, cfg, params), policy.goal))
     update = state.update + 1
     covar, noise = rule.step(state, ctg, valid, update, cfg, params, weighting)
-    if SWITCH_AFTER > 0 and weighting.name == "mix":  # experimental: PI² first, then PI^BB
-        first = state.update < SWITCH_AFTER
-        p_a = shape_step(state.policy.theta, ctg, valid, cfg, params, PER_STEP)
-        p_b = shape_step(state.policy.theta, ctg, valid, cfg, params, EPISODE)
-        policy = policy._replace(theta=_select(mask.shape, lambda: jnp.where(first, p_a, p_b), state.policy.theta))
-        ca, na = rule.step(state, ctg, valid, update, cfg, params, PER_STEP)
-        cb, nb = rule.step(state, ctg, valid, update, cfg, params, EPISODE)
-        covar = jax.tree.map(lambda a, b: jnp.where(first, a, b), ca, cb)
-        noise = jax.tree.map(lambda a, b: jnp.where(first, a, b), na, nb)
     new = LearnerState(
         policy=policy,
         noise=noise,
