@@ -262,10 +262,22 @@ def main(argv=None) -> None:
     ap.add_argument("--suite", default=None,
                     help="run the task suite (comma-separated names of SUITE, or 'all') instead of one task")
     ap.add_argument("--out", default=None, help="with --suite: write the summary as JSON here")
+    ap.add_argument("--tables", default=None, metavar="RECORD",
+                    help="print the verdict and single-sigma tables of a suite record (JSON) and exit")
     ap.add_argument("overrides", nargs="*", help="dotted config overrides, e.g. env.n_basis=5")
     a = ap.parse_args(argv)
     if a.x64:
         jax.config.update("jax_enable_x64", True)
+    if a.tables:
+        import json
+
+        with open(a.tables) as f:
+            record = json.load(f)
+        for label in pi2jax_labels(record):
+            if "untuned: DMP scale" in label:
+                print(verdict_table(record, label) + "\n")
+        print(single_sigma_table(record))
+        return None
     if a.suite:
         return suite_main(a)
     overrides = list(a.overrides) + ([f"env.name={a.task}"] if a.task else [])
@@ -475,6 +487,56 @@ def verdict_table(record: dict[str, Any], label: str) -> str:
     return "\n".join(lines)
 
 
+def pi2jax_labels(record: dict[str, Any]) -> list[str]:
+    """The labels of the record's pi2jax variants (every method but the peers)."""
+    first = next(iter(record["tasks"].values()))["methods"]
+    return [lab for lab in first if not (lab.startswith("pycma") or lab.startswith("evosax"))]
+
+
+def single_sigma(record: dict[str, Any], labels: list[str] | None = None) -> dict[str, Any]:
+    """What one sigma_0 for every task costs: for each pi2jax variant, sigma_0 of the grid and
+    budget, the mean cost on the tuning seeds over the best of every variant and sigma_0 on
+    those seeds (the per-task tuned best), worst over the tasks.
+
+    Returns: {budget: {"rows": [(label, sigma_0, worst ratio, its task)], "best": that row
+    with the lowest worst ratio}}. A self-setting default within ``x`` of the per-task tuned
+    best on every task does better than any of these rows, whose lowest worst ratio says how
+    far one setting for all tasks is from it.
+    """
+    labels = labels or pi2jax_labels(record)
+    out: dict[str, Any] = {}
+    for u in map(str, record["protocol"]["at"]):
+        best = {t: min(v for lab in labels for v in task["methods"][lab]["tuning"][u].values())
+                for t, task in record["tasks"].items()}
+        rows = []
+        for lab in labels:
+            for sig in next(iter(record["tasks"].values()))["methods"][lab]["tuning"][u]:
+                ratios = {t: task["methods"][lab]["tuning"][u][sig] / best[t] for t, task in record["tasks"].items()}
+                worst = max(ratios, key=ratios.get)
+                rows.append((lab, float(sig), float(ratios[worst]), worst))
+        out[u] = {"rows": rows, "best": min(rows, key=lambda r: r[2])}
+    return out
+
+
+def single_sigma_table(record: dict[str, Any]) -> str:
+    """:func:`single_sigma` as a table: per variant and sigma_0, the worst ratio over the
+    tasks at each budget (and the task), and the best such setting per budget."""
+    res = single_sigma(record)
+    at = list(res)
+    head = ["variant", "σ₀"] + [f"u={u}: worst / tuned best (task)" for u in at]
+    lines = ["One σ₀ for every task: the cost on the tuning seeds over the per-task tuned best of all "
+             "pi2jax variants, worst over the tasks", "",
+             "| " + " | ".join(head) + " |", "|" + "|".join("---" for _ in head) + "|"]
+    for i, row in enumerate(res[at[0]]["rows"]):
+        cells = [f"{res[u]['rows'][i][2]:.2f} ({res[u]['rows'][i][3]})" for u in at]
+        lines.append("| " + " | ".join([row[0], f"{row[1]:g}"] + cells) + " |")
+    lines.append("")
+    lines.append("Best single setting per budget: " + "; ".join(
+        f"u={u}: {res[u]['best'][0]} at σ₀ = {res[u]['best'][1]:g}, {res[u]['best'][2]:.2f}× on {res[u]['best'][3]}"
+        for u in at))
+    return "\n".join(lines)
+
+
 def _register_suite_tasks() -> None:
     """Offer the suite's tasks in this process when the installed entry points predate them."""
     from pi2jax import tasks
@@ -519,7 +581,9 @@ def suite_main(a) -> None:
         print(suite_table(f"### {name}: {desc}", summary, labels, at) + "\n", flush=True)
     recommended = labels.get(RECOMMENDED)
     if recommended is not None:
-        print(verdict_table(record, recommended), flush=True)
+        print(verdict_table(record, recommended) + "\n", flush=True)
+    if len(names) > 1:
+        print(single_sigma_table(record), flush=True)
     if a.out:
         with open(a.out, "w") as f:
             json.dump(record, f, indent=1)

@@ -29,6 +29,8 @@ __all__ = [
     "cost_to_go",
     "probabilities",
     "shape_update",
+    "shape_update_matrices",
+    "shape_update_covariance",
     "goal_update",
     "sequence_cost_to_go",
     "WEIGHTINGS",
@@ -223,6 +225,51 @@ def shape_update(probs: jax.Array, u: jax.Array, coeff: jax.Array, kernel_w: jax
     a = jnp.einsum("kt,ktd->td", probs, coeff)  # Eq. 9: delta theta_t = u_t a_t
     time_w = (n - jnp.arange(n))[:, None] * kernel_w  # [T, B]
     return jnp.einsum("tb,tb,td->db", time_w, u, a) / jnp.sum(time_w, axis=0)  # Eq. 10
+
+
+def shape_update_matrices(probs: jax.Array, u: jax.Array, kernel_w: jax.Array, basis: jax.Array | None = None) -> jax.Array:
+    """Eq. 9-10 as a linear map of the noise, for fixed probabilities:
+    ``delta theta_d = sum_k A_k eps_{k,d}`` with
+
+    ``A_k[j, b] = sum_i (N - i) w_{j,ti} u_{ti,j} P_k,ti g_{ti,b} / sum_l (N - l) w_{j,tl}``
+
+    (``M_ti eps = u_ti (g_ti^T eps)``, Eq. 7). :func:`shape_update` applied to noise ``eps``
+    equals ``einsum("kjb,kdb->dj", A, eps)``.
+
+    Args:
+        probs: [K, T] trial probabilities per time step (Eq. 8).
+        u: [T, B] projection vectors (:func:`projection_vectors`).
+        kernel_w: [T, B] kernel activations w_{j,t} (Eq. 3).
+        basis: [T, B] the g_t the coefficients were taken with (default: ``kernel_w``, as
+            the learner does; :func:`projection_vectors` explains why that is the same).
+
+    Returns:
+        [K, B, B] A_k.
+    """
+    basis = kernel_w if basis is None else basis
+    n = probs.shape[1]
+    time_w = (n - jnp.arange(n))[:, None] * kernel_w  # [T, B]
+    c = time_w * u / jnp.sum(time_w, axis=0)  # [T, B]
+    return jnp.einsum("tj,kt,tb->kjb", c, probs, basis)
+
+
+def shape_update_covariance(probs: jax.Array, u: jax.Array, kernel_w: jax.Array, var: jax.Array,
+                            basis: jax.Array | None = None) -> jax.Array:
+    """Covariance of Eq. 10's ``delta theta`` when the probabilities do not depend on the
+    noise and ``eps_{k,d} ~ N(0, diag(var_d))`` independently: ``sum_k A_k diag(var_d) A_k^T``
+    (:func:`shape_update_matrices`). For PI^BB's ``sum_k P_k eps_k`` this is
+    ``sum_k P_k^2 diag(var_d)``; PI²'s projection and averaging over time make it another
+    matrix, which cumulative step-size adaptation needs to whiten PI²'s step.
+
+    Args:
+        probs: [K, T]. u: [T, B]. kernel_w: [T, B]. var: [D, B] noise variances.
+        basis: as :func:`shape_update_matrices`.
+
+    Returns:
+        [D, B, B] one covariance per DMP dimension.
+    """
+    a = shape_update_matrices(probs, u, kernel_w, basis)
+    return jnp.einsum("kjb,db,klb->djl", a, var, a)
 
 
 def goal_update(probs0: jax.Array, eps_g: jax.Array) -> jax.Array:

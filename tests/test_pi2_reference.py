@@ -148,3 +148,38 @@ def test_projected_noise_is_the_projection_matrix(rng):
         for i in range(len(s)):
             for d in range(cfg.n_dims):
                 np.testing.assert_allclose(got[k, i, d], ref.projection(G[i, d], R) @ eps_theta[k, 0, d], **TOL)
+
+
+@pytest.mark.parametrize("jit", [False, True])
+def test_shape_update_matrices_and_covariance_eq9_10(rng, jit):
+    """Eq. 9-10 as a linear map of the noise: A_k applied to eps is the shape update, and
+    sum_k A_k diag(var) A_k^T is the covariance built column by column from the loop
+    transcription (the update of a unit noise on one trial, dimension and basis function)."""
+    cfg, c, h, s, theta, x0, goal, eps_theta, eps_goal, r, phi = _setup(rng, P=1)
+    R = np.eye(cfg.n_basis) * 0.3
+    G = np.array([[ref.basis_vector(s[i], c, h, x0[d], goal[0, d]) for d in range(cfg.n_dims)] for i in range(len(s))])
+    w = np.array([ref.kernels(si, c, h) for si in s])
+    K, D, B = eps_theta.shape[0], cfg.n_dims, cfg.n_basis
+    P = ref.probabilities(rng.uniform(0, 3, size=(K, len(s))))
+    var = rng.uniform(0.5, 2.0, size=(D, B))
+    want = np.zeros((D, B, B))
+    for k in range(K):
+        for d in range(D):
+            for b in range(B):
+                unit = np.zeros((K, D, B))
+                unit[k, d, b] = 1.0
+                col = ref.shape_update(P, unit, G, R, w)[d]
+                want[d] += var[d, b] * np.outer(col, col)
+
+    def f(P, eps, var):
+        wj = dmp.kernels(cfg, dmp.phase(cfg))
+        u = pi2.projection_vectors(wj, R)
+        a = pi2.shape_update_matrices(P, u, wj)
+        return (jnp.einsum("kjb,kdb->dj", a, eps), pi2.shape_update(P, u, pi2.noise_coefficients(wj, eps), wj),
+                pi2.shape_update_covariance(P, u, wj, var))
+
+    f = jax.jit(f) if jit else f
+    linear, update, cov = f(P, eps_theta[:, 0], var)
+    np.testing.assert_allclose(linear, update, **TOL)
+    np.testing.assert_allclose(update, ref.shape_update(P, eps_theta[:, 0], G, R, w), **TOL)
+    np.testing.assert_allclose(cov, want, **TOL)

@@ -50,6 +50,44 @@ def test_csa_factor_matches_the_tutorial(seed):
     assert float(got_factor) == pytest.approx(want_factor, rel=1e-12)
 
 
+@pytest.mark.parametrize("probs_kind", ["per step", "per trial", "uniform"])
+def test_pi2_csa_step_has_csa_length_when_costs_carry_no_information(probs_kind):
+    """PI²'s shape step in CSA's units (``Weighting.csa_units``) is N(0, I / mu_eff) when
+    the probabilities do not depend on the noise: E |sqrt(mu_eff) y|^2 = n, as CSA assumes.
+    (Over the standard deviations alone, as PI^BB's step is taken, it comes out near
+    11 of 20 here: the projection and the average over time shorten it.)"""
+    from types import SimpleNamespace
+
+    from pi2jax import pi2 as eq
+    from pi2jax.learners import path_integral
+
+    dcfg = dmp.DmpConfig(n_dims=2, n_basis=10, duration=1.0, dt=0.01)
+    w = dmp.kernels(dcfg, dmp.phase(dcfg))
+    T, B, K, D = w.shape[0], 10, 10, 2
+    u = eq.projection_vectors(w, jnp.eye(B))
+    rng = np.random.default_rng(4)
+    if probs_kind == "uniform":
+        probs = jnp.full((1, K, T), 1.0 / K)
+    elif probs_kind == "per trial":
+        probs = jnp.broadcast_to(jax.nn.softmax(jnp.asarray(rng.normal(size=(1, K, 1))) * 3, axis=1), (1, K, T))
+    else:
+        probs = jax.nn.softmax(jnp.asarray(rng.normal(size=(1, K, T))) * 3, axis=1)
+    std = jnp.asarray(rng.uniform(0.5, 2.0, size=(1, D, B)))
+    mu_eff = 1.0 / jnp.sum(jnp.mean(probs, axis=(0, 2)) ** 2)
+    ctg = SimpleNamespace(u=u, kernel_w=w)
+
+    def length2(key):
+        eps = jax.random.normal(key, (K, 1, D, B)) * std[None]
+        coeff = jax.vmap(lambda e: eq.noise_coefficients(w, e), in_axes=1)(eps)  # [P, K, T, D]
+        delta = jax.vmap(eq.shape_update, in_axes=(0, None, 0, None))(probs, u, coeff, w)
+        y = path_integral.PER_STEP.csa_units(probs, ctg, std, delta, mu_eff)
+        return mu_eff * jnp.sum(y**2)
+
+    got = jax.jit(jax.vmap(length2))(jax.random.split(jax.random.key(0), 3000))
+    assert float(jnp.mean(got)) == pytest.approx(D * B, rel=0.03)
+    assert path_integral.EPISODE.csa_units is None  # PI^BB's step: over the standard deviations, exact
+
+
 def test_csa_grows_on_consistent_steps_and_shrinks_on_none():
     n, mu = 20, jnp.asarray(3.0)
     explored = jnp.ones(n, bool)
@@ -159,10 +197,11 @@ def test_levels_mode_draws_at_its_multipliers():
 
 
 @pytest.mark.slow  # a loop of eager CSA updates beside the jitted and batched ones
+@pytest.mark.parametrize("weighting", ["pibb", "pi2"])
 @pytest.mark.parametrize("strategy", ["shape", "sequence"])
-def test_csa_mode_jit_and_vmap_match_a_loop(strategy):
+def test_csa_mode_jit_and_vmap_match_a_loop(strategy, weighting):
     task = toy.make("two_primitives", dict(n_basis=4, dt=0.05))
-    cfg = learner.LearnerConfig(dmp=task.dmp, n_primitives=2, n_trials=6, strategy=strategy, weighting="pibb",
+    cfg = learner.LearnerConfig(dmp=task.dmp, n_primitives=2, n_trials=6, strategy=strategy, weighting=weighting,
                                 covariance="csa", covariance_rate=0.3)
     noise = Noise(5.0, 0.05)
 
@@ -296,6 +335,31 @@ def test_suite_benchmark_runs_and_ranks(repo_root, tmp_path, capsys, monkeypatch
             assert r["tuned"][u]["sigma_0"] == float(min(tuning, key=tuning.get))
             ratio = r["tuned"][u]["to_best_peer" if label.startswith("evosax") else "to_best_pi2jax"]
             assert ratio >= 1.0 - 1e-9
+
+
+def test_single_sigma_is_the_worst_task_of_one_setting(repo_root, monkeypatch):
+    """peers.single_sigma on a record written by hand: each variant's sigma_0 over the per-task
+    best of every variant on the tuning seeds, worst over the tasks; the peers are left out."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("bench_peers", repo_root / "bench" / "peers.py")
+    peers = importlib.util.module_from_spec(spec)
+    monkeypatch.setitem(sys.modules, "bench_peers", peers)
+    spec.loader.exec_module(peers)
+    tuning = {  # task -> label -> sigma -> cost after 10 updates
+        "a": {"A": {"5": 1.0, "20": 2.0}, "B": {"5": 4.0, "20": 1.5}, "pycma CMA-ES": {"5": 0.1, "20": 0.1}},
+        "b": {"A": {"5": 9.0, "20": 3.0}, "B": {"5": 6.0, "20": 6.0}, "pycma CMA-ES": {"5": 0.1, "20": 0.1}},
+    }
+    record = {"protocol": {"at": [10]}, "tasks": {
+        t: {"methods": {lab: {"tuning": {"10": c}} for lab, c in m.items()}} for t, m in tuning.items()}}
+    assert peers.pi2jax_labels(record) == ["A", "B"]
+    res = peers.single_sigma(record)["10"]
+    want = {("A", 5.0): (3.0, "b"), ("A", 20.0): (2.0, "a"), ("B", 5.0): (4.0, "a"), ("B", 20.0): (2.0, "b")}
+    assert len(res["rows"]) == len(want)
+    for lab, sig, ratio, task in res["rows"]:
+        assert (ratio, task) == (pytest.approx(want[(lab, sig)][0]), want[(lab, sig)][1])
+    assert res["best"][2] == pytest.approx(2.0)
+    assert "One σ₀ for every task" in peers.single_sigma_table(record)
 
 
 def test_docs_yaml_of_the_self_setting_learner_builds(repo_root, configs_dir):

@@ -417,17 +417,39 @@ class Weighting(NamedTuple):
         name: its ``LearnerConfig.weighting`` name.
         costs: ``per_step [P, M, T] -> [P, M, T']`` the costs the probabilities come from.
         update: ``(probs [P, M, T'], ctg) -> [P, D, B]`` delta theta.
+        csa_units: ``(probs, ctg, std [P, D, B], delta [P, D, B], mu_eff) -> [P, D, B]`` the
+            shape step in the units of cumulative step-size adaptation: distributed as
+            ``N(0, I / mu_eff)`` when the probabilities do not depend on the noise
+            (:func:`csa_step`); None: ``delta / std``, exact for ``sum_k P_k eps_k``.
     """
 
     name: str
     costs: Callable[[jax.Array], jax.Array]
     update: Callable[[jax.Array, CostsToGo], jax.Array]
+    csa_units: Callable[..., jax.Array] | None = None
 
+
+def _per_step_csa_units(probs: jax.Array, ctg: CostsToGo, std: jax.Array, delta: jax.Array, mu_eff: jax.Array) -> jax.Array:
+    """PI²'s shape step whitened by its covariance for noise-independent probabilities
+    (:func:`pi2jax.pi2.shape_update_covariance`, one Cholesky factor per primitive and
+    dimension), over ``sqrt(mu_eff)``; a dimension with no exploration gives 0."""
+    cov = jax.vmap(eq.shape_update_covariance, in_axes=(0, None, None, 0))(probs, ctg.u, ctg.kernel_w, std**2)
+    eye = jnp.eye(cov.shape[-1], dtype=cov.dtype)
+    scale = jnp.trace(cov, axis1=-2, axis2=-1)[..., None, None] / cov.shape[-1]  # [P, D, 1, 1]
+    explored = scale > 0
+    chol = jnp.linalg.cholesky(jnp.where(explored, cov + _CSA_JITTER * scale * eye, eye))
+    y = jax.scipy.linalg.solve_triangular(chol, delta[..., None], lower=True)[..., 0]
+    return jnp.where(explored[..., 0], y, 0.0) / jnp.sqrt(mu_eff)
+
+
+_CSA_JITTER = 1e-6
+"""Relative ridge on PI²'s step covariance before its Cholesky factor (float32-safe)."""
 
 PER_STEP = Weighting(
     "pi2",
     lambda per_step: per_step,
     lambda probs, ctg: jax.vmap(eq.shape_update, in_axes=(0, None, 0, None))(probs, ctg.u, ctg.coeff, ctg.kernel_w),
+    _per_step_csa_units,
 )
 """PI²'s shape update: per time step from each primitive's cost-to-go (Eq. 8-11)."""
 
@@ -552,8 +574,12 @@ def csa_step(state: LearnerState, new: Covariance, ctg: CostsToGo, valid: jax.Ar
     factor of cumulative step-size adaptation (:func:`pi2jax.exploration.csa_factor`), from
     this update's change of the mean in units of the standard deviations the trials were
     drawn with (``state.covar``), then bounded again (:func:`exploration.bounded_covariance`);
-    the evolution paths advance. Parameters the strategy does not learn, or with zero
-    exploration, count not in the path; with no valid trial covariance and paths stay.
+    the evolution paths advance. The shape step enters the path in the weighting's units
+    (:attr:`Weighting.csa_units`): PI^BB's ``sum_k P_k eps_k`` over the standard deviations;
+    PI²'s projected, time-averaged step whitened by its own covariance, so that in both the
+    path has CSA's length when the costs carry no information. Parameters the strategy does
+    not learn, or with zero exploration, count not in the path; with no valid trial
+    covariance and paths stay.
 
     Args:
         state: learner state before the update (its ``covar`` has evolution paths).
@@ -574,10 +600,13 @@ def csa_step(state: LearnerState, new: Covariance, ctg: CostsToGo, valid: jax.Ar
     std = jnp.concatenate([std_shape.reshape(-1), std_goal.reshape(-1)])
     explored = jnp.concatenate([jnp.broadcast_to(jnp.asarray(mask.shape, bool), (std_shape.size,)),
                                 jnp.broadcast_to(jnp.asarray(mask.goal, bool), (std_goal.size,))]) & (std > 0)
-    step = jnp.concatenate([jnp.reshape(d_shape, -1), jnp.reshape(d_goal, -1)]) / jnp.where(std > 0, std, 1.0)
     probs = shape_probabilities(ctg, valid, cfg, params, weighting)  # [P, M, T']
     w = jnp.mean(probs, axis=(0, 2))  # [M] the trials' probabilities, averaged over P (and T)
     mu_eff = 1.0 / jnp.maximum(jnp.sum(w**2), 1e-30)
+    step = jnp.concatenate([jnp.reshape(d_shape, -1), jnp.reshape(d_goal, -1)]) / jnp.where(std > 0, std, 1.0)
+    if weighting.csa_units is not None:  # the shape step in CSA's units (PI²'s: whitened)
+        units = weighting.csa_units(probs, ctg, std_shape, d_shape, mu_eff)
+        step = jnp.concatenate([jnp.reshape(units, -1), step[std_shape.size:]])
     path = jnp.concatenate([cov.path_shape.reshape(-1), cov.path_goal.reshape(-1)])
     path, factor = exploration.csa_factor(path, step, explored, mu_eff)
     n = std_shape.size
