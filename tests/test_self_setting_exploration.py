@@ -362,6 +362,23 @@ def test_single_sigma_is_the_worst_task_of_one_setting(repo_root, monkeypatch):
     assert "One σ₀ for every task" in peers.single_sigma_table(record)
 
 
+def test_first_update_probe_reads_a_level_off_the_costs(repo_root, capsys):
+    """bench/first_update_probe.py on one task at a few seeds: the weighted level lies in the
+    spread, the best trial's level is one of the K levels, the table names the task."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("bench_probe", repo_root / "bench" / "first_update_probe.py")
+    probe = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(probe)
+    exp = config_lib.build(config_lib.load(str(repo_root / "configs" / "viapoint.yaml"), ["env.name=viapoint"]))
+    levels = 0.25 * 64.0 ** (np.arange(6) / 5)
+    r = probe.probe(exp, levels, n_seeds=5)
+    assert r["weighted"].shape == (5,) and np.all((r["weighted"] >= 0.25 - 1e-6) & (r["weighted"] <= 16 + 1e-5))
+    assert all(np.isclose(levels, b, rtol=1e-5).any() for b in r["best"])
+    probe.main(["--tasks", "viapoint", "--seeds", "4"])
+    assert "| viapoint |" in capsys.readouterr().out
+
+
 def test_docs_yaml_of_the_self_setting_learner_builds(repo_root, configs_dir):
     import re
 
