@@ -112,6 +112,11 @@ LEARNERS: dict[str, tuple[str, tuple[str, ...], tuple[str, ...]]] = {
     "cma_es": ("CMA-ES (evosax)", ("learner.optimizer=cma_es", "learner.reuse=none", "learner.n_reuse=0"),
                LEARNER_BASES),
     "no_reuse": ("PI², no reuse of trials", ("learner.reuse=none", "learner.n_reuse=0"), ("pickplace_up_sequence",)),
+    # the self-setting learner: no Sigma_init from the paper for the shapes (the goals keep
+    # theirs); pick-and-place's task offers no trajectory for the DMP scale
+    "pibb_csa": ("PI^BB-CSA (self-setting: shape σ₀ from the DMP)",
+                 ("learner.weighting=pibb", "learner.covariance=csa", "learner.covariance_rate=0.3",
+                  "exploration.shape_scale=dmp", "exploration.shape_noise=[1.0,1.0,1.0]"), ("grasp_x", "grasp_y")),
 }
 EXPERIMENTS.update({
     f"{b}_{name}": EXPERIMENTS[b]._replace(group="learners", paper=f"{EXPERIMENTS[b].paper}, learner {label}",
