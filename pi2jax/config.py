@@ -130,8 +130,9 @@ class ExplorationConfig:
         shape_scale: the unit of ``shape_noise``: ``absolute`` (standard deviations of the
             shape weights, the default) or ``dmp`` (multiples of the DMP's own scale,
             :func:`pi2jax.exploration.dmp_noise`: ``shape_noise: [1.0]`` explores so that a
-            trial moves the path by about 10 % of the motion's extent; needs a task with a
-            ``trajectory``, whose first sample gives the start).
+            trial moves each dimension's path by about 10 % of its own motion under
+            amplitude scaling, by 10 % of the motion's extent without; the latter needs a
+            task with a ``trajectory``, whose first sample gives the start).
     """
 
     shape_noise: _NoiseValues
@@ -556,11 +557,14 @@ def build(cfg: ExperimentConfig) -> Experiment:
             )
     noise = _noise(cfg.exploration, groups, p)
     if cfg.exploration.shape_scale == "dmp":
-        trajectory = tasks.capabilities(task).trajectory
-        if trajectory is None:
-            raise ConfigError(f"exploration.shape_scale: 'dmp' needs the start of the motion, from the task's "
-                              f"trajectory(policy), which task {name!r} does not offer")
-        x0 = np.asarray(trajectory(policy).x, float).reshape(-1, d)[0]  # the first sample is the start
+        if task.dmp.scaling == "amplitude":  # the scale does not depend on the start
+            x0 = np.zeros(d)
+        else:
+            trajectory = tasks.capabilities(task).trajectory
+            if trajectory is None:
+                raise ConfigError(f"exploration.shape_scale: 'dmp' without amplitude scaling needs the start of the "
+                                  f"motion, from the task's trajectory(policy), which task {name!r} does not offer")
+            x0 = np.asarray(trajectory(policy).x, float).reshape(-1, d)[0]  # the first sample is the start
         own = exploration.dmp_noise(task.dmp, x0, policy.goal)
         noise = noise._replace(shape=np.asarray(noise.shape) * own)
     resolved = dataclasses.replace(cfg, env=_resolved_env(task, cfg.env))

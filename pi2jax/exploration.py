@@ -558,26 +558,30 @@ def dmp_gain(dmp_cfg: Any) -> float:
 
 def dmp_noise(dmp_cfg: Any, x0: Any, goal: Any, reach: float = 0.1) -> np.ndarray:
     """[P, D] shape-noise std in the DMP's own parameter scale: the std at which one
-    exploratory trial moves the path of primitive p by about ``reach`` times the extent of
-    its motion ``|g_p - x0_p|`` (every dimension of the primitive in one unit), i.e.
-    ``sigma_pd = reach |g_p - x0_p| / (dmp_gain * a_pd)`` with ``a_pd = |g_pd - x0_pd|`` under
-    amplitude scaling (Eq. 2's forcing-term factor) and 1 without. A dimension whose factor is
-    0 (its weights have no effect) gets the value of a dimension with factor ``|g_p - x0_p|``.
+    exploratory trial moves each dimension's path by about ``reach`` times its own motion.
+
+    * Under amplitude scaling (Eq. 2's factor ``a_pd = g_pd - x0_pd``) the forcing term is in
+      units of each dimension's own motion, so one value serves every dimension:
+      ``sigma_pd = reach / dmp_gain``. Dimensions of different units (metres, a
+      quaternion, radians) each explore relative to their own motion; a dimension that
+      does not move has no forcing term at all and gets the same value.
+    * Without scaling (``scaling='none'``) the forcing term is absolute, in the dimension's
+      own unit, and a dimension that barely moves may still have to deviate (around an
+      obstacle): ``sigma_pd = reach |g_p - x0_p| / dmp_gain``, the extent of primitive p's
+      motion taken as one unit for all its dimensions.
 
     Args:
         dmp_cfg: the DMP. x0: [D] start of the first primitive (the next ones start at the
-            previous goal). goal: [P, D] the goals. reach: the fraction of the motion's extent.
+            previous goal). goal: [P, D] the goals. reach: the fraction of the motion.
     """
     goal = np.asarray(goal, float)
     starts = np.concatenate([np.asarray(x0, float)[None], goal[:-1]], axis=0)  # [P, D]
+    gain = dmp_gain(dmp_cfg)
+    if dmp_cfg.scaling == "amplitude":
+        return np.full(goal.shape, reach / gain)
     extent = np.linalg.norm(goal - starts, axis=-1, keepdims=True)  # [P, 1]
     extent = np.where(extent > 0, extent, 1.0)
-    if dmp_cfg.scaling == "amplitude":
-        factor = np.abs(goal - starts)
-        factor = np.where(factor > 1e-6 * extent, factor, extent)
-    else:
-        factor = np.ones_like(goal)
-    return reach * extent / (dmp_gain(dmp_cfg) * factor)
+    return np.broadcast_to(reach * extent / gain, goal.shape).copy()
 
 
 def csa_constants(n: Any, mu_eff: Any) -> tuple[Any, Any, Any]:

@@ -125,17 +125,37 @@ def test_dmp_gain_is_the_largest_position_response(n_basis):
         want, rel=1e-9)
 
 
-def test_dmp_noise_per_primitive_and_scaling():
-    cfg = dmp.DmpConfig(n_dims=2, n_basis=4, duration=0.5, dt=0.02)  # amplitude scaling
-    g = exploration.dmp_gain(cfg)
-    x0, goals = np.array([0.0, 1.0]), np.array([[3.0, 1.0], [3.0, 5.0]])
+def _dmp_noise_reference(dmp_cfg, x0, goals, reach):
+    """Loop over primitives and dimensions: the std at which the largest position response
+    (``dmp_gain``: d x_t / d theta for a unit amplitude) times the std, times Eq. 2's factor
+    where there is one, is ``reach`` times the dimension's own motion (amplitude scaling; a
+    dimension that does not move has no factor and takes the same std) or ``reach`` times
+    the primitive's extent (no scaling)."""
+    gain = exploration.dmp_gain(dmp_cfg)
+    out = np.zeros_like(goals, dtype=float)
+    start = np.asarray(x0, float)
+    for p in range(goals.shape[0]):
+        extent = math.sqrt(sum((goals[p, d] - start[d]) ** 2 for d in range(goals.shape[1]))) or 1.0
+        for d in range(goals.shape[1]):
+            a = goals[p, d] - start[d]
+            if dmp_cfg.scaling == "amplitude":
+                out[p, d] = reach * abs(a) / (gain * abs(a)) if abs(a) > 0 else reach / gain
+            else:
+                out[p, d] = reach * extent / gain
+        start = goals[p]
+    return out
+
+
+@pytest.mark.parametrize("scaling", ["amplitude", "none"])
+def test_dmp_noise_per_primitive_and_scaling(scaling):
+    cfg = dmp.DmpConfig(n_dims=3, n_basis=4, duration=0.5, dt=0.02, scaling=scaling)
+    # primitive 0 moves by 3 along x only; primitive 1 by (0, 0.4, 0.3): two units apart
+    x0, goals = np.array([0.0, 1.0, 2.0]), np.array([[3.0, 1.0, 2.0], [3.0, 1.4, 2.3]])
     got = exploration.dmp_noise(cfg, x0, goals, reach=0.2)
-    # primitive 0 moves by 3 along x only: y has factor 0 and takes the extent; primitive 1 by 4 along y
-    want = np.array([[0.2 * 3 / (g * 3), 0.2 * 3 / (g * 3)], [0.2 * 4 / (g * 4), 0.2 * 4 / (g * 4)]])
+    np.testing.assert_allclose(got, _dmp_noise_reference(cfg, x0, goals, 0.2), rtol=1e-12)
+    g = exploration.dmp_gain(cfg)
+    want = np.full((2, 3), 0.2 / g) if scaling == "amplitude" else np.array([[0.6] * 3, [0.1] * 3]) / g
     np.testing.assert_allclose(got, want, rtol=1e-12)
-    none = exploration.dmp_noise(cfg.__class__(n_dims=2, n_basis=4, duration=0.5, dt=0.02, scaling="none"),
-                                 x0, goals, reach=0.2)
-    np.testing.assert_allclose(none, np.array([[0.6, 0.6], [0.8, 0.8]]) / g, rtol=1e-12)
 
 
 # ----------------------------------------------------------------------------- the learner modes
