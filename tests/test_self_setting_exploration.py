@@ -319,6 +319,19 @@ def test_config_shape_scale_dmp(configs_dir):
         config_lib.load(configs_dir / "viapoint.yaml", ["exploration.shape_scale=auto"])
 
 
+def test_config_shape_scale_dmp_on_a_task_without_a_trajectory(configs_dir):
+    """The pick-and-place has no kinematic trajectory to take a start from: without amplitude
+    scaling (its config's) the DMP scale needs the start and the error names the field;
+    under amplitude scaling it needs none: 0.1 / dmp_gain in every explored dimension."""
+    sets = ["exploration.shape_scale=dmp", "exploration.shape_noise=[1.0,0.0]"]  # position explored, not the quaternion
+    with pytest.raises(config_lib.ConfigError, match="shape_scale.*without amplitude scaling.*'pickplace'"):
+        config_lib.build(config_lib.load(configs_dir / "test_pickplace.yaml", sets))
+    exp = config_lib.build(config_lib.load(configs_dir / "test_pickplace.yaml", sets + ["env.dmp_scaling=amplitude"]))
+    want = np.zeros(exp.noise.shape.shape)
+    want[:, :3] = 0.1 / exploration.dmp_gain(exp.task.dmp)
+    np.testing.assert_allclose(exp.noise.shape, want, rtol=1e-12)
+
+
 def test_yaml_takes_the_new_modes(configs_dir):
     for mode in ("csa", "levels"):
         exp = config_lib.build(config_lib.load(configs_dir / "viapoint.yaml", [f"learner.covariance={mode}"]))
