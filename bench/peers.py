@@ -274,7 +274,7 @@ def main(argv=None) -> None:
         with open(a.tables) as f:
             record = json.load(f)
         for label in pi2jax_labels(record):
-            if "untuned: DMP scale" in label:
+            if label.endswith(SELF_SETTING_SUFFIX):
                 print(verdict_table(record, label) + "\n")
         print(single_sigma_table(record))
         return None
@@ -335,6 +335,8 @@ SUITE_PI2JAX: dict[str, tuple[str, dict[str, Any]]] = {
 SUITE_PEERS = ("pycma", "evosax:CMA_ES", "evosax:Sep_CMA_ES")
 SELF_SETTING = ("pibb-levels", "pibb-csa", "pi2-csa")
 """The methods whose untuned run starts from the DMP's own scale (``exploration.dmp_noise``)."""
+SELF_SETTING_SUFFIX = " (untuned: DMP scale)"
+"""What the labels of :data:`SELF_SETTING` carry in a suite record."""
 RECOMMENDED = "pibb-csa"
 """The self-setting default: PI^BB weighting, diagonal covariance with CSA, sigma_0 from the DMP."""
 UNTUNED_SIGMA = 20.0
@@ -561,7 +563,7 @@ def suite_main(a) -> None:
               for m in methods}
     for m in SELF_SETTING:
         if m in labels:
-            labels[m] += " (untuned: DMP scale)"
+            labels[m] += SELF_SETTING_SUFFIX
     names = a.suite.split(",") if a.suite != "all" else list(SUITE)
     record: dict[str, Any] = dict(
         protocol=dict(trials_per_update=10, updates=a.updates, at=at, seeds=a.seeds, tune_seeds=a.tune_seeds,

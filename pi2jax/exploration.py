@@ -575,10 +575,10 @@ def dmp_noise(dmp_cfg: Any, x0: Any, goal: Any, reach: float = 0.1) -> np.ndarra
             previous goal). goal: [P, D] the goals. reach: the fraction of the motion.
     """
     goal = np.asarray(goal, float)
-    starts = np.concatenate([np.asarray(x0, float)[None], goal[:-1]], axis=0)  # [P, D]
     gain = dmp_gain(dmp_cfg)
     if dmp_cfg.scaling == "amplitude":
         return np.full(goal.shape, reach / gain)
+    starts = np.concatenate([np.asarray(x0, float)[None], goal[:-1]], axis=0)  # [P, D]
     extent = np.linalg.norm(goal - starts, axis=-1, keepdims=True)  # [P, 1]
     extent = np.where(extent > 0, extent, 1.0)
     return np.broadcast_to(reach * extent / gain, goal.shape).copy()
